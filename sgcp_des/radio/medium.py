@@ -59,6 +59,7 @@ from __future__ import annotations
 
 import collections
 import heapq
+from dataclasses import dataclass
 
 import numpy as np
 import simpy
@@ -67,10 +68,11 @@ from .. import units
 from ..config import Scenario
 from ..rng import RngStreams
 from ..trace import TraceSinks
-from . import physics
-from .channel import GainModel, noise_dbm
+from . import link_kernels, physics
+from .channel import noise_dbm
 from .phy import Phy
-from .types import BROADCAST, CAUSES, TB, SlotOutcome
+from .slot_interfaces import MeanGains, PerSlotSensing, SensingSink
+from .types import BROADCAST, CAUSES, TB, SlotListener, SlotOutcome
 
 _OK, _HD = CAUSES.index("ok"), CAUSES.index("half_duplex")
 _CAUSE_NAMES = np.array(CAUSES, dtype=object)
@@ -92,23 +94,60 @@ PARALLEL_MIN_PAIRS = 65536
 RADIO_REUSE_HOLD_US = 1_000_000
 
 
+@dataclass(slots=True)
+class _Block:
+    """The TBs of a block of slots as arrays (slot b holds TBs ``tb0[b] .. tb0[b+1]-1``)."""
+
+    slots: np.ndarray  # (B,) slot indices, ascending
+    tbs: list[TB]
+    tb0: np.ndarray  # (B+1,)
+    tx: np.ndarray  # (n,) transmitter radio
+    pid: np.ndarray  # (n,) TB profile (Medium._profile)
+    mcs: np.ndarray
+    dst: np.ndarray  # destination radio, physics.DST_BROADCAST, or -1 (absent)
+    si: np.ndarray  # (n,) slot position b of each TB
+    fad_rows: np.ndarray  # (n,) row of the TB's transmitter in the fading draws
+    n_draw: int  # fading rows drawn
+    first: np.ndarray  # (n,) first own subchannel
+    count: np.ndarray  # (n,) own subchannels
+
+
+@dataclass(slots=True)
+class _Resolved:
+    """What :func:`~sgcp_des.radio.physics.resolve_block` returns (its doc has the units)."""
+
+    total: np.ndarray  # (B, m, K) slot totals, mW; empty unless a PerSlotSensing asks
+    rssi_mw: np.ndarray  # (B, m, K) float32 S-RSSI
+    rsrp_dbm: np.ndarray  # (n, m)
+    sci_ok: np.ndarray  # (n, m)
+    pi: np.ndarray  # evaluated pairs: TB, column, SINR (dB), cause, I+N (mW), distance (m)
+    pr: np.ndarray
+    sinr_db: np.ndarray
+    cause: np.ndarray
+    inn_mw: np.ndarray
+    dist_m: np.ndarray
+
+
 class Medium:
     """Shared NR sidelink channel of one run (one carrier, ``phy.n_subch`` subchannels).
 
-    ``sensing`` (optional) receives the sensed values of every resolved slot: through
-    ``record_batch(slots, tbs, tb_slot, cols, rsrp_dbm, sci_ok, rssi_mw, rssi_linear=True)``
-    (S-RSSI as float32 mW) when it has that
-    method (:class:`~sgcp_des.radio.mode2.SensingDatabase`), else through
-    ``record(slot, tbs, rsrp_dbm, sci_ok, rssi_dbm)`` per slot. ``listener`` (optional)
-    receives one :class:`SlotOutcome` per resolved slot via ``on_slot``, in slot order.
+    ``sensing`` (optional, a :class:`~sgcp_des.radio.slot_interfaces.SensingSink` such as
+    :class:`~sgcp_des.radio.mode2.SensingDatabase`) receives the sensed values of every
+    resolved block through ``record_batch`` (S-RSSI as float32 mW); a
+    :class:`~sgcp_des.radio.slot_interfaces.PerSlotSensing` instead hands them to its recorder
+    slot by slot, S-RSSI in float64 dBm. ``listener`` (optional, a
+    :class:`~sgcp_des.radio.types.SlotListener`) receives one :class:`SlotOutcome` per
+    resolved slot via ``on_slot``, in slot order.
 
     Counters: ``tbs_total``, ``busy_slots``, ``pairs_evaluated``, ``tbs_dropped`` (TBs of
     removed radios that never went on the air), ``resolve_blocks`` (vectorized blocks) and
     ``slot_events`` (SimPy events the medium scheduled).
     """
 
-    def __init__(self, env: simpy.Environment, scenario: Scenario, phy: Phy, gains: GainModel,
-                 rng: RngStreams, sinks: TraceSinks, sensing=None, listener=None) -> None:
+    def __init__(self, env: simpy.Environment, scenario: Scenario, phy: Phy, gains: MeanGains,
+                 rng: RngStreams, sinks: TraceSinks,
+                 sensing: SensingSink | PerSlotSensing | None = None,
+                 listener: SlotListener | None = None) -> None:
         self.env = env
         self.scenario = scenario
         self.ch = scenario.channel
@@ -117,7 +156,6 @@ class Medium:
         self.sinks = sinks
         self.sensing = sensing
         self.listener = listener
-        self._record_batch = getattr(sensing, "record_batch", None)
         self._fading = rng.get("fading")
         self.slot_us: int = phy.slot_us
         K = phy.n_subch
@@ -133,10 +171,6 @@ class Medium:
         self._report_range_m = scenario.sim.report_range_m
         self._ewma_w = float(scenario.phy.la_ewma_weight)
         self._batch_slots = int(scenario.mac.resolve_batch_slots)
-        # the sensing rings must hold every slot of a block: cap the block span by them
-        spans = [int(getattr(sensing, a)) for a in ("window_slots", "cbr_slots", "own_slots")
-                 if sensing is not None and hasattr(sensing, a)]
-        self._max_span = max(1, min(spans)) if spans else 1 << 30
         self._slots: dict[int, list[TB]] = {}
         self._heap: list[int] = []  # pending slots (each once)
         self._evented: set[int] = set()  # pending slots with an end-of-slot event
@@ -166,6 +200,7 @@ class Medium:
         self._power_of_l = [self._tb_power_uncached(L) for L in range(K + 1)]
         self._sync_capacity()
         physics.warm_up(K)
+        link_kernels.warm_up()
         self._threads = physics.thread_count()
         self.tbs_total = 0
         self.busy_slots = 0
@@ -425,8 +460,7 @@ class Medium:
                 tbs = self._slots.pop(slot, None)
                 if not tbs:
                     continue
-                if block and (n_block + len(tbs) > MAX_BLOCK_TBS
-                              or slot - block[0][0] >= self._max_span):
+                if block and n_block + len(tbs) > MAX_BLOCK_TBS:
                     self._resolve_block(block)
                     block, n_block = [], 0
                 block.append((slot, tbs))
@@ -481,15 +515,40 @@ class Medium:
         return pid
 
     def _resolve_block(self, block: list[tuple[int, list[TB]]]) -> list[SlotOutcome]:
-        """Resolve the slots of ``block`` (ascending, each with its TBs) in one vectorized
-        pass; update link estimates, counters, trace and sensing; call the listener."""
-        phy = self.phy
-        K = phy.n_subch
-        alive = self._alive_idx
-        m = alive.size
+        """Resolve the slots of ``block`` (ascending, each with its TBs) in one compiled pass;
+        update link estimates, counters, trace and sensing; call the listener."""
+        blk = self._gather(block)
+        res = self._physics(blk)
+        link_kernels.update_links(res.pi, res.pr, blk.tx, self._alive_idx, res.sinr_db,
+                                  res.inn_mw, res.cause, _HD, self._cap,
+                                  self._last_sinr.reshape(-1), self._link_in_mw.reshape(-1),
+                                  self._ewma_w)
+        rx = self._alive_idx[res.pr]
+        delivered = res.cause == _OK
+        self.tbs_total += blk.tx.size
+        self.busy_slots += blk.slots.size
+        self.pairs_evaluated += int(res.pi.size)
+        self.resolve_blocks += 1
+        pair_bounds = np.searchsorted(res.pi, blk.tb0)
+        self._trace(blk.slots, blk.tbs, blk.si, blk.tx, blk.first, blk.count, blk.mcs, res.pi,
+                    rx, res.sinr_db, delivered, res.cause, res.dist_m, pair_bounds)
+        self._sense(blk, res)
+        outs = [SlotOutcome(slot=int(blk.slots[b]), tbs=blk.tbs[blk.tb0[b]:blk.tb0[b + 1]],
+                            tb_index=res.pi[a:z] - blk.tb0[b], rx=rx[a:z],
+                            sinr_db=res.sinr_db[a:z], delivered=delivered[a:z],
+                            cause=res.cause[a:z], distance_m=res.dist_m[a:z])
+                for b, (a, z) in enumerate(zip(pair_bounds[:-1].tolist(),
+                                               pair_bounds[1:].tolist(), strict=True))]
+        if self.listener is not None:
+            for out in outs:
+                self.listener.on_slot(out)
+        return outs
+
+    def _gather(self, block: list[tuple[int, list[TB]]]) -> _Block:
+        """One Python pass over the TBs of ``block``: per-TB arrays, and the fading row of
+        each TB (the TBs of one radio in a slot share its channel: one row per distinct
+        transmitter of the slot, in sorted order when a radio sends twice)."""
         B = len(block)
-        cap = self._cap
-        # ---- one Python pass over the TBs
         tbs_all: list[TB] = []
         tx_l: list[int] = []
         pid_l: list[int] = []
@@ -515,108 +574,57 @@ class Medium:
             if len(set(txs)) == len(txs):
                 fad_rows.extend(range(n_draw, n_draw + len(txs)))
                 n_draw += len(txs)
-            else:  # TBs of one radio share its channel: rows in sorted-unique order
+            else:
                 u = sorted(set(txs))
                 pos = {r: k for k, r in enumerate(u)}
                 fad_rows.extend(n_draw + pos[r] for r in txs)
                 n_draw += len(u)
-        n = len(tbs_all)
-        tb0[B] = n
-        slots = np.array([s for s, _ in block], dtype=np.int64)
-        tx = np.array(tx_l, dtype=np.int64)
+        tb0[B] = len(tbs_all)
         pid = np.array(pid_l, dtype=np.int64)
-        mcs = np.array(mcs_l, dtype=np.int64)
-        dst_radio = np.array(dst_l, dtype=np.int64)
-        si = np.array(si_l, dtype=np.int64)
-        p_sub = self._p_sub[pid]  # (n,) mW per occupied subchannel
-        count = self._p_count[pid]
-        first = self._p_first[pid]
-        if self.ch.fast_fading:
-            fading = self._fading.standard_exponential(size=(n_draw, m, K))
+        return _Block(slots=np.array([s for s, _ in block], dtype=np.int64), tbs=tbs_all,
+                      tb0=tb0, tx=np.array(tx_l, dtype=np.int64), pid=pid,
+                      mcs=np.array(mcs_l, dtype=np.int64),
+                      dst=np.array(dst_l, dtype=np.int64), si=np.array(si_l, dtype=np.int64),
+                      fad_rows=np.asarray(fad_rows, dtype=np.int64), n_draw=n_draw,
+                      first=self._p_first[pid], count=self._p_count[pid])
+
+    def _physics(self, blk: _Block) -> _Resolved:
+        """Fading draws (Exp(1) per drawn row, present radio and subchannel) and the compiled
+        slot physics of the block (:func:`~sgcp_des.radio.physics.resolve_block`)."""
+        phy = self.phy
+        alive = self._alive_idx
+        m = alive.size
+        n = blk.tx.size
+        ff = bool(self.ch.fast_fading)
+        if ff:
+            fading = self._fading.standard_exponential(size=(blk.n_draw, m, phy.n_subch))
         else:
             fading = self._no_fading
+        pid = blk.pid
         res = physics.resolve_block(
-            tb0, tx, np.asarray(fad_rows, dtype=np.int64), fading, bool(self.ch.fast_fading),
-            self.gains.mean_gain_lin, self.gains.distance_m, alive, self._col_of,
-            self._listening[alive], dst_radio, p_sub, self._p_emis[pid], first, count,
-            self._p_beta[pid], phy.cfg.esm == "eesm", phy.threshold_table_lin[mcs, count],
+            blk.tb0, blk.tx, blk.fad_rows, fading, ff, self.gains.mean_gain_lin,
+            self.gains.distance_m, alive, self._col_of, self._listening[alive], blk.dst,
+            self._p_sub[pid], self._p_emis[pid], blk.first, blk.count, self._p_beta[pid],
+            phy.cfg.esm == "eesm", phy.threshold_table_lin[blk.mcs, blk.count],
             self._sens_mw, self._cull_mw, self._noise_mw, bool(phy.sci_decoding),
-            self._sci_thr_lin, phy.subch_prbs * 12,
-            self.sensing is not None and self._record_batch is None,
+            self._sci_thr_lin, phy.subch_prbs * 12, isinstance(self.sensing, PerSlotSensing),
             self._threads > 1 and n * m >= PARALLEL_MIN_PAIRS, self._threads)
-        tot, rssi, rsrp, sci_loc, pi, pr, sinr_pairs, cause_pairs, inn_pairs, dist, _ = res
-        rx = alive[pr]
-        ptx = tx[pi]
-        delivered = cause_pairs == _OK
-        measured = cause_pairs != _HD
-        self._update_links(ptx[measured], rx[measured], sinr_pairs[measured],
-                           inn_pairs[measured], len(set(tx_l)) == n)
+        total, rssi, rsrp, sci_loc, pi, pr, sinr_db, cause, inn, dist, _ = res
+        return _Resolved(total=total, rssi_mw=rssi, rsrp_dbm=rsrp, sci_ok=sci_loc, pi=pi,
+                         pr=pr, sinr_db=sinr_db, cause=cause, inn_mw=inn, dist_m=dist)
 
-        self.tbs_total += n
-        self.busy_slots += B
-        self.pairs_evaluated += int(pi.size)
-        self.resolve_blocks += 1
-        pair_bounds = np.searchsorted(pi, tb0)
-        self._trace(slots, tbs_all, si, tx, first, count, mcs, pi, rx, sinr_pairs, delivered,
-                    cause_pairs, dist, pair_bounds)
-
-        if self.sensing is not None:
-            if self._record_batch is None:  # a plain recorder gets float64 S-RSSI
-                with np.errstate(divide="ignore"):
-                    rssi = np.where(np.isnan(rssi), np.nan, 10.0 * np.log10(tot + self._noise_mw))
-            if self._record_batch is not None:
-                self._record_batch(slots, tbs_all, si, alive, rsrp, sci_loc, rssi,
-                                   rssi_linear=True)
-            else:
-                for b in range(B):
-                    a, z = tb0[b], tb0[b + 1]
-                    rsrp_f = np.full((z - a, cap), np.nan)
-                    rsrp_f[:, alive] = rsrp[a:z]
-                    sci_f = np.zeros((z - a, cap), dtype=bool)
-                    sci_f[:, alive] = sci_loc[a:z]
-                    rssi_f = np.full((cap, K), np.nan)
-                    rssi_f[alive] = rssi[b]
-                    self.sensing.record(int(slots[b]), tbs_all[a:z], rsrp_f, sci_f, rssi_f)
-
-        outs = []
-        for b in range(B):
-            a, z = int(pair_bounds[b]), int(pair_bounds[b + 1])
-            outs.append(SlotOutcome(slot=int(slots[b]), tbs=tbs_all[tb0[b]:tb0[b + 1]],
-                                    tb_index=pi[a:z] - tb0[b], rx=rx[a:z],
-                                    sinr_db=sinr_pairs[a:z], delivered=delivered[a:z],
-                                    cause=cause_pairs[a:z], distance_m=dist[a:z]))
-        if self.listener is not None:
-            for out in outs:
-                self.listener.on_slot(out)
-        return outs
-
-    def _update_links(self, tx: np.ndarray, rx: np.ndarray, sinr_db: np.ndarray,
-                      inn_mw: np.ndarray, distinct_tx: bool) -> None:
-        """Last SINR and EWMA of the interference plus noise per measured link, applied in
-        the order of the samples (slot order). ``distinct_tx``: no radio sent two TBs in the
-        block, so every link occurs once."""
-        if tx.size == 0:
+    def _sense(self, blk: _Block, res: _Resolved) -> None:
+        """Hand the sensed values of the block to the sensing sink, if any."""
+        sensing = self.sensing
+        if sensing is None:
             return
-        lin = tx * self._cap + rx
-        cnt = None if distinct_tx else np.unique(lin, return_counts=True)[1]
-        groups: list[slice | np.ndarray]
-        if cnt is None or cnt.max() == 1:
-            groups = [slice(None)]
-        else:  # a link measured in several slots of the block: one pass per occurrence
-            rank = np.zeros(lin.size, dtype=np.int64)
-            srt = np.argsort(lin, kind="stable")  # stable: slot order within a link
-            grp_start = np.repeat(np.cumsum(cnt) - cnt, cnt)
-            rank[srt] = np.arange(lin.size) - grp_start
-            groups = [np.flatnonzero(rank == k) for k in range(int(cnt.max()))]
-        last = self._last_sinr.reshape(-1)
-        ewma = self._link_in_mw.reshape(-1)
-        w = self._ewma_w
-        for g in groups:
-            li = lin[g]
-            last[li] = sinr_db[g]
-            cur = ewma[li]
-            x = inn_mw[g]
-            ewma[li] = np.where(np.isnan(cur), x, w * x + (1.0 - w) * cur)
+        if isinstance(sensing, PerSlotSensing):
+            sensing.record_totals(blk.slots, blk.tbs, blk.tb0, self._alive_idx, self._cap,
+                                  res.rsrp_dbm, res.sci_ok, res.total, res.rssi_mw,
+                                  self._noise_mw)
+        else:
+            sensing.record_batch(blk.slots, blk.tbs, blk.si, self._alive_idx, res.rsrp_dbm,
+                                 res.sci_ok, res.rssi_mw, rssi_linear=True)
 
     def _trace(self, slots: np.ndarray, tbs: list[TB], si: np.ndarray, tx: np.ndarray,
                first: np.ndarray, count: np.ndarray, mcs: np.ndarray, pi: np.ndarray,

@@ -15,6 +15,7 @@ from sgcp_des.config import ChannelConfig, PhyConfig, Scenario, SimConfig
 from sgcp_des.radio.channel import GainModel
 from sgcp_des.radio.medium import Medium
 from sgcp_des.radio.phy import Phy
+from sgcp_des.radio.slot_interfaces import PerSlotSensing
 from sgcp_des.radio.types import BROADCAST, CAUSES, TB, Packet
 from sgcp_des.rng import RngStreams
 from sgcp_des.trace import TraceSinks
@@ -58,7 +59,7 @@ def build(channel: dict | None = None, phy: dict | None = None, sim: dict | None
     g = GainModel(sc.channel, rng, capacity=4)
     rec = Recorder()
     sinks = TraceSinks(trace)
-    med = Medium(env, sc, p, g, rng, sinks, sensing=rec, listener=rec)
+    med = Medium(env, sc, p, g, rng, sinks, sensing=PerSlotSensing(rec), listener=rec)
     for i, xy in enumerate(positions):
         med.add_radio(100 + i, xy, 1.5 if heights is None else heights[i])
     return env, med, rec, sinks

@@ -20,6 +20,7 @@ from sgcp_des.config import ChannelConfig, PhyConfig, Scenario, SimConfig, scena
 from sgcp_des.radio.channel import GainModel, pathloss_winner_b1, winner_b1_breakpoint_m
 from sgcp_des.radio.medium import Medium
 from sgcp_des.radio.phy import Phy
+from sgcp_des.radio.slot_interfaces import PerSlotSensing
 from sgcp_des.radio.types import BROADCAST, CAUSES, TB, Packet
 from sgcp_des.rng import RngStreams
 from sgcp_des.trace import TraceSinks
@@ -198,10 +199,10 @@ def test_inband_emission_only_adds_power_outside_the_allocation():
     res = {}
     for inband in (True, False):
         env, med, keep, _ = world(channel={"inband_emission": inband, "fast_fading": False})
-        med.sensing = Sense()
-        med._record_batch = None
+        sense = Sense()
+        med.sensing = PerSlotSensing(sense)
         beacon_slots(env, med, slots=1, count=2)
-        res[inband] = (keep.out[0].sinr_db.copy(), med.sensing.rssi[0][1])
+        res[inband] = (keep.out[0].sinr_db.copy(), sense.rssi[0][1])
     assert np.array_equal(res[True][0], res[False][0])  # a lone TB: same SINR
     on, off = res[True][1], res[False][1]
     assert np.array_equal(on[:2], off[:2])  # its own subchannels: same power
