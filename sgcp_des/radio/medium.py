@@ -525,13 +525,16 @@ class Medium:
                                   self._ewma_w)
         rx = self._alive_idx[res.pr]
         delivered = res.cause == _OK
+        # the pair arrays go to the trace uncopied and to the listener as slices: read-only
+        for a in (rx, delivered, res.pi, res.sinr_db, res.cause, res.dist_m):
+            a.flags.writeable = False
         self.tbs_total += blk.tx.size
         self.busy_slots += blk.slots.size
         self.pairs_evaluated += int(res.pi.size)
         self.resolve_blocks += 1
         pair_bounds = np.searchsorted(res.pi, blk.tb0)
         self._trace(blk.slots, blk.tbs, blk.si, blk.tx, blk.first, blk.count, blk.mcs, res.pi,
-                    rx, res.sinr_db, delivered, res.cause, res.dist_m, pair_bounds)
+                    rx, res.sinr_db, delivered, res.cause, res.dist_m)
         self._sense(blk, res)
         outs = [SlotOutcome(slot=int(blk.slots[b]), tbs=blk.tbs[blk.tb0[b]:blk.tb0[b + 1]],
                             tb_index=res.pi[a:z] - blk.tb0[b], rx=rx[a:z],
@@ -629,7 +632,7 @@ class Medium:
     def _trace(self, slots: np.ndarray, tbs: list[TB], si: np.ndarray, tx: np.ndarray,
                first: np.ndarray, count: np.ndarray, mcs: np.ndarray, pi: np.ndarray,
                rx: np.ndarray, sinr_db: np.ndarray, delivered: np.ndarray, cause: np.ndarray,
-               dist: np.ndarray, pair_bounds: np.ndarray) -> None:
+               dist: np.ndarray) -> None:
         """One transmissions row per TB (t_us = slot start) and one receptions row per
         evaluated pair within the reporting range (t_us = slot end), for the slots that end
         at or after the warm-up."""
@@ -638,16 +641,16 @@ class Medium:
         if not (tab.enabled or rtab.enabled):
             return
         slot_us = self.slot_us
-        t_end = (slots + 1) * slot_us
-        warm = t_end >= self._warmup_us
-        if not warm.any():
+        # slots ascend: the last decides whether any is warm, the first whether all are
+        if (int(slots[-1]) + 1) * slot_us < self._warmup_us:
             return
+        all_warm = (int(slots[0]) + 1) * slot_us >= self._warmup_us
+        t_end = (slots + 1) * slot_us
         nodes = self._nodes_arr
         # category codes in each sink's vocabulary: one lookup per TB, none per pair
         types = [t.packet.msg_type for t in tbs]
         msg_id = np.array([t.packet.msg_id for t in tbs], dtype=np.int64)
-        tsel = warm[si]
-        all_warm = bool(warm.all())
+        tsel = (t_end >= self._warmup_us)[si]
         if tab.enabled:
             tb_bytes = np.array([t.tb_bytes for t in tbs], dtype=np.int64)
             retx = np.array([t.retx for t in tbs], dtype=np.int64)
@@ -659,17 +662,23 @@ class Medium:
                 cols = {k: v[tsel] for k, v in cols.items()}
             tab.extend(**cols)
         if rtab.enabled and pi.size:
-            sel = dist <= self._report_range_m
-            if not all_warm:
-                sel &= tsel[pi]
-            if np.any(sel):
-                p = pi[sel]
-                rtab.extend(t_us=t_end[si[p]], slot=slots[si[p]], tx=nodes[tx[p]],
-                            rx=nodes[rx[sel]], msg_id=msg_id[p],
-                            msg_type=rtab.category_lut("msg_type", types)[p],
-                            distance_m=dist[sel], sinr_db=sinr_db[sel],
-                            delivered=delivered[sel],
-                            cause=rtab.category_lut("cause", _CAUSE_NAMES)[cause[sel]])
+            if all_warm and float(dist.max()) <= self._report_range_m:
+                sel = slice(None)  # every pair: no masked copies
+            else:
+                mask = dist <= self._report_range_m
+                if not all_warm:
+                    mask &= tsel[pi]
+                if not mask.any():
+                    return
+                sel = mask
+            p = pi[sel]
+            sp = si[p]
+            rtab.extend(t_us=t_end[sp], slot=slots[sp], tx=nodes[tx[p]],
+                        rx=nodes[rx[sel]], msg_id=msg_id[p],
+                        msg_type=rtab.category_lut("msg_type", types)[p],
+                        distance_m=dist[sel], sinr_db=sinr_db[sel],
+                        delivered=delivered[sel],
+                        cause=rtab.category_lut("cause", _CAUSE_NAMES)[cause[sel]])
 
     def counters(self) -> dict[str, int]:
         """The medium's counters as a dict."""
