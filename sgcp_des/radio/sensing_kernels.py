@@ -1,9 +1,22 @@
-"""Compiled writers of the Mode 2 sensing database (numba, ``cache=True``; pure functions on
-the database's arrays, see :class:`~sgcp_des.radio.mode2.SensingDatabase`).
+"""Compiled kernels of Mode 2 sensing and selection (numba, ``cache=True``; pure functions
+on the arrays of :class:`~sgcp_des.radio.sensing_database.SensingDatabase`; they run as
+plain Python under ``NUMBA_DISABLE_JIT=1``).
 
-A resolved block of slots is written with one pass over its (slot, subchannel, radio) cells
-instead of a sort-and-reduce chain of numpy calls; the result is the same to the bit (per
-cell the strongest decoded SCI, on an exact tie the longest announced reservation).
+The database is a per-TB *reservation log*: one entry per sensed TB (slot, subchannels,
+announced period, priority, the SCI-announced further resources) with the PSSCH-RSRP every
+radio decoded it with (``float32`` dBm, ``-inf`` = not decoded), radio-major so that one
+radio's history is one contiguous row. Selection reads that row once:
+
+* :func:`resolve_cells` rebuilds the per-(slot, subchannel) cells a scatter-max ring would
+  hold (per cell the strongest decoded SCI of a recording call, on an exact tie the longest
+  announced reservation; a later call replaces it only when strictly stronger);
+* :func:`reservation_block` projects the reservations of those cells and of the announced
+  resources into the selection window (TS 38.214 8.1.4 step 6) and takes the strongest over
+  every candidate single-slot resource;
+* :func:`candidate_mask` adds steps 5, 5a and the step 7 threshold loop.
+
+A reselection costs a few tens of microseconds (one pass over the radio's row) instead of a
+chain of numpy calls.
 """
 
 from __future__ import annotations
@@ -11,113 +24,122 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-
-@njit(cache=True)
-def record_decoded_scis(w, tb_slot, first, count, rri_tb, prio_tb, rsrp_dbm, sci_ok, cv, rows,
-                        ring_rsrp, ring_rri, ring_prio, rsv_any):
-    """Keep, per (slot, subchannel) cell of every sensing radio, the strongest decoded SCI.
-
-    TB ``i`` (sent in block slot ``tb_slot[i]``, ring row ``w[tb_slot[i]]``, non-decreasing)
-    covers subchannels ``first[i] .. first[i] + count[i] - 1`` and announces ``rri_tb[i]``
-    slots (0: no reservation). ``rsrp_dbm[i, cv[c]]`` (dBm) and ``sci_ok[i, cv[c]]`` are what
-    database row ``rows[c]`` sensed (non-finite: not decoded). A cell takes the block's
-    strongest value (compared in float64, stored as float32) if it beats the stored one, with
-    the reservation of that SCI (the longest among exact ties) and its priority ``prio_tb``
-    (``ring_prio``); ``rsv_any[row, w]`` is set when the stored reservation is positive.
-    """
-    n = tb_slot.size
-    K = ring_rsrp.shape[2]
-    a = 0
-    while a < n:
-        b = tb_slot[a]
-        z = a
-        while z < n and tb_slot[z] == b:
-            z += 1
-        wb = w[b]
-        for k in range(K):
-            covered = False
-            for i in range(a, z):
-                if first[i] <= k < first[i] + count[i]:
-                    covered = True
-                    break
-            if not covered:
-                continue
-            for c in range(cv.size):
-                col = cv[c]
-                best = -np.inf
-                best_rri = -1
-                best_prio = 0
-                for i in range(a, z):
-                    if not (first[i] <= k < first[i] + count[i]):
-                        continue
-                    v = rsrp_dbm[i, col]
-                    if not (sci_ok[i, col] and np.isfinite(v)):
-                        continue
-                    if v > best:
-                        best = v
-                        best_rri = rri_tb[i]
-                        best_prio = prio_tb[i]
-                    elif v == best and rri_tb[i] > best_rri:
-                        best_rri = rri_tb[i]
-                        best_prio = prio_tb[i]
-                b32 = np.float32(best)
-                row = rows[c]
-                if b32 > ring_rsrp[wb, row, k]:
-                    ring_rsrp[wb, row, k] = b32
-                    ring_rri[wb, row, k] = best_rri
-                    ring_prio[wb, row, k] = best_prio
-                    if best_rri > 0:
-                        rsv_any[row, wb] = True
-        a = z
-
-
-def warm_up(n_subch: int) -> None:
-    """Load (or compile) the kernels for the database's argument types."""
-    i1 = np.zeros(1, dtype=np.int64)
-    record_decoded_scis(i1, i1, i1, np.ones(1, dtype=np.int64), i1, i1, np.zeros((1, 1)),
-                        np.ones((1, 1), dtype=np.bool_), i1, i1,
-                        np.full((1, 1, n_subch), -np.inf, dtype=np.float32),
-                        np.zeros((1, 1, n_subch), dtype=np.int16),
-                        np.zeros((1, 1, n_subch), dtype=np.uint8), np.zeros((1, 1), np.bool_))
-    reservations_of_row(np.zeros(1, dtype=np.bool_), np.zeros((1, 1, n_subch), dtype=np.int16),
-                        np.zeros((1, 1, n_subch), dtype=np.float32),
-                        np.zeros((1, 1, n_subch), dtype=np.uint8), i1, 0, 0, 1)
-    project_unmonitored(i1, i1, 0, 1, 1)
-    project_reservations(i1, i1, i1, np.zeros(1, dtype=np.float32), 0, 1, 1, n_subch)
+#: slot value of a pruned announced resource (never >= a selection slot)
+DEAD = -(2**62)
 
 
 @njit(cache=True)
-def reservations_of_row(rsv_any_row, ring_rri, ring_rsrp, ring_prio, tags, row, lo, hi):
-    """Cells of database row ``row`` that hold a reservation, sensed in slots ``[lo, hi)``:
-    ``(slot, subchannel, P_rsvp_RX slots, RSRP dBm, prio_RX)``, ring rows ascending then
-    subchannels.
-    ``rsv_any_row[w]`` may be True only where ring row ``w`` holds one (a superset)."""
-    W = rsv_any_row.size
-    K = ring_rri.shape[2]
-    cnt = 0
-    for w in range(W):
-        if rsv_any_row[w] and lo <= tags[w] < hi:
-            for k in range(K):
-                if ring_rri[w, row, k] > 0:
-                    cnt += 1
-    m = np.empty(cnt, dtype=np.int64)
-    ci = np.empty(cnt, dtype=np.int64)
-    p = np.empty(cnt, dtype=np.int64)
-    v = np.empty(cnt, dtype=np.float32)
-    pr = np.empty(cnt, dtype=np.int64)
+def log_tbs(e0, slot, first, count, rri, prio, tb_slot, batch, rtx_slot, rtx_first,
+            rsrp_dbm, sci_ok, cv, rows, e_int, e_rtx, e_rsrp):
+    """Append TBs ``i`` at log entries ``e0 + i``.
+
+    ``e_int[e] = (slot sensed, first subchannel, subchannels, P_rsvp_RX slots (0: none),
+    prio_RX, TB slot, recording call)``; ``e_rtx[e] = (slot 1, first 1, slot 2, first 2)`` of
+    the further resources the SCI announces (``DEAD`` where none); ``e_rsrp[rows[c], e]`` the
+    PSSCH-RSRP (dBm, float32) at database row ``rows[c]`` when ``sci_ok[i, cv[c]]`` and
+    ``rsrp_dbm[i, cv[c]]`` is finite (the log is pre-filled with ``-inf``)."""
+    for i in range(slot.size):
+        e = e0 + i
+        e_int[e, 0] = slot[i]
+        e_int[e, 1] = first[i]
+        e_int[e, 2] = count[i]
+        e_int[e, 3] = rri[i]
+        e_int[e, 4] = prio[i]
+        e_int[e, 5] = tb_slot[i]
+        e_int[e, 6] = batch
+        for j in range(4):
+            e_rtx[e, j] = rtx_slot[i, j // 2] if j % 2 == 0 else rtx_first[i, j // 2]
+        for c in range(cv.size):
+            v = rsrp_dbm[i, cv[c]]
+            if sci_ok[i, cv[c]] and np.isfinite(v):
+                e_rsrp[rows[c], e] = np.float32(v)
+
+
+@njit(cache=True)
+def _lower_bound(e_int, n_e, s):
+    """First log entry (sorted by slot) whose slot is ``>= s``."""
+    lo, hi = 0, n_e
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if e_int[mid, 0] < s:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True)
+def resolve_cells(e_int, e_rsrp_row, n_e, tags, lo, hi, K, only_reserving):
+    """Cells ``(slot m, subchannel, RSRP dBm float32, P_rsvp_RX, prio_RX)`` of one radio's
+    log row sensed in slots ``[lo, hi)`` whose ring row is still tagged with their slot, in
+    slot then subchannel order: per cell the strongest decoded SCI of each recording call
+    (an exact tie: the longest reservation) replaces the cell's value only when strictly
+    stronger. ``only_reserving``: keep the cells whose SCI announced a reservation."""
+    W = tags.size
+    a = _lower_bound(e_int, n_e, lo)
+    z = _lower_bound(e_int, n_e, hi)
+    ub = 0
+    for e in range(a, z):
+        if e_rsrp_row[e] > -np.inf:
+            ub += min(e_int[e, 2], K)
+    m_o = np.empty(ub, dtype=np.int64)
+    k_o = np.empty(ub, dtype=np.int64)
+    v_o = np.empty(ub, dtype=np.float32)
+    p_o = np.empty(ub, dtype=np.int64)
+    pr_o = np.empty(ub, dtype=np.int64)
     q = 0
-    for w in range(W):
-        if rsv_any_row[w] and lo <= tags[w] < hi:
-            for k in range(K):
-                x = ring_rri[w, row, k]
-                if x > 0:
-                    m[q] = tags[w]
-                    ci[q] = k
-                    p[q] = x
-                    v[q] = ring_rsrp[w, row, k]
-                    pr[q] = ring_prio[w, row, k]
-                    q += 1
-    return m, ci, p, v, pr
+    g = a
+    while g < z:
+        s = e_int[g, 0]
+        h = g
+        while h < z and e_int[h, 0] == s:
+            h += 1
+        if tags[s % W] == s:
+            q = _resolve_slot(e_int, e_rsrp_row, g, h, K, only_reserving, s, m_o, k_o, v_o,
+                              p_o, pr_o, q)
+        g = h
+    return m_o[:q], k_o[:q], v_o[:q], p_o[:q], pr_o[:q]
+
+
+@njit(cache=True)
+def _resolve_slot(e_int, e_rsrp_row, g, h, K, only_reserving, s, m_o, k_o, v_o, p_o, pr_o,
+                  q):
+    """:func:`resolve_cells` for the entries ``[g, h)`` of one slot ``s``; returns the new
+    output count."""
+    if h == g + 1:  # one TB in the slot (the usual case): its subchannels as they are
+        v = e_rsrp_row[g]
+        rri = e_int[g, 3]
+        if v == -np.inf or (only_reserving and rri <= 0):
+            return q
+        f = e_int[g, 1]
+        for k in range(max(f, 0), min(f + e_int[g, 2], K)):
+            m_o[q], k_o[q], v_o[q], p_o[q], pr_o[q] = s, k, v, rri, e_int[g, 4]
+            q += 1
+        return q
+    for k in range(K):
+        cell = np.float32(-np.inf)
+        cell_rri = 0
+        cell_prio = 0
+        i = g
+        while i < h:  # recording calls in order
+            b = e_int[i, 6]
+            best = np.float32(-np.inf)
+            best_rri = -1
+            best_prio = 0
+            while i < h and e_int[i, 6] == b:
+                v = e_rsrp_row[i]
+                if e_int[i, 1] <= k < e_int[i, 1] + e_int[i, 2] and v > -np.inf:
+                    if v > best:
+                        best, best_rri, best_prio = v, e_int[i, 3], e_int[i, 4]
+                    elif v == best and e_int[i, 3] > best_rri:
+                        best_rri, best_prio = e_int[i, 3], e_int[i, 4]
+                i += 1
+            if best > cell:
+                cell, cell_rri, cell_prio = best, best_rri, best_prio
+        if cell > -np.inf and (cell_rri > 0 or not only_reserving):
+            m_o[q], k_o[q], v_o[q], p_o[q], pr_o[q] = s, k, cell, cell_rri, cell_prio
+            q += 1
+    return q
 
 
 @njit(cache=True)
@@ -156,3 +178,160 @@ def project_reservations(m_s, ci, p_s, v_s, n, t_scal, horizon, n_subch):
             if 0 <= f < horizon and v_s[s] > resv[f, ci[s]]:
                 resv[f, ci[s]] = v_s[s]
     return resv
+
+
+@njit(cache=True)
+def _value(v, prio, th_rx, use_margin):
+    """What step 6 compares with the threshold: the RSRP (dBm), or with per-pair thresholds
+    the margin ``RSRP - Th(prio_RX, prio_TX)`` (float32)."""
+    if use_margin:
+        return np.float32(v - th_rx[prio])
+    return np.float32(v)
+
+
+@njit(cache=True)
+def reservation_block(e_int, e_rtx, e_rsrp_row, n_e, ann, tags, n, lo, hi, K, t1, t2,
+                      t_scal, p_tx, n_j, L, th_rx, use_margin, prio_below):
+    """``block[y, s]`` (float32): the strongest projected reservation (RSRP or per-pair
+    margin, see :func:`_value`) over the ``L`` subchannels from ``s`` of the offsets
+    ``t1 + y + j P_rsvp_TX`` (``j < n_j``) from the selection slot ``n``, of the SCIs one
+    radio decoded in ``[lo, hi)`` with ``prio_RX < prio_below``: their periodic reservations
+    (step 6, :func:`project_reservations`) and the further resources they announced
+    (entries ``ann`` of the log, reserved at or after ``n``)."""
+    horizon = t2 + (n_j - 1) * p_tx + 1
+    m_s, ci, v_s, p_s, pr_s = resolve_cells(e_int, e_rsrp_row, n_e, tags, lo, hi, K, True)
+    resv = np.full((horizon, K), -np.inf, dtype=np.float32)
+    for c in range(m_s.size):
+        if pr_s[c] >= prio_below:
+            continue
+        val = _value(v_s[c], pr_s[c], th_rx, use_margin)
+        for q in range(1, _q_count(p_s[c], m_s[c], n, t_scal) + 1):
+            f = m_s[c] + q * p_s[c] - n
+            if 0 <= f < horizon and val > resv[f, ci[c]]:
+                resv[f, ci[c]] = val
+    _add_announced(e_int, e_rtx, e_rsrp_row, ann, n, lo, hi, K, th_rx, use_margin,
+                   prio_below, resv)
+    rows, n_starts = t2 - t1 + 1, K - L + 1
+    block = np.full((rows, n_starts), -np.inf, dtype=np.float32)
+    for y in range(rows):
+        for j in range(n_j):
+            f = t1 + y + j * p_tx
+            for s in range(n_starts):
+                b = block[y, s]
+                for x in range(s, s + L):
+                    if resv[f, x] > b:
+                        b = resv[f, x]
+                block[y, s] = b
+    return block
+
+
+@njit(cache=True)
+def _add_announced(e_int, e_rtx, e_rsrp_row, ann, n, lo, hi, K, th_rx, use_margin,
+                   prio_below, resv):
+    """Raise ``resv[offset, subchannel]`` by the further resources of a TB (SCI 1-A) that
+    the log entries ``ann`` announce: sensed (TB slot) in ``[lo, hi)``, decoded by the radio,
+    reserved at or after ``n``."""
+    for e in ann:
+        v = e_rsrp_row[e]
+        m = e_int[e, 5]
+        if v == -np.inf or m < lo or m >= hi or e_int[e, 4] >= prio_below:
+            continue
+        val = _value(v, e_int[e, 4], th_rx, use_margin)
+        for j in range(2):
+            slot_r = e_rtx[e, 2 * j]
+            off = slot_r - n
+            if slot_r < n or off >= resv.shape[0]:
+                continue
+            f = e_rtx[e, 2 * j + 1]
+            for x in range(max(f, 0), min(f + e_int[e, 2], K)):
+                if val > resv[off, x]:
+                    resv[off, x] = val
+
+
+@njit(cache=True)
+def candidate_mask(block, allowed, th0, step_db, x_needed):
+    """Step 7 of TS 38.214 8.1.4: ``Th = th0 + steps x step_db`` (compared in float32) is
+    raised until the candidates of ``allowed`` rows with ``block <= Th`` number at least
+    ``x_needed`` or every allowed candidate is back. Returns ``(mask, Th, steps)``."""
+    rows, n_starts = block.shape
+    n_allowed = 0
+    for y in range(rows):
+        if allowed[y]:
+            n_allowed += n_starts
+    mask = np.zeros((rows, n_starts), dtype=np.bool_)
+    steps = 0
+    while True:
+        th = th0 + steps * step_db
+        th32 = np.float32(th)
+        cnt = 0
+        for y in range(rows):
+            if allowed[y]:
+                for s in range(n_starts):
+                    ok = block[y, s] <= th32
+                    mask[y, s] = ok
+                    cnt += ok
+        if cnt >= x_needed or cnt >= n_allowed:
+            return mask, th, steps
+        steps += 1
+
+
+@njit(cache=True)
+def unmonitored_rows(um, periods, n, t_scal, t1, rows, p_tx, n_j):
+    """Step 5 (a): rows ``y`` of the selection window whose slot ``n + t1 + y`` (or
+    ``+ j P_rsvp_TX``, ``j < n_j``) coincides with a projected unmonitored slot."""
+    horizon = t1 + rows - 1 + (n_j - 1) * p_tx + 1
+    proj = project_unmonitored(um, periods, n, t_scal, horizon)
+    excl = np.zeros(rows, dtype=np.bool_)
+    for y in range(rows):
+        for j in range(n_j):
+            if proj[t1 + y + j * p_tx]:
+                excl[y] = True
+                break
+    return excl
+
+
+@njit(cache=True)
+def pick_row(per_row, u):
+    """Row of a uniform pick among candidates counted ``per_row`` (integer-valued float64
+    weights; ``u`` uniform in [0, 1)): the first row whose cumulative count exceeds
+    ``u x total`` (the float edge at the top falls back to the last non-empty row)."""
+    tot = 0.0
+    for r in range(per_row.size):
+        tot += per_row[r]
+    x = u * tot
+    acc = 0.0
+    r = per_row.size
+    for i in range(per_row.size):
+        acc += per_row[i]
+        if acc > x:
+            r = i
+            break
+    r = min(r, per_row.size - 1)
+    while per_row[r] == 0:
+        r -= 1
+    return r
+
+
+def warm_up(n_subch: int) -> None:
+    """Load (or compile) the kernels for the database's argument types."""
+    i1 = np.zeros(1, dtype=np.int64)
+    e_int = np.zeros((1, 7), dtype=np.int64)
+    e_rtx = np.full((1, 4), DEAD, dtype=np.int64)
+    e_rsrp = np.full((1, 1), -np.inf, dtype=np.float32)
+    log_tbs(0, i1, i1, np.ones(1, dtype=np.int64), i1, i1, i1, 0,
+            np.full((1, 2), DEAD, dtype=np.int64), np.zeros((1, 2), dtype=np.int64),
+            np.zeros((1, 1)), np.ones((1, 1), dtype=np.bool_), i1, i1, e_int, e_rtx, e_rsrp)
+    th = np.zeros(N_TH, dtype=np.float32)
+    tags = np.full(1, -1, dtype=np.int64)
+    resolve_cells(e_int, e_rsrp[0], 1, tags, 0, 1, n_subch, False)
+    block = reservation_block(e_int, e_rtx, e_rsrp[0], 1, i1, tags, 1, 0, 1, n_subch, 0, 0,
+                              0, 0, 1, 1, th, True, 9)
+    candidate_mask(block, np.ones(1, dtype=np.bool_), 0.0, 3.0, 0.0)
+    unmonitored_rows(i1, i1, 0, 1, 0, 1, 0, 1)
+    project_unmonitored(i1, i1, 0, 1, 1)
+    project_reservations(i1, i1, i1, np.zeros(1, dtype=np.float32), 0, 1, 1, n_subch)
+    pick_row(np.ones(1), 0.5)
+
+
+#: length of the per-prio_RX threshold vector (index 1..8, entry 0 unused)
+N_TH = 9

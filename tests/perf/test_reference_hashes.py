@@ -98,9 +98,10 @@ def test_each_kernel_compiles_once_at_setup() -> None:
     no compilation (or cache load) lands inside ``sim.run()``."""
     from sgcp_des.radio import gain_kernels, physics, sensing_kernels
 
-    kernels = (physics.resolve_block, sensing_kernels.record_decoded_scis,
-               sensing_kernels.reservations_of_row, sensing_kernels.project_unmonitored,
-               sensing_kernels.project_reservations, gain_kernels.evolve_shadowing)
+    kernels = (physics.resolve_block, sensing_kernels.log_tbs,
+               sensing_kernels.reservation_block, sensing_kernels.candidate_mask,
+               sensing_kernels.unmonitored_rows, sensing_kernels.pick_row,
+               gain_kernels.evolve_shadowing)
     path, sets = CASES["highway-eesm-inband"]
     sim = Simulation(load_scenario(path, dict(sets, **{"sim.progress": False})))
     if not hasattr(physics.resolve_block, "signatures"):

@@ -1,0 +1,578 @@
+"""What every radio sensed over the Mode 2 sensing window (TS 38.214 8.1.4 step 2).
+
+:class:`SensingDatabase` keeps, per radio, the PSSCH-RSRP of the decoded SCIs with the
+reservations they announce (a per-TB reservation log read at selection time, see
+:mod:`~sgcp_des.radio.sensing_kernels`), the slots the radio did not monitor because it
+transmitted (half-duplex), its own transmitted subchannels per priority (for the channel
+occupancy ratio CR) and S-RSSI per subchannel over the last 100 ms (for the channel busy ratio
+CBR, TS 38.215 clause 5.1.30). Pure numpy and numba, no SimPy.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..config import Scenario, t_proc_slots
+from ..units import dbm_to_mw, ms_to_slots, slots_per_ms
+from . import sensing_kernels
+from .channel import noise_dbm
+from .sensing_kernels import DEAD, log_tbs, resolve_cells
+from .types import TB
+
+N_PRIORITIES = 8  # SL priority levels 1 (highest) .. 8 (TS 38.321, ETSI PPPP)
+CBR_WINDOW_MS = 100.0  # TS 38.215 5.1.30: SL CBR measured over [n-100 ms, n-1]
+#: SCI format 1-A indicates at most two further resources of a TB (sl-MaxNumPerReserve 3)
+MAX_ANNOUNCED = 2
+_LOG_MIN = 256  # initial log length, entries
+
+
+def cr_window_slots(mu: int) -> tuple[int, int]:
+    """``(a, b)`` of the CR evaluation window ``[n - a, n + b]`` (TS 38.215 5.1.31):
+    ``a + b + 1 = 1000 * 2^mu`` slots (1000 ms), ``b < (a + b + 1) / 2``; we take
+    ``a = 500 * 2^mu`` past slots and ``b = 500 * 2^mu - 1`` future (granted) slots."""
+    half = 500 * slots_per_ms(mu)
+    return half, half - 1
+
+
+def pool_slot_pattern(tdd_pattern: Sequence[str], sl_bitmap: Sequence[int]) -> np.ndarray | None:
+    """One period of the physical sidelink pool (True = pool slot), or None when every slot is
+    in it: the UL slots of the repeated ``tdd_pattern`` (every slot without one) take the
+    repeated ``sl_bitmap`` bits in order (TS 38.331 sl-TimeResource; 5G-LENA
+    NrSlUeRrc::GetPhysicalSlPool puts 0 in every non-UL slot and the next bitmap bit in each
+    UL slot). The period is ``len(tdd) x lcm(n_UL, len(bitmap)) / n_UL`` slots."""
+    tdd = list(tdd_pattern) or ["UL"]
+    bits = [int(b) for b in sl_bitmap] or [1]
+    ul = np.array([t == "UL" for t in tdd], dtype=bool)
+    n_ul = int(ul.sum())
+    if n_ul == 0:
+        raise ValueError("tdd_pattern has no UL slot")
+    reps = math.lcm(n_ul, len(bits)) // n_ul
+    is_ul = np.tile(ul, reps)
+    out = np.zeros(is_ul.size, dtype=bool)
+    out[is_ul] = np.tile(np.asarray(bits, dtype=bool), n_ul * reps // len(bits))
+    return None if out.all() else out
+
+
+def _ring_rows(tags: np.ndarray, slots: np.ndarray, arrays: Sequence[np.ndarray],
+               fills: Sequence[float], flags: np.ndarray | None = None) -> np.ndarray:
+    """Ring rows of ``slots`` (distinct, spanning less than the ring); rows that held an
+    older slot are cleared (for every radio, and in the radio-major summary ``flags``)
+    first, and take their new slot's tag."""
+    if slots.size == 1:  # one slot (the usual urgent resolution): scalar bookkeeping
+        s = int(slots[0])
+        w0 = s % tags.size
+        if tags[w0] != s:
+            for arr, fill in zip(arrays, fills, strict=True):
+                arr[w0] = fill
+            if flags is not None:
+                flags[:, w0] = False
+            tags[w0] = s
+        return np.array([w0], dtype=np.int64)
+    w = slots % tags.size
+    stale = tags[w] != slots
+    if stale.any():
+        ws = w[stale]
+        for arr, fill in zip(arrays, fills, strict=True):
+            arr[ws] = fill
+        if flags is not None:
+            flags[:, ws] = False
+        tags[ws] = slots[stale]
+    return w
+
+
+class SensingDatabase:
+    """Sensing results of every radio over the sensing window (TS 38.214 8.1.4 step 2).
+
+    Radios are mapped to rows (rows of removed radios are reused). Two kinds of storage:
+
+    * the **reservation log**, one entry per sensed TB: int64 columns ``(slot, first
+      subchannel, subchannels, P_rsvp_RX slots (0: no further reservation, i.e.
+      ``reserved_next`` False or aperiodic), prio_RX 1..8, TB slot, recording call)``, the
+      up-to-two further resources its SCI announces (``TB.rtx_slots``; slot and first
+      subchannel, pruned once their slot passed) and ``rsrp[row, entry]`` float32, the
+      PSSCH-RSRP (per RE, dBm) at which that row decoded the SCI (``-inf``: not decoded).
+      Entries are kept in slot order; the selection reads one contiguous row. Per (slot,
+      subchannel) the strongest decoded SCI counts, with the reservation it announced (an
+      exact RSRP tie within one recording call: the longer reservation), as a scatter-max
+      ring of cells would keep it; a slot is visible while the ring row ``slot mod W`` is
+      tagged with it (``tags``: a slot of the next turn hides it, as a ring overwrites it).
+      Entries leave the log once hidden, or older than two windows, and their announced
+      resources passed;
+    * rings indexed by ``slot mod length``, each ring row tagged with the absolute slot it
+      holds: ``own_subch[v, r, p]`` uint8, subchannels the radio itself transmitted with
+      priority ``p+1`` (own ring length ``max(window, a_CR)``; a slot with own subchannels
+      is a slot the radio did not monitor, half-duplex); ``rssi_mw[u, r, k]`` float32,
+      S-RSSI per subchannel over the last 100 ms, linear (mW; NaN while the radio
+      transmitted, 0 = nothing measured), converted to dBm only when the CBR is read.
+
+    Memory: 4 bytes per (radio row, TB of the last one or two windows) plus 88 bytes per TB,
+    plus ``capacity x (max(W, a_CR) x 9 + 100 ms x K x 4)`` bytes for the rings (64 radios,
+    2200 slots, 10 subchannels, 20 TBs per ms: about 16 MB).
+    """
+
+    def __init__(self, scenario: Scenario, phy: object, capacity: int = 64) -> None:
+        m2 = scenario.mode2
+        self.mu = int(scenario.phy.numerology)
+        self.n_subch = int(getattr(phy, "n_subch", scenario.phy.subchannels))
+        #: sensing window length, slots (Mode2Config.sensing_window_ms, TS 38.214: 1100 ms
+        #: or 100 ms)
+        self.window_slots = max(1, ms_to_slots(m2.sensing_window_ms, self.mu))
+        #: T_proc,0 and T_proc,1, slots (TS 38.214 Tables 8.1.4-1/2 unless configured): the
+        #: sensing window of a selection in slot n is [n - window_slots, n - t_proc0)
+        self.t_proc0, self.t_proc1 = t_proc_slots(m2, self.mu)
+        #: sl-Thres-RSRP-List (64 dBm values, or empty: one threshold for every pair)
+        self.rsrp_threshold_list = tuple(float(x) for x in m2.rsrp_threshold_list)
+        #: CBR window, slots (100 ms, TS 38.215)
+        self.cbr_slots = max(1, ms_to_slots(CBR_WINDOW_MS, self.mu))
+        #: LTE-style ranking of the candidates by S-RSSI (Mode2Config.sensing_ranking):
+        #: the S-RSSI ring then spans the whole sensing window, not only the CBR window
+        self.srssi_ranking = m2.sensing_ranking == "s_rssi" and bool(m2.sensing)
+        #: Mode2Config.sensing: False = selection without sensing (select_candidates)
+        self.sensing = bool(m2.sensing)
+        #: pool slots over one period of the TDD pattern x bitmap (None: every slot)
+        self.pool_period = pool_slot_pattern(m2.tdd_pattern, m2.sl_bitmap)
+        self.rssi_slots = (max(self.cbr_slots, self.window_slots) if self.srssi_ranking
+                           else self.cbr_slots)
+        #: thermal noise per subchannel, mW: the S-RSSI of a slot nobody transmitted in
+        self.noise_mw = _noise_mw(scenario, phy)
+        a_cr, _ = cr_window_slots(self.mu)
+        self.own_slots = max(self.window_slots, a_cr)
+        self.cbr_rssi_threshold_dbm = float(m2.cbr_rssi_threshold_dbm)
+        self._cap = 0
+        # the rings (allocated by _alloc, see the class doc)
+        self.own_subch: np.ndarray
+        self.rssi_mw: np.ndarray
+        self._own_any: np.ndarray
+        self._row_of: dict[int, int] = {}  # radio index -> row
+        self._free: list[int] = []
+        # rows of the medium's radio-index column array, per (that array, mapping version):
+        # the medium passes the same array until its radio set changes
+        self._map_version = 0
+        self._cols_cache: tuple = (None, -1, None, None, 0)
+        self._radio_of_row = np.zeros(0, dtype=np.int64)
+        self._row_arr = np.full(64, -1, dtype=np.int64)  # row per radio index (-1: none)
+        self.tags = np.full(self.window_slots, -1, dtype=np.int64)
+        self.own_tags = np.full(self.own_slots, -1, dtype=np.int64)
+        self.rssi_tags = np.full(self.rssi_slots, -1, dtype=np.int64)
+        # the reservation log (see the class doc): _e_int (E, 7), _e_rtx (E, 4),
+        # _e_rsrp (rows, E); _n_e entries in use, in slot order unless _unsorted
+        self._e_int = np.zeros((_LOG_MIN, 7), dtype=np.int64)
+        self._e_rtx = np.full((_LOG_MIN, 2 * MAX_ANNOUNCED), DEAD, dtype=np.int64)
+        self._e_rsrp = np.zeros((0, _LOG_MIN), dtype=np.float32)
+        self._n_e = 0
+        self._unsorted = False
+        self._calls = 0  # recording calls so far (the log's call column)
+        self._last_slot = -(2**62)  # latest slot recorded
+        #: log entries with an announced resource not yet pruned, ascending
+        self._ann = np.zeros(0, dtype=np.int64)
+        self._alloc(max(1, int(capacity)))
+        sensing_kernels.warm_up(self.n_subch)
+
+    def pool_rows(self, first: int, last: int) -> np.ndarray:
+        """Whether each slot of ``[first, last]`` (absolute) is in the resource pool."""
+        slots = np.arange(int(first), int(last) + 1, dtype=np.int64)
+        if self.pool_period is None:
+            return np.ones(slots.size, dtype=bool)
+        return self.pool_period[slots % self.pool_period.size]
+
+    # ------------------------------------------------------------------ storage
+    def _alloc(self, cap: int) -> None:
+        V, U, K = self.own_slots, self.rssi_slots, self.n_subch
+        own = np.zeros((V, cap, N_PRIORITIES), dtype=np.uint8)
+        rssi = np.zeros((U, cap, K), dtype=np.float32)
+        radio_of_row = np.full(cap, -1, dtype=np.int64)
+        # ``own_any[r, v]`` is True exactly when ``own_subch[v, r, :]`` is non-zero: a
+        # contiguous row per radio for the unmonitored-slot scan
+        own_any = np.zeros((cap, V), dtype=bool)
+        e_rsrp = np.full((cap, self._e_int.shape[0]), -np.inf, dtype=np.float32)
+        old = self._cap
+        if old:
+            own[:, :old] = self.own_subch
+            rssi[:, :old] = self.rssi_mw
+            radio_of_row[:old] = self._radio_of_row
+            own_any[:old] = self._own_any
+            e_rsrp[:old] = self._e_rsrp
+        self.own_subch, self.rssi_mw = own, rssi
+        self._own_any = own_any
+        self._e_rsrp = e_rsrp
+        self._radio_of_row = radio_of_row
+        self._free.extend(range(cap - 1, old - 1, -1))
+        self._cap = cap
+
+    @property
+    def capacity(self) -> int:
+        """Number of radio rows currently allocated."""
+        return self._cap
+
+    @property
+    def rsrp_dbm(self) -> np.ndarray:
+        """PSSCH-RSRP (dBm, float32; ``-inf`` = not decoded) per (row, visible log entry):
+        the sensing history as stored (entries in slot order, hidden ones left out)."""
+        self._sort()
+        n = self._n_e
+        s = self._e_int[:n, 0]
+        return self._e_rsrp[:, :n][:, self.tags[s % self.tags.size] == s]
+
+    def grow(self, capacity: int) -> None:
+        """Make room for at least ``capacity`` radios (doubling)."""
+        cap = self._cap
+        while cap < capacity:
+            cap *= 2
+        if cap != self._cap:
+            self._alloc(cap)
+
+    def add_radio(self, radio: int) -> int:
+        """Start sensing for radio index ``radio`` with an empty history; returns its row."""
+        radio = int(radio)
+        if radio in self._row_of:
+            raise ValueError(f"radio {radio} already in the sensing database")
+        if not self._free:
+            self.grow(self._cap + 1)
+        row = self._free.pop()
+        self.own_subch[:, row] = 0
+        self.rssi_mw[:, row] = 0.0
+        self._own_any[row] = False
+        self._e_rsrp[row] = -np.inf
+        self._radio_of_row[row] = radio
+        self._row_of[radio] = row
+        if radio >= self._row_arr.size:
+            grown = np.full(max(radio + 1, 2 * self._row_arr.size), -1, dtype=np.int64)
+            grown[:self._row_arr.size] = self._row_arr
+            self._row_arr = grown
+        self._row_arr[radio] = row
+        self._map_version += 1
+        return row
+
+    def remove_radio(self, radio: int) -> None:
+        """Forget radio ``radio`` (its decoded SCIs and announced resources); its row is
+        reused by a later radio."""
+        row = self._row_of.pop(int(radio))
+        self._e_rsrp[row] = -np.inf
+        self._radio_of_row[row] = -1
+        self._row_arr[int(radio)] = -1
+        self._free.append(row)
+        self._map_version += 1
+
+    def row_of(self, radio: int) -> int:
+        """Row of radio index ``radio`` (KeyError if unknown)."""
+        return self._row_of[int(radio)]
+
+    def has_radio(self, radio: int) -> bool:
+        """Whether radio ``radio`` is sensing."""
+        return int(radio) in self._row_of
+
+    # ------------------------------------------------------------------ the log
+    def _visible(self, upto: int) -> np.ndarray:
+        """Which of the first ``upto`` log entries are still visible (ring tag), recent (two
+        windows) or have an announced resource left."""
+        s = self._e_int[:upto, 0]
+        keep = (self.tags[s % self.tags.size] == s) & (s >= self._last_slot
+                                                       - 2 * self.window_slots)
+        keep[self._ann[self._ann < upto]] = True
+        return keep
+
+    def _compact(self, room: int) -> None:
+        """Drop the entries that left the log, restore slot order, and make room for
+        ``room`` more entries (doubling the length while more than half is in use)."""
+        n = self._n_e
+        keep = np.flatnonzero(self._visible(n))
+        keep = keep[np.argsort(self._e_int[keep, 0], kind="stable")]
+        size = self._e_int.shape[0]
+        while keep.size + room > size // 2:
+            size *= 2
+        new_of = np.full(n, -1, dtype=np.int64)
+        new_of[keep] = np.arange(keep.size)
+        e_int = np.zeros((size, 7), dtype=np.int64)
+        e_rtx = np.full((size, 2 * MAX_ANNOUNCED), DEAD, dtype=np.int64)
+        e_rsrp = np.full((self._cap, size), -np.inf, dtype=np.float32)
+        e_int[:keep.size] = self._e_int[keep]
+        e_rtx[:keep.size] = self._e_rtx[keep]
+        e_rsrp[:, :keep.size] = self._e_rsrp[:, keep]
+        self._e_int, self._e_rtx, self._e_rsrp = e_int, e_rtx, e_rsrp
+        self._ann = np.sort(new_of[self._ann])
+        self._n_e = int(keep.size)
+        self._unsorted = False
+
+    def _sort(self) -> None:
+        """Restore slot order (only after slots were recorded out of order)."""
+        if self._unsorted:
+            self._compact(0)
+
+    def _prune_announced(self, first_slot: int) -> None:
+        """Announced resources reserved before ``first_slot`` are gone."""
+        if not self._ann.size:
+            return
+        rtx = self._e_rtx[self._ann]
+        slots = rtx[:, 0::2]
+        slots[slots < first_slot] = DEAD
+        rtx[:, 0::2] = slots
+        self._e_rtx[self._ann] = rtx
+        self._ann = self._ann[(slots != DEAD).any(axis=1)]
+
+    # ------------------------------------------------------------------ writing
+    def record(self, slot: int, tbs: Sequence[TB], rsrp_dbm: np.ndarray, sci_ok: np.ndarray,
+               rssi_dbm: np.ndarray) -> None:
+        """Store what every radio sensed in ``slot`` (one slot of :meth:`record_batch`).
+
+        ``rsrp_dbm[i, j]``: PSSCH-RSRP per RE (dBm) of TB ``tbs[i]`` at radio index ``j``;
+        ``sci_ok[i, j]``: radio ``j`` decoded its SCI; ``rssi_dbm[j, k]``: S-RSSI of radio
+        ``j`` on subchannel ``k`` (dBm); NaN for transmitting radios. Columns are radio indices
+        (the medium's); radios unknown to the database are ignored.
+        """
+        ncol = rssi_dbm.shape[0]
+        n = len(tbs)
+        self.record_batch(np.array([int(slot)], dtype=np.int64), tbs,
+                          np.zeros(n, dtype=np.int64), np.arange(ncol, dtype=np.int64),
+                          np.asarray(rsrp_dbm)[:, :ncol].reshape(n, ncol),
+                          np.asarray(sci_ok)[:, :ncol].reshape(n, ncol),
+                          np.asarray(rssi_dbm)[None, :, :])
+
+    def _rows_of_cols(self, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+        """``(cv, rows, n_cols)``: the positions in ``cols`` of the radios the database knows
+        and their rows (cached while the medium passes the same array)."""
+        cached_cols, version, cv, r, n_cols = self._cols_cache
+        if cols is not cached_cols or version != self._map_version:
+            rmap = self._row_arr
+            c = np.asarray(cols, dtype=np.int64)
+            inside = c < rmap.size
+            rows = np.full(c.size, -1, dtype=np.int64)
+            rows[inside] = rmap[c[inside]]
+            cv = np.flatnonzero(rows >= 0)
+            r = rows[cv]
+            n_cols = c.size
+            self._cols_cache = (cols, self._map_version, cv, r, n_cols)
+        return cv, r, n_cols
+
+    def record_batch(self, slots: np.ndarray, tbs: Sequence[TB], tb_slot: np.ndarray,
+                     cols: np.ndarray, rsrp_dbm: np.ndarray, sci_ok: np.ndarray,
+                     rssi_dbm: np.ndarray, rssi_linear: bool = False) -> None:
+        """Store what every radio sensed in the distinct, ascending ``slots`` (B,) at once
+        (called by the medium when it resolves them).
+
+        ``tbs[i]`` was sent in ``slots[tb_slot[i]]`` (``tb_slot`` non-decreasing); ``cols``
+        (m,) are the radio indices of the columns; ``rsrp_dbm[i, c]`` the PSSCH-RSRP per RE
+        (dBm) of TB i at radio ``cols[c]``, ``sci_ok[i, c]`` whether that radio decoded its SCI,
+        ``rssi_dbm[b, c, k]`` the S-RSSI (dBm; float32 mW when ``rssi_linear``) of the radio on
+        subchannel k in ``slots[b]``; NaN for transmitting radios. Radios unknown to the
+        database are ignored. Every TB is logged with the RSRP of every radio that decoded
+        it (see the class doc); a TB's transmitter marks its slot as transmitted (not
+        monitored) with the TB's subchannels and priority.
+        """
+        slots = np.asarray(slots, dtype=np.int64)
+        B = slots.size
+        if B == 0:
+            return
+        span = min(self.window_slots, self.rssi_slots, self.own_slots)
+        if int(slots[-1] - slots[0]) >= span:  # more than one ring turn: split
+            cut = int(np.searchsorted(slots, slots[0] + span))
+            ti = np.asarray(tb_slot, dtype=np.int64)
+            k = int(np.searchsorted(ti, cut))
+            self.record_batch(slots[:cut], tbs[:k], ti[:k], cols, rsrp_dbm[:k], sci_ok[:k],
+                              rssi_dbm[:cut], rssi_linear)
+            self.record_batch(slots[cut:], tbs[k:], ti[k:] - cut, cols, rsrp_dbm[k:],
+                              sci_ok[k:], rssi_dbm[cut:], rssi_linear)
+            return
+        tb_slot = np.asarray(tb_slot, dtype=np.int64)
+        cv, r, n_cols = self._rows_of_cols(cols)
+        _ring_rows(self.tags, slots, (), ())
+        v = _ring_rows(self.own_tags, slots, (self.own_subch,), (0,), self._own_any)
+        u = _ring_rows(self.rssi_tags, slots, (self.rssi_mw,), (0.0,))
+        if r.size:
+            src = rssi_dbm if cv.size == n_cols else rssi_dbm[:, cv, :]
+            if not rssi_linear:
+                src = np.power(np.float32(10.0), np.asarray(src, np.float32) / np.float32(10.0))
+            self.rssi_mw[u[:, None], r[None, :], :] = src
+        if slots[0] < self._last_slot:
+            self._unsorted = True
+        self._last_slot = max(self._last_slot, int(slots[-1]))
+        if len(tbs) == 0:
+            return
+        tx, first, cnt, prio, tslot, rri_tb = np.array(
+            [(t.tx, t.subch_first, t.subch_count, t.packet.priority, t.slot,
+              t.rri_slots if (t.reserved_next and t.rri_slots > 0) else 0) for t in tbs],
+            dtype=np.int64).T.copy()  # one contiguous row per field (the kernel's types)
+        self._record_own(slots, tb_slot, v, tx, tslot, cnt, prio)
+        if r.size == 0:
+            return
+        prio = np.minimum(np.maximum(prio, 1), N_PRIORITIES)
+        self._log(int(slots[0]), slots[tb_slot], tbs, first, cnt, rri_tb, prio, tslot,
+                  np.asarray(rsrp_dbm), np.asarray(sci_ok), cv, r)
+
+    def _record_own(self, slots: np.ndarray, tb_slot: np.ndarray, v: np.ndarray,
+                    tx: np.ndarray, tslot: np.ndarray, cnt: np.ndarray,
+                    prio: np.ndarray) -> None:
+        """Own transmissions (half-duplex: not monitored) per priority, in own-ring rows
+        ``v``; a radio sends at most K subchannels per slot, far below the uint8 range."""
+        rmap = self._row_arr
+        tx_rows = np.full(tx.size, -1, dtype=np.int64)
+        tin = tx < rmap.size
+        tx_rows[tin] = rmap[tx[tin]]
+        mine = (tx_rows >= 0) & (tslot == slots[tb_slot])
+        if mine.any():
+            p = np.minimum(np.maximum(prio[mine], 1), N_PRIORITIES) - 1
+            vm_rows, tm_rows = v[tb_slot[mine]], tx_rows[mine]
+            np.add.at(self.own_subch, (vm_rows, tm_rows, p), cnt[mine].astype(np.uint8))
+            self._own_any[tm_rows, vm_rows] = True  # cnt >= 1: the cell is now non-zero
+
+    def _log(self, first_slot: int, slot: np.ndarray, tbs: Sequence[TB], first: np.ndarray,
+             cnt: np.ndarray, rri: np.ndarray, prio: np.ndarray, tslot: np.ndarray,
+             rsrp_dbm: np.ndarray, sci_ok: np.ndarray, cv: np.ndarray,
+             rows: np.ndarray) -> None:
+        """Append ``tbs`` to the reservation log; announced resources reserved before
+        ``first_slot`` are pruned first."""
+        self._prune_announced(first_slot)
+        n = len(tbs)
+        rtx_slot = np.full((n, MAX_ANNOUNCED), DEAD, dtype=np.int64)
+        rtx_first = np.zeros((n, MAX_ANNOUNCED), dtype=np.int64)
+        announcing = []
+        for i, tb in enumerate(tbs):
+            if tb.rtx_slots:
+                if len(tb.rtx_slots) > MAX_ANNOUNCED:
+                    raise ValueError(f"an SCI announces at most {MAX_ANNOUNCED} further "
+                                     f"resources, got {len(tb.rtx_slots)}")
+                rtx_slot[i, :len(tb.rtx_slots)] = tb.rtx_slots
+                rtx_first[i, :len(tb.rtx_first)] = tb.rtx_first
+                announcing.append(i)
+        if self._n_e + n > self._e_int.shape[0]:
+            self._compact(n)
+        e0 = self._n_e
+        log_tbs(e0, slot, first, cnt, rri, prio, tslot, self._calls, rtx_slot, rtx_first,
+                rsrp_dbm, sci_ok, cv, rows, self._e_int, self._e_rtx, self._e_rsrp)
+        self._calls += 1
+        self._n_e = e0 + n
+        if announcing:
+            self._ann = np.concatenate([self._ann, e0 + np.asarray(announcing, np.int64)])
+
+    # ------------------------------------------------------------------ reading
+    def log_view(self, radio: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, int,
+                                            np.ndarray]:
+        """``(entries int64 (E, 7), announced int64 (E, 4), rsrp row float32 (E,), entries in
+        use, entries with announced resources)`` of ``radio``, in slot order: the arrays the
+        selection kernels read (:func:`~sgcp_des.radio.sensing_kernels.reservation_block`)."""
+        self._sort()
+        row = self.row_of(radio)
+        return self._e_int, self._e_rtx, self._e_rsrp[row], self._n_e, self._ann
+
+    def _cells(self, radio: int, n: int, only_reserving: bool) -> tuple:
+        e_int, _, rsrp_row, n_e, _ = self.log_view(radio)
+        return resolve_cells(e_int, rsrp_row, n_e, self.tags, int(n) - self.window_slots,
+                             int(n) - self.t_proc0, self.n_subch, only_reserving)
+
+    def window(self, radio: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                  np.ndarray]:
+        """The sensing window ``[n - W, n - T_proc,0)`` of ``radio`` in slot order.
+
+        Returns ``(m, rsrp_dbm[W', K], rri_slots[W', K], unmonitored[W'])`` (``W' = W -
+        T_proc,0``) where ``m`` are the absolute slots; per (slot, subchannel) the strongest
+        decoded SCI and the reservation it announced; unresolved (idle) slots read as
+        nothing sensed and monitored.
+        """
+        row = self.row_of(radio)
+        W = self.window_slots
+        keep = max(W - self.t_proc0, 0)  # the last T_proc,0 slots are still being processed
+        m = np.arange(n - W, n - W + keep, dtype=np.int64)
+        rsrp = np.full((keep, self.n_subch), -np.inf, dtype=np.float32)
+        rri = np.zeros((keep, self.n_subch), dtype=np.int16)
+        cm, ck, cv, cp, _ = self._cells(radio, n, False)
+        rsrp[cm - (n - W), ck] = cv
+        rri[cm - (n - W), ck] = cp
+        v = m % self.own_slots
+        own_valid = self.own_tags[v] == m
+        unmon = own_valid & (self.own_subch[v, row].sum(axis=1) > 0)
+        return m, rsrp, rri, unmon
+
+    def unmonitored_slots(self, radio: int, n: int) -> np.ndarray:
+        """Absolute slots of the sensing window ``[n - W, n - T_proc,0)`` in which ``radio``
+        transmitted (not monitored), ascending; read from the own ring without building the
+        window."""
+        row = self.row_of(radio)
+        vv = np.flatnonzero(self._own_any[row])
+        m = self.own_tags[vv]
+        return np.sort(m[(m >= n - self.window_slots) & (m < n - self.t_proc0)])
+
+    def sensed_reservations(self, radio: int, n: int) -> tuple[np.ndarray, np.ndarray,
+                                                                 np.ndarray, np.ndarray,
+                                                                 np.ndarray]:
+        """Decoded SCIs of the sensing window ``[n - W, n - T_proc,0)`` of ``radio`` that
+        announced a reservation: ``(m, subchannel, P_rsvp_RX slots, RSRP dBm, prio_RX)`` per
+        (slot, subchannel) cell (the cells :meth:`window` gives), in the order of ring rows
+        ``m mod W``, then subchannels."""
+        m, k, v, p, pr = self._cells(radio, n, True)
+        order = np.lexsort((k, m % self.window_slots))
+        return m[order], k[order], p[order], v[order], pr[order]
+
+    def announced_resources(self, radio: int, n: int) -> tuple[np.ndarray, np.ndarray,
+                                                               np.ndarray, np.ndarray,
+                                                               np.ndarray, np.ndarray]:
+        """Further resources of a TB announced by the SCIs ``radio`` decoded in the sensing
+        window ``[n - W, n - T_proc,0)`` and reserved at or after ``n``: ``(reserved slot,
+        first subchannel, subchannels, RSRP dBm, prio_RX, slot sensed)``, in the order they
+        were recorded."""
+        e_int, e_rtx, rsrp_row, _, ann = self.log_view(radio)
+        n = int(n)
+        sensed = e_int[ann, 5]
+        ok = ((rsrp_row[ann] > -np.inf) & (sensed >= n - self.window_slots)
+              & (sensed < n - self.t_proc0))
+        e = ann[ok]
+        rs, rf = e_rtx[e, 0::2].ravel(), e_rtx[e, 1::2].ravel()
+        ee = np.repeat(e, MAX_ANNOUNCED)
+        live = rs >= n
+        ee, rs, rf = ee[live], rs[live], rf[live]
+        return rs, rf, e_int[ee, 2], rsrp_row[ee], e_int[ee, 4], e_int[ee, 5]
+
+    def srssi_mw(self, radio: int, slots: np.ndarray) -> np.ndarray:
+        """S-RSSI (mW) per subchannel that ``radio`` measured in the past ``slots`` (any
+        shape; result ``slots.shape + (K,)``): the noise floor in a slot nobody transmitted
+        in (idle, never resolved), NaN where the radio transmitted (not monitored) or the
+        slot is older than the S-RSSI ring."""
+        row = self.row_of(radio)
+        m = np.asarray(slots, dtype=np.int64)
+        u = m % self.rssi_slots
+        out = self.rssi_mw[u, row].astype(np.float64)
+        tag = self.rssi_tags[u]
+        # a ring row holding an older slot: m was idle; a newer one: m is out of the ring
+        out[tag < m] = self.noise_mw
+        out[(tag == m)[..., None] & (out == 0.0)] = self.noise_mw  # radio not there yet
+        out[tag > m] = np.nan
+        return out
+
+    def own_subchannels(self, radio: int, first_slot: int, last_slot: int) -> np.ndarray:
+        """Subchannels ``radio`` transmitted per priority (index p = priority - 1) in the past
+        slots ``[first_slot, last_slot]`` still held by the own ring: int64[8]."""
+        row = self.row_of(radio)
+        first = max(int(first_slot), int(last_slot) - self.own_slots + 1)
+        if last_slot < first:
+            return np.zeros(N_PRIORITIES, dtype=np.int64)
+        m = np.arange(first, int(last_slot) + 1, dtype=np.int64)
+        v = m % self.own_slots
+        valid = self.own_tags[v] == m
+        return self.own_subch[v[valid], row].sum(axis=0, dtype=np.int64)
+
+    def cbr(self, radio: int, slot: int) -> float:
+        """SL CBR of ``radio`` measured in ``slot`` (TS 38.215 5.1.30): the share of the
+        subchannels of the slots ``[slot - 100 ms, slot - 1]`` whose S-RSSI exceeds
+        ``cbr_rssi_threshold_dbm``. Idle (unresolved) slots and slots in which the radio
+        transmitted (no S-RSSI measured) count as not busy; the denominator is always
+        ``100 ms x K`` subchannels."""
+        row = self.row_of(radio)
+        U = self.cbr_slots
+        m = np.arange(int(slot) - U, int(slot), dtype=np.int64)
+        u = m % self.rssi_slots
+        valid = self.rssi_tags[u] == m
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rssi_dbm = np.log10(self.rssi_mw[u[valid], row])
+        rssi_dbm *= np.float32(10.0)  # as float32 dBm: the medium's S-RSSI precision
+        busy = rssi_dbm > self.cbr_rssi_threshold_dbm
+        return float(np.count_nonzero(busy)) / float(U * self.n_subch)
+
+
+def _noise_mw(scenario: Scenario, phy: object) -> float:
+    """Thermal noise of one subchannel (mW), as the medium adds it to every S-RSSI."""
+    bw = getattr(phy, "subch_bw_hz", None)
+    if bw is None:
+        return 0.0
+    ch = scenario.channel
+    return float(dbm_to_mw(noise_dbm(float(bw), ch.noise_figure_db, ch.noise_psd_dbm_hz)))
