@@ -72,50 +72,89 @@ def _lower_bound(e_int, n_e, s):
 def resolve_cells(e_int, e_rsrp_row, n_e, tags, lo, hi, K, only_reserving):
     """Cells ``(slot m, subchannel, RSRP dBm float32, P_rsvp_RX, prio_RX)`` of one radio's
     log row sensed in slots ``[lo, hi)`` whose ring row is still tagged with their slot, in
-    slot then subchannel order: per cell the strongest decoded SCI of each recording call
-    (an exact tie: the longest reservation) replaces the cell's value only when strictly
-    stronger. ``only_reserving``: keep the cells whose SCI announced a reservation."""
-    W = tags.size
+    slot order: per cell the strongest decoded SCI of each recording call (an exact tie: the
+    longest reservation) replaces the cell's value only when strictly stronger.
+    ``only_reserving``: keep the cells whose SCI announced a reservation."""
+    a, z, ub = _window_entries(e_int, e_rsrp_row, n_e, lo, hi, K)
+    m_o = np.empty(ub, dtype=np.int64)
+    k_o = np.empty(ub, dtype=np.int64)
+    v_o = np.empty(ub, dtype=np.float32)
+    p_o = np.empty(ub, dtype=np.int64)
+    pr_o = np.empty(ub, dtype=np.int64)
+    q = _resolve_into(e_int, e_rsrp_row, a, z, tags, lo, K, only_reserving, m_o, k_o, v_o,
+                      p_o, pr_o)
+    return m_o[:q], k_o[:q], v_o[:q], p_o[:q], pr_o[:q]
+
+
+@njit(cache=True)
+def _window_entries(e_int, e_rsrp_row, n_e, lo, hi, K):
+    """``(a, z, ub)``: the log entries ``[a, z)`` sensed in ``[lo, hi)`` and an upper bound
+    of the cells they give to the radio."""
     a = _lower_bound(e_int, n_e, lo)
     z = _lower_bound(e_int, n_e, hi)
     ub = 0
     for e in range(a, z):
         if e_rsrp_row[e] > -np.inf:
             ub += min(e_int[e, 2], K)
-    m_o = np.empty(ub, dtype=np.int64)
-    k_o = np.empty(ub, dtype=np.int64)
-    v_o = np.empty(ub, dtype=np.float32)
-    p_o = np.empty(ub, dtype=np.int64)
-    pr_o = np.empty(ub, dtype=np.int64)
+    return a, z, ub
+
+
+@njit(cache=True)
+def _resolve_into(e_int, e_rsrp_row, a, z, tags, lo, K, only_reserving, m_o, k_o, v_o, p_o,
+                  pr_o):
+    """:func:`resolve_cells` of the entries ``[a, z)`` into the buffers; returns the count."""
+    W = tags.size
     q = 0
     g = a
+    s_prev = lo
+    w = lo % W
     while g < z:
         s = e_int[g, 0]
         h = g
         while h < z and e_int[h, 0] == s:
             h += 1
-        if tags[s % W] == s:
-            q = _resolve_slot(e_int, e_rsrp_row, g, h, K, only_reserving, s, m_o, k_o, v_o,
-                              p_o, pr_o, q)
+        w += s - s_prev  # ring row s mod W, stepped without a division
+        while w >= W:
+            w -= W
+        s_prev = s
+        if tags[w] == s:
+            if h == g + 1 or _disjoint(e_int, e_rsrp_row, g, h):
+                # every decoded TB of the slot on subchannels of its own: cells as they are
+                for i in range(g, h):
+                    v = e_rsrp_row[i]
+                    rri = e_int[i, 3]
+                    if v > -np.inf and (rri > 0 or not only_reserving):
+                        f = e_int[i, 1]
+                        for k in range(max(f, 0), min(f + e_int[i, 2], K)):
+                            m_o[q], k_o[q], v_o[q], p_o[q], pr_o[q] = s, k, v, rri, e_int[i, 4]
+                            q += 1
+            else:
+                q = _resolve_slot(e_int, e_rsrp_row, g, h, K, only_reserving, s, m_o, k_o,
+                                  v_o, p_o, pr_o, q)
         g = h
-    return m_o[:q], k_o[:q], v_o[:q], p_o[:q], pr_o[:q]
+    return q
+
+
+@njit(cache=True)
+def _disjoint(e_int, e_rsrp_row, g, h):
+    """Whether the decoded entries ``[g, h)`` of one slot cover disjoint subchannels."""
+    for i in range(g, h):
+        if e_rsrp_row[i] == -np.inf:
+            continue
+        for j in range(i + 1, h):
+            if e_rsrp_row[j] == -np.inf:
+                continue
+            if (e_int[i, 1] < e_int[j, 1] + e_int[j, 2]
+                    and e_int[j, 1] < e_int[i, 1] + e_int[i, 2]):
+                return False
+    return True
 
 
 @njit(cache=True)
 def _resolve_slot(e_int, e_rsrp_row, g, h, K, only_reserving, s, m_o, k_o, v_o, p_o, pr_o,
                   q):
-    """:func:`resolve_cells` for the entries ``[g, h)`` of one slot ``s``; returns the new
-    output count."""
-    if h == g + 1:  # one TB in the slot (the usual case): its subchannels as they are
-        v = e_rsrp_row[g]
-        rri = e_int[g, 3]
-        if v == -np.inf or (only_reserving and rri <= 0):
-            return q
-        f = e_int[g, 1]
-        for k in range(max(f, 0), min(f + e_int[g, 2], K)):
-            m_o[q], k_o[q], v_o[q], p_o[q], pr_o[q] = s, k, v, rri, e_int[g, 4]
-            q += 1
-        return q
+    """:func:`resolve_cells` for the entries ``[g, h)`` (two or more) of one slot ``s``;
+    returns the new output count."""
     for k in range(K):
         cell = np.float32(-np.inf)
         cell_rri = 0
@@ -199,9 +238,15 @@ def reservation_block(e_int, e_rtx, e_rsrp_row, n_e, ann, tags, n, lo, hi, K, t1
     (step 6, :func:`project_reservations`) and the further resources they announced
     (entries ``ann`` of the log, reserved at or after ``n``)."""
     horizon = t2 + (n_j - 1) * p_tx + 1
-    m_s, ci, v_s, p_s, pr_s = resolve_cells(e_int, e_rsrp_row, n_e, tags, lo, hi, K, True)
+    a, z, ub = _window_entries(e_int, e_rsrp_row, n_e, lo, hi, K)
+    m_s = np.empty(ub, dtype=np.int64)
+    ci = np.empty(ub, dtype=np.int64)
+    v_s = np.empty(ub, dtype=np.float32)
+    p_s = np.empty(ub, dtype=np.int64)
+    pr_s = np.empty(ub, dtype=np.int64)
+    cnt = _resolve_into(e_int, e_rsrp_row, a, z, tags, lo, K, True, m_s, ci, v_s, p_s, pr_s)
     resv = np.full((horizon, K), -np.inf, dtype=np.float32)
-    for c in range(m_s.size):
+    for c in range(cnt):
         if pr_s[c] >= prio_below:
             continue
         val = _value(v_s[c], pr_s[c], th_rx, use_margin)
@@ -211,16 +256,40 @@ def reservation_block(e_int, e_rtx, e_rsrp_row, n_e, ann, tags, n, lo, hi, K, t1
                 resv[f, ci[c]] = val
     _add_announced(e_int, e_rtx, e_rsrp_row, ann, n, lo, hi, K, th_rx, use_margin,
                    prio_below, resv)
+    return _strongest_over_resource(resv, t1, t2, p_tx, n_j, L)
+
+
+@njit(cache=True)
+def _strongest_over_resource(resv, t1, t2, p_tx, n_j, L):
+    """``block[y, s]``: the strongest ``resv[offset, subchannel]`` over the ``L``
+    subchannels from ``s`` of the offsets ``t1 + y + j P_rsvp_TX``, ``j < n_j``."""
+    horizon, K = resv.shape
+    busy = np.zeros(horizon, dtype=np.bool_)  # offsets with any reservation
+    for f in range(horizon):
+        for x in range(K):
+            if resv[f, x] > -np.inf:
+                busy[f] = True
+                break
     rows, n_starts = t2 - t1 + 1, K - L + 1
+    per_subch = np.full(K, -np.inf, dtype=np.float32)
     block = np.full((rows, n_starts), -np.inf, dtype=np.float32)
     for y in range(rows):
+        hit = False
         for j in range(n_j):
             f = t1 + y + j * p_tx
+            if busy[f]:
+                if not hit:
+                    per_subch[:] = -np.inf
+                    hit = True
+                for x in range(K):
+                    if resv[f, x] > per_subch[x]:
+                        per_subch[x] = resv[f, x]
+        if hit:
             for s in range(n_starts):
-                b = block[y, s]
-                for x in range(s, s + L):
-                    if resv[f, x] > b:
-                        b = resv[f, x]
+                b = per_subch[s]
+                for x in range(s + 1, s + L):
+                    if per_subch[x] > b:
+                        b = per_subch[x]
                 block[y, s] = b
     return block
 
