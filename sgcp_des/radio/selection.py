@@ -21,7 +21,7 @@ import numpy as np
 
 from ..units import ms_to_slots
 from .sensing_database import N_PRIORITIES, SensingDatabase
-from .sensing_kernels import N_TH, candidate_mask, pick_row, reservation_block, unmonitored_rows
+from .sensing_kernels import N_TH, pick_row, reservation_block, select_mask
 
 
 @dataclass(slots=True)
@@ -168,25 +168,19 @@ def select_candidates(db: SensingDatabase, radio: int, n_slot_now: int, n_subch_
     th_rx, use_margin, th0 = _threshold_vector(db, rsrp_threshold_dbm, prio_tx,
                                                rsrp_threshold_list)
 
-    # ---- step 5: unmonitored slots projected with every period of the list
+    # ---- steps 5-7 (5a included) in one compiled pass over the radio's history
     if periods_slots is None:
         periods = [p_tx] if p_tx > 0 else []
     else:
         periods = [int(p) for p in periods_slots if int(p) > 0]
-    excl_a = unmonitored_rows(db.unmonitored_slots(radio, n), np.asarray(periods, np.int64),
-                              n, t2, t1, n_rows, p_tx, n_j)
-    reset = False
-    if np.count_nonzero(~excl_a & in_pool) * n_starts < x_needed:
-        excl_a[:] = False  # step 5a
-        reset = True
-    allowed = ~excl_a & ~busy_row & in_pool
-
-    # ---- steps 6 and 7: projected reservations, then raise Th until X M_total remain
-    block = _block(db, radio, n, t1, t2, p_tx, n_j, L, th_rx, use_margin, N_TH)
-    mask, th, steps = candidate_mask(block, allowed, th0, float(rsrp_step_db),
-                                     float(x_needed))
+    own_any_row, own_tags = db.own_view(radio)
+    e_int, e_rtx, rsrp_row, n_e, ann = db.log_view(radio)
+    mask, th, steps, reset = select_mask(
+        own_any_row, own_tags, np.asarray(periods, dtype=np.int64), e_int, e_rtx, rsrp_row,
+        n_e, ann, db.tags, n, n - db.window_slots, n - db.t_proc0, K, t1, t2, p_tx, n_j, L,
+        th_rx, use_margin, th0, float(rsrp_step_db), float(x_needed), in_pool, busy_row)
     return CandidateSet(mask=mask, slot0=n + t1, n_subch=L, threshold_dbm=float(th),
-                        steps=int(steps), n_total=total, reset_unmonitored=reset, n_slot=n,
+                        steps=int(steps), n_total=total, reset_unmonitored=bool(reset), n_slot=n,
                         pool=pool)
 
 

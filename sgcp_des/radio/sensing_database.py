@@ -484,6 +484,11 @@ class SensingDatabase:
         unmon = own_valid & (self.own_subch[v, row].sum(axis=1) > 0)
         return m, rsrp, rri, unmon
 
+    def own_view(self, radio: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(own_any row, own-ring tags)`` of ``radio``: ring row ``v`` holds a slot it
+        transmitted in (not monitored) when ``own_any[v]``; its slot is ``own_tags[v]``."""
+        return self._own_any[self.row_of(radio)], self.own_tags
+
     def unmonitored_slots(self, radio: int, n: int) -> np.ndarray:
         """Absolute slots of the sensing window ``[n - W, n - T_proc,0)`` in which ``radio``
         transmitted (not monitored), ascending; read from the own ring without building the

@@ -26,6 +26,8 @@ from numba import njit
 
 #: slot value of a pruned announced resource (never >= a selection slot)
 DEAD = -(2**62)
+#: length of the per-prio_RX threshold vector (index 1..8, entry 0 unused)
+N_TH = 9
 
 
 @njit(cache=True)
@@ -345,6 +347,43 @@ def candidate_mask(block, allowed, th0, step_db, x_needed):
 
 
 @njit(cache=True)
+def select_mask(own_any_row, own_tags, periods, e_int, e_rtx, e_rsrp_row, n_e, ann, tags, n,
+                lo, hi, K, t1, t2, p_tx, n_j, L, th_rx, use_margin, th0, step_db, x_needed,
+                in_pool, busy_row):
+    """Steps 5-7 of TS 38.214 8.1.4 for one radio in one pass: the rows of the selection
+    window ``[n + t1, n + t2]`` hit by projected unmonitored slots (the own transmissions of
+    ``[lo, hi)``, ``own_any_row``/``own_tags``, with every period of ``periods``) are
+    excluded unless fewer than ``x_needed`` candidates of pool rows would remain (step 5a);
+    pool rows (``in_pool``) that are neither excluded nor ``busy_row`` are allowed; then
+    :func:`reservation_block` and :func:`candidate_mask`. Returns ``(mask, Th, steps,
+    reset)``."""
+    rows, n_starts = t2 - t1 + 1, K - L + 1
+    cnt = 0
+    for v in range(own_any_row.size):
+        if own_any_row[v] and lo <= own_tags[v] < hi:
+            cnt += 1
+    um = np.empty(cnt, dtype=np.int64)
+    cnt = 0
+    for v in range(own_any_row.size):
+        if own_any_row[v] and lo <= own_tags[v] < hi:
+            um[cnt] = own_tags[v]
+            cnt += 1
+    excl = unmonitored_rows(um, periods, n, t2, t1, rows, p_tx, n_j)
+    kept = 0
+    for y in range(rows):
+        if in_pool[y] and not excl[y]:
+            kept += n_starts
+    reset = kept < x_needed
+    allowed = np.empty(rows, dtype=np.bool_)
+    for y in range(rows):
+        allowed[y] = in_pool[y] and not busy_row[y] and (reset or not excl[y])
+    block = reservation_block(e_int, e_rtx, e_rsrp_row, n_e, ann, tags, n, lo, hi, K, t1, t2,
+                              t2, p_tx, n_j, L, th_rx, use_margin, N_TH)
+    mask, th, steps = candidate_mask(block, allowed, th0, step_db, x_needed)
+    return mask, th, steps, reset
+
+
+@njit(cache=True)
 def unmonitored_rows(um, periods, n, t_scal, t1, rows, p_tx, n_j):
     """Step 5 (a): rows ``y`` of the selection window whose slot ``n + t1 + y`` (or
     ``+ j P_rsvp_TX``, ``j < n_j``) coincides with a projected unmonitored slot."""
@@ -396,11 +435,11 @@ def warm_up(n_subch: int) -> None:
     block = reservation_block(e_int, e_rtx, e_rsrp[0], 1, i1, tags, 1, 0, 1, n_subch, 0, 0,
                               0, 0, 1, 1, th, True, 9)
     candidate_mask(block, np.ones(1, dtype=np.bool_), 0.0, 3.0, 0.0)
+    b1 = np.ones(1, dtype=np.bool_)
+    select_mask(b1, i1, i1, e_int, e_rtx, e_rsrp[0], 1, i1, tags, 1, 0, 1, n_subch, 0, 0, 0,
+                1, 1, th, True, 0.0, 3.0, 0.0, b1, b1)
     unmonitored_rows(i1, i1, 0, 1, 0, 1, 0, 1)
     project_unmonitored(i1, i1, 0, 1, 1)
     project_reservations(i1, i1, i1, np.zeros(1, dtype=np.float32), 0, 1, 1, n_subch)
     pick_row(np.ones(1), 0.5)
 
-
-#: length of the per-prio_RX threshold vector (index 1..8, entry 0 unused)
-N_TH = 9
