@@ -117,6 +117,7 @@ from .mode2 import (
     srssi_step_slots,
 )
 from .phy import Phy
+from .registry import RadioRegistry
 from .reservations import (
     RESERVATION_SPAN_SLOTS,
     PlannedTB,
@@ -169,6 +170,7 @@ class _Msg:
     seg_bytes: list[int]
     harq_max: int
     traced: bool  # its rows are written (created after the warm-up, messages table on)
+    serial: int  # creation order (the registry's pending watch)
     outstanding: int = 0  # TBs submitted, not yet resolved
     more: bool = False  # a grant process is alive and may still add TBs
     granted: bool = False  # sent on granted resources
@@ -259,11 +261,16 @@ class Sidelink:
         self.gains = GainModel(scenario.channel, rng, capacity=64, wrap_length_m=wrap_length_m,
                                buildings=buildings)
         self.sensing = SensingDatabase(scenario, self.phy, capacity=64)
+        #: radio index <-> node id, shared with the medium; a freed index waits for every
+        #: message issued before its release to be final (:meth:`oldest_pending_serial`)
+        self.registry = RadioRegistry()
+        self.registry.set_watch(self)
         if medium_factory is None:
             from .medium import Medium  # the medium imports types only; keep import local
             medium_factory = Medium
         self.medium = medium_factory(env, scenario, self.phy, self.gains, rng, sinks,
-                                     sensing=self.sensing, listener=self)
+                                     sensing=self.sensing, listener=self,
+                                     registry=self.registry)
         # optional medium features (test doubles may lack them)
         self._flush = getattr(self.medium, "flush", None)
         self._expedite = getattr(self.medium, "expedite", None)
@@ -287,7 +294,6 @@ class Sidelink:
         self._node_of_idx: dict[int, _Node] = {}
         self._receivers: dict[int, Receiver] = {}  # radio index -> callback
         self._has_cb = np.zeros(64, dtype=bool)
-        self._node_id_arr = np.full(64, -1, dtype=np.int64)  # node id per radio index
         self._listen_idx: np.ndarray | None = None  # cached listening radio indices
         self._listen_mask = _EMPTY_BOOL  # the same as a mask over the gain capacity
         self._rows = MessageRows(sinks["messages"])  # the messages table's rows
@@ -297,6 +303,7 @@ class Sidelink:
         self._removed: set[int] = set()  # node ids that left (late sends are dropped)
         self._seg_cache: dict[tuple[int, int], tuple[int, list[int]]] = {}
         self._msg_counter = 0
+        self._msg_serial = 0  # messages created (serials of _Msg)
         self.stats: dict[str, int | float] = {
             "packets": 0, "packets_sps": 0, "tbs": 0, "tbs_retx_harq": 0, "tbs_retx_blind": 0,
             "delivered_unicast": 0, "dropped_on_leave": 0, "dropped_deadline": 0,
@@ -327,6 +334,17 @@ class Sidelink:
         """Last slot whose end is at or before the packet's deadline."""
         return int(packet.deadline_us) // self.slot_us - 1
 
+    def issued_serial(self) -> int:
+        """Serial of the newest message (:class:`~sgcp_des.radio.registry.PendingWatch`)."""
+        return self._msg_serial
+
+    def oldest_pending_serial(self) -> int | None:
+        """Serial of the oldest message not yet final (messages are kept in creation order
+        and forgotten when final), None when none is pending."""
+        for msg in self._msgs.values():
+            return msg.serial
+        return None
+
     def new_msg_id(self) -> int:
         """A fresh message id (per Sidelink counter)."""
         self._msg_counter += 1
@@ -354,10 +372,6 @@ class Sidelink:
             grown = np.zeros(size, dtype=bool)
             grown[:self._has_cb.size] = self._has_cb
             self._has_cb = grown
-            ids = np.full(size, -1, dtype=np.int64)
-            ids[:self._node_id_arr.size] = self._node_id_arr
-            self._node_id_arr = ids
-        self._node_id_arr[idx] = node_id
         self._listen_idx = None
         self._listen_mask = _EMPTY_BOOL
 
@@ -537,10 +551,11 @@ class Sidelink:
     def _new_msg(self, node: _Node, packet: Packet, mcs: int, unicast: bool, dst_idx: int,
                  seg_bytes: list[int]) -> _Msg:
         n_seg = len(seg_bytes)
+        self._msg_serial += 1
         msg = _Msg(packet=packet, node=node, unicast=unicast, dst_idx=dst_idx, mcs=mcs,
                    seg_bytes=seg_bytes, harq_max=int(self.scenario.mac.harq_max_retx),
                    traced=(int(packet.t_created_us) >= self._warmup_us
-                           and self._rows.enabled))
+                           and self._rows.enabled), serial=self._msg_serial)
         msg.sent = np.zeros(n_seg, dtype=bool)
         if unicast:
             msg.got = np.zeros(n_seg, dtype=bool)
@@ -1374,5 +1389,5 @@ class Sidelink:
             return
         self._grow_msg(msg, int(dests.max()) + 1)
         fail = msg.fail[dests] if msg.fail is not None else np.full(dests.size, -1)
-        self._rows.broadcast(msg.packet, self._node_id_arr[dests], msg.t_del[dests], msg.drop,
+        self._rows.broadcast(msg.packet, self.registry.node_arr[dests], msg.t_del[dests], msg.drop,
                              fail)

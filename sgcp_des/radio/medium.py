@@ -57,7 +57,6 @@ the receiver cannot know in advance, is estimated from measurements.
 
 from __future__ import annotations
 
-import collections
 import heapq
 
 import numpy as np
@@ -70,6 +69,8 @@ from ..trace import TraceSinks
 from . import physics
 from .channel import GainModel, noise_dbm
 from .phy import Phy
+from .registry import RADIO_REUSE_HOLD_US as RADIO_REUSE_HOLD_US
+from .registry import RadioRegistry
 from .types import BROADCAST, CAUSES, TB, SlotOutcome
 
 _OK, _HD = CAUSES.index("ok"), CAUSES.index("half_duplex")
@@ -84,12 +85,6 @@ MAX_BLOCK_TBS = 256
 #: threads' start-up would cost more than it saves. Results do not depend on it.
 PARALLEL_MIN_PAIRS = 65536
 
-#: A removed radio's index is given to a new radio only after this long (us), so that no
-#: packet of the old radio's time can be credited to the new one: the MAC keeps a
-#: broadcast's receivers by radio index until the packet is final, after its last TB (one
-#: SPS period at most) or at its deadline (a cycle of the protocol's methods), both far
-#: shorter than this.
-RADIO_REUSE_HOLD_US = 1_000_000
 
 
 class Medium:
@@ -108,7 +103,8 @@ class Medium:
     """
 
     def __init__(self, env: simpy.Environment, scenario: Scenario, phy: Phy, gains: GainModel,
-                 rng: RngStreams, sinks: TraceSinks, sensing=None, listener=None) -> None:
+                 rng: RngStreams, sinks: TraceSinks, sensing=None, listener=None,
+                 registry: RadioRegistry | None = None) -> None:
         self.env = env
         self.scenario = scenario
         self.ch = scenario.channel
@@ -143,11 +139,10 @@ class Medium:
         self._timer_at = -1  # time of the pending lazy-flush event (-1: none)
         self._flushing = False
         self._next_tb_id = 0
-        self._next_radio = 0
-        self._free: collections.deque[tuple[int, int]] = collections.deque()  # (freed us, idx)
-        self._nodes: list[int] = []
-        self._nodes_arr = np.full(64, -1, dtype=np.int64)  # node id per radio index
-        self._radio_of_node: dict[int, int] = {}
+        #: radio index <-> node id and the free list (shared with the MAC when it passes one)
+        self.registry = registry if registry is not None else RadioRegistry()
+        self._nodes = self.registry.nodes  # node id per radio index (the registry's list)
+        self._radio_of_node = self.registry.radio_of_node
         self._cap = 0
         self._listening = np.zeros(0, dtype=bool)
         self._alive = np.zeros(0, dtype=bool)
@@ -196,27 +191,12 @@ class Medium:
         """Add a radio for vehicle/RSU ``node_id`` at ``xy`` (m), antenna ``height_m`` (m).
 
         Returns its radio index: the longest-free index of a removed radio once it has been
-        free for :data:`RADIO_REUSE_HOLD_US`, else a new one (so the capacity-sized arrays
-        follow the most radios present at once, not every radio that ever entered)."""
+        free for :data:`RADIO_REUSE_HOLD_US` and nothing pending refers to it, else a new one
+        (:class:`~sgcp_des.radio.registry.RadioRegistry`)."""
         self.flush()
-        node_id = int(node_id)
-        if node_id in self._radio_of_node:
-            raise ValueError(f"node {node_id} already has radio {self._radio_of_node[node_id]}")
-        if self._free and self._free[0][0] + RADIO_REUSE_HOLD_US <= int(self.env.now):
-            idx = self._free.popleft()[1]
-            self._nodes[idx] = node_id
-        else:
-            idx = self._next_radio
-            self._next_radio += 1
-            self._nodes.append(node_id)
+        idx = self.registry.acquire(int(node_id), int(self.env.now))
         self.gains.add(idx, np.asarray(xy, dtype=float), float(height_m))
         self._sync_capacity()
-        if idx >= self._nodes_arr.size:
-            grown = np.full(max(2 * self._nodes_arr.size, idx + 1), -1, dtype=np.int64)
-            grown[: self._nodes_arr.size] = self._nodes_arr
-            self._nodes_arr = grown
-        self._nodes_arr[idx] = node_id
-        self._radio_of_node[node_id] = idx
         self._alive[idx] = True
         self._listening[idx] = bool(listening)
         self._set_alive_idx()
@@ -240,8 +220,7 @@ class Medium:
         self._last_sinr[:, idx] = np.nan
         self._link_in_mw[idx, :] = np.nan
         self._link_in_mw[:, idx] = np.nan
-        del self._radio_of_node[self._nodes[idx]]
-        self._free.append((int(self.env.now), idx))
+        self.registry.release(idx, int(self.env.now))
         self._set_alive_idx()
 
     def _set_alive_idx(self) -> None:
@@ -264,6 +243,14 @@ class Medium:
         if not self._alive[int(idx)]:
             raise ValueError(f"radio {idx} not present")
         self._listening[int(idx)] = bool(listening)
+
+    @property
+    def _next_radio(self) -> int:
+        return self.registry.issued
+
+    @property
+    def _nodes_arr(self) -> np.ndarray:
+        return self.registry.node_arr
 
     def node_of(self, idx: int) -> int:
         """Node (vehicle) id of radio ``idx``."""

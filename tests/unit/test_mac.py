@@ -31,8 +31,10 @@ class FakeMedium:
     an RSSI of ``rssi_dbm`` on every subchannel for non-transmitting radios.
     """
 
-    def __init__(self, env, scenario, phy, gains, rng, sinks, sensing=None, listener=None):
+    def __init__(self, env, scenario, phy, gains, rng, sinks, sensing=None, listener=None,
+                 registry=None):
         self.env, self.phy, self.gains = env, phy, gains
+        self.registry = registry
         self.sensing, self.listener = sensing, listener
         self.slot_us = phy.slot_us
         self.nodes: list[int] = []
@@ -45,14 +47,17 @@ class FakeMedium:
         self.dropped = 0
 
     def add_radio(self, node_id, xy, height_m, listening=True):
-        idx = len(self.nodes)
-        self.nodes.append(int(node_id))
+        idx = self.registry.acquire(int(node_id), int(self.env.now))
+        if idx == len(self.nodes):
+            self.nodes.append(int(node_id))
+        self.nodes[idx] = int(node_id)
         self.gains.add(idx, np.asarray(xy, float), float(height_m))
         self.alive[idx] = True
         self.listening[idx] = listening
         return idx
 
     def remove_radio(self, idx):
+        self.registry.release(idx, int(self.env.now))
         self.alive[idx] = False
         self.gains.remove(idx)
         for s, lst in self.slots.items():
