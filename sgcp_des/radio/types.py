@@ -87,3 +87,47 @@ class SlotListener(Protocol):
 
     def on_slot(self, outcome: SlotOutcome) -> None:
         """Called once per busy slot at its end, after the trace and sensing updates."""
+
+
+class MediumPort(Protocol):
+    """What the MAC needs of the medium (:class:`~sgcp_des.radio.medium.Medium`, or a test
+    double implementing the same methods). Radio indices come from the shared
+    :class:`~sgcp_des.radio.registry.RadioRegistry` the MAC passes at construction."""
+
+    def add_radio(self, node_id: int, xy: Any, height_m: float,
+                  listening: bool = True) -> int:
+        """Add a radio at ``xy`` (m), antenna ``height_m`` (m); returns its radio index."""
+        ...
+
+    def remove_radio(self, idx: int) -> None:
+        """Remove radio ``idx`` (its TBs not yet on the air are dropped)."""
+        ...
+
+    def update_positions(self, idx_array: np.ndarray, xy_array: np.ndarray) -> None:
+        """Move radios ``idx_array`` to ``xy_array`` (n, 2), m."""
+        ...
+
+    def set_listening(self, idx: int, listening: bool) -> None:
+        """Whether radio ``idx`` decodes broadcasts."""
+        ...
+
+    def submit(self, tb: TB, urgent: bool = True) -> Any:
+        """Put ``tb`` on the air; ``urgent = False``: no process awaits its outcome (the
+        medium may resolve it later, in a batch)."""
+        ...
+
+    def flush(self) -> Any:
+        """Resolve every slot that has ended."""
+        ...
+
+    def expedite(self) -> None:
+        """Resolve the pending lazy slots at their ends from now on (a listener appeared)."""
+        ...
+
+    def link_sinr_db(self, tx_idx: int, rx_idx: int) -> float:
+        """Last effective SINR (dB) measured on the link; NaN if never measured."""
+        ...
+
+    def link_mean_sinr_db(self, tx_idx: int, rx_idx: int, n_subch: int) -> float:
+        """Mean SINR (dB) of a TB of ``n_subch`` subchannels on the link (link adaptation)."""
+        ...

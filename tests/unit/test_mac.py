@@ -77,7 +77,16 @@ class FakeMedium:
     def link_sinr_db(self, tx, rx):
         return 20.0
 
-    def submit(self, tb):
+    def link_mean_sinr_db(self, tx, rx, n_subch):  # the tests set link_sinr_db only
+        return self.link_sinr_db(tx, rx)
+
+    def flush(self):  # every slot is resolved at its end
+        return 0
+
+    def expedite(self):
+        pass
+
+    def submit(self, tb, urgent=True):
         cur = int(self.env.now) // self.slot_us
         assert tb.slot >= cur, (tb.slot, cur)
         assert 0 <= tb.subch_first and tb.subch_first + tb.subch_count <= self.phy.n_subch

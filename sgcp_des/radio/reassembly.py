@@ -1,0 +1,267 @@
+"""Reception side of the MAC: reassembly, delivery callbacks, and the message rows.
+
+A packet is complete at a receiver when all its segments arrived (each once);
+``t_delivered`` = end of the slot of the last segment. The messages table gets one row per
+(message, destination) when the message is final (no TB in flight, none planned): unicast:
+its destination; broadcast: every listening node within ``sim.report_range_m`` of the source
+when the first TB was scheduled (:meth:`Reassembly.ensure_dests`). Only packets created at or
+after the warm-up are traced (the rows are written by
+:class:`~sgcp_des.radio.message_rows.MessageRows`, many broadcasts per sink call).
+A unicast TB that fails at its destination is handed to the HARQ entity (``on_nack``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from .channel import GainModel
+from .message_rows import MessageRows
+from .types import TB, Packet, SlotOutcome
+from .ue_mac import EMPTY_BOOL, MacContext, MacMessage
+
+Receiver = Callable[[Packet, int], None]
+
+
+class Reassembly:
+    """Per-message reception state, the receive callbacks, and writing the rows."""
+
+    def __init__(self, ctx: MacContext, gains: GainModel, rows: MessageRows,
+                 on_nack: Callable[[MacMessage, TB], None]) -> None:
+        self.ctx = ctx
+        self.gains = gains
+        self.rows = rows
+        self.on_nack = on_nack
+        self.receivers: dict[int, Receiver] = {}  # radio index -> callback
+        self._has_cb = np.zeros(64, dtype=bool)
+        self._listen_idx: np.ndarray | None = None  # cached listening radio indices
+        self._listen_mask = EMPTY_BOOL  # the same as a mask over the gain capacity
+        self._nan_cap = np.zeros(0)  # NaN per radio index (template of t_del)
+        self._none_cap = np.zeros(0, dtype=np.int16)  # -1 per radio index (of fail)
+
+    # ------------------------------------------------------------------ radios
+    def add_radio(self, idx: int) -> None:
+        """Radio ``idx`` joined (listening or not)."""
+        if idx >= self._has_cb.size:
+            grown = np.zeros(max(idx + 1, 2 * self._has_cb.size), dtype=bool)
+            grown[:self._has_cb.size] = self._has_cb
+            self._has_cb = grown
+        self.listening_changed()
+
+    def remove_radio(self, idx: int) -> None:
+        """Radio ``idx`` left: no more callbacks for it."""
+        self.receivers.pop(idx, None)
+        if idx < self._has_cb.size:
+            self._has_cb[idx] = False
+        self.listening_changed()
+
+    def listening_changed(self) -> None:
+        """Forget the cached set of listening radios."""
+        self._listen_idx = None
+        self._listen_mask = EMPTY_BOOL
+
+    def set_receiver(self, idx: int, callback: Receiver | None) -> None:
+        """The receive callback of radio ``idx`` (None: none)."""
+        if callback is None:
+            self.receivers.pop(idx, None)
+            self._has_cb[idx] = False
+        else:
+            self.receivers[idx] = callback
+            self._has_cb[idx] = True
+
+    # ------------------------------------------------------------------ reception
+    def on_slot(self, outcome: SlotOutcome) -> None:
+        """The medium resolved ``outcome.slot``: reassembly, delivery callbacks, HARQ."""
+        slot = int(outcome.slot)
+        t_end = (slot + 1) * self.ctx.slot_us
+        tbs = outcome.tbs
+        if len(tbs) == 1:  # the common case: every pair belongs to the one TB
+            rx_all = np.asarray(outcome.rx, dtype=np.int64)
+            ok_all = np.asarray(outcome.delivered, dtype=bool)
+            cause_all = np.asarray(outcome.cause)
+            bounds = [0, rx_all.size]
+        else:
+            ti = np.asarray(outcome.tb_index, dtype=np.int64)
+            order = np.argsort(ti, kind="stable")
+            bounds = np.searchsorted(ti[order], np.arange(len(tbs) + 1)).tolist()
+            rx_all = np.asarray(outcome.rx, dtype=np.int64)[order]
+            ok_all = np.asarray(outcome.delivered, dtype=bool)[order]
+            cause_all = np.asarray(outcome.cause)[order]
+        finals: list[MacMessage] = []
+        node_of, msgs = self.ctx.node_of_idx, self.ctx.msgs
+        for i, tb in enumerate(tbs):
+            node = node_of.get(tb.tx)
+            if node is not None:
+                node.planned.pop(tb.slot, None)
+            msg = msgs.get(tb.packet)
+            if msg is None or msg.finalized:
+                continue
+            msg.outstanding -= 1
+            a, b = bounds[i], bounds[i + 1]
+            rx = rx_all[a:b]
+            ok = ok_all[a:b]
+            if msg.traced:
+                self.note_losses(msg, rx, ok, cause_all[a:b])
+            if msg.unicast:
+                if self.rx_unicast(msg, tb, rx, ok, t_end):
+                    self.on_nack(msg, tb)
+            else:
+                self.rx_broadcast(msg, tb, rx[ok], t_end)
+            if msg.outstanding == 0 and not msg.more:
+                finals.append(msg)
+        for msg in finals:
+            if not msg.finalized and msg.outstanding == 0 and not msg.more:
+                self.finalize(msg)
+
+    def note_losses(self, msg: MacMessage, rx: np.ndarray, ok: np.ndarray,
+                    cause: np.ndarray) -> None:
+        """Remember the radio cause of each failed (TB, receiver) pair of a traced message,
+        for the ``drop_cause`` of its message rows (the last failure of a receiver wins)."""
+        bad = ~ok
+        if not bad.any():
+            return
+        if msg.unicast:
+            at_dst = bad & (rx == msg.dst_idx)
+            if at_dst.any():
+                msg.fail_dst = int(cause[at_dst][-1])
+            return
+        fail = msg.fail
+        if fail is None:  # destinations not fixed yet (they are at the first TB)
+            return
+        if fail.size < self.gains.capacity:  # every radio index is below the capacity
+            self.grow_msg(msg, self.gains.capacity)
+            fail = msg.fail
+            assert fail is not None
+        fail[rx[bad]] = cause[bad]
+
+    def deliver(self, idx: int, packet: Packet, t_us: int) -> None:
+        """Call the receive callback of radio ``idx``, if any."""
+        cb = self.receivers.get(int(idx))
+        if cb is not None:
+            cb(packet, t_us)
+
+    def rx_unicast(self, msg: MacMessage, tb: TB, rx: np.ndarray, ok: np.ndarray,
+                   t_end: int) -> bool:
+        """A unicast TB was resolved: ACK (segment received; the packet delivered once all
+        are) or NACK; returns True on a NACK the HARQ entity has to answer."""
+        seg = int(tb.seg)
+        if msg.got[seg] or msg.lost:
+            return False
+        if msg.dst_idx >= 0 and bool(ok[rx == msg.dst_idx].any()):  # ACK
+            msg.got[seg] = True
+            if msg.got.all():
+                msg.t_done = float(t_end)
+                msg.more = False
+                self.ctx.stats["delivered_unicast"] += 1
+                self.deliver(msg.dst_idx, msg.packet, t_end)
+            return False
+        return True  # NACK (or no feedback)
+
+    def rx_broadcast(self, msg: MacMessage, tb: TB, r_ok: np.ndarray, t_end: int) -> None:
+        """A broadcast TB reached the radios ``r_ok``: deliver where the packet is complete."""
+        if r_ok.size == 0:
+            return
+        if msg.t_del.size < self.gains.capacity:  # every radio index is below the capacity
+            self.grow_msg(msg, self.gains.capacity)
+        if msg.n_seg == 1:
+            new = r_ok[np.isnan(msg.t_del[r_ok])]
+        else:
+            msg.got[int(tb.seg), r_ok] = True
+            new = r_ok[np.isnan(msg.t_del[r_ok]) & msg.got[:, r_ok].all(axis=0)]
+        if new.size == 0:
+            return
+        msg.t_del[new] = float(t_end)
+        if not self.receivers:
+            return
+        hc = self._has_cb
+        with_cb = new[(new < hc.size) & hc[np.minimum(new, hc.size - 1)]]
+        for r in with_cb:
+            self.deliver(int(r), msg.packet, t_end)
+
+    # ------------------------------------------------------------------ tracing
+    def finalize(self, msg: MacMessage) -> None:
+        """Write the message rows (:class:`~sgcp_des.radio.message_rows.MessageRows`) and
+        forget the message."""
+        if msg.finalized:
+            return
+        msg.finalized = True
+        msg.more = False
+        self.ctx.msgs.pop(msg.packet, None)
+        msg.node.msgs.discard(msg.packet)
+        if not msg.traced:
+            return
+        if msg.unicast:
+            self.rows.unicast(msg.packet, msg.t_done, msg.drop, msg.fail_dst)
+            return
+        self.ensure_dests(msg)
+        dests = msg.dests
+        if dests.size == 0:
+            return
+        self.grow_msg(msg, int(dests.max()) + 1)
+        fail = msg.fail[dests] if msg.fail is not None else np.full(dests.size, -1)
+        self.rows.broadcast(msg.packet, self.ctx.registry.node_arr[dests], msg.t_del[dests],
+                            msg.drop, fail)
+
+    def finalize_all(self, drop: str) -> int:
+        """Finalize every message still pending, ``drop`` as the cause of those without one
+        (end of run); returns how many."""
+        pending = list(self.ctx.msgs.values())
+        for msg in pending:
+            self.ensure_dests(msg)
+            msg.drop = msg.drop or drop
+            self.finalize(msg)
+        return len(pending)
+
+    def ensure_dests(self, msg: MacMessage) -> None:
+        """Fix the traced destinations (broadcast: listening nodes within the reporting
+        range of the source now) and allocate the per-receiver delivery arrays."""
+        if msg.first_tx_done:
+            return
+        msg.first_tx_done = True
+        if msg.unicast:
+            return
+        cap = self.gains.capacity
+        if self._nan_cap.size != cap:  # templates copied per message (cheaper than full)
+            self._nan_cap = np.full(cap, np.nan)
+            self._none_cap = np.full(cap, -1, dtype=np.int16)
+        msg.t_del = self._nan_cap.copy()
+        if msg.n_seg > 1:
+            msg.got = np.zeros((msg.n_seg, cap), dtype=bool)
+        if not msg.traced:  # no message rows: neither destinations nor loss causes needed
+            return
+        msg.fail = self._none_cap.copy()
+        if self._listen_idx is None:
+            self._listen_idx = np.array(sorted(n.idx for n in self.ctx.nodes.values()
+                                               if n.listening), dtype=np.int64)
+        listen = self._listen_idx
+        src = msg.node.idx
+        if src < cap:
+            # listening, within the reporting range (NaN: not), not the source: ascending
+            # radio indices, as the listening list is
+            if self._listen_mask.size != cap:
+                self._listen_mask = np.zeros(cap, dtype=bool)
+                self._listen_mask[listen] = True
+            sel = (self.gains.distance_m[src] <= self.ctx.report_range) & self._listen_mask
+            sel[src] = False
+            msg.dests = sel.nonzero()[0]
+        else:
+            msg.dests = listen[listen != src]
+
+    def grow_msg(self, msg: MacMessage, need: int) -> None:
+        """Make the broadcast per-receiver arrays cover radio index ``need - 1``."""
+        size = msg.t_del.size
+        if need <= size:
+            return
+        cap = max(need, 2 * size)
+        t = np.full(cap, np.nan)
+        t[:size] = msg.t_del
+        msg.t_del = t
+        if msg.fail is not None:
+            f = np.full(cap, -1, dtype=np.int16)
+            f[:size] = msg.fail
+            msg.fail = f
+        if msg.got.ndim == 2:
+            g = np.zeros((msg.n_seg, cap), dtype=bool)
+            g[:, :size] = msg.got
+            msg.got = g

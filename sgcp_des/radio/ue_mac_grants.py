@@ -1,0 +1,144 @@
+"""Sending on granted resources (the planner's grants, :mod:`sgcp_des.protocol.dataplane`).
+
+A list of packets goes on the granted resources ``(slot, subch_first, subch_count)``, at the
+grant's MCS when given, one TB spanning all of a resource's subchannels per slot, a TB never
+carrying two packets. The resources are used in slot order; each is decided lazily, in the
+middle of the slot before it (one SimPy wake-up per resource for the whole list), when the
+outcomes of every slot up to two slots before it are known: a pending HARQ retransmission
+whose feedback has arrived (:meth:`~sgcp_des.radio.harq.Harq.grant_pick`) goes first, else
+the next new segment (packets in order). Segments are sized for the resources in order; a
+segment only goes on a resource that can carry it. Granted resources are not re-evaluated.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Generator
+from typing import Any
+
+import numpy as np
+
+from .harq import Harq
+from .reassembly import Reassembly
+from .types import Packet
+from .ue_mac import MacContext, MacMessage, PacketIntake, TxPath, UeMac
+
+Resource = tuple[int, int, int]
+
+
+class GrantScheduler:
+    """Packets onto granted resources (module doc)."""
+
+    def __init__(self, ctx: MacContext, intake: PacketIntake, harq: Harq, tx: TxPath,
+                 reassembly: Reassembly) -> None:
+        self.ctx = ctx
+        self.intake = intake
+        self.harq = harq
+        self.tx = tx
+        self.rx = reassembly
+
+    def capacity_bytes(self, grant: list[Resource], mcs: int, reserve_slots: int = 0) -> int:
+        """Bytes the resources ``grant`` carry in new TBs at ``mcs``, the last
+        ``reserve_slots`` resources kept for HARQ retransmissions."""
+        res = sorted(grant, key=lambda r: r[0])
+        res = res[:max(0, len(res) - int(reserve_slots))]
+        return int(sum(int(self.ctx.phy.tb_bytes(int(mcs), int(c))) for _, _, c in res))
+
+    def send(self, node: UeMac, packets: list[Packet], grant: list[Resource],
+             mcs: int | None) -> None:
+        """``packets`` of ``node`` on ``grant`` (module doc); ``mcs`` None: link adaptation
+        for the grant's widest resource."""
+        ctx = self.ctx
+        src = node.node_id
+        res = sorted(((int(s), int(f), int(c)) for s, f, c in grant), key=lambda r: r[0])
+        width = max((c for _, _, c in res), default=ctx.phy.n_subch)
+        msgs = []
+        for packet in packets:
+            if int(packet.src) != src:
+                raise ValueError("send_on_grant: packets of several nodes")
+            ctx.stats["packets"] += 1
+            m, unicast, dst_idx = self.intake.mcs_for(node, packet, width)
+            if mcs is not None:
+                m = int(mcs)
+            msg = self.intake.new_msg(node, packet, m, unicast, dst_idx,
+                                      self._segments(m, packet.size_bytes, res))
+            if not unicast:
+                msg.harq_max = 0
+            msg.more = True
+            msg.granted = True
+            msgs.append(msg)
+        ctx.env.process(self._process(msgs, res))
+
+    def _segments(self, mcs: int, size: int, res: list[Resource]) -> list[int]:
+        """Segment sizes of a ``size``-byte packet on the resources in order (one TB each)."""
+        remaining = int(size)
+        seg_bytes: list[int] = []
+        for _, _, cnt in res:
+            if remaining <= 0:
+                break
+            b = min(remaining, int(self.ctx.phy.tb_bytes(mcs, cnt)))
+            if b > 0:
+                seg_bytes.append(b)
+                remaining -= b
+        if remaining > 0 or not seg_bytes:  # the grant cannot carry the packet: send what fits
+            seg_bytes.append(max(remaining, 1))
+        return seg_bytes
+
+    def _process(self, msgs: list[MacMessage], res: list[Resource]) -> Generator[Any, Any, None]:
+        """Decide each granted resource half a slot before it (see the module doc)."""
+        ctx = self.ctx
+        env = ctx.env
+        half = ctx.slot_us // 2
+        last = min(ctx.last_slot(m.packet) for m in msgs)
+        node = msgs[0].node
+        queue = [(m, j) for m in msgs for j in range(m.n_seg)]
+        qi = 0
+        for slot, first, count in res:
+            if slot > last:
+                break
+            t_dec = slot * ctx.slot_us - half
+            if t_dec > env.now:
+                yield env.timeout(t_dec - int(env.now))
+            if all(m.finalized or m.lost for m in msgs):
+                break
+            if slot < ctx.now_slot() or slot in node.planned:
+                continue
+            cap = int(ctx.phy.tb_bytes(msgs[0].mcs, count))
+            pick, seg, retx = self.harq.grant_pick(msgs, slot, cap)
+            if pick is None:
+                pick, seg, qi = self._next_new(queue, qi, cap)
+            if pick is None:
+                if qi >= len(queue) and not any(m.nacks for m in msgs) and all(
+                        m.outstanding == 0 for m in msgs):
+                    break  # all sent and resolved, nothing to retransmit
+                continue
+            if retx:
+                ctx.stats["tbs_retx_harq"] += 1
+            self.tx.submit_tb(pick, slot, first, count, seg, retx)
+        self._close(msgs)
+
+    @staticmethod
+    def _next_new(queue: list[tuple[MacMessage, int]], qi: int,
+                  cap: int) -> tuple[MacMessage | None, int, int]:
+        """``(message, segment, next queue position)`` of the next new segment if it fits
+        ``cap`` bytes (messages given up are skipped), else ``(None, -1, position)``."""
+        while qi < len(queue):
+            m, j = queue[qi]
+            if m.finalized or m.lost:
+                qi += 1
+                continue
+            if m.seg_bytes[j] <= cap:
+                return m, j, qi + 1
+            break
+        return None, -1, qi
+
+    def _close(self, msgs: list[MacMessage]) -> None:
+        """The grant is over: count what stayed unsent, finalize what is complete."""
+        for m in msgs:
+            unsent = int(np.count_nonzero(~m.sent))
+            if unsent and not m.finalized:
+                self.ctx.stats["segments_unsent"] += unsent
+                self.ctx.count_drop(m, "dropped_deadline")
+            m.more = False
+            m.nacks.clear()
+            if m.outstanding == 0 and not m.finalized:
+                self.rx.finalize(m)
