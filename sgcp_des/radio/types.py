@@ -131,3 +131,7 @@ class MediumPort(Protocol):
     def link_mean_sinr_db(self, tx_idx: int, rx_idx: int, n_subch: int) -> float:
         """Mean SINR (dB) of a TB of ``n_subch`` subchannels on the link (link adaptation)."""
         ...
+
+    def counters(self) -> dict[str, int]:
+        """The medium's counters (TBs, busy slots, pairs evaluated, ...)."""
+        ...

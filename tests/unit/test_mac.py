@@ -86,6 +86,9 @@ class FakeMedium:
     def expedite(self):
         pass
 
+    def counters(self):
+        return {"tbs_total": len(self.sent)}
+
     def submit(self, tb, urgent=True):
         cur = int(self.env.now) // self.slot_us
         assert tb.slot >= cur, (tb.slot, cur)
