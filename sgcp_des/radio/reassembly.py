@@ -16,12 +16,17 @@ from collections.abc import Callable
 
 import numpy as np
 
+from . import reassembly_kernels
 from .channel import GainModel
 from .message_rows import MessageRows
+from .reassembly_kernels import broadcast_tb
 from .types import TB, Packet, SlotOutcome
 from .ue_mac import EMPTY_BOOL, MacContext, MacMessage
 
 Receiver = Callable[[Packet, int], None]
+
+_NO_GOT = np.zeros((0, 0), dtype=bool)  # single-segment broadcasts keep no segment mask
+_NO_FAIL = np.zeros(0, dtype=np.int16)  # untraced broadcasts keep no loss causes
 
 
 class Reassembly:
@@ -39,6 +44,8 @@ class Reassembly:
         self._listen_mask = EMPTY_BOOL  # the same as a mask over the gain capacity
         self._nan_cap = np.zeros(0)  # NaN per radio index (template of t_del)
         self._none_cap = np.zeros(0, dtype=np.int16)  # -1 per radio index (of fail)
+        self._scratch = np.zeros(64, dtype=np.int64)  # radios completing a packet, per TB
+        reassembly_kernels.warm_up()
 
     # ------------------------------------------------------------------ radios
     def add_radio(self, idx: int) -> None:
@@ -101,39 +108,30 @@ class Reassembly:
             a, b = bounds[i], bounds[i + 1]
             rx = rx_all[a:b]
             ok = ok_all[a:b]
-            if msg.traced:
-                self.note_losses(msg, rx, ok, cause_all[a:b])
-            if msg.unicast:
+            if not msg.unicast:
+                self.rx_broadcast(msg, tb, rx, ok, cause_all[a:b], t_end)
+            else:
+                if msg.traced:
+                    self.note_losses(msg, rx, ok, cause_all[a:b])
                 if self.rx_unicast(msg, tb, rx, ok, t_end):
                     self.on_nack(msg, tb)
-            else:
-                self.rx_broadcast(msg, tb, rx[ok], t_end)
             if msg.outstanding == 0 and not msg.more:
                 finals.append(msg)
         for msg in finals:
             if not msg.finalized and msg.outstanding == 0 and not msg.more:
                 self.finalize(msg)
 
-    def note_losses(self, msg: MacMessage, rx: np.ndarray, ok: np.ndarray,
+    @staticmethod
+    def note_losses(msg: MacMessage, rx: np.ndarray, ok: np.ndarray,
                     cause: np.ndarray) -> None:
-        """Remember the radio cause of each failed (TB, receiver) pair of a traced message,
-        for the ``drop_cause`` of its message rows (the last failure of a receiver wins)."""
+        """Remember the radio cause of the last failed pair at the destination of a traced
+        unicast message, for the ``drop_cause`` of its row."""
         bad = ~ok
         if not bad.any():
             return
-        if msg.unicast:
-            at_dst = bad & (rx == msg.dst_idx)
-            if at_dst.any():
-                msg.fail_dst = int(cause[at_dst][-1])
-            return
-        fail = msg.fail
-        if fail is None:  # destinations not fixed yet (they are at the first TB)
-            return
-        if fail.size < self.gains.capacity:  # every radio index is below the capacity
-            self.grow_msg(msg, self.gains.capacity)
-            fail = msg.fail
-            assert fail is not None
-        fail[rx[bad]] = cause[bad]
+        at_dst = bad & (rx == msg.dst_idx)
+        if at_dst.any():
+            msg.fail_dst = int(cause[at_dst][-1])
 
     def deliver(self, idx: int, packet: Packet, t_us: int) -> None:
         """Call the receive callback of radio ``idx``, if any."""
@@ -158,22 +156,25 @@ class Reassembly:
             return False
         return True  # NACK (or no feedback)
 
-    def rx_broadcast(self, msg: MacMessage, tb: TB, r_ok: np.ndarray, t_end: int) -> None:
-        """A broadcast TB reached the radios ``r_ok``: deliver where the packet is complete."""
-        if r_ok.size == 0:
+    def rx_broadcast(self, msg: MacMessage, tb: TB, rx: np.ndarray, ok: np.ndarray,
+                     cause: np.ndarray, t_end: int) -> None:
+        """A broadcast TB was resolved at the radios ``rx`` (``ok``: received, else lost for
+        ``cause``): record deliveries (a radio completes the packet once it holds every
+        segment) and, for a traced message, the loss cause of each failed receiver (the last
+        failure of a receiver wins); call the callbacks of the radios that completed it."""
+        if rx.size == 0:
             return
         if msg.t_del.size < self.gains.capacity:  # every radio index is below the capacity
             self.grow_msg(msg, self.gains.capacity)
-        if msg.n_seg == 1:
-            new = r_ok[np.isnan(msg.t_del[r_ok])]
-        else:
-            msg.got[int(tb.seg), r_ok] = True
-            new = r_ok[np.isnan(msg.t_del[r_ok]) & msg.got[:, r_ok].all(axis=0)]
-        if new.size == 0:
+        fail = msg.fail
+        if self._scratch.size < rx.size:
+            self._scratch = np.empty(max(rx.size, 2 * self._scratch.size), dtype=np.int64)
+        k = broadcast_tb(msg.t_del, msg.got if msg.n_seg > 1 else _NO_GOT, int(tb.seg),
+                         _NO_FAIL if fail is None else fail, fail is not None, rx, ok, cause,
+                         float(t_end), self._scratch)
+        if k == 0 or not self.receivers:
             return
-        msg.t_del[new] = float(t_end)
-        if not self.receivers:
-            return
+        new = self._scratch[:k].copy()
         hc = self._has_cb
         with_cb = new[(new < hc.size) & hc[np.minimum(new, hc.size - 1)]]
         for r in with_cb:

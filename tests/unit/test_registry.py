@@ -124,3 +124,28 @@ def test_sidelink_keeps_a_departed_receivers_index_until_its_messages_are_final(
     assert list(frame.dst) == [11] and not np.isfinite(frame.t_delivered_us.iloc[0])
     sl.add_node(13, (70.0, 0.0))  # nothing pending any more: the index is reused
     assert sl.radio_of(13) == gone
+
+
+def test_sidelink_medium_and_messages_share_one_registry():
+    """One map radio index <-> node id: the medium's and the MAC's views agree under churn,
+    and the message rows name the node that held the index when the message was sent."""
+    env = simpy.Environment()
+    sc = scenario_from_dict({"channel": {"fast_fading": False, "shadowing_std_db": 0.0}})
+    sinks = TraceSinks()
+    sl = Sidelink(env, sc, RngStreams(4), sinks)
+    assert sl.medium.registry is sl.registry
+    for k in range(4):
+        sl.add_node(k, (10.0 * k, 0.0))
+    sl.remove_node(1)
+    env.run(until=RADIO_REUSE_HOLD_US + 1000)
+    sl.add_node(7, (15.0, 0.0))
+    assert sl.radio_of(7) == 1  # nothing pending: reused after the hold
+    for nid in sl.node_ids():
+        idx = sl.radio_of(nid)
+        assert sl.registry.node_of(idx) == sl.medium.node_of(idx) == nid
+        assert sl.medium.radio_of(nid) == idx
+    sl.send(Packet(sl.new_msg_id(), "m", 7, BROADCAST, 100, int(env.now),
+                   int(env.now) + 100_000))
+    env.run(until=int(env.now) + 200_000)
+    sl.flush_messages()
+    assert sorted(sinks["messages"].frame().dst) == [0, 2, 3]
