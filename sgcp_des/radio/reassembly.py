@@ -19,7 +19,7 @@ import numpy as np
 from . import reassembly_kernels
 from .channel import GainModel
 from .message_rows import MessageRows
-from .reassembly_kernels import broadcast_tb
+from .reassembly_kernels import broadcast_tb, traced_dests
 from .types import TB, Packet, SlotOutcome
 from .ue_mac import EMPTY_BOOL, MacContext, MacMessage
 
@@ -243,9 +243,8 @@ class Reassembly:
             if self._listen_mask.size != cap:
                 self._listen_mask = np.zeros(cap, dtype=bool)
                 self._listen_mask[listen] = True
-            sel = (self.gains.distance_m[src] <= self.ctx.report_range) & self._listen_mask
-            sel[src] = False
-            msg.dests = sel.nonzero()[0]
+            msg.dests = traced_dests(self.gains.distance_m[src], self.ctx.report_range,
+                                     self._listen_mask, src)
         else:
             msg.dests = listen[listen != src]
 

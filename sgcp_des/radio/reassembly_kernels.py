@@ -41,8 +41,22 @@ def broadcast_tb(t_del, got, seg, fail, track_fail, rx, ok, cause, t_end, new_ou
     return k
 
 
+@njit(cache=True)
+def traced_dests(dist_row, report_range_m, listening, src):
+    """Radio indices (ascending) of the listening radios within ``report_range_m`` (m) of the
+    source (``dist_row``: its distances, NaN where no radio), the source excluded."""
+    out = np.empty(dist_row.size, dtype=np.int64)
+    k = 0
+    for r in range(dist_row.size):
+        if dist_row[r] <= report_range_m and listening[r] and r != src:
+            out[k] = r
+            k += 1
+    return out[:k].copy()
+
+
 def warm_up() -> None:
-    """Load (or compile) :func:`broadcast_tb` for the MAC's argument types."""
+    """Load (or compile) the kernels for the MAC's argument types."""
+    traced_dests(np.zeros(2), 1.0, np.ones(2, dtype=bool), 0)
     got = np.zeros((2, 1), dtype=bool)
     for g in (got, np.zeros((0, 0), dtype=bool)):
         broadcast_tb(np.full(1, np.nan), g, 0, np.full(1, -1, dtype=np.int16), True,
