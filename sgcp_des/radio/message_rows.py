@@ -34,6 +34,9 @@ DROP_OF_STAT = {"dropped_deadline": "deadline", "dropped_no_resource": "no_resou
 #: broadcast message rows buffered before they are written to the table
 ROW_BUFFER_ROWS = 1 << 16
 _DROP_INDEX = {c: i for i, c in enumerate(DROP_CAUSES)}
+#: a broadcast message's rows not written yet: packet, destination ids, t_delivered (us,
+#: NaN), last radio loss cause per destination (index in CAUSES, -1: none), drop reason
+_Pending = tuple[Packet, np.ndarray, np.ndarray, np.ndarray, str]
 #: radio cause code (index into CAUSES; -1, the last entry: none) -> index into DROP_CAUSES
 _RADIO_DROP = np.array([_DROP_INDEX.get(c, _DROP_INDEX["not_received"]) for c in CAUSES]
                        + [_DROP_INDEX["not_received"]], dtype=np.int64)
@@ -53,8 +56,9 @@ class MessageRows:
     def __init__(self, table: Any) -> None:
         self.table = table
         self.enabled = bool(table.enabled)
-        #: broadcast rows not written yet: (packet, destination ids, t_delivered, drop codes)
-        self._buf: list[tuple[Packet, np.ndarray, np.ndarray, np.ndarray]] = []
+        #: broadcast rows not written yet: (packet, destination ids, t_delivered, last radio
+        #: loss cause, drop reason); their drop causes are coded per run at write time
+        self._buf: list[_Pending] = []
         self._rows = 0
         self._lut: np.ndarray | None = None  # the table's codes of DROP_CAUSES
         table.add_pending(self.write)
@@ -73,10 +77,7 @@ class MessageRows:
                   fail: np.ndarray) -> None:
         """The rows of a broadcast message: destination node ids, delivery time per
         destination (us, NaN: not delivered), last radio loss cause per destination."""
-        if self._lut is None:
-            self._lut = self.table.category_lut("drop_cause", DROP_CAUSES)
-        codes = self._lut[drop_cause_index(drop, np.isfinite(t), fail)]
-        self._buf.append((p, dst_ids, t, codes))
+        self._buf.append((p, dst_ids, t, fail, drop))
         self._rows += dst_ids.size
         if self._rows >= ROW_BUFFER_ROWS:
             self.write()
@@ -88,18 +89,23 @@ class MessageRows:
             return
         self._buf = []
         self._rows = 0
+        if self._lut is None:
+            self._lut = self.table.category_lut("drop_cause", DROP_CAUSES)
         start = 0
         for k in range(1, len(buf) + 1):
             if k == len(buf) or buf[k][0].msg_type != buf[start][0].msg_type:
                 self._extend(buf[start:k])
                 start = k
 
-    def _extend(self, run: list[tuple[Packet, np.ndarray, np.ndarray, np.ndarray]]) -> None:
+    def _extend(self, run: list[_Pending]) -> None:
         """One extend for broadcast messages of one type (scalars broadcast by the sink: the
         message type becomes one category code, given after the sink's pending rows)."""
         p = run[0][0]
+        lut = self._lut
+        assert lut is not None
         if len(run) == 1:
-            _, dst_ids, t, codes = run[0]
+            _, dst_ids, t, fail, drop = run[0]
+            codes = lut[drop_cause_index(drop, np.isfinite(t), fail)]
             self.table.extend(msg_id=int(p.msg_id), msg_type=str(p.msg_type), src=int(p.src),
                               dst=dst_ids, bytes=int(p.size_bytes),
                               t_created_us=int(p.t_created_us), t_delivered_us=t,
@@ -113,6 +119,11 @@ class MessageRows:
             return np.repeat(np.asarray(values, dtype=np.int64), sizes)
 
         t_all = np.concatenate([r[2] for r in run])
+        delivered = np.isfinite(t_all)
+        # drop_cause_index of every message at once: its reason, else the radio cause
+        reason = rep([_DROP_INDEX[r[4]] if r[4] else -1 for r in run])
+        lost = np.where(reason >= 0, reason, _RADIO_DROP[np.concatenate([r[3] for r in run])])
+        codes = lut[np.where(delivered, _DROP_INDEX["delivered"], lost)]
         deadline = rep([int(q.deadline_us) for q in pk])
         self.table.extend(msg_id=rep([int(q.msg_id) for q in pk]), msg_type=str(p.msg_type),
                           src=rep([int(q.src) for q in pk]),
@@ -120,5 +131,5 @@ class MessageRows:
                           bytes=rep([int(q.size_bytes) for q in pk]),
                           t_created_us=rep([int(q.t_created_us) for q in pk]),
                           t_delivered_us=t_all, cycle=rep([int(q.cycle) for q in pk]),
-                          late=np.isfinite(t_all) & (t_all > deadline), deadline_us=deadline,
-                          drop_cause=np.concatenate([r[3] for r in run]))
+                          late=delivered & (t_all > deadline), deadline_us=deadline,
+                          drop_cause=codes)
