@@ -86,7 +86,6 @@ MAX_BLOCK_TBS = 256
 PARALLEL_MIN_PAIRS = 65536
 
 
-
 class Medium:
     """Shared NR sidelink channel of one run (one carrier, ``phy.n_subch`` subchannels).
 
