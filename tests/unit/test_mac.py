@@ -31,8 +31,10 @@ class FakeMedium:
     an RSSI of ``rssi_dbm`` on every subchannel for non-transmitting radios.
     """
 
-    def __init__(self, env, scenario, phy, gains, rng, sinks, sensing=None, listener=None):
+    def __init__(self, env, scenario, phy, gains, rng, sinks, sensing=None, listener=None,
+                 registry=None):
         self.env, self.phy, self.gains = env, phy, gains
+        self.registry = registry
         self.sensing, self.listener = sensing, listener
         self.slot_us = phy.slot_us
         self.nodes: list[int] = []
@@ -45,14 +47,17 @@ class FakeMedium:
         self.dropped = 0
 
     def add_radio(self, node_id, xy, height_m, listening=True):
-        idx = len(self.nodes)
-        self.nodes.append(int(node_id))
+        idx = self.registry.acquire(int(node_id), int(self.env.now))
+        if idx == len(self.nodes):
+            self.nodes.append(int(node_id))
+        self.nodes[idx] = int(node_id)
         self.gains.add(idx, np.asarray(xy, float), float(height_m))
         self.alive[idx] = True
         self.listening[idx] = listening
         return idx
 
     def remove_radio(self, idx):
+        self.registry.release(idx, int(self.env.now))
         self.alive[idx] = False
         self.gains.remove(idx)
         for s, lst in self.slots.items():
@@ -72,7 +77,19 @@ class FakeMedium:
     def link_sinr_db(self, tx, rx):
         return 20.0
 
-    def submit(self, tb):
+    def link_mean_sinr_db(self, tx, rx, n_subch):  # the tests set link_sinr_db only
+        return self.link_sinr_db(tx, rx)
+
+    def flush(self):  # every slot is resolved at its end
+        return 0
+
+    def expedite(self):
+        pass
+
+    def counters(self):
+        return {"tbs_total": len(self.sent)}
+
+    def submit(self, tb, urgent=True):
         cur = int(self.env.now) // self.slot_us
         assert tb.slot >= cur, (tb.slot, cur)
         assert 0 <= tb.subch_first and tb.subch_first + tb.subch_count <= self.phy.n_subch
