@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
+from .box_kernels import intersection_areas
 from .grid import box_corners
 
 if TYPE_CHECKING:
@@ -66,7 +67,23 @@ def _inside(px: np.ndarray, py: np.ndarray, box: np.ndarray, eps: float = 1e-9) 
 def intersection_area_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """BEV intersection area (P,) in m^2 of rotated rectangles ``a[i]`` and ``b[i]``.
 
-    ``a``, ``b``: (P, 5) rows ``x, y, yaw, length, width`` (m, rad)."""
+    ``a``, ``b``: (P, 5) rows ``x, y, yaw, length, width`` (m, rad). The corners come from
+    :func:`box_corners`; the per-pair polygon clipping runs compiled
+    (:func:`~sgcp_des.perception.box_kernels.intersection_areas`, the module docstring's
+    construction, equal to the bit to :func:`intersection_area_pairs_numpy`)."""
+    a = np.ascontiguousarray(np.asarray(a, dtype=float).reshape(-1, 5))
+    b = np.ascontiguousarray(np.asarray(b, dtype=float).reshape(-1, 5))
+    if len(a) == 0:
+        return np.zeros(0)
+    ca = box_corners(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4])
+    cb = box_corners(b[:, 0], b[:, 1], b[:, 2], b[:, 3], b[:, 4])
+    return intersection_areas(a, b, ca, cb, np.cos(a[:, 2]), np.sin(a[:, 2]),
+                              np.cos(b[:, 2]), np.sin(b[:, 2]))
+
+
+def intersection_area_pairs_numpy(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`intersection_area_pairs` as array operations over all pairs at once (the
+    reference the compiled kernel is tested against)."""
     a = np.asarray(a, dtype=float).reshape(-1, 5)
     b = np.asarray(b, dtype=float).reshape(-1, 5)
     p = len(a)

@@ -23,8 +23,9 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from .box_kernels import nms_suppress
 from .detector import Detections
-from .evaluation import iou_pairs
+from .grid import box_corners
 from .lidar import PointCloud
 
 
@@ -89,29 +90,17 @@ def nms_keep(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float) -> np.
     IoU with a kept box exceeds ``iou_threshold``. ``boxes`` (n, 5) ``x, y, yaw, l, w``.
 
     Only pairs whose circumscribed circles overlap can have IoU > 0, so the exact rotated IoU
-    is computed for those pairs only (a late-fusion merge of 20 lists has a few hundred boxes
-    but only a few overlapping pairs per box)."""
+    is computed for those pairs only, and only while the lower-scored box is still alive (a
+    late-fusion merge of 20 lists has a few hundred boxes but only a few overlapping pairs
+    per box); the greedy pass runs compiled (:func:`~.box_kernels.nms_suppress`)."""
     n = len(scores)
     if n == 0:
         return np.zeros(0, dtype=np.int64)
     order = np.argsort(-np.asarray(scores), kind="stable")
-    b = np.asarray(boxes, dtype=float)[order]
-    half = 0.5 * np.hypot(b[:, 3], b[:, 4])
-    d = np.hypot(b[:, None, 0] - b[None, :, 0], b[:, None, 1] - b[None, :, 1])
-    ii, jj = np.nonzero(np.triu(d < half[:, None] + half[None, :], k=1))
-    over = np.zeros(len(ii), dtype=bool)
-    if len(ii):
-        over = iou_pairs(b[ii], b[jj]) > iou_threshold
-    ii, jj = ii[over], jj[over]
-    alive = np.ones(n, dtype=bool)
-    keep = []
-    start = np.searchsorted(ii, np.arange(n + 1))
-    for i in range(n):
-        if not alive[i]:
-            continue
-        keep.append(order[i])
-        alive[jj[start[i]:start[i + 1]]] = False
-    return np.asarray(keep, dtype=np.int64)
+    b = np.ascontiguousarray(np.asarray(boxes, dtype=float).reshape(-1, 5)[order])
+    c = box_corners(b[:, 0], b[:, 1], b[:, 2], b[:, 3], b[:, 4])
+    alive = nms_suppress(b, c, np.cos(b[:, 2]), np.sin(b[:, 2]), float(iou_threshold))
+    return order[alive].astype(np.int64)
 
 
 def late_fusion(lists: Sequence[Detections], iou_threshold: float,

@@ -59,7 +59,10 @@ def intensity(points: np.ndarray, src_xy: np.ndarray | None, height_m: float) ->
         return np.ones(len(p))
     d = np.sqrt((p[:, 0] - src_xy[:, 0]) ** 2 + (p[:, 1] - src_xy[:, 1]) ** 2
                 + (p[:, 2] - height_m) ** 2)
-    return np.where(np.isfinite(d), np.exp(-ATTENUATION_PER_M * np.nan_to_num(d)), 1.0)
+    finite = np.isfinite(d)
+    if finite.all():
+        return np.exp(-ATTENUATION_PER_M * d)
+    return np.where(finite, np.exp(-ATTENUATION_PER_M * np.nan_to_num(d)), 1.0)
 
 
 def encode(points: np.ndarray, inten: np.ndarray, encoding: str,

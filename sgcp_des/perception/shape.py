@@ -26,6 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from .grid import Boxes
 from .lidar import PointCloud
@@ -79,6 +80,82 @@ def viewpoint_spread(obj: np.ndarray, bearing_xy: np.ndarray, n_obj: int) -> np.
     return np.where(cnt > 0, np.clip(1.0 - r, 0.0, 1.0), 0.0)
 
 
+@njit(cache=True)
+def _group_extents(inv, u, v, length, width, k, tol_m):
+    """Per object ``g`` of the points ``inv == g``: count, span of ``u`` and of ``v`` (m) and
+    the number of faces carrying a point (``u >= L/2 - tol``, ``u <= -L/2 + tol``, the same
+    across with ``W``), in one pass over the points."""
+    n = np.zeros(k, dtype=np.int64)
+    hi_u = np.full(k, -np.inf)
+    lo_u = np.full(k, np.inf)
+    hi_v = np.full(k, -np.inf)
+    lo_v = np.full(k, np.inf)
+    face = np.zeros((k, 4), dtype=np.bool_)
+    for p in range(inv.size):
+        g = inv[p]
+        n[g] += 1
+        hi_u[g] = max(hi_u[g], u[p])
+        lo_u[g] = min(lo_u[g], u[p])
+        hi_v[g] = max(hi_v[g], v[p])
+        lo_v[g] = min(lo_v[g], v[p])
+        hl = 0.5 * length[g]
+        hw = 0.5 * width[g]
+        if u[p] >= hl - tol_m:
+            face[g, 0] = True
+        if u[p] <= -hl + tol_m:
+            face[g, 1] = True
+        if v[p] >= hw - tol_m:
+            face[g, 2] = True
+        if v[p] <= -hw + tol_m:
+            face[g, 3] = True
+    faces = np.zeros(k, dtype=np.int64)
+    for g in range(k):
+        for f in range(4):
+            faces[g] += face[g, f]
+    return n, hi_u - lo_u, hi_v - lo_v, faces
+
+
+def _object_rows(hit: np.ndarray, truth: Boxes,
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """For the vehicle points ``hit`` (ids): ``(keep, ids, inv, row)`` with ``keep`` the points
+    on a vehicle of ``truth``, ``ids`` the sorted distinct ids among them, ``inv`` each kept
+    point's index into ``ids`` and ``row`` the truth row of each id (``np.unique`` of the ids
+    through the sorted truth ids, as a count over the ~100 vehicles instead of a sort of every
+    point)."""
+    order = np.argsort(truth.ids, kind="stable")
+    sid = truth.ids[order]
+    if len(sid) == 0:
+        z = np.zeros(0, dtype=np.int64)
+        return np.zeros(len(hit), dtype=bool), z, z, z
+    pos = np.clip(np.searchsorted(sid, hit), 0, len(sid) - 1)
+    keep = sid[pos] == hit
+    rank = pos[keep]
+    present = np.bincount(rank, minlength=len(sid)) > 0
+    ranks = np.flatnonzero(present)
+    inv = (np.cumsum(present) - 1)[rank]
+    return keep, sid[ranks].astype(np.int64), inv.astype(np.int64), order[ranks]
+
+
+def _view_pairs(inv: np.ndarray, src: np.ndarray, k: int,
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Distinct (object, sensor x-y rounded to 1 mm) pairs of points with a known sensor,
+    sorted by object then sensor x, y (``np.unique(..., axis=0)`` of the triples): ``(obj,
+    sensor_x, sensor_y)``. A cloud holds each sensor's points as runs, so the sensors are
+    found among the run heads and each point's pair is a small integer key."""
+    change = np.ones(len(src), dtype=bool)
+    change[1:] = (src[1:, 0] != src[:-1, 0]) | (src[1:, 1] != src[:-1, 1])
+    heads, h_inv = np.unique(np.round(src[change], 3), axis=0, return_inverse=True)
+    n_src = len(heads)
+    srank = h_inv.reshape(-1)[np.cumsum(change) - 1]
+    key = inv * n_src + srank
+    if k * n_src <= 4 * len(key) + 1024:
+        pk = np.flatnonzero(np.bincount(key, minlength=k * n_src))
+    else:
+        pk = np.unique(key)
+    ps = pk % n_src
+    return pk // n_src, heads[ps, 0], heads[ps, 1]
+
+
 def object_geometry(cloud: PointCloud, truth: Boxes, tol_m: float = FACE_TOL_M,
                     ) -> ObjectGeometry:
     """:class:`ObjectGeometry` of every vehicle of ``truth`` with points in ``cloud``
@@ -86,39 +163,23 @@ def object_geometry(cloud: PointCloud, truth: Boxes, tol_m: float = FACE_TOL_M,
     on = cloud.hit >= 0
     if not on.any():
         return _empty()
-    hit = cloud.hit[on]
-    row_all = truth.index_of(hit)
-    keep = row_all >= 0
+    keep, ids, inv, row = _object_rows(cloud.hit[on], truth)
     if not keep.any():
         return _empty()
-    hit, row_all = hit[keep], row_all[keep]
+    k = len(ids)
+    row_all = row[inv]
     pts = cloud.points[on][keep]
     src = cloud.sources()[on][keep]
-    ids, inv = np.unique(hit, return_inverse=True)
-    k = len(ids)
-    row = truth.index_of(ids)
     cx, cy, hd = truth.x[row_all], truth.y[row_all], truth.heading[row_all]
     c, s = np.cos(hd), np.sin(hd)
     dx, dy = pts[:, 0] - cx, pts[:, 1] - cy
     u = c * dx + s * dy
     v = -s * dx + c * dy
     length, width = truth.length[row], truth.width[row]
-    n = np.bincount(inv, minlength=k)
-
-    def span(a: np.ndarray) -> np.ndarray:
-        hi = np.full(k, -np.inf)
-        lo = np.full(k, np.inf)
-        np.maximum.at(hi, inv, a)
-        np.minimum.at(lo, inv, a)
-        return hi - lo
-
-    cov_u = np.clip(span(u) / length, 0.0, 1.0)
-    cov_v = np.clip(span(v) / width, 0.0, 1.0)
-    hl, hw = 0.5 * length[inv], 0.5 * width[inv]
-    face_masks = (u >= hl - tol_m, u <= -hl + tol_m, v >= hw - tol_m, v <= -hw + tol_m)
-    faces = np.zeros(k, dtype=np.int64)
-    for m in face_masks:
-        faces += np.bincount(inv[m], minlength=k) > 0
+    n, span_u, span_v, faces = _group_extents(inv, u, v, np.ascontiguousarray(length),
+                                              np.ascontiguousarray(width), k, float(tol_m))
+    cov_u = np.clip(span_u / length, 0.0, 1.0)
+    cov_v = np.clip(span_v / width, 0.0, 1.0)
 
     known = np.all(np.isfinite(src), axis=1)
     spread = np.zeros(k)
@@ -126,11 +187,9 @@ def object_geometry(cloud: PointCloud, truth: Boxes, tol_m: float = FACE_TOL_M,
     n_views = np.zeros(k, dtype=np.int64)
     if known.any():
         # distinct (object, sensor position) pairs: one viewing direction per sensor
-        key = np.column_stack([inv[known], np.round(src[known], 3)])
-        pairs = np.unique(key, axis=0)
-        pobj = pairs[:, 0].astype(np.int64)
-        bx = pairs[:, 1] - truth.x[row][pobj]
-        by = pairs[:, 2] - truth.y[row][pobj]
+        pobj, sx, sy = _view_pairs(inv[known], src[known], k)
+        bx = sx - truth.x[row][pobj]
+        by = sy - truth.y[row][pobj]
         dist = np.hypot(bx, by)
         with np.errstate(invalid="ignore", divide="ignore"):
             e = np.column_stack([bx, by]) / dist[:, None]
@@ -140,5 +199,11 @@ def object_geometry(cloud: PointCloud, truth: Boxes, tol_m: float = FACE_TOL_M,
         dmin = np.full(k, np.inf)
         np.minimum.at(dmin, pobj, dist)
         rng_m = np.where(np.isfinite(dmin), dmin, np.nan)
-    return ObjectGeometry(ids.astype(np.int64), n.astype(np.int64), cov_u, cov_v, faces,
-                          spread, rng_m, n_views)
+    return ObjectGeometry(ids, n, cov_u, cov_v, faces, spread, rng_m, n_views)
+
+
+def warm_up() -> None:
+    """Load (or compile, the first time) :func:`_group_extents` for its argument types."""
+    i = np.zeros(1, dtype=np.int64)
+    f = np.zeros(1)
+    _group_extents(i, f, f, f + 1.0, f + 1.0, 1, FACE_TOL_M)

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ...perception import lidar, payload
+from ...perception import lidar, payload, warm
 from ...perception.detector import (
     DET_COLUMNS,
     Detections,
@@ -111,6 +111,7 @@ class CooperativeMethod(Method):
         self.enc = Encoding.from_config(self.prot)
         self.ufmt = dataplane.UploadFormat.from_config(self.prot)
         self.geometry = lidar.LidarGeometry.from_config(self.pcfg)
+        warm.warm_up(self.pcfg)
         self._building_edges: lidar.BuildingEdges | None = None  # known once SUMO started
         self.cycle_us = sim.cycle_us
         self.deadline_off_us = ms_to_us(self.prot.t_deadline_ms)

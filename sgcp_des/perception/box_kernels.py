@@ -1,0 +1,203 @@
+"""Compiled rotated-rectangle intersection (numba, ``cache=True``): the per-pair loop behind
+:func:`~sgcp_des.perception.evaluation.intersection_area_pairs`.
+
+The numpy formulation builds (P, 24) candidate-vertex arrays and a dozen temporaries per call;
+late fusion and the evaluation call it thousands of times on a few hundred pairs, where the call
+chain, not the arithmetic, is the cost. This kernel walks each pair once with the same
+arithmetic in the same order, so its areas equal the numpy ones to the bit: the corners and
+their cosines / sines come from numpy (:func:`~sgcp_des.perception.grid.box_corners`), and the
+sums over the 24 vertex slots follow numpy's pairwise summation of a 24-element row (eight
+running partial sums, then ``((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+#: candidate vertices per pair: 4 + 4 corners and 16 edge crossings
+N_VERTS = 24
+
+
+@njit(cache=True)
+def _sum24(a):
+    """numpy's pairwise sum of a 24-element row (``np.add.reduce`` on a contiguous axis)."""
+    r0 = a[0] + a[8] + a[16]
+    r1 = a[1] + a[9] + a[17]
+    r2 = a[2] + a[10] + a[18]
+    r3 = a[3] + a[11] + a[19]
+    r4 = a[4] + a[12] + a[20]
+    r5 = a[5] + a[13] + a[21]
+    r6 = a[6] + a[14] + a[22]
+    r7 = a[7] + a[15] + a[23]
+    return ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+
+
+@njit(cache=True)
+def _inside(px, py, x, y, c, s, half_l, half_w, eps):
+    """Whether point (px, py) lies inside (or on) the rectangle centred (x, y) with heading
+    cosine / sine ``c``, ``s`` and half-extents ``half_l``, ``half_w`` (m)."""
+    dx = px - x
+    dy = py - y
+    u = c * dx + s * dy
+    v = -s * dx + c * dy
+    return abs(u) <= half_l + eps and abs(v) <= half_w + eps
+
+
+@njit(cache=True)
+def _pair_area(a, b, ca, cb, cos_a, sin_a, cos_b, sin_b, i, j, vx, vy, ok, ang, idx, sx, sy,
+               term):
+    """Intersection area of rectangle ``a[i]`` with ``b[j]`` (arrays as in
+    :func:`intersection_areas`; the rest is scratch of N_VERTS entries)."""
+    eps = 1e-9
+    hla = 0.5 * a[i, 3]
+    hwa = 0.5 * a[i, 4]
+    hlb = 0.5 * b[j, 3]
+    hwb = 0.5 * b[j, 4]
+    for k in range(4):
+        vx[k] = ca[i, k, 0]
+        vy[k] = ca[i, k, 1]
+        ok[k] = _inside(ca[i, k, 0], ca[i, k, 1], b[j, 0], b[j, 1], cos_b[j], sin_b[j],
+                        hlb, hwb, eps)
+        vx[4 + k] = cb[j, k, 0]
+        vy[4 + k] = cb[j, k, 1]
+        ok[4 + k] = _inside(cb[j, k, 0], cb[j, k, 1], a[i, 0], a[i, 1], cos_a[i], sin_a[i],
+                            hla, hwa, eps)
+    _crossings(ca, cb, i, j, vx, vy, ok)
+    nv = 0
+    for q in range(N_VERTS):
+        if ok[q]:
+            nv += 1
+        else:
+            vx[q] = 0.0
+            vy[q] = 0.0
+    if nv < 3:
+        return 0.0
+    mx = _sum24(vx) / nv
+    my = _sum24(vy) / nv
+    for q in range(N_VERTS):
+        ang[q] = np.arctan2(vy[q] - my, vx[q] - mx) if ok[q] else np.inf
+    _argsort_small(ang, idx)
+    # absent vertices -> the first vertex: the closing edges then add zero area
+    for q in range(N_VERTS):
+        src = idx[q] if ok[idx[q]] else idx[0]
+        sx[q] = vx[src]
+        sy[q] = vy[src]
+    for q in range(N_VERTS):
+        q1 = (q + 1) % N_VERTS
+        term[q] = sx[q] * sy[q1] - sx[q1] * sy[q]
+    return 0.5 * abs(_sum24(term))
+
+
+@njit(cache=True)
+def _crossings(ca, cb, i, j, vx, vy, ok):
+    """Edge crossings of ``ca[i]``'s edges ``e`` with ``cb[j]``'s edges ``f`` into vertex
+    slots ``8 + 4 e + f`` (``ok`` where the segments cross)."""
+    for e in range(4):
+        e1 = (e + 1) % 4
+        r0 = ca[i, e1, 0] - ca[i, e, 0]
+        r1 = ca[i, e1, 1] - ca[i, e, 1]
+        for f in range(4):
+            f1 = (f + 1) % 4
+            s0 = cb[j, f1, 0] - cb[j, f, 0]
+            s1 = cb[j, f1, 1] - cb[j, f, 1]
+            w0 = cb[j, f, 0] - ca[i, e, 0]
+            w1 = cb[j, f, 1] - ca[i, e, 1]
+            den = r0 * s1 - r1 * s0
+            good = False
+            t = 0.0
+            if abs(den) > 1e-12:
+                t = (w0 * s1 - w1 * s0) / den
+                u = (w0 * r1 - w1 * r0) / den
+                good = t >= 0 and t <= 1 and u >= 0 and u <= 1
+                if not good:
+                    t = 0.0
+            q = 8 + 4 * e + f
+            vx[q] = ca[i, e, 0] + t * r0
+            vy[q] = ca[i, e, 1] + t * r1
+            ok[q] = good
+
+
+@njit(cache=True)
+def _argsort_small(key, idx):
+    """Stable insertion argsort of the short array ``key`` into ``idx``."""
+    n = key.size
+    for q in range(n):
+        idx[q] = q
+    for q in range(1, n):
+        cur = idx[q]
+        z = q - 1
+        while z >= 0 and key[idx[z]] > key[cur]:
+            idx[z + 1] = idx[z]
+            z -= 1
+        idx[z + 1] = cur
+
+
+@njit(cache=True)
+def _scratch():
+    return (np.empty(N_VERTS), np.empty(N_VERTS), np.empty(N_VERTS, dtype=np.bool_),
+            np.empty(N_VERTS), np.empty(N_VERTS, dtype=np.int64), np.empty(N_VERTS),
+            np.empty(N_VERTS), np.empty(N_VERTS))
+
+
+@njit(cache=True)
+def intersection_areas(a, b, ca, cb, cos_a, sin_a, cos_b, sin_b):
+    """BEV intersection area (P,) in m^2 of rectangles ``a[p]``, ``b[p]`` ((P, 5) ``x, y,
+    yaw, length, width``) with corners ``ca``, ``cb`` (P, 4, 2) and heading cosines / sines
+    (P,). Candidate vertices are the corners of either box inside the other and the edge
+    crossings, ordered by angle about their mean (shoelace formula; fewer than 3: area 0)."""
+    vx, vy, ok, ang, idx, sx, sy, term = _scratch()
+    out = np.zeros(a.shape[0])
+    for p in range(a.shape[0]):
+        out[p] = _pair_area(a, b, ca, cb, cos_a, sin_a, cos_b, sin_b, p, p, vx, vy, ok, ang,
+                            idx, sx, sy, term)
+    return out
+
+
+@njit(cache=True)
+def _iou(a, c, cos_a, sin_a, i, j, vx, vy, ok, ang, idx, sx, sy, term):
+    """Rotated BEV IoU of boxes ``a[i]`` and ``a[j]`` (as numpy's ``iou_pairs``: clipped to
+    [0, 1], 0 for an empty union)."""
+    inter = _pair_area(a, a, c, c, cos_a, sin_a, cos_a, sin_a, i, j, vx, vy, ok, ang, idx,
+                       sx, sy, term)
+    union = a[i, 3] * a[i, 4] + a[j, 3] * a[j, 4] - inter
+    if not union > 0:
+        return 0.0
+    return min(max(inter / union, 0.0), 1.0)
+
+
+@njit(cache=True)
+def nms_suppress(b, c, cos_b, sin_b, iou_threshold):
+    """Greedy NMS over boxes ``b`` (n, 5) already in decreasing score, corners ``c``
+    (n, 4, 2): ``keep`` (n,) bool. Box ``j`` is suppressed by a kept ``i < j`` whose
+    circumscribed circle overlaps its own and whose IoU with it exceeds ``iou_threshold``;
+    the IoU is computed only for such pairs while ``j`` is still alive."""
+    n = b.shape[0]
+    vx, vy, ok, ang, idx, sx, sy, term = _scratch()
+    half = np.empty(n)
+    for i in range(n):
+        half[i] = 0.5 * np.hypot(b[i, 3], b[i, 4])
+    alive = np.ones(n, dtype=np.bool_)
+    for i in range(n):
+        if not alive[i]:
+            continue
+        for j in range(i + 1, n):
+            if not alive[j]:
+                continue
+            d = np.hypot(b[i, 0] - b[j, 0], b[i, 1] - b[j, 1])
+            if not d < half[i] + half[j]:
+                continue
+            if _iou(b, c, cos_b, sin_b, i, j, vx, vy, ok, ang, idx, sx, sy,
+                    term) > iou_threshold:
+                alive[j] = False
+    return alive
+
+
+def warm_up() -> None:
+    """Load (or compile, the first time) the kernels for their argument types with two boxes,
+    so that no compilation lands inside a run."""
+    b = np.array([[0.0, 0.0, 0.0, 4.5, 1.8], [0.5, 0.2, 0.1, 4.5, 1.8]])
+    c = np.zeros((2, 4, 2))
+    cs, sn = np.cos(b[:, 2]), np.sin(b[:, 2])
+    intersection_areas(b, b, c, c, cs, sn, cs, sn)
+    nms_suppress(b, c, cs, sn, 0.5)

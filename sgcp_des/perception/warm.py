@@ -1,0 +1,20 @@
+"""Load the compiled perception kernels before a run (numba, ``cache=True``): the LiDAR ray
+casting, the per-object geometry and the rotated-box intersection. A run's CPU time then holds
+no compilation or cache load, and the first cycle costs what the others do."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..config import PerceptionConfig
+from . import box_kernels, shape
+from .lidar import random_urban_boxes, scan
+
+
+def warm_up(cfg: PerceptionConfig) -> None:
+    """Call every perception kernel once on a tiny input (one LiDAR frame among three
+    vehicles, two boxes)."""
+    box_kernels.warm_up()
+    shape.warm_up()
+    rng = np.random.default_rng(0)
+    scan(0, random_urban_boxes(3, rng), None, cfg, rng)

@@ -1,0 +1,125 @@
+"""Compiled box intersection, NMS and per-object geometry against independent references."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sgcp_des.perception.evaluation import (
+    intersection_area_pairs,
+    intersection_area_pairs_numpy,
+    iou_pairs,
+)
+from sgcp_des.perception.fusion import nms_keep
+from sgcp_des.perception.grid import Boxes
+from sgcp_des.perception.lidar import PointCloud
+from sgcp_des.perception.shape import object_geometry
+
+
+def _boxes(rng: np.random.Generator, n: int, spread: float = 2.0) -> np.ndarray:
+    return np.column_stack([rng.normal(0, spread, n), rng.normal(0, spread, n),
+                            rng.uniform(-4, 4, n), rng.uniform(0.5, 6, n),
+                            rng.uniform(0.5, 3, n)])
+
+
+def test_kernel_equals_the_array_formulation_to_the_bit() -> None:
+    rng = np.random.default_rng(0)
+    a, b = _boxes(rng, 3000), _boxes(rng, 3000)
+    b[:300] = a[:300] + rng.normal(0, 0.05, (300, 5))   # near-duplicates
+    a[300:600, 2] = 0.0
+    b[300:600, 2] = 0.0                                  # axis-aligned, parallel edges
+    b[600:900, 2] = a[600:900, 2] + np.pi / 2            # perpendicular
+    got = intersection_area_pairs(a, b)
+    ref = intersection_area_pairs_numpy(a, b)
+    assert np.array_equal(got.view(np.int64), ref.view(np.int64))
+
+
+def test_coincident_boxes_agree_to_rounding() -> None:
+    """Coincident boxes tie in vertex angle; the array formulation orders ties as numpy's
+    sort happens to, so only rounding may differ there."""
+    rng = np.random.default_rng(1)
+    a = _boxes(rng, 500)
+    got = intersection_area_pairs(a, a)
+    np.testing.assert_allclose(got, a[:, 3] * a[:, 4], rtol=1e-13)
+    np.testing.assert_allclose(got, intersection_area_pairs_numpy(a, a), rtol=1e-14)
+
+
+def test_closed_forms() -> None:
+    # two axis-aligned rectangles overlapping by 1 x 0.5 m; a square and itself rotated 45 deg
+    a = np.array([[0.0, 0.0, 0.0, 2.0, 1.0], [0.0, 0.0, 0.0, 2.0, 2.0]])
+    b = np.array([[1.0, 0.5, 0.0, 2.0, 1.0], [0.0, 0.0, np.pi / 4, 2.0, 2.0]])
+    octagon = 8.0 * (np.sqrt(2.0) - 1.0)   # regular octagon of inradius 1
+    np.testing.assert_allclose(intersection_area_pairs(a, b), [0.5, octagon], rtol=1e-12)
+    far = np.array([[10.0, 0.0, 0.3, 2.0, 1.0]])
+    assert intersection_area_pairs(a[:1], far)[0] == 0.0
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(0, 60),
+       st.sampled_from([0.05, 0.1, 0.3, 0.5, 0.9]))
+def test_nms_equals_a_brute_force_greedy(seed: int, n: int, thr: float) -> None:
+    rng = np.random.default_rng(seed)
+    boxes = np.column_stack([rng.uniform(0, 15, n), rng.uniform(0, 15, n),
+                             rng.uniform(-4, 4, n), rng.uniform(3, 5, n),
+                             rng.uniform(1.5, 2, n)])
+    scores = np.round(rng.random(n), 1)   # ties: the stable order decides
+    order = np.argsort(-scores, kind="stable")
+    keep: list[int] = []
+    for i in order:
+        if all(iou_pairs(boxes[[i]], boxes[[k]])[0] <= thr for k in keep):
+            keep.append(int(i))
+    assert nms_keep(boxes, scores, thr).tolist() == keep
+
+
+def _geometry_by_loop(cloud: PointCloud, truth: Boxes, tol: float) -> dict[int, tuple]:
+    """Per vehicle id: (n, cov_u, cov_v, faces, n_views, range) by a plain loop."""
+    out = {}
+    src = cloud.sources()
+    for r, vid in enumerate(truth.ids):
+        m = cloud.hit == vid
+        if not m.any():
+            continue
+        c, s = np.cos(truth.heading[r]), np.sin(truth.heading[r])
+        dx = cloud.points[m, 0] - truth.x[r]
+        dy = cloud.points[m, 1] - truth.y[r]
+        u, v = c * dx + s * dy, -s * dx + c * dy
+        hl, hw = truth.length[r] / 2, truth.width[r] / 2
+        faces = sum(bool(f.any()) for f in (u >= hl - tol, u <= -hl + tol, v >= hw - tol,
+                                            v <= -hw + tol))
+        views = {tuple(np.round(p, 3)) for p in src[m] if np.all(np.isfinite(p))}
+        rng_m = min((np.hypot(p[0] - truth.x[r], p[1] - truth.y[r]) for p in views),
+                    default=np.nan)
+        out[int(vid)] = (int(m.sum()), min((u.max() - u.min()) / truth.length[r], 1.0),
+                         min((v.max() - v.min()) / truth.width[r], 1.0), faces, len(views),
+                         rng_m)
+    return out
+
+
+def test_object_geometry_equals_a_loop_over_vehicles() -> None:
+    rng = np.random.default_rng(5)
+    k = 6
+    truth = Boxes(np.array([40, 7, 12, 3, 99, 5]), rng.uniform(-20, 20, k),
+                  rng.uniform(-20, 20, k), rng.uniform(-3, 3, k), np.full(k, 4.5),
+                  np.full(k, 1.8), np.full(k, 1.5), np.zeros(k, dtype=bool))
+    n = 400
+    row = rng.integers(0, k, n)
+    u = rng.uniform(-2.3, 2.3, n)
+    v = rng.uniform(-0.95, 0.95, n)
+    c, s = np.cos(truth.heading[row]), np.sin(truth.heading[row])
+    pts = np.column_stack([truth.x[row] + c * u - s * v, truth.y[row] + s * u + c * v,
+                           np.ones(n)])
+    hit = truth.ids[row].copy()
+    hit[:20] = -1                      # ground
+    hit[20:30] = 1234                  # an id absent from the truth
+    sensors = np.array([[0.0, 0.0], [10.0, -5.0], [10.0004, -5.0], [np.nan, np.nan]])
+    src = sensors[np.sort(rng.integers(0, 4, n))]   # runs of points per sensor
+    cloud = PointCloud(pts, hit, np.zeros(n, dtype=np.int64), 10.0, src)
+    geo = object_geometry(cloud, truth)
+    ref = _geometry_by_loop(cloud, truth, 0.05)
+    assert geo.ids.tolist() == sorted(ref)
+    for i, vid in enumerate(geo.ids):
+        n_, cu, cv, faces, views, rng_m = ref[int(vid)]
+        assert (geo.n[i], geo.faces[i], geo.n_views[i]) == (n_, faces, views)
+        np.testing.assert_allclose([geo.cov_u[i], geo.cov_v[i]], [cu, cv], rtol=1e-12)
+        np.testing.assert_allclose(geo.range_m[i], rng_m, rtol=1e-12)
