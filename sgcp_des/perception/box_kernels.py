@@ -155,18 +155,6 @@ def intersection_areas(a, b, ca, cb, cos_a, sin_a, cos_b, sin_b):
 
 
 @njit(cache=True)
-def _iou(a, c, cos_a, sin_a, i, j, vx, vy, ok, ang, idx, sx, sy, term):
-    """Rotated BEV IoU of boxes ``a[i]`` and ``a[j]`` (as numpy's ``iou_pairs``: clipped to
-    [0, 1], 0 for an empty union)."""
-    inter = _pair_area(a, a, c, c, cos_a, sin_a, cos_a, sin_a, i, j, vx, vy, ok, ang, idx,
-                       sx, sy, term)
-    union = a[i, 3] * a[i, 4] + a[j, 3] * a[j, 4] - inter
-    if not union > 0:
-        return 0.0
-    return min(max(inter / union, 0.0), 1.0)
-
-
-@njit(cache=True)
 def nms_suppress(b, c, cos_b, sin_b, iou_threshold):
     """Greedy NMS over boxes ``b`` (n, 5) already in decreasing score, corners ``c``
     (n, 4, 2): ``keep`` (n,) bool. Box ``j`` is suppressed by a kept ``i < j`` whose
@@ -187,10 +175,53 @@ def nms_suppress(b, c, cos_b, sin_b, iou_threshold):
             d = np.hypot(b[i, 0] - b[j, 0], b[i, 1] - b[j, 1])
             if not d < half[i] + half[j]:
                 continue
-            if _iou(b, c, cos_b, sin_b, i, j, vx, vy, ok, ang, idx, sx, sy,
-                    term) > iou_threshold:
+            if _pair_iou(b, b, c, c, cos_b, sin_b, cos_b, sin_b, i, j, vx, vy, ok, ang, idx,
+                         sx, sy, term) > iou_threshold:
                 alive[j] = False
     return alive
+
+
+@njit(cache=True)
+def _pair_iou(a, b, ca, cb, cos_a, sin_a, cos_b, sin_b, i, j, vx, vy, ok, ang, idx, sx, sy,
+              term):
+    """Rotated BEV IoU of ``a[i]`` and ``b[j]`` (as numpy's ``iou_pairs``: clipped to [0, 1],
+    0 for an empty union)."""
+    inter = _pair_area(a, b, ca, cb, cos_a, sin_a, cos_b, sin_b, i, j, vx, vy, ok, ang, idx,
+                       sx, sy, term)
+    union = a[i, 3] * a[i, 4] + b[j, 3] * b[j, 4] - inter
+    if not union > 0:
+        return 0.0
+    return min(max(inter / union, 0.0), 1.0)
+
+
+@njit(cache=True)
+def frame_pair_ious(start, stop, go, det, gt, cd, cg, cos_d, sin_d, cos_g, sin_g):
+    """(detection, ground truth) pairs of the same frame whose circumscribed circles overlap,
+    with their IoU: detection ``d`` meets the ground truths ``go[start[d]:stop[d]]`` (rows of
+    ``gt`` sorted by frame), pairs in that order. Returns ``(i_det, i_gt, iou)``."""
+    n = 0
+    for d in range(det.shape[0]):
+        for k in range(start[d], stop[d]):
+            g = go[k]
+            reach = 0.5 * (np.hypot(det[d, 3], det[d, 4]) + np.hypot(gt[g, 3], gt[g, 4]))
+            if np.hypot(det[d, 0] - gt[g, 0], det[d, 1] - gt[g, 1]) < reach:
+                n += 1
+    i_det = np.empty(n, dtype=np.int64)
+    i_gt = np.empty(n, dtype=np.int64)
+    iou = np.empty(n)
+    vx, vy, ok, ang, idx, sx, sy, term = _scratch()
+    m = 0
+    for d in range(det.shape[0]):
+        for k in range(start[d], stop[d]):
+            g = go[k]
+            reach = 0.5 * (np.hypot(det[d, 3], det[d, 4]) + np.hypot(gt[g, 3], gt[g, 4]))
+            if np.hypot(det[d, 0] - gt[g, 0], det[d, 1] - gt[g, 1]) < reach:
+                i_det[m] = d
+                i_gt[m] = g
+                iou[m] = _pair_iou(det, gt, cd, cg, cos_d, sin_d, cos_g, sin_g, d, g, vx, vy,
+                                   ok, ang, idx, sx, sy, term)
+                m += 1
+    return i_det, i_gt, iou
 
 
 def warm_up() -> None:
@@ -201,3 +232,5 @@ def warm_up() -> None:
     cs, sn = np.cos(b[:, 2]), np.sin(b[:, 2])
     intersection_areas(b, b, c, c, cs, sn, cs, sn)
     nms_suppress(b, c, cs, sn, 0.5)
+    i = np.zeros(2, dtype=np.int64)
+    frame_pair_ious(i, i + 2, np.arange(2), b, b, c, c, cs, sn, cs, sn)

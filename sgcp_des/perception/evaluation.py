@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
-from .box_kernels import intersection_areas
+from .box_kernels import frame_pair_ious, intersection_areas
 from .grid import box_corners
 
 if TYPE_CHECKING:
@@ -75,9 +75,7 @@ def intersection_area_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     b = np.ascontiguousarray(np.asarray(b, dtype=float).reshape(-1, 5))
     if len(a) == 0:
         return np.zeros(0)
-    ca = box_corners(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4])
-    cb = box_corners(b[:, 0], b[:, 1], b[:, 2], b[:, 3], b[:, 4])
-    return intersection_areas(a, b, ca, cb, np.cos(a[:, 2]), np.sin(a[:, 2]),
+    return intersection_areas(a, b, _corners(a), _corners(b), np.cos(a[:, 2]), np.sin(a[:, 2]),
                               np.cos(b[:, 2]), np.sin(b[:, 2]))
 
 
@@ -210,24 +208,28 @@ def candidate_pairs(det_frame: np.ndarray, det_boxes: np.ndarray, gt_frame: np.n
 
     ``det_frame`` / ``gt_frame``: integer frame id of each row. Returns ``(i_det, i_gt, iou)``
     (row indices into the inputs). Pairs are enumerated per frame (frames sorted by id) and
-    kept when the circumscribed circles overlap, then the exact IoU is computed in one batch."""
+    kept when the circumscribed circles overlap, with the exact IoU, in one compiled pass
+    (:func:`~.box_kernels.frame_pair_ious`)."""
     det_frame = np.asarray(det_frame, dtype=np.int64)
     gt_frame = np.asarray(gt_frame, dtype=np.int64)
+    det_boxes = np.ascontiguousarray(np.asarray(det_boxes, dtype=float).reshape(-1, 5))
+    gt_boxes = np.ascontiguousarray(np.asarray(gt_boxes, dtype=float).reshape(-1, 5))
     go = np.argsort(gt_frame, kind="stable")
     gf = gt_frame[go]
     start = np.searchsorted(gf, det_frame, side="left")
     stop = np.searchsorted(gf, det_frame, side="right")
-    cnt = stop - start
-    i_det = np.repeat(np.arange(len(det_frame)), cnt)
-    within = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-    i_gt = go[np.repeat(start, cnt) + within]
-    a, g = det_boxes[i_det], gt_boxes[i_gt]
-    reach = 0.5 * (np.hypot(a[:, 3], a[:, 4]) + np.hypot(g[:, 3], g[:, 4]))
-    near = np.hypot(a[:, 0] - g[:, 0], a[:, 1] - g[:, 1]) < reach
-    i_det, i_gt = i_det[near], i_gt[near]
-    iou = iou_pairs(det_boxes[i_det], gt_boxes[i_gt])
+    cd = _corners(det_boxes)
+    cg = _corners(gt_boxes)
+    i_det, i_gt, iou = frame_pair_ious(start, stop, go, det_boxes, gt_boxes, cd, cg,
+                                       np.cos(det_boxes[:, 2]), np.sin(det_boxes[:, 2]),
+                                       np.cos(gt_boxes[:, 2]), np.sin(gt_boxes[:, 2]))
     pos = iou > 0.0
     return i_det[pos], i_gt[pos], iou[pos]
+
+
+def _corners(boxes: np.ndarray) -> np.ndarray:
+    """:func:`box_corners` (n, 4, 2) of (n, 5) boxes."""
+    return box_corners(boxes[:, 0], boxes[:, 1], boxes[:, 2], boxes[:, 3], boxes[:, 4])
 
 
 def average_precision(det_frame: np.ndarray, det_boxes: np.ndarray, det_scores: np.ndarray,

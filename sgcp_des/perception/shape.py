@@ -136,6 +136,18 @@ def _object_rows(hit: np.ndarray, truth: Boxes,
     return keep, sid[ranks].astype(np.int64), inv.astype(np.int64), order[ranks]
 
 
+def _unique_rows(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(xy, axis=0, return_inverse=True)`` of finite (n, 2) rows, by a lexsort
+    (rows sorted by x, then y)."""
+    order = np.lexsort((xy[:, 1], xy[:, 0]))
+    srt = xy[order]
+    new = np.ones(len(srt), dtype=bool)
+    new[1:] = (srt[1:, 0] != srt[:-1, 0]) | (srt[1:, 1] != srt[:-1, 1])
+    inv = np.empty(len(xy), dtype=np.int64)
+    inv[order] = np.cumsum(new) - 1
+    return srt[new], inv
+
+
 def _view_pairs(inv: np.ndarray, src: np.ndarray, k: int,
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Distinct (object, sensor x-y rounded to 1 mm) pairs of points with a known sensor,
@@ -144,9 +156,9 @@ def _view_pairs(inv: np.ndarray, src: np.ndarray, k: int,
     found among the run heads and each point's pair is a small integer key."""
     change = np.ones(len(src), dtype=bool)
     change[1:] = (src[1:, 0] != src[:-1, 0]) | (src[1:, 1] != src[:-1, 1])
-    heads, h_inv = np.unique(np.round(src[change], 3), axis=0, return_inverse=True)
+    heads, h_inv = _unique_rows(np.round(src[change], 3))
     n_src = len(heads)
-    srank = h_inv.reshape(-1)[np.cumsum(change) - 1]
+    srank = h_inv[np.cumsum(change) - 1]
     key = inv * n_src + srank
     if k * n_src <= 4 * len(key) + 1024:
         pk = np.flatnonzero(np.bincount(key, minlength=k * n_src))

@@ -48,6 +48,7 @@ part of the simulated protocol.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar
 
@@ -126,9 +127,26 @@ class DensityQuantizer:
 
     def decode(self, code) -> np.ndarray:
         """Densities (points/m^2) of uint8 ``code``: 0 -> 0, k -> rho_min r^(k - 1/2)."""
-        c = np.asarray(code).astype(float)
+        code = np.asarray(code)
+        if code.dtype == np.uint8:
+            return self._decode_table()[code]
+        c = code.astype(float)
         val = self.rho_min * np.power(self.ratio, c - 0.5)
         return np.where(c > 0, val, 0.0)
+
+
+    def _decode_table(self) -> np.ndarray:
+        """:meth:`decode` of the 256 codes (read-only), computed once per quantiser."""
+        return _decode_table(self.rho_min, self.rho_max)
+
+
+@functools.lru_cache(maxsize=16)
+def _decode_table(rho_min: float, rho_max: float) -> np.ndarray:
+    """Densities of the codes 0..255 of ``DensityQuantizer(rho_min, rho_max)`` (a pure
+    function of its arguments, memoised)."""
+    table = DensityQuantizer(rho_min, rho_max).decode(np.arange(256, dtype=np.int64))
+    table.setflags(write=False)
+    return table
 
 
 DEFAULT_QUANTIZER = DensityQuantizer()
@@ -177,7 +195,8 @@ def _array_field() -> Any:
 
 
 def _frozen_array(value: Any, dtype: type) -> np.ndarray:
-    a: np.ndarray = np.array(value, dtype=dtype).ravel().copy()
+    # np.array copies: the flattened copy aliases nothing the caller holds
+    a: np.ndarray = np.array(value, dtype=dtype).reshape(-1)
     a.setflags(write=False)
     return a
 
