@@ -71,10 +71,10 @@ def encode(points: np.ndarray, inten: np.ndarray, encoding: str,
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     i = np.clip(np.asarray(inten, dtype=np.float64), 0.0, 1.0)
     if encoding == "raw":
-        rec = np.empty((len(p), 4), dtype="<f4")
-        rec[:, :3] = p
-        rec[:, 3] = i
-        return rec.tobytes()
+        flat = np.empty((len(p), 4), dtype="<f4")
+        flat[:, :3] = p
+        flat[:, 3] = i
+        return flat.tobytes()
     i8 = np.round(i * 255.0).astype(np.uint8)
     if encoding == "int16":
         origin = p.min(axis=0) if len(p) else np.zeros(3)
