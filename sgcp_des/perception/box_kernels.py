@@ -67,6 +67,7 @@ def _pair_area(a, b, ca, cb, cos_a, sin_a, cos_b, sin_b, i, j, vx, vy, ok, ang, 
     nv = 0
     for q in range(N_VERTS):
         if ok[q]:
+            idx[nv] = q
             nv += 1
         else:
             vx[q] = 0.0
@@ -75,12 +76,13 @@ def _pair_area(a, b, ca, cb, cos_a, sin_a, cos_b, sin_b, i, j, vx, vy, ok, ang, 
         return 0.0
     mx = _sum24(vx) / nv
     my = _sum24(vy) / nv
+    # the present vertices by angle about their mean (stable); the absent ones would sort
+    # last (angle inf) and are replaced by the first vertex: closing edges of zero area
+    for q in range(nv):
+        ang[q] = np.arctan2(vy[idx[q]] - my, vx[idx[q]] - mx)
+    _argsort_small(ang, idx, nv)
     for q in range(N_VERTS):
-        ang[q] = np.arctan2(vy[q] - my, vx[q] - mx) if ok[q] else np.inf
-    _argsort_small(ang, idx)
-    # absent vertices -> the first vertex: the closing edges then add zero area
-    for q in range(N_VERTS):
-        src = idx[q] if ok[idx[q]] else idx[0]
+        src = idx[q] if q < nv else idx[0]
         sx[q] = vx[src]
         sy[q] = vy[src]
     for q in range(N_VERTS):
@@ -119,18 +121,19 @@ def _crossings(ca, cb, i, j, vx, vy, ok):
 
 
 @njit(cache=True)
-def _argsort_small(key, idx):
-    """Stable insertion argsort of the short array ``key`` into ``idx``."""
-    n = key.size
-    for q in range(n):
-        idx[q] = q
+def _argsort_small(key, idx, n):
+    """Reorder ``idx[:n]`` stably by ``key[:n]`` (``key[q]`` belongs to ``idx[q]``; insertion
+    sort, both arrays permuted together)."""
     for q in range(1, n):
-        cur = idx[q]
+        k = key[q]
+        v = idx[q]
         z = q - 1
-        while z >= 0 and key[idx[z]] > key[cur]:
+        while z >= 0 and key[z] > k:
+            key[z + 1] = key[z]
             idx[z + 1] = idx[z]
             z -= 1
-        idx[z + 1] = cur
+        key[z + 1] = k
+        idx[z + 1] = v
 
 
 @njit(cache=True)

@@ -35,6 +35,7 @@ import struct
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from ..config import PerceptionConfig
 from .lidar import PointCloud
@@ -54,15 +55,25 @@ INT16_HEADER_BYTES = 12
 def intensity(points: np.ndarray, src_xy: np.ndarray | None, height_m: float) -> np.ndarray:
     """CARLA's intensity ``exp(-a d)`` (n,) in (0, 1]; ``d`` the 3-D distance from the sensor
     at ``(src_xy, height_m)`` (1 where the sensor is unknown)."""
-    p = np.asarray(points, dtype=float).reshape(-1, 3)
+    p = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 3))
     if src_xy is None:
         return np.ones(len(p))
-    d = np.sqrt((p[:, 0] - src_xy[:, 0]) ** 2 + (p[:, 1] - src_xy[:, 1]) ** 2
-                + (p[:, 2] - height_m) ** 2)
-    finite = np.isfinite(d)
-    if finite.all():
-        return np.exp(-ATTENUATION_PER_M * d)
-    return np.where(finite, np.exp(-ATTENUATION_PER_M * np.nan_to_num(d)), 1.0)
+    return _intensity(p, np.ascontiguousarray(src_xy, dtype=float), float(height_m),
+                      ATTENUATION_PER_M)
+
+
+@njit(cache=True)
+def _intensity(p, src_xy, height_m, a):
+    """:func:`intensity` in one pass over the points (same arithmetic as the array form
+    ``exp(-a sqrt(dx^2 + dy^2 + dz^2))``, 1 where the distance is not finite)."""
+    out = np.empty(p.shape[0])
+    for k in range(p.shape[0]):
+        dx = p[k, 0] - src_xy[k, 0]
+        dy = p[k, 1] - src_xy[k, 1]
+        dz = p[k, 2] - height_m
+        d = np.sqrt(dx * dx + dy * dy + dz * dz)
+        out[k] = np.exp(-a * d) if np.isfinite(d) else 1.0
+    return out
 
 
 def encode(points: np.ndarray, inten: np.ndarray, encoding: str,
