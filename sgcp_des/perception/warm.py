@@ -1,6 +1,7 @@
 """Load the compiled perception kernels before a run (numba, ``cache=True``): the LiDAR ray
-casting, the per-object geometry, the payload intensity and the rotated-box intersection. A run's CPU time then holds
-no compilation or cache load, and the first cycle costs what the others do."""
+casting, the per-object geometry, the payload intensity and the rotated-box intersection. A
+run's CPU time then holds no compilation or cache load, and the first cycle costs what the
+others do."""
 
 from __future__ import annotations
 
