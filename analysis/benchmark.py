@@ -89,11 +89,13 @@ def _simulate(path: Path, sets: dict) -> dict:
     res = sim.run()
     cpu = time.process_time() - c1 - warm[0]
     wall = time.perf_counter() - w1 - warm[1]
+    source = getattr(sim.mobility, "warmup_source", None)
     med = sim.sidelink.medium.counters()
     sim.close()
     m = res.metrics
     return {"cpu_s": cpu, "wall_s": wall, "setup_cpu_s": setup_cpu, "setup_wall_s": setup_wall,
-            "warmup_cpu_s": warm[0], "warmup_wall_s": warm[1], "sim_s": res.sim_s,
+            "warmup_cpu_s": warm[0], "warmup_wall_s": warm[1], "warmup_source": source,
+            "sim_s": res.sim_s,
             "rtf": res.sim_s / cpu, "rtf_wall": res.sim_s / wall,
             "tbs": med["tbs_total"], "pairs": med["pairs_evaluated"],
             "busy_slots": med["busy_slots"], "events": count[0],
@@ -122,6 +124,36 @@ def _case_mobility(seconds: float) -> dict:
             "ms_per_sim_s": 1000.0 * cpu / seconds, "vehicles_mean": sum(counts) / len(counts)}
 
 
+def _case_warmup(sumocfg: str | None) -> dict:
+    """CPU and wall seconds of the SUMO warm-up of the default scene (or of ``sumocfg``)
+    three ways: without the state cache (the warm-up's SUMO continues), with an empty cache
+    (warm-up, state saved, reloaded into a new SUMO) and from the cache filled so."""
+    import tempfile
+
+    from sgcp_des.config import load_scenario
+    from sgcp_des.mobility.sumo import SumoMobility
+    from sgcp_des.rng import RngStreams
+
+    sets = {"mobility.kind": "sumo", "mobility.sumocfg": sumocfg} if sumocfg else {}
+    out: dict = {}
+    with tempfile.TemporaryDirectory(prefix="sgcp-bench-state-") as root:
+        # true, not "auto": a sumocfg that names outputs (acosta: tripinfo) would turn it off
+        for label, cache in (("memory", False), ("fresh", True), ("cached", True)):
+            sc = load_scenario(ROOT / "scenarios" / "intersection.toml",
+                               {**sets, "mobility.sumo_state_cache": cache})
+            mob = SumoMobility(sc, RngStreams(1), state_root=Path(root))
+            c, w = time.process_time(), time.perf_counter()
+            snap = mob.start()
+            out[f"{label}_cpu_s"] = time.process_time() - c
+            out[f"{label}_wall_s"] = time.perf_counter() - w
+            out[f"{label}_source"] = mob.warmup_source
+            out["vehicles_at_t0"] = len(snap)
+            mob.close()
+            mob.release_outputs(None)
+        out["warmup_s"] = sc.mobility.sumo_warmup_s
+    return out
+
+
 def _child(case: str, arg: str) -> dict:
     spec = json.loads(arg)
     if case == "highway":
@@ -133,9 +165,12 @@ def _child(case: str, arg: str) -> dict:
     if case == "sumocfg":
         return _simulate(ROOT / "scenarios" / "intersection.toml",
                          {"sim.duration_s": spec["duration"], "mobility.kind": "sumo",
-                          "mobility.sumocfg": spec["path"]})
+                          "mobility.sumocfg": spec["path"],
+                          "mobility.sumo_state_cache": spec.get("state_cache", True)})
     if case == "mobility":
         return _case_mobility(spec["duration"])
+    if case == "warmup":
+        return _case_warmup(spec.get("path"))
     if case == "lidar":
         from sgcp_des.perception.lidar import bench_lidar
 

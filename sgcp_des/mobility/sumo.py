@@ -12,6 +12,15 @@ interest at the AOI centre returns position, angle and speed of every vehicle wi
 AOI holds; the exact centre test follows, and vehicles keep SUMO's ``getIDList`` order (ids are
 assigned in that order), so snapshots equal those of reading every vehicle.
 
+Warm-up state cache (``mobility.sumo_state_cache``, :mod:`.sumo_state`): the state SUMO
+reaches at the end of the warm-up is saved in a tool-owned cache keyed by every input that
+determines it, and later runs load it instead of simulating the warm-up again (Bologna acosta:
+9 CPU s -> 0.2 CPU s). A run with a fresh warm-up simulates it in a child process, saves the
+state and loads it like a cached run does, so both give identical snapshots. ``"auto"`` (the
+default) uses the cache unless SUMO writes outputs of its own besides its logs (those outputs
+then cover the warm-up, as without the cache); with the cache, SUMO's outputs cover t >= 0.
+:attr:`SumoMobility.command` reproduces the in-memory warm-up (``sumo_state_cache = false``).
+
 Conversions: SUMO's ``vehicle.getPosition`` is the front bumper; the box centre is length/2
 behind it along the heading. SUMO's angle (deg, 0 = north, clockwise) becomes the math heading
 (rad, 0 = east, counter-clockwise).
@@ -45,6 +54,7 @@ import numpy as np
 from ..config import MobilityConfig, Scenario, ScenarioError, check_input_file, show
 from ..rng import RngStreams
 from ..units import s_to_us
+from . import sumo_state
 from .base import (
     CavSelector,
     IdMap,
@@ -63,6 +73,8 @@ _INVALID_COORD = -1.0e9
 #: Context-subscription range beyond the AOI radius, m: more than half the longest vehicle,
 #: so that every vehicle whose box centre is inside the AOI has its front bumper in range.
 CONTEXT_MARGIN_M = 100.0
+#: SUMO's log options: diagnostics, not data (the state cache's "auto" ignores them)
+_LOG_OPTIONS = frozenset({"--log", "--error-log", "--message-log"})
 #: id of the point of interest the context subscription is attached to
 _AOI_POI = "sgcp-des-aoi"
 
@@ -248,7 +260,8 @@ class SumoMobility:
             name) went; :meth:`release_outputs` moves them (:mod:`.sumo_outputs`).
     """
 
-    def __init__(self, scenario: Scenario, rng: RngStreams) -> None:
+    def __init__(self, scenario: Scenario, rng: RngStreams,
+                 state_root: Path | None = None) -> None:
         cfg = scenario.mobility
         self.cfg = cfg
         self.step_us = s_to_us(cfg.step_s)
@@ -258,9 +271,10 @@ class SumoMobility:
         self.buildings: list[np.ndarray] = []
         self.inputs = resolve_inputs(scenario, rng)
         self.seed = rng.integer_seed("sumo")
-        self.command = [str(sumo_binary("sumo")), *self.inputs.args,
-                        "--step-length", f"{cfg.step_s:g}", "--seed", str(self.seed),
-                        "--no-step-log", "true", "--no-warnings", "true"]
+        self._base_command = [str(sumo_binary("sumo")), *self.inputs.args,
+                              "--step-length", f"{cfg.step_s:g}", "--seed", str(self.seed),
+                              "--no-step-log", "true", "--no-warnings", "true"]
+        self.command = list(self._base_command)
         self.aoi_xy = aoi_centre(cfg, self.inputs.net)
         self.aoi_radius_m = float(cfg.aoi_radius_m)
         self._idmap = IdMap()
@@ -273,22 +287,36 @@ class SumoMobility:
         self.teleports = 0
         self._ls: Any = None  # the libsumo module once started (untyped)
         self.outputs = OutputPlan()
+        #: the warm-up state cache's folder (:mod:`.sumo_state`)
+        self.state_root = Path(state_root) if state_root is not None else (
+            Path(os.environ["SGCP_DES_SUMO_STATE_DIR"])
+            if os.environ.get("SGCP_DES_SUMO_STATE_DIR") else sumo_state.DEFAULT_STATE_ROOT)
+        self._state_key: str | None = None
+        #: where the warm-up state came from: "cache", "fresh" (saved, then loaded), or
+        #: "memory" (no cache: the warm-up's own SUMO continues)
+        self.warmup_source = "memory"
 
     # -- lifecycle
 
     def _redirect_outputs(self) -> None:
         """Point every output SUMO would write into a private folder (command-line overrides
         and rewritten additional-file copies), so nothing lands beside the user's files."""
-        self.outputs = plan_outputs(self.command[0], self.inputs.label
-                                    if self.inputs.args[:1] == ["-c"] else None,
-                                    self.inputs.additional)
-        if not self.outputs.args:
-            return
-        cmd = list(self.command)
-        if "--additional-files" in self.outputs.args and "-a" in cmd:
+        self.outputs = self._plan_outputs()
+        self.command = self._with_outputs(self.outputs)
+
+    def _plan_outputs(self) -> OutputPlan:
+        return plan_outputs(self.command[0], self.inputs.label
+                            if self.inputs.args[:1] == ["-c"] else None, self.inputs.additional)
+
+    def _with_outputs(self, plan: OutputPlan) -> list[str]:
+        """The base command with the redirections of ``plan``."""
+        cmd = list(self._base_command)
+        if not plan.args:
+            return cmd
+        if "--additional-files" in plan.args and "-a" in cmd:
             i = cmd.index("-a")  # the copies replace the original list
             del cmd[i:i + 2]
-        self.command = cmd + self.outputs.args
+        return cmd + plan.args
 
     def release_outputs(self, dest: Path | None) -> list[str]:
         """Move SUMO's redirected outputs into folder ``dest`` (created; None: delete them);
@@ -309,7 +337,8 @@ class SumoMobility:
         return moved
 
     def start(self) -> Snapshot:
-        """Start libsumo, simulate the warm-up, return the snapshot at t = 0.
+        """Start libsumo, simulate the warm-up (or load its state from the cache), return
+        the snapshot at t = 0.
 
         Raises RuntimeError if a libsumo simulation already runs in this process.
         """
@@ -319,12 +348,30 @@ class SumoMobility:
             raise RuntimeError("libsumo already runs a simulation in this process (it is a "
                                "process-wide singleton): close the other SumoMobility first, "
                                "or run the second simulation in another process")
+        self._ls = libsumo
         self._redirect_outputs()
+        if self._cache_key() is None:
+            self._launch(self.command)
+            self._after_launch()
+            # libsumo's state after the step that SUMO's outputs label time T is reached when
+            # simulation.getTime() = T + step: warm-up steps plus one give the state labelled
+            # begin + sumo_warmup_s, the same instant the FCD replay calls t = 0.
+            for _ in range(self._warmup_steps + 1):
+                self._step()
+        else:
+            self._start_from_state()
+        self._subscribe_aoi()
+        self._k = 0
+        return self.snapshot()
+
+    def _launch(self, command: list[str]) -> None:
+        """``libsumo.start(command)``; SUMO's own error lines become one ScenarioError."""
+        ls = self._ls
         with _stderr_to_file() as captured:
             try:
-                libsumo.start(self.command)
+                ls.start(command)
                 failure = None
-            except libsumo.TraCIException as exc:
+            except ls.TraCIException as exc:
                 failure = exc
         if failure is not None:
             self.release_outputs(None)
@@ -337,21 +384,93 @@ class SumoMobility:
                                 f"({show(' '.join(detail.split()))})") from None
         if captured.text:
             sys.stderr.write(captured.text)  # warnings of a successful start, as SUMO said them
-        self._ls = libsumo
         self._running = True
+
+    def _after_launch(self) -> None:
         self._collect_buildings()
         if not self.buildings and self.cfg.buildings == "blocks":
             from .blocks import network_blocks
 
             self.buildings = network_blocks(self.inputs.net)
-        # libsumo's state after the step that SUMO's outputs label time T is reached when
-        # simulation.getTime() = T + step: warm-up steps plus one give the state labelled
-        # begin + sumo_warmup_s, the same instant the FCD replay calls t = 0.
-        for _ in range(self._warmup_steps + 1):
-            self._step()
-        self._subscribe_aoi()
-        self._k = 0
-        return self.snapshot()
+
+    # -- the warm-up state cache (sumo_state)
+
+    def _cache_key(self) -> str | None:
+        """Key of the warm-up state in the cache, or None when the cache is not used (off,
+        or no warm-up to save)."""
+        mode = self.cfg.sumo_state_cache
+        if mode is False or self._warmup_steps == 0:
+            return None
+        if mode == "auto" and self._writes_outputs():
+            return None
+        if self._state_key is None:
+            files = [self.inputs.net, *self.inputs.routes, *self.inputs.additional]
+            if self.inputs.label is not None:
+                files.append(self.inputs.label)
+                if self.inputs.args[:1] == ["-c"]:
+                    files += sumo_state.sumocfg_input_files(self.inputs.label)
+            self._state_key = sumo_state.state_key(self._base_command, files,
+                                                   self._warmup_steps)
+        return self._state_key
+
+    def _writes_outputs(self) -> bool:
+        """Whether SUMO writes outputs of its own besides its logs (after the output plan)."""
+        opts = self.outputs.args[0::2]
+        return any(o not in _LOG_OPTIONS for o in opts)
+
+    def _start_from_state(self) -> None:
+        """Start SUMO and load the warm-up state: the cached one when intact, else one
+        saved by a fresh warm-up in a child process (then published to the cache)."""
+        key = self._cache_key()
+        assert key is not None
+        root = self.state_root
+        self._launch(self.command + list(sumo_state.SAVE_OPTIONS))
+        self._after_launch()
+        entry = sumo_state.read_entry(root, key)
+        if entry is not None:
+            if self._load_state(entry):
+                self.warmup_source = "cache"
+                return
+            shutil.rmtree(root / key, ignore_errors=True)  # SUMO refused it: replaced
+        tmp = sumo_state.new_entry_dir(root)
+        try:
+            entry = self._fresh_warmup(tmp)
+            if not self._load_state(entry):
+                raise ScenarioError(f"{self.inputs.label}: SUMO could not reload the state "
+                                    "it saved after the warm-up")
+            sumo_state.publish(root, key, tmp, entry.time_s, entry.teleports)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        self.warmup_source = "fresh"
+
+    def _fresh_warmup(self, tmp: Path) -> sumo_state.StateEntry:
+        """Simulate the warm-up in a child process (its SUMO outputs into a throw-away
+        folder) and save its final state into ``tmp``."""
+        plan = self._plan_outputs()
+        try:
+            return sumo_state.warm_up_in_child(
+                self._with_outputs(plan) + list(sumo_state.SAVE_OPTIONS),
+                self._warmup_steps + 1, tmp / sumo_state.STATE_FILE)
+        except RuntimeError as exc:
+            raise ScenarioError(f"{self.inputs.label}: SUMO warm-up failed "
+                                f"({show(' '.join(str(exc).split()))})") from None
+        finally:
+            if plan.folder is not None:
+                shutil.rmtree(plan.folder, ignore_errors=True)
+
+    def _load_state(self, entry: sumo_state.StateEntry) -> bool:
+        """Load ``entry`` into the running SUMO; False if SUMO refuses it or lands at
+        another time than the entry says."""
+        sim = self._ls.simulation
+        try:
+            with _stderr_to_file():
+                sim.loadState(str(entry.state))
+        except self._ls.TraCIException:
+            return False
+        if abs(float(sim.getTime()) - entry.time_s) > 1e-9:
+            return False
+        self.teleports = entry.teleports
+        return True
 
     def _subscribe_aoi(self) -> None:
         """Context subscription of position, angle and speed of the vehicles near the AOI."""

@@ -34,7 +34,8 @@ def recorded(tmp_path_factory):
     built = ensure_intersection(SMALL, tmp / "net")
     cfg = built.sumocfg
     sc = scenario_from_dict({"mobility": {"kind": "sumo", "sumocfg": str(cfg),
-                                          "sumo_warmup_s": WARMUP_S, **AOI}})
+                                          "sumo_warmup_s": WARMUP_S,
+                                          "sumo_state_cache": False, **AOI}})
     m = make_mobility(sc, RngStreams(1))
     try:
         snaps = [m.start()]

@@ -77,7 +77,9 @@ def fcd_by_time(path: Path) -> dict[int, dict[str, tuple]]:
 
 
 def test_live_positions_equal_sumo_fcd_output(small_net: Path, tmp_path: Path) -> None:
-    sc = scenario(small_net)
+    # the command reproduces the in-memory warm-up (the state cache continues from a
+    # saved state instead, mobility/sumo_state.py)
+    sc = scenario(small_net, sumo_state_cache=False)
     snaps, names, command = run_live(sc, 30.0)
     fcd = tmp_path / "fcd.xml"
     subprocess.run([*command, "--fcd-output", str(fcd), "--precision", "6", "--end", "41"],
