@@ -61,6 +61,11 @@ results.parquet is rewritten after every finished run. The last line counts the 
 `8 ok, 1 failed, 3 reused`. Exit status: 0 all runs done, 1 some run failed (see
 failures/<id>.json; retried on the next invocation), 2 bad input, 128+N ended by signal N.
 
+Run ids include the code version (package version + hash of its source files, in each
+run.json): a sweep resumed after the simulator changed reuses no run of the old code; it
+computes new runs into new ids, keeps the old ones in runs/ untouched (it says how many),
+and results.parquet lists the current code's runs only.
+
 --scheduler must be a cluster you trust: the sweep sends it pickled functions that its
 workers execute, and a scheduler can make this process unpickle what it sends back. Locally
 no Dask scheduler is started: no port is opened."""

@@ -21,6 +21,7 @@ import numpy as np
 from .._version import __version__
 from ..config import Scenario, scenario_to_dict
 from ..sim import Results, Simulation
+from .codeversion import code_version
 from .outdir import atomic_replace_dir, check_out_dir, make_parents, remove_created, temp_sibling
 
 
@@ -97,6 +98,7 @@ def _write(sim: Simulation, result: Results, scenario: Scenario, out: Path, wall
             "method": scenario.sim.method,
             "seed": scenario.sim.seed,
             "version": __version__,
+            "code_version": code_version(),
             "wall_s": wall,
             "sim_s": result.sim_s,
             "overrides": list(overrides or []),

@@ -6,7 +6,8 @@ enabled by the trace level and, for SUMO runs whose configuration names outputs,
 files under ``sumo/``. The runner writes it under
 a temporary name and renames it when complete, so a directory holding ``metrics.json`` is a
 finished run. A *sweep directory* holds ``sweep.json``, ``results.parquet`` and the runs under
-``runs/<run id>/``, where the run id is a content hash of (resolved scenario, method, seed).
+``runs/<run id>/``, where the run id is a content hash of (resolved scenario, method, seed,
+code version).
 
 Claims: whoever executes run ``<id>`` holds an exclusive ``flock`` on ``runs/.<id>.lock``
 (:class:`FileLock`), and a sweep holds one on ``.sweep.lock``. The kernel releases an ``flock``
@@ -80,11 +81,17 @@ def hashable_scenario(scenario: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-def content_hash(scenario: Mapping[str, Any], method: str, seed: int) -> str:
+def content_hash(scenario: Mapping[str, Any], method: str, seed: int,
+                 code_version: str | None = None) -> str:
     """Run id: SHA-256 (first :data:`RUN_ID_DIGITS` hex digits) of the canonical JSON of the
-    resolved scenario (``scenario_to_dict`` output, :data:`HASH_EXCLUDE` removed), the method
-    and the seed. Stable across processes and Python versions (no ``hash()``)."""
-    payload = {"scenario": hashable_scenario(scenario), "method": str(method), "seed": int(seed)}
+    resolved scenario (``scenario_to_dict`` output, :data:`HASH_EXCLUDE` removed), the method,
+    the seed and, when given, the code version
+    (:func:`sgcp_des.experiments.codeversion.code_version`; sweeps always give it). Stable
+    across processes and Python versions (no ``hash()``)."""
+    payload: dict[str, Any] = {"scenario": hashable_scenario(scenario), "method": str(method),
+                               "seed": int(seed)}
+    if code_version is not None:
+        payload["code"] = str(code_version)
     text = json.dumps(payload, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
     return hashlib.sha256(text.encode("ascii")).hexdigest()[:RUN_ID_DIGITS]
 

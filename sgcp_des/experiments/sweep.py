@@ -30,10 +30,15 @@ on the next invocation) and
 ``DIR/results.parquet``: one row per run with ``run_id, case, method, seed, status, error``,
 one column per swept key (its resolved value), ``wall_s, sim_s`` and the flattened metrics.
 
-What the run id covers: every resolved scenario value, the method and the seed; not the
-package version nor the contents of files the scenario names (SUMO network, FCD trace). After
-changing the simulator or those files, sweep into a new folder (or delete ``DIR/runs``) to
-recompute; ``run.json`` records the version of every stored run.
+What the run id covers: every resolved scenario value, the method, the seed and the code
+version (the package version plus a hash of the package's source files,
+:mod:`sgcp_des.experiments.codeversion`, recorded in every run's ``run.json`` and in
+``sweep.json``); not the contents of files the scenario names (SUMO network, FCD trace). A
+sweep resumed after the simulator changed therefore reuses none of the old code's runs: it
+computes new ones into new run ids beside them, says how many runs of other code versions it
+keeps (``kept K runs of other code versions in runs/, not reused``), and never deletes them;
+``results.parquet`` holds the runs of the current code only. After changing the files a
+scenario names, sweep into a new folder to recompute.
 
 Execution: by default ``workers`` (default: all cores) runs at a time on this machine, each
 driven by a thread of the sweep process (the work is in the run's own process, so no Dask
@@ -69,6 +74,7 @@ import pandas as pd
 
 from ..config import ScenarioError, load_scenario, read_toml, scenario_to_dict
 from . import procs, store
+from .codeversion import code_version
 from .outdir import check_out_dir, claim_dir
 
 #: a run function executes one run and leaves a finished run directory at ``task.out_dir``;
@@ -410,10 +416,11 @@ def _resolve(case: Case, overrides: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def expand_tasks(spec: SweepSpec, out_dir: str | Path) -> list[RunTask]:
-    """Every run of the sweep (deduplicated by run id), each scenario resolved and validated
-    by :func:`sgcp_des.config.load_scenario` (a bad key or value fails here, before any run
-    starts)."""
+    """Every run of the sweep (deduplicated by run id; ids of this code version), each scenario
+    resolved and validated by :func:`sgcp_des.config.load_scenario` (a bad key or value fails
+    here, before any run starts)."""
     runs_dir = Path(out_dir).resolve() / "runs"
+    code = code_version()
     tasks: dict[str, RunTask] = {}
     for case in spec.cases:
         for point in spec.points():
@@ -423,7 +430,7 @@ def expand_tasks(spec: SweepSpec, out_dir: str | Path) -> list[RunTask]:
             for method in case.methods:
                 for seed in spec.seeds:
                     resolved = _resolve(case, {**ov, "sim.method": method, "sim.seed": seed})
-                    rid = store.content_hash(resolved, method, seed)
+                    rid = store.content_hash(resolved, method, seed, code)
                     if rid in tasks:
                         continue
                     params = {k: store.nested_get(resolved, k) for k in spec.param_keys}
@@ -791,6 +798,21 @@ def collect_results(out_dir: str | Path, tasks: list[RunTask],
     return _results_frame([_result_row(Path(out_dir), t, keys) for t in tasks], keys)
 
 
+def other_version_runs(out_dir: Path, current: Mapping[str, Any]) -> list[Path]:
+    """Finished run directories under ``out_dir/runs`` that are not runs of this sweep at
+    this code version (``current``: its run ids) and whose ``run.json`` names another code
+    version (or none: made before code versions were recorded). Kept, never reused."""
+    code = code_version()
+    found = []
+    for p in store.iter_run_dirs(out_dir):
+        if p.name in current:
+            continue
+        with contextlib.suppress(ValueError, OSError):
+            if store.read_json(p / "run.json").get("code_version") != code:
+                found.append(p)
+    return found
+
+
 @dataclass
 class Tally:
     """Outcome counts of one sweep invocation (:meth:`line` is its final line)."""
@@ -858,6 +880,7 @@ def run_sweep(sweep_path: str | Path, out_dir: str | Path | None = None,
 
         store.atomic_write_json(out / "sweep.json", {
             "name": spec.name, "source": str(spec.path.resolve()), "version": __version__,
+            "code_version": code_version(),
             "spec": spec.raw, "params": param_axes(spec), "groups": param_groups(spec),
             "runs": [{"run_id": t.run_id, "case": t.case, "method": t.method, "seed": t.seed,
                       "params": dict(t.params)} for t in tasks]})
@@ -874,6 +897,10 @@ def run_sweep(sweep_path: str | Path, out_dir: str | Path | None = None,
         write_results()
         say(f"resuming: {tally.reused} of {tally.total} done" if tally.reused
             else f"sweep {spec.name}: {tally.total} runs")
+        others = other_version_runs(out, by_id)
+        if others:
+            say(f"kept {len(others)} runs of other code versions in runs/, not reused "
+                f"(this code: {code_version()})")
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(tasks), initial=tally.reused, unit="run",

@@ -282,6 +282,67 @@ def test_interrupted_sweep_resumes_without_redoing_or_losing_runs(tmp_path: Path
     assert not (out / "figures").exists()
 
 
+def test_runs_of_another_code_version_are_kept_and_not_reused(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    p = write_sweep(tmp_path, GRID)
+    out = tmp_path / "out"
+    monkeypatch.setattr(sweep, "code_version", lambda: "0.1.0+aaaaaaaaaaaa")
+    old = Counter(limit=4)
+    with pytest.raises(KeyboardInterrupt):  # a sweep of the old code, killed half-way
+        sweep.run_sweep(p, out, workers=0, run_fn=old, progress=False)
+    old_dirs = {rid: (out / "runs" / rid / "metrics.json").read_bytes() for rid in old.calls}
+    # the code changes; the sweep is resumed
+    monkeypatch.setattr(sweep, "code_version", lambda: "0.1.0+bbbbbbbbbbbb")
+    lines: list[str] = []
+    new = Counter(limit=3)
+    with pytest.raises(KeyboardInterrupt):
+        sweep.run_sweep(p, out, workers=0, run_fn=new, progress=False, echo=lines.append)
+    assert lines[0] == "sweep sweep: 12 runs"  # nothing reused from the old code
+    assert lines[1] == ("kept 4 runs of other code versions in runs/, not reused "
+                        "(this code: 0.1.0+bbbbbbbbbbbb)")
+    assert not set(new.calls) & set(old.calls)  # new ids
+    # killed again and resumed with the same code: its own runs are reused, none redone
+    lines.clear()
+    rest = Counter()
+    res = sweep.run_sweep(p, out, workers=0, run_fn=rest, progress=False, echo=lines.append)
+    assert lines[0] == "resuming: 3 of 12 done"
+    assert len(rest.calls) == 9 and not set(rest.calls) & set(new.calls + old.calls)
+    assert set(res["run_id"]) == set(new.calls + rest.calls)  # the current code's runs only
+    assert (res["status"] == "ok").all()
+    # the old code's runs are all still there, untouched
+    for rid, data in old_dirs.items():
+        assert (out / "runs" / rid / "metrics.json").read_bytes() == data
+    assert json.loads((out / "sweep.json").read_text())["code_version"] == "0.1.0+bbbbbbbbbbbb"
+    # the same sweep at the old code's version again: reuses exactly the old runs
+    monkeypatch.setattr(sweep, "code_version", lambda: "0.1.0+aaaaaaaaaaaa")
+    back = Counter()
+    sweep.run_sweep(p, out, workers=0, run_fn=back, progress=False)
+    assert len(back.calls) == 12 - 4
+
+
+def test_code_version_hashes_every_source_file(tmp_path: Path) -> None:
+    from sgcp_des._version import __version__
+    from sgcp_des.experiments import codeversion
+
+    pkg = tmp_path / "pkg"
+    (pkg / "sub" / "__pycache__").mkdir(parents=True)
+    (pkg / "a.py").write_text("x = 1\n")
+    (pkg / "sub" / "b.py").write_text("y = 2\n")
+    h = codeversion.source_hash(pkg)
+    (pkg / "sub" / "__pycache__" / "b.cpython-311.pyc").write_bytes(b"junk")
+    (pkg / "notes.txt").write_text("not source")
+    assert codeversion.source_hash(pkg) == h  # caches and non-sources do not count
+    (pkg / "sub" / "b.py").write_text("y = 2  # a comment\n")
+    assert codeversion.source_hash(pkg) != h  # any edit is a new version
+    (pkg / "sub" / "b.py").write_text("y = 2\n")
+    assert codeversion.source_hash(pkg) == h
+    (pkg / "sub" / "b.py").rename(pkg / "b.py")
+    assert codeversion.source_hash(pkg) != h  # so is a moved file
+    v = codeversion.code_version()
+    assert v.startswith(__version__ + "+") and len(v.split("+")[1]) == codeversion.SOURCE_DIGITS
+    assert v.split("+")[1] == codeversion.source_hash()[:codeversion.SOURCE_DIGITS]
+
+
 def test_failed_runs_are_recorded_and_retried(tmp_path: Path) -> None:
     p = write_sweep(tmp_path, GRID)
     out = tmp_path / "out"
@@ -514,7 +575,8 @@ def test_real_smoke_sweep_and_report(tmp_path: Path, capsys: pytest.CaptureFixtu
         info = store.RunDir(rd).info
         assert info["scenario"]["mobility"]["road_length_m"] == 300.0
         # the runner's resolved scenario hashes to the directory's name
-        assert store.content_hash(info["scenario"], info["method"], info["seed"]) == rd.name
+        assert store.content_hash(info["scenario"], info["method"], info["seed"],
+                                  info["code_version"]) == rd.name
     # resume: nothing is rerun
     again = Counter()
     sweep.run_sweep(smoke, out, workers=0, run_fn=again, progress=False)
