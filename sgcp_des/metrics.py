@@ -266,6 +266,67 @@ def message_metrics(table: Any) -> dict[str, Any]:
     return tally.metrics([str(c) for c in table.categories("msg_type")])
 
 
+class ReceptionTally:
+    """Streaming aggregates of the receptions table for ``prr`` and ``reception_causes``:
+    per PRR bin the (TB, receiver) pairs of beacons and those delivered, per cause its count
+    and first row. :meth:`metrics` equals :func:`prr_at` and :func:`_value_counts` on the
+    whole table (tested), without ever holding it."""
+
+    def __init__(self, distances=PRR_DISTANCES_M, half_bin_m: float = 5.0) -> None:
+        self.distances = tuple(distances)
+        self.half_bin_m = half_bin_m
+        self.pairs = [0] * len(self.distances)
+        self.delivered = [0] * len(self.distances)
+        self.rows = 0
+        self._cause_count: dict[int, int] = {}
+        self._cause_first: dict[int, int] = {}
+
+    def add(self, is_beacon: np.ndarray, distance_m: np.ndarray, delivered: np.ndarray,
+            cause: np.ndarray) -> None:
+        """One chunk: beacon flags, distances (m), delivery flags and cause codes."""
+        n = len(cause)
+        if n == 0:
+            return
+        d = distance_m[is_beacon]
+        ok = delivered[is_beacon].astype(bool)
+        for i, dist in enumerate(self.distances):
+            m = (d >= dist - self.half_bin_m) & (d < dist + self.half_bin_m)
+            self.pairs[i] += int(m.sum())
+            self.delivered[i] += int(ok[m].sum())
+        present, first, counts = np.unique(np.asarray(cause, dtype=np.int64),
+                                           return_index=True, return_counts=True)
+        for c, f, k in zip(present.tolist(), first.tolist(), counts.tolist(), strict=True):
+            self._cause_first.setdefault(c, self.rows + f)
+            self._cause_count[c] = self._cause_count.get(c, 0) + k
+        self.rows += n
+
+    def metrics(self, causes: list[str]) -> dict[str, Any]:
+        """``prr`` (bins with pairs) and, when any row was added, ``reception_causes``
+        (most frequent first, ties in order of first appearance); ``causes[c]`` names
+        cause code ``c``."""
+        out: dict[str, Any] = {"prr": {str(dist): self.delivered[i] / self.pairs[i]
+                                       for i, dist in enumerate(self.distances)
+                                       if self.pairs[i]}}
+        if self.rows:
+            order = sorted(self._cause_count,
+                           key=lambda c: (-self._cause_count[c], self._cause_first[c]))
+            out["reception_causes"] = {causes[c]: self._cause_count[c] for c in order}
+        return out
+
+
+def reception_metrics(table: Any) -> dict[str, Any]:
+    """``prr`` and ``reception_causes`` of a receptions :class:`~sgcp_des.trace.Table`,
+    streamed chunk by chunk (the biggest table is never held whole)."""
+    tally = ReceptionTally()
+    beacon: int | None = None
+    for ch in table.iter_columns(("msg_type", "distance_m", "delivered", "cause")):
+        if beacon is None:
+            types = table.categories("msg_type")
+            beacon = types.index("beacon") if "beacon" in types else -1
+        tally.add(ch["msg_type"] == beacon, ch["distance_m"], ch["delivered"], ch["cause"])
+    return tally.metrics([str(c) for c in table.categories("cause")])
+
+
 def compute_metrics(sim: RunView) -> dict[str, Any]:
     """Radio-level metrics of a finished run from its trace tables and counters."""
     sinks = sim.sinks
@@ -281,10 +342,7 @@ def compute_metrics(sim: RunView) -> dict[str, Any]:
         m["overhead_split_mbps"] = overhead_split(tx["tb_bytes"].to_numpy(),
                                                   tx["msg_type"].to_numpy(), dur_s)
     if sinks["receptions"].enabled:
-        rx = sinks["receptions"].frame()
-        m["prr"] = prr_at(rx)
-        if len(rx):
-            m["reception_causes"] = _value_counts(rx["cause"])
+        m.update(reception_metrics(sinks["receptions"]))
     if sinks["messages"].enabled:
         m.update(message_metrics(sinks["messages"]))
     cbr = sim.cbr_samples

@@ -167,6 +167,14 @@ _NARROW = {"slot": np.int32, "tx": np.int32, "rx": np.int32, "subch_first": np.i
            "distance_m": np.float32, "sinr_db": np.float32}
 
 
+#: ParquetWriter options of the private spill files, which only this module reads back: LZ4
+#: (cheaper than the default Snappy to write and read), no column statistics, and dictionary
+#: encoding only for the category codes (passed per table), not for ids and times, whose
+#: dictionaries overflow and fall back after costing their build (measured on a 1 Mi-row
+#: messages chunk: write 320 -> 140 ms, write + read 400 -> 220 ms, file 12 -> 16 MB)
+SPILL_OPTIONS: dict[str, Any] = {"compression": "lz4", "write_statistics": False}
+
+
 class _Const:
     """A column chunk holding one value ``n`` times (a scalar given to :meth:`Table.extend`)."""
 
@@ -280,19 +288,13 @@ class Table:
 
     def _column(self, col: str) -> np.ndarray:
         """Column ``col`` of the chunks held in memory, as one array (the type numpy's
-        concatenation gives)."""
+        concatenation gives; a constant chunk enters as a broadcast view, never expanded
+        on its own)."""
         parts = [ch[col] for ch in self._chunks]
         if len(parts) == 1 and isinstance(parts[0], np.ndarray):
             return parts[0]
-        dt = np.result_type(*[p.value.dtype if isinstance(p, _Const) else p.dtype
-                              for p in parts])
-        out = np.empty(sum(len(p) for p in parts), dtype=dt)
-        pos = 0
-        for p in parts:
-            k = len(p)
-            out[pos:pos + k] = p.value if isinstance(p, _Const) else p
-            pos += k
-        return out
+        return np.concatenate([np.broadcast_to(p.value, (p.n,)) if isinstance(p, _Const)
+                               else p for p in parts])
 
     def _flush_rows(self) -> None:
         for write in self._pending:
@@ -317,8 +319,9 @@ class Table:
         if self._writer is None:  # a new segment (earlier ones were closed to be read)
             path = Path(self._spill_dir()) / f"{self.name}.{len(self._segments)}.parquet"
             self._segments.append(path)
-            self._writer = pq.ParquetWriter(path, tab.schema)
-        self._writer.write_table(tab)
+            self._writer = pq.ParquetWriter(path, tab.schema, **SPILL_OPTIONS,
+                                            use_dictionary=sorted(self._vocab))
+        self._writer.write_table(tab, row_group_size=len(tab))
         self._chunks = []
         self._mem_rows = 0
 

@@ -121,3 +121,31 @@ def test_message_metrics_stream_equal_the_whole_table_by_hand(tmp_path) -> None:
     assert empty.metrics([]) == {"latency_ms": {}, "delivery_ratio": {},
                                  "late_ratio": {"by_type": {}, "by_phase": {}},
                                  "lost_ratio": {"by_type": {}, "by_phase": {}}}
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(1, 30), st.integers(0, 2**31 - 1)), min_size=0,
+                max_size=12), st.sampled_from([None, 7, 40]))
+def test_reception_metrics_stream_equal_the_whole_table(chunks, chunk_rows) -> None:
+    """prr and reception_causes streamed over (spilled) chunks equal prr_at and the value
+    counts on the whole frame, ties of the causes included (few causes, random counts)."""
+    from sgcp_des.metrics import _value_counts, prr_at, reception_metrics
+
+    sinks = TraceSinks("full", chunk_rows=chunk_rows)
+    t = sinks["receptions"]
+    causes = np.array(["ok", "collision", "half_duplex", "propagation"])
+    for n, seed in chunks:
+        rng = np.random.default_rng(seed)
+        t.extend(t_us=0, slot=0, tx=1, rx=np.arange(n), msg_id=seed,
+                 msg_type=np.array(["beacon", "grant"])[rng.integers(0, 2, n)],
+                 distance_m=rng.choice([44.9, 45.0, 54.99, 55.0, 100.0, 104.0, 305.0], n),
+                 sinr_db=0.0, delivered=rng.random(n) < 0.6,
+                 cause=causes[rng.integers(0, int(rng.integers(1, 5)), n)])
+    got = reception_metrics(t)
+    rx = t.frame()
+    want = {"prr": prr_at(rx)}
+    if len(rx):
+        want["reception_causes"] = _value_counts(rx["cause"])
+    assert got == want
+    assert list(got.get("reception_causes", {})) == list(want.get("reception_causes", {}))
+    sinks.close()
