@@ -2,9 +2,10 @@
 
 Every case runs in its own process, so that its peak memory is that run's own ``ru_maxrss``.
 The real-time factor (RTF) is simulated seconds over the **CPU seconds** of ``sim.run()``
-(``time.process_time``; the machine may be shared, and CPU time is what a run costs whatever
-else runs beside it); wall seconds are reported beside it. Setup (building the world) and the
-SUMO warm-up are timed separately and left out of the RTF (steady state).
+(user + system CPU of the process and its finished children, :func:`_cpu`; the machine may be
+shared, and CPU time is what a run costs whatever else runs beside it); wall seconds are
+reported beside it. Setup (building the world) and the SUMO warm-up are timed separately and
+left out of the RTF (steady state).
 
 Cases:
 
@@ -15,7 +16,10 @@ Cases:
 * ``sumocfg``: a SUMO scenario given by ``--sumocfg FILE`` (e.g. the Bologna acosta
   ``run.sumocfg``) with the SGCP stack, its area of interest the scenario's default;
 * ``mobility``: libsumo cost per simulated second on the default scene; ``lidar``: one
-  perception frame (20 CAVs among 100 vehicles).
+  perception frame (20 CAVs among 100 vehicles);
+* ``warmup`` (and ``warmup-sumocfg`` with ``--sumocfg``): the SUMO warm-up in memory (no
+  state cache), fresh (warm-up in a child process, state saved and reloaded) and from the
+  state cache (``mobility.sumo_state_cache``, ``sgcp_des/mobility/sumo_state.py``).
 
 Printed and written to ``results/bench/`` (``bench.md``, ``bench.json``): the target table
 (issue 15), a scaling table of the highway over N with the fitted exponent of the cost per
@@ -47,6 +51,16 @@ TARGETS = {"highway-100": 20.0, "highway-200": 10.0, "highway-400": 3.0,
            "highway-1000-summary": 1.0, "sgcp": 5.0, "sumocfg": 2.0}
 
 
+def _cpu() -> float:
+    """CPU seconds of this process plus its finished children (the SUMO warm-up of a run
+    without a cached state runs in a child process)."""
+    import resource
+
+    own, kids = (resource.getrusage(w) for w in (resource.RUSAGE_SELF,
+                                                resource.RUSAGE_CHILDREN))
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def _highway_sets(n: int, duration: float, level: str) -> dict:
     return {"mobility.road_length_m": 2000.0, "mobility.density_per_km": n / 2.0,
             "sim.duration_s": duration, "sim.warmup_s": 1.0, "sim.trace_level": level}
@@ -68,11 +82,11 @@ def _simulate(path: Path, sets: dict) -> dict:
     start = sim.mobility.start
 
     def timed_start():  # SUMO's warm-up happens in the mobility start, inside sim.run()
-        c, w = time.process_time(), time.perf_counter()
+        c, w = _cpu(), time.perf_counter()
         try:
             return start()
         finally:
-            warm[0] += time.process_time() - c
+            warm[0] += _cpu() - c
             warm[1] += time.perf_counter() - w
 
     setattr(sim.mobility, "start", timed_start)  # noqa: B010 (timing wrapper)
@@ -85,9 +99,9 @@ def _simulate(path: Path, sets: dict) -> dict:
         step()
 
     setattr(env, "step", counting_step)  # noqa: B010 (event counter)
-    c1, w1 = time.process_time(), time.perf_counter()
+    c1, w1 = _cpu(), time.perf_counter()
     res = sim.run()
-    cpu = time.process_time() - c1 - warm[0]
+    cpu = _cpu() - c1 - warm[0]
     wall = time.perf_counter() - w1 - warm[1]
     source = getattr(sim.mobility, "warmup_source", None)
     med = sim.sidelink.medium.counters()
@@ -110,9 +124,9 @@ def _case_mobility(seconds: float) -> dict:
 
     sc = load_scenario(ROOT / "scenarios" / "intersection.toml")
     mob = make_mobility(sc, RngStreams(1))
-    t0 = time.process_time()
+    t0 = _cpu()
     mob.start()
-    t_warm = time.process_time() - t0
+    t_warm = _cpu() - t0
     steps = int(round(seconds / sc.mobility.step_s))
     counts = []
     t1 = time.process_time()
@@ -125,9 +139,10 @@ def _case_mobility(seconds: float) -> dict:
 
 
 def _case_warmup(sumocfg: str | None) -> dict:
-    """CPU and wall seconds of the SUMO warm-up of the default scene (or of ``sumocfg``)
-    three ways: without the state cache (the warm-up's SUMO continues), with an empty cache
-    (warm-up, state saved, reloaded into a new SUMO) and from the cache filled so."""
+    """CPU (this process and its children) and wall seconds of the SUMO warm-up of the
+    default scene (or of ``sumocfg``) three ways: without the state cache (the warm-up's SUMO
+    continues), with an empty cache (warm-up in a child process, state saved and loaded) and
+    from the cache filled so."""
     import tempfile
 
     from sgcp_des.config import load_scenario
@@ -142,9 +157,9 @@ def _case_warmup(sumocfg: str | None) -> dict:
             sc = load_scenario(ROOT / "scenarios" / "intersection.toml",
                                {**sets, "mobility.sumo_state_cache": cache})
             mob = SumoMobility(sc, RngStreams(1), state_root=Path(root))
-            c, w = time.process_time(), time.perf_counter()
+            c, w = _cpu(), time.perf_counter()
             snap = mob.start()
-            out[f"{label}_cpu_s"] = time.process_time() - c
+            out[f"{label}_cpu_s"] = _cpu() - c
             out[f"{label}_wall_s"] = time.perf_counter() - w
             out[f"{label}_source"] = mob.warmup_source
             out["vehicles_at_t0"] = len(snap)
@@ -245,6 +260,27 @@ def _threads_lines(results: dict) -> list[str]:
             "| --- | --- | --- | --- | --- | --- | --- |"] + rows
 
 
+def _warmup_lines(results: dict) -> list[str]:
+    """The SUMO warm-up three ways (:func:`_case_warmup`): in memory, fresh (warm-up in a
+    child process, state saved and reloaded) and from the state cache."""
+    rows = []
+    for case, label in (("warmup", "default scene"), ("warmup-sumocfg", "sumocfg")):
+        r = results.get(case)
+        if not r or "error" in r:
+            continue
+        rows.append(f"| {label} | {r['warmup_s']:g} | {r['vehicles_at_t0']} | "
+                    f"{r['memory_cpu_s']:.2f} | {r['fresh_cpu_s']:.2f} | "
+                    f"{r['fresh_wall_s']:.2f} | {r['cached_cpu_s']:.2f} | "
+                    f"{r['cached_wall_s']:.2f} |")
+    if not rows:
+        return []
+    return ["", "SUMO warm-up (mobility.sumo_state_cache; CPU of the process and its children, "
+            "the fresh warm-up running in a child process):", "",
+            "| scene | warm-up s | vehicles at t = 0 | in memory, CPU s | fresh, CPU s | "
+            "fresh, wall s | from the cache, CPU s | from the cache, wall s |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- |"] + rows
+
+
 def report(results: dict, scale: list[int], scale_duration: float,
            scale_level: str = "messages") -> str:
     """The Markdown tables of a benchmark run."""
@@ -303,6 +339,7 @@ def report(results: dict, scale: list[int], scale_duration: float,
         lines.append(f"\nMobility (libsumo, default scene, {mob['vehicles_mean']:.0f} vehicles "
                      f"in the area): {mob['ms_per_sim_s']:.1f} CPU ms per simulated second "
                      f"(SUMO warm-up: {mob['warmup_cpu_s']:.1f} CPU s).")
+    lines += _warmup_lines(results)
     lid = results.get("lidar")
     if lid and "error" not in lid:
         keys = ", ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}"
@@ -367,7 +404,10 @@ def main(argv: list[str] | None = None) -> int:
         cases.append((f"scale-{n}", "highway",
                       {"n": n, "duration": a.scale_duration, "level": a.scale_level}))
     if not a.no_extras:
-        cases += [("mobility", "mobility", {"duration": 60.0}), ("lidar", "lidar", {})]
+        cases += [("mobility", "mobility", {"duration": 60.0}), ("lidar", "lidar", {}),
+                  ("warmup", "warmup", {})]
+        if a.sumocfg is not None:
+            cases.append(("warmup-sumocfg", "warmup", {"path": str(a.sumocfg.resolve())}))
     results: dict = {}
     for name, kind, spec in tqdm(cases, desc="bench", unit="case"):
         results[name] = _run_case(kind, spec)

@@ -31,3 +31,11 @@ def test_report_lists_cases_and_the_fit() -> None:
     assert "| highway-100 |" in text and ">= 20" in text
     assert "local exponent" in text and "| 200 |" in text
     assert res["fit"]["exponent"] == pytest.approx(2.0)
+
+
+def test_report_shows_the_warmup_three_ways() -> None:
+    w = {"warmup_s": 300.0, "vehicles_at_t0": 90, "memory_cpu_s": 9.0, "fresh_cpu_s": 9.5,
+         "fresh_wall_s": 10.0, "cached_cpu_s": 0.25, "cached_wall_s": 0.3}
+    text = report({"warmup-sumocfg": w, "warmup": {"error": "exit 1"}}, [], 4.0)
+    assert "| sumocfg | 300 | 90 | 9.00 | 9.50 | 10.00 | 0.25 | 0.30 |" in text
+    assert "default scene" not in text
