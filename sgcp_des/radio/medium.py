@@ -662,6 +662,7 @@ class Medium:
                 cols = {k: v[tsel] for k, v in cols.items()}
             tab.extend(**cols)
         if rtab.enabled and pi.size:
+            sel: slice | np.ndarray
             if all_warm and float(dist.max()) <= self._report_range_m:
                 sel = slice(None)  # every pair: no masked copies
             else:
