@@ -62,3 +62,29 @@ def test_traced_dests_matches_the_mask(seed, cap):
     sel = (dist <= 300.0) & listening
     sel[src] = False
     assert list(traced_dests(dist, 300.0, listening, src)) == list(sel.nonzero()[0])
+
+
+def test_reception_kernels_are_loaded_at_setup_for_the_run_types():
+    """The kernels are compiled (or loaded) when the sidelink is built, for the argument
+    types of a run: a run with traced broadcasts adds no signature."""
+    import simpy
+
+    from sgcp_des.config import scenario_from_dict
+    from sgcp_des.radio import BROADCAST, Packet, Sidelink
+    from sgcp_des.rng import RngStreams
+    from sgcp_des.trace import TraceSinks
+
+    sl = Sidelink(simpy.Environment(), scenario_from_dict({}), RngStreams(2), TraceSinks())
+    if not hasattr(broadcast_tb, "signatures"):
+        return  # NUMBA_DISABLE_JIT=1: nothing is compiled
+    before = (len(broadcast_tb.signatures), len(traced_dests.signatures))
+    for k in range(4):
+        sl.add_node(k, (20.0 * k, 0.0))
+    size = int(sl.phy.tb_bytes(int(sl.scenario.phy.broadcast_mcs), sl.phy.n_subch)) + 5
+    for k, nbytes in enumerate((100, size)):  # one and two segments
+        sl.send(Packet(sl.new_msg_id(), "m", k, BROADCAST, nbytes, 0, 100_000))
+    sl.env.run(until=200_000)
+    sl.flush_messages()
+    frame = sl.sinks["messages"].frame()
+    assert len(frame) == 6 and frame.t_delivered_us.notna().any()
+    assert (len(broadcast_tb.signatures), len(traced_dests.signatures)) == before
