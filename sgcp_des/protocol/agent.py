@@ -110,6 +110,11 @@ class AgentIO(Protocol):
         1..``max_width``, at the MCS link adaptation picks from the own radio's SINR
         estimates of those links (no capacity for a link never measured, or for itself)."""
 
+    def concurrent_mcs(self, uploads: list[tuple[int, int, int, int]]) -> list[int]:
+        """The MCS of each upload ``(member, first subchannel, width, planned MCS)`` to this
+        vehicle that shares the upload window with the others, once their in-band emission
+        is counted (never above the planned MCS)."""
+
     def upload_cells(self, cycle: int, dst: int, cells: np.ndarray, grant: GrantSpec,
                      deadline_us: int, cluster: int) -> int:
         """Upload the own points of ``cells`` (priority order) on ``grant``; returns the
@@ -749,15 +754,19 @@ class CavAgent:
         sched = cs.schedule
         s0 = (cs.t0 + self.p.t_grant_us) // self.p.slot_us
         s1 = (cs.t0 + self.p.t_upload_us) // self.p.slot_us
-        for m_local, mask in sched.schedule.member_cells.items():
+        members = list(sched.schedule.member_cells.items())
+        blocks = [sched.schedule.block(m_local) for m_local, _ in members]
+        mcs = self.io.concurrent_mcs([(int(sched.ids[m_local]), k, w, int(sched.mcs[m_local, w]))
+                                      for (m_local, _), (k, w) in zip(members, blocks,
+                                                                      strict=True)])
+        for (m_local, mask), (k, w), m_mcs in zip(members, blocks, mcs, strict=True):
             m = int(sched.ids[m_local])
-            k, w = sched.schedule.block(m_local)
             # PPS's priority order (best gain first): the member cuts what does not fit here
             order = scheduling.cell_priority(0, m_local, mask, sched.rho, self.f)
             msg = Grant(src=self.vid, dst=m, cycle=cs.cycle, t_created_us=int(self.env.now),
                         cluster=self.vid, slot_start=int(s0), n_slots=int(s1 - s0),
                         subchannels=np.arange(k, k + w), cells=sched.cells[order],
-                        mcs=int(sched.mcs[m_local, w]))
+                        mcs=int(m_mcs))
             self.rec.count("grants_sent")
             self.io.send(msg, cs.t0 + self.p.t_grant_us, 1)
 

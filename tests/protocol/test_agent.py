@@ -295,6 +295,9 @@ class _RecordingIO:
         return self._ask("links", (tuple(ids), max_width),
                          self.inner.planning_links(ids, max_width))
 
+    def concurrent_mcs(self, uploads):
+        return self._ask("mcs", tuple(uploads), self.inner.concurrent_mcs(uploads))
+
     def upload_cells(self, cycle, dst, cells, grant, deadline_us, cluster):
         self._out("upload", cycle, dst, np.asarray(cells).copy(), grant, deadline_us, cluster)
         return self._ask("uploaded", (cycle, dst), self.inner.upload_cells(
@@ -333,6 +336,9 @@ class _ReplayIO(_RecordingIO):
 
     def planning_links(self, ids, max_width):
         return self._next("links", (tuple(ids), max_width))
+
+    def concurrent_mcs(self, uploads):
+        return self._next("mcs", tuple(uploads))
 
     def upload_cells(self, cycle, dst, cells, grant, deadline_us, cluster):
         self._out("upload", cycle, dst, np.asarray(cells).copy(), grant, deadline_us, cluster)

@@ -169,8 +169,11 @@ def test_planned_bytes_equal_mac_bytes_in_simulation(sgcp_run):
         ids, budget = rec.budgets[(cycle, g.src)]
         k = int(np.flatnonzero(ids == g.dst)[0])
         w = int(g.subchannels.size)
-        planned = budget.plan(k, w)
-        assert planned.mcs == g.mcs and planned.tb_bytes == phy.tb_bytes(g.mcs, w)
+        pps = budget.plan(k, w)
+        assert pps.tb_bytes == phy.tb_bytes(pps.mcs, w)
+        # the leader lowers the MCS where the other members' in-band emission calls for it
+        assert g.mcs <= pps.mcs
+        planned = dp.grant_plan(phy, g.mcs, w, int(g.n_slots), method.harq_reserve(g.n_slots))
         assert np.array_equal(g.subchannels, np.arange(g.subchannels[0],
                                                        g.subchannels[0] + w))
         hit = by_link.get((cycle, g.dst, g.src))

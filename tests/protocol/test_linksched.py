@@ -95,3 +95,86 @@ def test_placements_are_conflict_free(n, seed, greedy, n_phases):
         s = lin(23.0 + gain[tx, rx])
         i = sum(lin(23.0 + gain[p[0], rx]) for p in co)
         assert abs(10 * np.log10(s / (i + lin(-95.0))) - sinr) < 1e-9
+
+
+def _leak_profile(adjacent_db: float, n_subch: int):
+    """A one-subchannel TB's profile: 1 on its subchannel, ``adjacent_db`` on the neighbours,
+    nothing farther (a stand-in for the PHY's mask with a hand-computable answer)."""
+    def emission(k: int, sinr_db: float) -> np.ndarray:
+        e = np.zeros(n_subch)
+        e[k] = 1.0
+        for j in (k - 1, k + 1):
+            if 0 <= j < n_subch:
+                e[j] = lin(adjacent_db)
+        return e
+    return emission
+
+
+def test_inband_leakage_of_a_near_link_by_hand():
+    """Two uploads to one receiver on adjacent subchannels: the near one (-60 dB) leaks
+    -30 dB onto the far one's (-100 dB) subchannel. Co-channel planning sees only noise;
+    with the emission profile the far link's SINR is signal / (noise + leak)."""
+    m = np.ones(1, dtype=bool)
+    links = [ls.Link(0, 2, m), ls.Link(1, 2, m)]
+    gain = np.full((3, 3), -200.0)
+    gain[0, 2], gain[1, 2] = -60.0, -100.0
+    p_mw, n_mw, g = lin(23.0), lin(-95.0), lin(gain)
+    em = _leak_profile(-30.0, 2)
+    placed = {0: (0, 0), 1: (0, 1)}
+    plain = ls.planned_sinr_db(placed, links, gain, 23.0, -95.0)
+    leaky = ls.planned_sinr_db(placed, links, gain, 23.0, -95.0, emission=em)
+    assert abs(plain[1] - (23.0 - 100.0 + 95.0)) < 1e-9                       # 18 dB
+    want_far = 23.0 - 100.0 - 10 * np.log10(lin(-95.0) + lin(23.0 - 60.0 - 30.0))
+    want_near = 23.0 - 60.0 - 10 * np.log10(lin(-95.0) + lin(23.0 - 100.0 - 30.0))
+    assert abs(leaky[1] - want_far) < 1e-9 and abs(leaky[0] - want_near) < 1e-9
+    assert want_far < 0.0
+    # admission: at a 3 dB minimum the far link no longer fits next to the near one
+    for emission, fits in ((None, (0, 1)), (em, None)):
+        pl = ls.Placement.empty(1, 2)
+        assert ls.try_place(pl, 0, links, g, p_mw, n_mw, 3.0, emission=emission) == (0, 0)
+        assert ls.try_place(pl, 1, links, g, p_mw, n_mw, 3.0, emission=emission) == fits
+
+
+def test_profiles_follow_the_planned_mcs_to_a_fixed_point():
+    """Leakage that falls as the interferer's SINR rises (a higher MCS, a cleaner
+    modulation): the returned SINRs are those of the profiles their own SINRs select."""
+    m = np.ones(1, dtype=bool)
+    links = [ls.Link(0, 3, m), ls.Link(1, 3, m), ls.Link(2, 3, m)]
+    gain = np.full((4, 4), -200.0)
+    gain[0, 3], gain[1, 3], gain[2, 3] = -70.0, -90.0, -80.0
+
+    def emission(k: int, sinr_db: float) -> np.ndarray:
+        level = -20.0 if sinr_db < 10.0 else -35.0
+        return np.where(np.arange(3) == k, 1.0, lin(level))
+
+    placed = {0: (0, 0), 1: (0, 1), 2: (0, 2)}
+    sinr = ls.planned_sinr_db(placed, links, gain, 23.0, -95.0, emission=emission)
+    p = lin(23.0)
+    for b in range(3):
+        interf = sum(p * lin(gain[c, 3]) * emission(placed[c][1], sinr[c])[placed[b][1]]
+                     for c in range(3) if c != b)
+        want = 10 * np.log10(p * lin(gain[b, 3]) / (lin(-95.0) + interf))
+        assert abs(sinr[b] - want) < 1e-9
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(3, 9), st.integers(0, 2**31 - 1), st.booleans(), st.integers(1, 2))
+def test_leak_free_profiles_plan_as_co_channel_only(n, seed, greedy, n_phases):
+    """Profiles with no leakage (1 on the own subchannel, 0 elsewhere) give the same
+    placement and SINRs as co-channel-only planning."""
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(0, 80, (n, 2))
+    rho = rng.uniform(0, 2, (n, 6)) * (rng.random((n, 6)) < 0.5)
+    need = rng.random((n, 6)) < 0.7
+    gain = -60.0 - 30.0 * rng.random((n, n))
+    cells = np.arange(6)
+
+    def onehot(k: int, sinr_db: float) -> np.ndarray:
+        return (np.arange(3) == k).astype(float)
+
+    runs = [ls.schedule_links(x, rho, need, cells, f, comm_range_m=100.0, gain_db=gain,
+                              tx_power_dbm=23.0, noise_dbm=-95.0, n_subch=3,
+                              sinr_min_db=5.0, greedy=greedy, n_phases=n_phases,
+                              rng=np.random.default_rng(seed), emission=em)
+            for em in (None, onehot)]
+    assert [r[:5] for r in runs[0]] == [r[:5] for r in runs[1]]

@@ -285,9 +285,16 @@ class CooperativeMethod(Method):
         of the lowest MCS whose one-subchannel TB carries one point
         (:func:`dataplane.min_useful_mcs`) plus the BLER-target margin. Returns ``(tx, rx, phase,
         subchannel, mcs, cells)`` per link, the MCS chosen by link adaptation on the planned
-        SINR (the scheduler's mean gains) with the same margin the MAC uses."""
+        SINR (the scheduler's mean gains) with the same margin the MAC uses. With
+        ``channel.inband_emission`` the planned SINR counts the in-band emission of the
+        phase's other links as the PHY applies it (:meth:`emission_profile`)."""
         phy, ch = self.sidelink.phy, self.sc.channel
         margin = phy.la_margin_db(1, ch.fast_fading)
+        top = int(self.sc.phy.unicast_mcs_max)
+
+        def emission(k: int, sinr_db: float) -> np.ndarray:
+            return self.emission_profile(k, 1, phy.la_mcs(sinr_db, margin, top, 1))
+
         plan = linksched.schedule_links(
             x, rho, need, cells, self.utility.f, comm_range_m=self.prot.comm_range_m,
             gain_db=gain_db, tx_power_dbm=ch.tx_power_dbm,
@@ -296,10 +303,74 @@ class CooperativeMethod(Method):
             n_subch=self.sc.phy.subchannels,
             sinr_min_db=float(phy.threshold_db(
                 min(dataplane.min_useful_mcs(phy, 1, self.ufmt), phy.max_mcs), 1)) + margin,
-            greedy=greedy, n_phases=int(self.prot.baseline_phases), rng=rng)
-        top = int(self.sc.phy.unicast_mcs_max)
+            greedy=greedy, n_phases=int(self.prot.baseline_phases), rng=rng,
+            emission=emission if ch.inband_emission else None)
         return [(tx, rx, ph, k, phy.la_mcs(sinr, margin, top, 1), c)
                 for tx, rx, ph, k, sinr, c in plan]
+
+    def emission_profile(self, first: int, count: int, mcs: int) -> np.ndarray:
+        """(K,) received-power profile of a TB on subchannels ``first .. first + count - 1``
+        at ``mcs``, relative to its in-band power per subchannel: the PHY's own emission mask
+        (:meth:`~sgcp_des.radio.phy.Phy.tb_profile`; 1 on its subchannels, the TS 38.101-1
+        in-band emission elsewhere when ``channel.inband_emission``), at the TB's power."""
+        sl = self.sidelink
+        power = float(sl.medium.tb_power_dbm(int(count)))
+        qm = int(sl.phy.qm_table[int(mcs)])
+        return sl.phy.tb_profile(int(first), int(count), qm, power,
+                                 bool(self.sc.channel.inband_emission))[1]
+
+    def concurrent_mcs(self, rx: int, uploads: list[tuple[int, int, int, int]]) -> list[int]:
+        """MCS of each of several uploads ``(tx, first subchannel, width, planned MCS)`` to
+        ``rx`` that share their slots, with the in-band emission of the others counted.
+
+        The planned MCS comes from the link's SINR estimate ``S / (I + N)`` (the MAC's
+        link adaptation); here the other uploads add ``sum_j S_j E_j[k]`` on each subchannel
+        ``k`` of the link (``S_j`` their received power per subchannel, ``E_j`` their
+        :meth:`emission_profile`); the effective SINR is the mean over the link's
+        subchannels, and link adaptation on it (same margin and cap as the MAC) can only
+        lower the MCS. A lower MCS means a lower modulation and more leakage, so the MCSs
+        are recomputed until they no longer change (they only fall). Links never measured
+        keep their MCS."""
+        planned = [int(u[3]) for u in uploads]
+        if not self.sc.channel.inband_emission or len(uploads) < 2:
+            return planned
+        sl = self.sidelink
+        rx_idx = sl.radio_of(int(rx))
+        sig, inn = [], []
+        for tx, _, w, _ in uploads:
+            sinr = sl.link_sinr_db(int(tx), int(rx), int(w))
+            i_n = sl.medium.link_interference_mw(sl.radio_of(int(tx)), rx_idx)
+            ok = np.isfinite(sinr) and np.isfinite(i_n)
+            inn.append(float(i_n) if ok else np.nan)
+            sig.append(float(10.0 ** (sinr / 10.0) * i_n) if ok else np.nan)
+        mcs = list(planned)
+        for _ in range(linksched.MAX_PROFILE_ROUNDS):
+            new = self._leaky_mcs(uploads, planned, mcs, sig, inn)
+            if new == mcs:
+                break
+            mcs = new
+        return mcs
+
+    def _leaky_mcs(self, uploads: list[tuple[int, int, int, int]], planned: list[int],
+                   mcs: list[int], sig: list[float], inn: list[float]) -> list[int]:
+        """One round of :meth:`concurrent_mcs`: each link's MCS under the others' leakage at
+        their current MCS ``mcs``."""
+        phy, ray = self.sidelink.phy, bool(self.sc.channel.fast_fading)
+        top = int(self.sc.phy.unicast_mcs_max)
+        leak = [np.zeros(phy.n_subch) if not np.isfinite(s) else
+                s * self.emission_profile(k, w, m)
+                for (_, k, w, _), m, s in zip(uploads, mcs, sig, strict=True)]
+        out = []
+        for i, (_, k, w, _) in enumerate(uploads):
+            if not np.isfinite(sig[i]):
+                out.append(planned[i])
+                continue
+            extra = sum((leak[j] for j in range(len(uploads)) if j != i),
+                        np.zeros(phy.n_subch))
+            eff = float(np.mean(sig[i] / (inn[i] + extra[k:k + w])))
+            la = phy.la_mcs(10.0 * np.log10(eff), phy.la_margin_db(w, ray), top, w)
+            out.append(min(planned[i], int(la)))
+        return out
 
     def phase_grant(self, ctx: CycleCtx, phase: int, subch: int, mcs: int
                     ) -> dataplane.GrantSpec:

@@ -11,11 +11,14 @@ conflict-free under the paper's constraints:
   it transmits at most one link (one PSSCH per slot); in different phases it may do both,
   so a CAV can upload more than once per window and receive in the other phase. A receiver
   decodes several links of one phase on different subchannels;
-* **SINR**: every link on the same (phase, subchannel) keeps a planned SINR (mean gains, no
-  fading, the co-channel links of that phase as interferers) at or above ``sinr_min_db`` --
-  the caller passes the lowest MCS threshold plus the link-adaptation margin, so every
-  placed link has a decodable MCS at the BLER target -- and a receiver takes at most one
-  link per (phase, subchannel).
+* **SINR**: every link of a phase keeps a planned SINR (mean gains, no fading) at or above
+  ``sinr_min_db`` -- the caller passes the lowest MCS threshold plus the link-adaptation
+  margin, so every placed link has a decodable MCS at the BLER target -- and a receiver
+  takes at most one link per (phase, subchannel). The interferers of a link are the other
+  links of its phase, each weighted by its TB's received-power profile on the link's
+  subchannel (``emission``: 1 on its own subchannel, the TS 38.101-1 in-band emission
+  leakage on the others, as the PHY applies it); without ``emission`` only the co-channel
+  links count.
 
 RS places the candidate links in a random order, each on the first feasible resource (a
 random maximal conflict-free set); MUG repeatedly places, among the links that still fit
@@ -95,21 +98,51 @@ def half_duplex_ok(pl: Placement, phase: int, link: Link) -> bool:
     return link.tx not in tx and link.tx not in rx and link.rx not in tx
 
 
-def _sinr_db(members: list[int], links: list[Link], g: np.ndarray, p_mw: float,
-             n_mw: float) -> np.ndarray:
+#: received-power profile (K,) of a one-subchannel TB on subchannel k, relative to its
+#: in-band power: ``emission(k, planned_sinr_db)`` (the caller's link adaptation turns the
+#: SINR into the TB's MCS, whose modulation sets the leakage; -inf: the lowest MCS)
+Emission = Callable[[int, float], np.ndarray]
+
+
+def _sinr_db(members: list[int], subch: list[int], profiles: list[np.ndarray | None],
+             links: list[Link], g: np.ndarray, p_mw: float, n_mw: float) -> np.ndarray:
+    """Planned SINR (dB) of each link ``members[i]`` on subchannel ``subch[i]`` with the
+    other links of its phase as interferers, link ``c`` weighted by ``profiles[c]`` at the
+    victim's subchannel (None: co-channel only, weight 1 on its own subchannel)."""
     out = np.empty(len(members))
     for i, b in enumerate(members):
-        lb = links[b]
-        interf = sum(p_mw * g[links[c].tx, lb.rx] for c in members if c != b)
+        lb, kb = links[b], subch[i]
+        interf = sum(p_mw * g[links[c].tx, lb.rx] * _weight(profiles[j], kb)
+                     for j, c in enumerate(members) if c != b
+                     and (profiles[j] is not None or subch[j] == kb))
         out[i] = 10.0 * np.log10(p_mw * g[lb.tx, lb.rx] / (n_mw + interf))
     return out
 
 
+def _weight(profile: np.ndarray | None, k_victim: int) -> float:
+    """Power of a TB on ``k_own`` arriving on ``k_victim``, relative to its in-band power."""
+    if profile is None:
+        return 1.0
+    return float(profile[k_victim])
+
+
+def _phase_view(pl: Placement, ph: int) -> tuple[list[int], list[int]]:
+    """Links placed in phase ``ph`` and their subchannels, in subchannel then placement
+    order."""
+    members, subch = [], []
+    for k in range(pl.n_subch):
+        for b in pl.on.get((ph, k), []):
+            members.append(b)
+            subch.append(k)
+    return members, subch
+
+
 def try_place(pl: Placement, a: int, links: list[Link], g: np.ndarray, p_mw: float,
-              n_mw: float, sinr_min_db: float, commit: bool = True
-              ) -> tuple[int, int] | None:
+              n_mw: float, sinr_min_db: float, commit: bool = True,
+              emission: Emission | None = None) -> tuple[int, int] | None:
     """The first (phase, subchannel) where link ``a`` fits (module docstring), placed there
-    when ``commit``; None if it fits nowhere."""
+    when ``commit``; None if it fits nowhere. With ``emission`` every link of the phase is
+    checked (leakage couples the subchannels), each TB at the lowest MCS's profile."""
     la = links[a]
     for ph in range(pl.n_phases):
         if not half_duplex_ok(pl, ph, la):
@@ -118,7 +151,15 @@ def try_place(pl: Placement, a: int, links: list[Link], g: np.ndarray, p_mw: flo
             group = pl.on.get((ph, k), [])
             if any(links[b].rx == la.rx for b in group):
                 continue
-            if np.all(_sinr_db(group + [a], links, g, p_mw, n_mw) >= sinr_min_db):
+            if emission is None:
+                members, subch = group + [a], [k] * (len(group) + 1)
+                profiles: list[np.ndarray | None] = [None] * len(members)
+            else:
+                members, subch = _phase_view(pl, ph)
+                members, subch = members + [a], subch + [k]
+                profiles = [emission(kk, -np.inf) for kk in subch]
+            if np.all(_sinr_db(members, subch, profiles, links, g, p_mw, n_mw)
+                      >= sinr_min_db):
                 if commit:
                     pl.on.setdefault((ph, k), []).append(a)
                     pl.tx[ph].add(la.tx)
@@ -128,21 +169,21 @@ def try_place(pl: Placement, a: int, links: list[Link], g: np.ndarray, p_mw: flo
 
 
 def place_random(links: list[Link], rng: np.random.Generator, g: np.ndarray, p_mw: float,
-                 n_mw: float, sinr_min_db: float, n_phases: int, n_subch: int
-                 ) -> dict[int, tuple[int, int]]:
+                 n_mw: float, sinr_min_db: float, n_phases: int, n_subch: int,
+                 emission: Emission | None = None) -> dict[int, tuple[int, int]]:
     """RS: links in a random order, each on the first resource where it fits."""
     pl = Placement.empty(n_phases, n_subch)
     out: dict[int, tuple[int, int]] = {}
     for a in rng.permutation(len(links)).tolist():
-        r = try_place(pl, int(a), links, g, p_mw, n_mw, sinr_min_db)
+        r = try_place(pl, int(a), links, g, p_mw, n_mw, sinr_min_db, emission=emission)
         if r is not None:
             out[int(a)] = r
     return out
 
 
 def place_greedy(links: list[Link], rho: np.ndarray, f: Utility, g: np.ndarray, p_mw: float,
-                 n_mw: float, sinr_min_db: float, n_phases: int, n_subch: int
-                 ) -> dict[int, tuple[int, int]]:
+                 n_mw: float, sinr_min_db: float, n_phases: int, n_subch: int,
+                 emission: Emission | None = None) -> dict[int, tuple[int, int]]:
     """MUG / FullPerception: repeatedly place the link of highest marginal utility (given
     the links already placed) among those that still fit somewhere; stop when no link with
     a positive gain fits."""
@@ -163,7 +204,7 @@ def place_greedy(links: list[Link], rho: np.ndarray, f: Utility, g: np.ndarray, 
         gains.sort()
         placed = None
         for _, a in gains:
-            r = try_place(pl, a, links, g, p_mw, n_mw, sinr_min_db)
+            r = try_place(pl, a, links, g, p_mw, n_mw, sinr_min_db, emission=emission)
             if r is not None:
                 placed = a
                 out[a] = r
@@ -177,18 +218,41 @@ def place_greedy(links: list[Link], rho: np.ndarray, f: Utility, g: np.ndarray, 
     return out
 
 
+#: rounds of the planned-SINR fixed point (each link's leakage follows its MCS)
+MAX_PROFILE_ROUNDS = 8
+
+
 def planned_sinr_db(placed: dict[int, tuple[int, int]], links: list[Link], gain_db: np.ndarray,
-                    tx_power_dbm: float, noise_dbm: float) -> dict[int, float]:
-    """Planned SINR of every placed link with its co-channel links of the same phase."""
+                    tx_power_dbm: float, noise_dbm: float, emission: Emission | None = None
+                    ) -> dict[int, float]:
+    """Planned SINR of every placed link with the other links of its phase (co-channel
+    only without ``emission``).
+
+    With ``emission`` each interferer leaks with the profile of the MCS its own planned SINR
+    gives: starting from the lowest MCS (largest leakage) the SINRs can only rise, so the
+    MCSs and profiles rise monotonically to a fixed point (at most ``MAX_PROFILE_ROUNDS``
+    rounds; the last round's SINRs are returned)."""
     p_mw = 10.0 ** (tx_power_dbm / 10.0)
     n_mw = 10.0 ** (noise_dbm / 10.0)
     g = 10.0 ** (np.asarray(gain_db, dtype=float) / 10.0)
     groups: dict[tuple[int, int], list[int]] = {}
     for a, r in placed.items():
-        groups.setdefault(r, []).append(a)
+        key = r if emission is None else (r[0], 0)  # with leakage: one group per phase
+        groups.setdefault(key, []).append(a)
     out: dict[int, float] = {}
     for members in groups.values():
-        for a, v in zip(members, _sinr_db(members, links, g, p_mw, n_mw), strict=True):
+        subch = [placed[a][1] for a in members]
+        sinr = np.full(len(members), -np.inf)
+        for _ in range(1 if emission is None else MAX_PROFILE_ROUNDS):
+            profiles: list[np.ndarray | None] = (
+                [None] * len(members) if emission is None else
+                [emission(k, float(v)) for k, v in zip(subch, sinr, strict=True)])
+            new = _sinr_db(members, subch, profiles, links, g, p_mw, n_mw)
+            done = np.array_equal(new, sinr)
+            sinr = new
+            if done:
+                break
+        for a, v in zip(members, sinr, strict=True):
             out[a] = float(v)
     return out
 
@@ -196,13 +260,14 @@ def planned_sinr_db(placed: dict[int, tuple[int, int]], links: list[Link], gain_
 def schedule_links(x: np.ndarray, rho: np.ndarray, need: np.ndarray, cells: np.ndarray,
                    f: Utility, *, comm_range_m: float, gain_db: np.ndarray,
                    tx_power_dbm: float, noise_dbm: float, n_subch: int, sinr_min_db: float,
-                   greedy: bool, n_phases: int = 1, rng: np.random.Generator | None = None
+                   greedy: bool, n_phases: int = 1, rng: np.random.Generator | None = None,
+                   emission: Emission | None = None
                    ) -> list[tuple[int, int, int, int, float, np.ndarray]]:
     """The whole centralized pipeline: candidate links, RS (random order, ``greedy=False``)
     or MUG (marginal utility) placement on (phase, subchannel) resources under half-duplex
-    and SINR. Returns ``(tx, rx, phase, subchannel, planned SINR dB, cells)`` per placed
-    link (local indices; the cells of ``cells`` to upload, highest gain first), in
-    placement order."""
+    and SINR (in-band leakage of the phase's other links included with ``emission``).
+    Returns ``(tx, rx, phase, subchannel, planned SINR dB, cells)`` per placed link (local
+    indices; the cells of ``cells`` to upload, highest gain first), in placement order."""
     links, _ = candidate_links(x, rho, need, f, comm_range_m)
     if not links:
         return []
@@ -210,12 +275,14 @@ def schedule_links(x: np.ndarray, rho: np.ndarray, need: np.ndarray, cells: np.n
     n_mw = 10.0 ** (noise_dbm / 10.0)
     g = 10.0 ** (np.asarray(gain_db, dtype=float) / 10.0)
     if greedy:
-        placed = place_greedy(links, rho, f, g, p_mw, n_mw, sinr_min_db, n_phases, n_subch)
+        placed = place_greedy(links, rho, f, g, p_mw, n_mw, sinr_min_db, n_phases, n_subch,
+                              emission)
     else:
         if rng is None:
             raise ValueError("schedule_links: the random order needs an rng")
-        placed = place_random(links, rng, g, p_mw, n_mw, sinr_min_db, n_phases, n_subch)
-    sinr = planned_sinr_db(placed, links, gain_db, tx_power_dbm, noise_dbm)
+        placed = place_random(links, rng, g, p_mw, n_mw, sinr_min_db, n_phases, n_subch,
+                              emission)
+    sinr = planned_sinr_db(placed, links, gain_db, tx_power_dbm, noise_dbm, emission)
     out = []
     for a, (ph, k) in placed.items():
         lk = links[a]

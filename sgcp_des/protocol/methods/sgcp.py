@@ -44,6 +44,9 @@ class HostIO:
     def planning_links(self, ids: np.ndarray, max_width: int) -> LinkBudget:
         return self.m.planning_links(self.vid, ids, max_width)
 
+    def concurrent_mcs(self, uploads: list[tuple[int, int, int, int]]) -> list[int]:
+        return self.m.concurrent_mcs(self.vid, uploads)
+
     def upload_cells(self, cycle: int, dst: int, cells: np.ndarray, grant: GrantSpec,
                      deadline_us: int, cluster: int) -> int:
         ctx = self.m.ctxs.get(cycle)
