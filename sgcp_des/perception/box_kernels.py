@@ -198,6 +198,14 @@ def _pair_iou(a, b, ca, cb, cos_a, sin_a, cos_b, sin_b, i, j, vx, vy, ok, ang, i
 
 
 @njit(cache=True)
+def _circles_meet(a, b, i, j):
+    """Whether the circumscribed circles of ``a[i]`` and ``b[j]`` overlap (centre distance
+    below the sum of the half-diagonals, as ``0.5 (diag_a + diag_b)``)."""
+    reach = 0.5 * (np.hypot(a[i, 3], a[i, 4]) + np.hypot(b[j, 3], b[j, 4]))
+    return np.hypot(a[i, 0] - b[j, 0], a[i, 1] - b[j, 1]) < reach
+
+
+@njit(cache=True)
 def frame_pair_ious(start, stop, go, det, gt, cd, cg, cos_d, sin_d, cos_g, sin_g):
     """(detection, ground truth) pairs of the same frame whose circumscribed circles overlap,
     with their IoU: detection ``d`` meets the ground truths ``go[start[d]:stop[d]]`` (rows of
@@ -205,9 +213,7 @@ def frame_pair_ious(start, stop, go, det, gt, cd, cg, cos_d, sin_d, cos_g, sin_g
     n = 0
     for d in range(det.shape[0]):
         for k in range(start[d], stop[d]):
-            g = go[k]
-            reach = 0.5 * (np.hypot(det[d, 3], det[d, 4]) + np.hypot(gt[g, 3], gt[g, 4]))
-            if np.hypot(det[d, 0] - gt[g, 0], det[d, 1] - gt[g, 1]) < reach:
+            if _circles_meet(det, gt, d, go[k]):
                 n += 1
     i_det = np.empty(n, dtype=np.int64)
     i_gt = np.empty(n, dtype=np.int64)
@@ -217,8 +223,7 @@ def frame_pair_ious(start, stop, go, det, gt, cd, cg, cos_d, sin_d, cos_g, sin_g
     for d in range(det.shape[0]):
         for k in range(start[d], stop[d]):
             g = go[k]
-            reach = 0.5 * (np.hypot(det[d, 3], det[d, 4]) + np.hypot(gt[g, 3], gt[g, 4]))
-            if np.hypot(det[d, 0] - gt[g, 0], det[d, 1] - gt[g, 1]) < reach:
+            if _circles_meet(det, gt, d, g):
                 i_det[m] = d
                 i_gt[m] = g
                 iou[m] = _pair_iou(det, gt, cd, cg, cos_d, sin_d, cos_g, sin_g, d, g, vx, vy,
