@@ -178,3 +178,63 @@ def test_leak_free_profiles_plan_as_co_channel_only(n, seed, greedy, n_phases):
                               rng=np.random.default_rng(seed), emission=em)
             for em in (None, onehot)]
     assert [r[:5] for r in runs[0]] == [r[:5] for r in runs[1]]
+
+
+class _FakeMedium:
+    def __init__(self, inn_mw: float) -> None:
+        self.inn_mw = inn_mw
+
+    def link_interference_mw(self, tx_idx: int, rx_idx: int) -> float:
+        return self.inn_mw
+
+    def tb_power_dbm(self, n_subch: int) -> float:
+        return 23.0
+
+
+class _FakeSidelink:
+    """Link SINR estimates from fixed received powers per subchannel (mW) at node 0."""
+
+    def __init__(self, phy, rx_mw: dict[int, float], inn_mw: float) -> None:
+        self.phy, self.rx_mw, self.medium = phy, rx_mw, _FakeMedium(inn_mw)
+
+    def radio_of(self, node_id: int) -> int:
+        return int(node_id)
+
+    def link_sinr_db(self, src: int, dst: int, n_subch: int) -> float:
+        return float(10.0 * np.log10(self.rx_mw[src] / self.medium.inn_mw))
+
+
+def _method_with(rx_mw: dict[int, float], inband: bool):
+    from types import SimpleNamespace
+
+    from sgcp_des.config import ChannelConfig, PhyConfig
+    from sgcp_des.protocol.methods.common import CooperativeMethod
+    from sgcp_des.radio.phy import Phy
+
+    phy_cfg = PhyConfig()
+    m = CooperativeMethod.__new__(CooperativeMethod)
+    m.sc = SimpleNamespace(channel=ChannelConfig(inband_emission=inband), phy=phy_cfg)
+    m.sidelink = _FakeSidelink(Phy(phy_cfg), rx_mw, inn_mw=lin(-95.0))
+    return m
+
+
+def test_concurrent_mcs_counts_the_near_members_leakage_by_hand():
+    """A far member (signal 25 dB over noise) next to a near one (70 dB over noise) on the
+    adjacent subchannel: its MCS is the link adaptation of signal / (noise + the near TB's
+    leakage from the PHY's mask), the near member keeps its MCS, and without in-band
+    emission nothing changes."""
+    near, far = lin(-25.0), lin(-70.0)
+    m = _method_with({1: near, 2: far}, inband=True)
+    phy, ray = m.sidelink.phy, bool(m.sc.channel.fast_fading)
+    top = int(m.sc.phy.unicast_mcs_max)
+    planned = [phy.la_mcs(70.0, phy.la_margin_db(1, ray), top, 1),
+               phy.la_mcs(25.0, phy.la_margin_db(1, ray), top, 1)]
+    uploads = [(1, 0, 1, planned[0]), (2, 1, 1, planned[1])]
+    got = m.concurrent_mcs(0, uploads)
+    # fixed point by hand: the near member keeps its MCS, so its profile is that MCS's
+    leak = near * m.emission_profile(0, 1, planned[0])[1]
+    sinr_db = 10.0 * np.log10(far / (lin(-95.0) + leak))
+    assert got[0] == planned[0]
+    assert got[1] == min(planned[1], phy.la_mcs(sinr_db, phy.la_margin_db(1, ray), top, 1))
+    assert got[1] < planned[1]
+    assert _method_with({1: near, 2: far}, inband=False).concurrent_mcs(0, uploads) == planned
