@@ -120,7 +120,8 @@ def _sinr_db(members: list[int], subch: list[int], profiles: list[np.ndarray | N
 
 
 def _weight(profile: np.ndarray | None, k_victim: int) -> float:
-    """Power of a TB on ``k_own`` arriving on ``k_victim``, relative to its in-band power."""
+    """Power of a TB with ``profile`` arriving on ``k_victim``, relative to its in-band power
+    (None: the co-channel case, 1)."""
     if profile is None:
         return 1.0
     return float(profile[k_victim])
