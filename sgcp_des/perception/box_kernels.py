@@ -7,7 +7,10 @@ chain, not the arithmetic, is the cost. This kernel walks each pair once with th
 arithmetic in the same order, so its areas equal the numpy ones to the bit: the corners and
 their cosines / sines come from numpy (:func:`~sgcp_des.perception.grid.box_corners`), and the
 sums over the 24 vertex slots follow numpy's pairwise summation of a 24-element row (eight
-running partial sums, then ``((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))``).
+running partial sums, then ``((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))``). The one
+exception is a pair of coincident boxes, whose vertices tie in angle: numpy's unstable sort
+orders such ties arbitrarily, this kernel stably, and the areas may then differ in the last
+bits (relative 1e-15).
 """
 
 from __future__ import annotations
