@@ -241,6 +241,20 @@ class Sidelink:
         L = self.phy.n_subch if n_subch is None else int(n_subch)
         return self._intake.link_sinr_db(a, b, L)
 
+    def link_interference_mw(self, src: int, dst: int) -> float:
+        """Interference plus noise per subchannel (mW) measured on ``src -> dst``'s own
+        subchannels (the medium's EWMA); NaN if the link was never measured or a node is
+        absent."""
+        nodes = self._ctx.nodes
+        a, b = nodes.get(int(src)), nodes.get(int(dst))
+        if a is None or b is None:
+            return float("nan")
+        return float(self.medium.link_interference_mw(a.idx, b.idx))
+
+    def tb_power_dbm(self, n_subch: int) -> float:
+        """Total transmit power (dBm) of a TB on ``n_subch`` subchannels."""
+        return float(self.medium.tb_power_dbm(int(n_subch)))
+
     def grant_capacity_bytes(self, grant: list[tuple[int, int, int]], mcs: int,
                              reserve_slots: int = 0) -> int:
         """Bytes the resources ``grant`` carry in new TBs at ``mcs`` (one TB per resource,

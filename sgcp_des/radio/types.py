@@ -132,6 +132,15 @@ class MediumPort(Protocol):
         """Mean SINR (dB) of a TB of ``n_subch`` subchannels on the link (link adaptation)."""
         ...
 
+    def link_interference_mw(self, tx_idx: int, rx_idx: int) -> float:
+        """EWMA of the interference plus noise per subchannel (mW) on the link; NaN if never
+        measured."""
+        ...
+
+    def tb_power_dbm(self, n_subch: int) -> float:
+        """Total transmit power (dBm) of a TB on ``n_subch`` subchannels."""
+        ...
+
     def counters(self) -> dict[str, int]:
         """The medium's counters (TBs, busy slots, pairs evaluated, ...)."""
         ...

@@ -314,7 +314,7 @@ class CooperativeMethod(Method):
         (:meth:`~sgcp_des.radio.phy.Phy.tb_profile`; 1 on its subchannels, the TS 38.101-1
         in-band emission elsewhere when ``channel.inband_emission``), at the TB's power."""
         sl = self.sidelink
-        power = float(sl.medium.tb_power_dbm(int(count)))
+        power = sl.tb_power_dbm(int(count))
         qm = int(sl.phy.qm_table[int(mcs)])
         return sl.phy.tb_profile(int(first), int(count), qm, power,
                                  bool(self.sc.channel.inband_emission))[1]
@@ -335,11 +335,10 @@ class CooperativeMethod(Method):
         if not self.sc.channel.inband_emission or len(uploads) < 2:
             return planned
         sl = self.sidelink
-        rx_idx = sl.radio_of(int(rx))
         sig, inn = [], []
         for tx, _, w, _ in uploads:
             sinr = sl.link_sinr_db(int(tx), int(rx), int(w))
-            i_n = sl.medium.link_interference_mw(sl.radio_of(int(tx)), rx_idx)
+            i_n = sl.link_interference_mw(int(tx), int(rx))
             ok = np.isfinite(sinr) and np.isfinite(i_n)
             inn.append(float(i_n) if ok else np.nan)
             sig.append(float(10.0 ** (sinr / 10.0) * i_n) if ok else np.nan)
