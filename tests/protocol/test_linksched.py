@@ -180,28 +180,23 @@ def test_leak_free_profiles_plan_as_co_channel_only(n, seed, greedy, n_phases):
     assert [r[:5] for r in runs[0]] == [r[:5] for r in runs[1]]
 
 
-class _FakeMedium:
-    def __init__(self, inn_mw: float) -> None:
-        self.inn_mw = inn_mw
-
-    def link_interference_mw(self, tx_idx: int, rx_idx: int) -> float:
-        return self.inn_mw
-
-    def tb_power_dbm(self, n_subch: int) -> float:
-        return 23.0
-
-
 class _FakeSidelink:
     """Link SINR estimates from fixed received powers per subchannel (mW) at node 0."""
 
     def __init__(self, phy, rx_mw: dict[int, float], inn_mw: float) -> None:
-        self.phy, self.rx_mw, self.medium = phy, rx_mw, _FakeMedium(inn_mw)
+        self.phy, self.rx_mw, self.inn_mw = phy, rx_mw, inn_mw
 
     def radio_of(self, node_id: int) -> int:
         return int(node_id)
 
     def link_sinr_db(self, src: int, dst: int, n_subch: int) -> float:
-        return float(10.0 * np.log10(self.rx_mw[src] / self.medium.inn_mw))
+        return float(10.0 * np.log10(self.rx_mw[src] / self.inn_mw))
+
+    def link_interference_mw(self, src: int, dst: int) -> float:
+        return self.inn_mw
+
+    def tb_power_dbm(self, n_subch: int) -> float:
+        return 23.0
 
 
 def _method_with(rx_mw: dict[int, float], inband: bool):
