@@ -4,9 +4,9 @@ Random small sensing histories (a 100 ms window, a few TBs of other radios and o
 selecting radio itself, several TBs per slot, further resources announced by the SCI) are
 written into a :class:`SensingDatabase` through :meth:`record_batch` (the medium's call);
 :func:`reference` applies the spec steps literally to the same list of TBs (loops over
-candidates, no arrays shared with the implementation). RSRPs are whole dB plus 0.5 (a few levels, so that
-exact ties are common) and the thresholds whole dB, so every comparison is exact in any
-precision.
+candidates, no arrays shared with the implementation). RSRPs are whole dB plus 0.5 (a few
+levels, so that exact ties are common) and the thresholds whole dB, so every comparison is
+exact in any precision.
 """
 
 from __future__ import annotations
@@ -115,12 +115,18 @@ def sensed_cells(calls: list[list[Sci]], lo: int, hi: int) -> dict:
                 continue
             for k in range(c.first, c.first + c.count):
                 b = best.get((c.slot, k))
-                if b is None or c.rsrp > b.rsrp or (c.rsrp == b.rsrp and eff(c) > eff(b)):
+                if b is None or rsrp(c) > rsrp(b) or (c.rsrp == b.rsrp and eff(c) > eff(b)):
                     best[(c.slot, k)] = c
         for key, c in best.items():
-            if key not in cells or c.rsrp > cells[key].rsrp:  # type: ignore[operator]
+            if key not in cells or rsrp(c) > rsrp(cells[key]):
                 cells[key] = c
     return cells
+
+
+def rsrp(c: Sci) -> float:
+    """RSRP (dBm) of a decoded SCI."""
+    assert c.rsrp is not None
+    return c.rsrp
 
 
 def eff(c: Sci) -> int:
