@@ -106,6 +106,8 @@ def _resolve_into(e_int, e_rsrp_row, a, z, tags, lo, K, only_reserving, m_o, k_o
                   pr_o):
     """:func:`resolve_cells` of the entries ``[a, z)`` into the buffers; returns the count."""
     W = tags.size
+    scratch_v = np.empty((2, K), dtype=np.float32)
+    scratch_i = np.empty((4, K), dtype=np.int64)
     q = 0
     g = a
     s_prev = lo
@@ -132,7 +134,7 @@ def _resolve_into(e_int, e_rsrp_row, a, z, tags, lo, K, only_reserving, m_o, k_o
                             q += 1
             else:
                 q = _resolve_slot(e_int, e_rsrp_row, g, h, K, only_reserving, s, m_o, k_o,
-                                  v_o, p_o, pr_o, q)
+                                  v_o, p_o, pr_o, q, scratch_v, scratch_i)
         g = h
     return q
 
@@ -154,31 +156,45 @@ def _disjoint(e_int, e_rsrp_row, g, h):
 
 @njit(cache=True)
 def _resolve_slot(e_int, e_rsrp_row, g, h, K, only_reserving, s, m_o, k_o, v_o, p_o, pr_o,
-                  q):
+                  q, scratch_v, scratch_i):
     """:func:`resolve_cells` for the entries ``[g, h)`` (two or more) of one slot ``s``;
-    returns the new output count."""
-    for k in range(K):
-        cell = np.float32(-np.inf)
-        cell_rri = 0
-        cell_prio = 0
-        i = g
-        while i < h:  # recording calls in order
-            b = e_int[i, 6]
-            best = np.float32(-np.inf)
-            best_rri = -1
-            best_prio = 0
-            while i < h and e_int[i, 6] == b:
-                v = e_rsrp_row[i]
-                if e_int[i, 1] <= k < e_int[i, 1] + e_int[i, 2] and v > -np.inf:
-                    if v > best:
-                        best, best_rri, best_prio = v, e_int[i, 3], e_int[i, 4]
-                    elif v == best and e_int[i, 3] > best_rri:
-                        best_rri, best_prio = e_int[i, 3], e_int[i, 4]
-                i += 1
-            if best > cell:
-                cell, cell_rri, cell_prio = best, best_rri, best_prio
-        if cell > -np.inf and (cell_rri > 0 or not only_reserving):
-            m_o[q], k_o[q], v_o[q], p_o[q], pr_o[q] = s, k, cell, cell_rri, cell_prio
+    returns the new output count. ``scratch_v`` (2, K) float32 and ``scratch_i`` (4, K) int64
+    are work space: per subchannel the cell so far and the best of the current call."""
+    cell, best = scratch_v[0], scratch_v[1]
+    cell_rri, cell_prio, best_rri, best_prio = (scratch_i[0], scratch_i[1], scratch_i[2],
+                                                scratch_i[3])
+    k_lo, k_hi = K, 0  # the subchannels the decoded entries cover
+    for i in range(g, h):
+        if e_rsrp_row[i] > -np.inf:
+            k_lo = min(k_lo, max(e_int[i, 1], 0))
+            k_hi = max(k_hi, min(e_int[i, 1] + e_int[i, 2], K))
+    for k in range(k_lo, k_hi):
+        cell[k] = -np.inf
+        cell_rri[k] = 0
+        cell_prio[k] = 0
+    i = g
+    while i < h:  # recording calls in order
+        b = e_int[i, 6]
+        for k in range(k_lo, k_hi):
+            best[k] = -np.inf
+            best_rri[k] = -1
+            best_prio[k] = 0
+        while i < h and e_int[i, 6] == b:
+            v = e_rsrp_row[i]
+            if v > -np.inf:
+                rri, pr = e_int[i, 3], e_int[i, 4]
+                for k in range(max(e_int[i, 1], 0), min(e_int[i, 1] + e_int[i, 2], K)):
+                    if v > best[k]:
+                        best[k], best_rri[k], best_prio[k] = v, rri, pr
+                    elif v == best[k] and rri > best_rri[k]:
+                        best_rri[k], best_prio[k] = rri, pr
+            i += 1
+        for k in range(k_lo, k_hi):
+            if best[k] > cell[k]:
+                cell[k], cell_rri[k], cell_prio[k] = best[k], best_rri[k], best_prio[k]
+    for k in range(k_lo, k_hi):
+        if cell[k] > -np.inf and (cell_rri[k] > 0 or not only_reserving):
+            m_o[q], k_o[q], v_o[q], p_o[q], pr_o[q] = s, k, cell[k], cell_rri[k], cell_prio[k]
             q += 1
     return q
 
@@ -207,21 +223,6 @@ def project_unmonitored(um, periods, n, t_scal, horizon):
 
 
 @njit(cache=True)
-def project_reservations(m_s, ci, p_s, v_s, n, t_scal, horizon, n_subch):
-    """Step 6 of TS 38.214 8.1.4: the strongest RSRP (dBm) reserved on every (future offset,
-    subchannel) cell by the decoded SCIs ``(slot m, subchannel, P_rsvp_RX, RSRP)``, each
-    projected to ``m + q P_rsvp_RX - n`` for ``q = 1 .. Q``; ``-inf`` where none."""
-    resv = np.full((horizon, n_subch), -np.inf, dtype=np.float32)
-    for s in range(m_s.size):
-        m, p = m_s[s], p_s[s]
-        for q in range(1, _q_count(p, m, n, t_scal) + 1):
-            f = m + q * p - n
-            if 0 <= f < horizon and v_s[s] > resv[f, ci[s]]:
-                resv[f, ci[s]] = v_s[s]
-    return resv
-
-
-@njit(cache=True)
 def _value(v, prio, th_rx, use_margin):
     """What step 6 compares with the threshold: the RSRP (dBm), or with per-pair thresholds
     the margin ``RSRP - Th(prio_RX, prio_TX)`` (float32)."""
@@ -237,8 +238,8 @@ def reservation_block(e_int, e_rtx, e_rsrp_row, n_e, ann, tags, n, lo, hi, K, t1
     margin, see :func:`_value`) over the ``L`` subchannels from ``s`` of the offsets
     ``t1 + y + j P_rsvp_TX`` (``j < n_j``) from the selection slot ``n``, of the SCIs one
     radio decoded in ``[lo, hi)`` with ``prio_RX < prio_below``: their periodic reservations
-    (step 6, :func:`project_reservations`) and the further resources they announced
-    (entries ``ann`` of the log, reserved at or after ``n``)."""
+    (step 6: each to ``m + q P_rsvp_RX - n``, ``q = 1 .. Q``) and the further resources they
+    announced (entries ``ann`` of the log, reserved at or after ``n``)."""
     horizon = t2 + (n_j - 1) * p_tx + 1
     a, z, ub = _window_entries(e_int, e_rsrp_row, n_e, lo, hi, K)
     m_s = np.empty(ub, dtype=np.int64)
@@ -248,6 +249,7 @@ def reservation_block(e_int, e_rtx, e_rsrp_row, n_e, ann, tags, n, lo, hi, K, t1
     pr_s = np.empty(ub, dtype=np.int64)
     cnt = _resolve_into(e_int, e_rsrp_row, a, z, tags, lo, K, True, m_s, ci, v_s, p_s, pr_s)
     resv = np.full((horizon, K), -np.inf, dtype=np.float32)
+    busy = np.zeros(horizon, dtype=np.bool_)  # offsets with any reservation
     for c in range(cnt):
         if pr_s[c] >= prio_below:
             continue
@@ -256,22 +258,18 @@ def reservation_block(e_int, e_rtx, e_rsrp_row, n_e, ann, tags, n, lo, hi, K, t1
             f = m_s[c] + q * p_s[c] - n
             if 0 <= f < horizon and val > resv[f, ci[c]]:
                 resv[f, ci[c]] = val
+                busy[f] = True
     _add_announced(e_int, e_rtx, e_rsrp_row, ann, n, lo, hi, K, th_rx, use_margin,
-                   prio_below, resv)
-    return _strongest_over_resource(resv, t1, t2, p_tx, n_j, L)
+                   prio_below, resv, busy)
+    return _strongest_over_resource(resv, busy, t1, t2, p_tx, n_j, L)
 
 
 @njit(cache=True)
-def _strongest_over_resource(resv, t1, t2, p_tx, n_j, L):
+def _strongest_over_resource(resv, busy, t1, t2, p_tx, n_j, L):
     """``block[y, s]``: the strongest ``resv[offset, subchannel]`` over the ``L``
-    subchannels from ``s`` of the offsets ``t1 + y + j P_rsvp_TX``, ``j < n_j``."""
-    horizon, K = resv.shape
-    busy = np.zeros(horizon, dtype=np.bool_)  # offsets with any reservation
-    for f in range(horizon):
-        for x in range(K):
-            if resv[f, x] > -np.inf:
-                busy[f] = True
-                break
+    subchannels from ``s`` of the offsets ``t1 + y + j P_rsvp_TX``, ``j < n_j``
+    (``busy[offset]``: the offset holds a reservation)."""
+    K = resv.shape[1]
     rows, n_starts = t2 - t1 + 1, K - L + 1
     per_subch = np.full(K, -np.inf, dtype=np.float32)
     block = np.full((rows, n_starts), -np.inf, dtype=np.float32)
@@ -298,10 +296,10 @@ def _strongest_over_resource(resv, t1, t2, p_tx, n_j, L):
 
 @njit(cache=True)
 def _add_announced(e_int, e_rtx, e_rsrp_row, ann, n, lo, hi, K, th_rx, use_margin,
-                   prio_below, resv):
-    """Raise ``resv[offset, subchannel]`` by the further resources of a TB (SCI 1-A) that
-    the log entries ``ann`` announce: sensed (TB slot) in ``[lo, hi)``, decoded by the radio,
-    reserved at or after ``n``."""
+                   prio_below, resv, busy):
+    """Raise ``resv[offset, subchannel]`` (and mark ``busy[offset]``) by the further resources
+    of a TB (SCI 1-A) that the log entries ``ann`` announce: sensed (TB slot) in ``[lo, hi)``,
+    decoded by the radio, reserved at or after ``n``."""
     for e in ann:
         v = e_rsrp_row[e]
         m = e_int[e, 5]
@@ -317,6 +315,7 @@ def _add_announced(e_int, e_rtx, e_rsrp_row, ann, n, lo, hi, K, th_rx, use_margi
             for x in range(max(f, 0), min(f + e_int[e, 2], K)):
                 if val > resv[off, x]:
                     resv[off, x] = val
+                    busy[off] = True
 
 
 @njit(cache=True)
@@ -440,6 +439,5 @@ def warm_up(n_subch: int) -> None:
                 1, 1, th, True, 0.0, 3.0, 0.0, b1, b1)
     unmonitored_rows(i1, i1, 0, 1, 0, 1, 0, 1)
     project_unmonitored(i1, i1, 0, 1, 1)
-    project_reservations(i1, i1, i1, np.zeros(1, dtype=np.float32), 0, 1, 1, n_subch)
     pick_row(np.ones(1), 0.5)
 
