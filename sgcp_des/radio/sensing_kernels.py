@@ -77,6 +77,15 @@ def resolve_cells(e_int, e_rsrp_row, n_e, tags, lo, hi, K, only_reserving):
     slot order: per cell the strongest decoded SCI of each recording call (an exact tie: the
     longest reservation) replaces the cell's value only when strictly stronger.
     ``only_reserving``: keep the cells whose SCI announced a reservation."""
+    m_o, k_o, v_o, p_o, pr_o, q = _cells(e_int, e_rsrp_row, n_e, tags, lo, hi, K,
+                                         only_reserving)
+    return m_o[:q], k_o[:q], v_o[:q], p_o[:q], pr_o[:q]
+
+
+@njit(cache=True)
+def _cells(e_int, e_rsrp_row, n_e, tags, lo, hi, K, only_reserving):
+    """:func:`resolve_cells` as buffers and their filled length (no slicing: called from
+    the other kernels, nothing is boxed)."""
     a, z, ub = _window_entries(e_int, e_rsrp_row, n_e, lo, hi, K)
     m_o = np.empty(ub, dtype=np.int64)
     k_o = np.empty(ub, dtype=np.int64)
@@ -85,7 +94,7 @@ def resolve_cells(e_int, e_rsrp_row, n_e, tags, lo, hi, K, only_reserving):
     pr_o = np.empty(ub, dtype=np.int64)
     q = _resolve_into(e_int, e_rsrp_row, a, z, tags, lo, K, only_reserving, m_o, k_o, v_o,
                       p_o, pr_o)
-    return m_o[:q], k_o[:q], v_o[:q], p_o[:q], pr_o[:q]
+    return m_o, k_o, v_o, p_o, pr_o, q
 
 
 @njit(cache=True)
@@ -241,13 +250,7 @@ def reservation_block(e_int, e_rtx, e_rsrp_row, n_e, ann, tags, n, lo, hi, K, t1
     (step 6: each to ``m + q P_rsvp_RX - n``, ``q = 1 .. Q``) and the further resources they
     announced (entries ``ann`` of the log, reserved at or after ``n``)."""
     horizon = t2 + (n_j - 1) * p_tx + 1
-    a, z, ub = _window_entries(e_int, e_rsrp_row, n_e, lo, hi, K)
-    m_s = np.empty(ub, dtype=np.int64)
-    ci = np.empty(ub, dtype=np.int64)
-    v_s = np.empty(ub, dtype=np.float32)
-    p_s = np.empty(ub, dtype=np.int64)
-    pr_s = np.empty(ub, dtype=np.int64)
-    cnt = _resolve_into(e_int, e_rsrp_row, a, z, tags, lo, K, True, m_s, ci, v_s, p_s, pr_s)
+    m_s, ci, v_s, p_s, pr_s, cnt = _cells(e_int, e_rsrp_row, n_e, tags, lo, hi, K, True)
     resv = np.full((horizon, K), -np.inf, dtype=np.float32)
     busy = np.zeros(horizon, dtype=np.bool_)  # offsets with any reservation
     for c in range(cnt):
