@@ -110,7 +110,8 @@ class SensingDatabase:
 
     Memory: 4 bytes per (radio row, TB of the last one or two windows) plus 88 bytes per TB,
     plus ``capacity x (max(W, a_CR) x 9 + 100 ms x K x 4)`` bytes for the rings (64 radios,
-    2200 slots, 10 subchannels, 20 TBs per ms: about 16 MB).
+    2200 slots, 10 subchannels, one TB per slot: about 3.5 MB; the log's length doubles while
+    more than half of it is in use).
     """
 
     def __init__(self, scenario: Scenario, phy: object, capacity: int = 64) -> None:

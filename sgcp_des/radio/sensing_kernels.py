@@ -15,8 +15,8 @@ radio's history is one contiguous row. Selection reads that row once:
   every candidate single-slot resource;
 * :func:`candidate_mask` adds steps 5, 5a and the step 7 threshold loop.
 
-A reselection costs a few tens of microseconds (one pass over the radio's row) instead of a
-chain of numpy calls.
+A reselection is one compiled call (one pass over the radio's row, about 30 ns per TB in the
+window, then the projection) instead of a chain of numpy calls.
 """
 
 from __future__ import annotations
