@@ -546,7 +546,7 @@ class MobilityConfig:
     sumo_warmup_s: float = param(300.0, "SUMO time simulated before the radio starts, s "
                                  "(the built-in network reaches its stationary load in "
                                  "~300 s)", lo=0.0, hi=86400.0)
-    sumo_state_cache: bool | str = param("auto", "reuse SUMO's state after the warm-up from "
+    sumo_state_cache: bool | str = param(False, "reuse SUMO's state after the warm-up from "
                                          "the tool's cache (keyed by every input; "
                                          "mobility/sumo_state.py): true, false, or \"auto\" "
                                          "(true unless SUMO writes outputs of its own besides "

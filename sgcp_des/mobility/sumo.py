@@ -16,10 +16,15 @@ Warm-up state cache (``mobility.sumo_state_cache``, :mod:`.sumo_state`): the sta
 reaches at the end of the warm-up is saved in a tool-owned cache keyed by every input that
 determines it, and later runs load it instead of simulating the warm-up again (Bologna acosta:
 9 CPU s -> 0.2 CPU s). A run with a fresh warm-up simulates it in a child process, saves the
-state and loads it like a cached run does, so both give identical snapshots. ``"auto"`` (the
-default) uses the cache unless SUMO writes outputs of its own besides its logs (those outputs
-then cover the warm-up, as without the cache); with the cache, SUMO's outputs cover t >= 0.
-:attr:`SumoMobility.command` reproduces the in-memory warm-up (``sumo_state_cache = false``).
+state and starts from it like a cached run does (``--load-state``), so both give identical
+snapshots. Off by default (``false``); ``"auto"`` uses the cache unless SUMO writes outputs of
+its own besides its logs (those outputs then cover the warm-up, as without the cache); with
+the cache, SUMO's outputs cover t >= 0. :attr:`SumoMobility.command` reproduces the
+in-memory warm-up (``sumo_state_cache = false``). Caveat (measured with libsumo 1.28): in a
+process that already ran a SUMO session of another seed, a session started from a saved state
+may evolve differently from the same start in a fresh process; the in-memory warm-up is not
+affected. Runs of the command line and of sweeps are one process each, so they are not
+affected; several runs in one Python process with the cache on are.
 
 Conversions: SUMO's ``vehicle.getPosition`` is the front bumper; the box centre is length/2
 behind it along the heading. SUMO's angle (deg, 0 = north, clockwise) becomes the math heading
@@ -419,29 +424,62 @@ class SumoMobility:
         return any(o not in _LOG_OPTIONS for o in opts)
 
     def _start_from_state(self) -> None:
-        """Start SUMO and load the warm-up state: the cached one when intact, else one
-        saved by a fresh warm-up in a child process (then published to the cache)."""
+        """Start SUMO from the warm-up state (``--load-state``): the cached one when intact
+        and accepted, else one saved by a fresh warm-up in a child process (then published
+        to the cache)."""
         key = self._cache_key()
         assert key is not None
         root = self.state_root
-        self._launch(self.command + list(sumo_state.SAVE_OPTIONS))
-        self._after_launch()
         entry = sumo_state.read_entry(root, key)
         if entry is not None:
-            if self._load_state(entry):
+            if self._launch_from(entry, final=False):
                 self.warmup_source = "cache"
                 return
             shutil.rmtree(root / key, ignore_errors=True)  # SUMO refused it: replaced
-        tmp = sumo_state.new_entry_dir(root)
+        self._warm_up_fresh(root, key)
+        self.warmup_source = "fresh"
+
+    def _launch_from(self, entry: sumo_state.StateEntry, final: bool) -> bool:
+        """Start SUMO from ``entry``; False (nothing running) if SUMO refuses the state or
+        lands at another time than the entry says, unless ``final`` (then SUMO's refusal is
+        the one-line ScenarioError of :meth:`_launch`)."""
+        cmd = self.command + list(sumo_state.SAVE_OPTIONS) + ["--load-state", str(entry.state)]
+        if final:
+            self._launch(cmd)
+        else:
+            try:
+                with _stderr_to_file():
+                    self._ls.start(cmd)
+            except self._ls.TraCIException:
+                with contextlib.suppress(Exception):
+                    self._ls.close()
+                return False
+            self._running = True
+        if abs(float(self._ls.simulation.getTime()) - entry.time_s) > 1e-9:
+            self.close()
+            if final:
+                raise ScenarioError(f"{self.inputs.label}: SUMO did not resume at the end of "
+                                    "the warm-up from the state it saved")
+            return False
+        self.teleports = entry.teleports
+        self._after_launch()
+        return True
+
+    def _warm_up_fresh(self, root: Path, key: str) -> None:
+        """Fresh warm-up; SUMO started from its state, which is published to the cache (a
+        cache folder that cannot be written only costs the publishing)."""
+        try:
+            tmp, shared = sumo_state.new_entry_dir(root), True
+        except OSError:
+            tmp, shared = Path(tempfile.mkdtemp(prefix="sgcp-des-state-")), False
         try:
             entry = self._fresh_warmup(tmp)
-            if not self._load_state(entry):
-                raise ScenarioError(f"{self.inputs.label}: SUMO could not reload the state "
-                                    "it saved after the warm-up")
-            sumo_state.publish(root, key, tmp, entry.time_s, entry.teleports)
+            self._launch_from(entry, final=True)
+            if shared:
+                with contextlib.suppress(OSError):
+                    sumo_state.publish(root, key, tmp, entry.time_s, entry.teleports)
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
-        self.warmup_source = "fresh"
 
     def _fresh_warmup(self, tmp: Path) -> sumo_state.StateEntry:
         """Simulate the warm-up in a child process (its SUMO outputs into a throw-away
@@ -457,20 +495,6 @@ class SumoMobility:
         finally:
             if plan.folder is not None:
                 shutil.rmtree(plan.folder, ignore_errors=True)
-
-    def _load_state(self, entry: sumo_state.StateEntry) -> bool:
-        """Load ``entry`` into the running SUMO; False if SUMO refuses it or lands at
-        another time than the entry says."""
-        sim = self._ls.simulation
-        try:
-            with _stderr_to_file():
-                sim.loadState(str(entry.state))
-        except self._ls.TraCIException:
-            return False
-        if abs(float(sim.getTime()) - entry.time_s) > 1e-9:
-            return False
-        self.teleports = entry.teleports
-        return True
 
     def _subscribe_aoi(self) -> None:
         """Context subscription of position, angle and speed of the vehicles near the AOI."""

@@ -10,24 +10,25 @@ end of the warm-up is a function of its inputs only, so it is saved once and reu
   sumocfg, every file named in its ``<input>`` section, and the net, route and additional
   files. Changing any of them gives a new key; a stale entry is never looked up.
 * An entry is a folder ``<cache root>/<key>/`` with ``state.xml.gz`` (saved with
-  ``--save-state.rng`` and ``--save-state.precision 17``: RNG states and every double as it
-  is) and ``meta.json`` (the key, the SHA-256 of the state file, SUMO's time at the end of
-  the warm-up, teleports during the warm-up). It is written in a temporary folder that is
-  renamed into place when complete. On use (:func:`read_entry`) the meta file, the key and the
-  state file's hash are checked; anything that does not match (a corrupt, truncated or
-  foreign entry) is ignored and the warm-up runs afresh (and replaces the entry).
+  ``--save-state.precision 17``: every double as it is) and ``meta.json`` (the key, the
+  SHA-256 of the state file, SUMO's time at the end of the warm-up, teleports during the
+  warm-up). It is written in a temporary folder that is renamed into place when complete. On
+  use (:func:`read_entry`) the meta file, the key and the state file's hash are checked, and
+  SUMO must accept the state and resume at the recorded time; anything else (a corrupt,
+  truncated or foreign entry) is ignored and the warm-up runs afresh (and replaces it).
 
 SUMO's saved state is not all of its memory (junction approach and lane-change bookkeeping
 are rebuilt on load, SUMO issues #16765 and #2380), so continuing in memory after the warm-up
 and continuing from the saved state differ by a step's worth of driver behaviour. Both paths
-here therefore continue from the saved state, loaded into the run's SUMO: a run from the cache
-and a run with a fresh warm-up give identical snapshots (tested).
+here therefore start the run's SUMO from the saved state (``--load-state``): a run from the
+cache and a run with a fresh warm-up give identical snapshots (tested). RNG states are not
+saved (``--save-state.rng``): after the load SUMO draws from the generators its own start
+seeded, the same in both paths.
 
 The fresh warm-up runs in a child process (:func:`warm_up_in_child`, ``python -m
-sgcp_des.mobility.sumo_state``): libsumo 1.28 saves an RNG state as the number of draws since
-the generator was first seeded *in the process*, so a state saved by a second simulation of a
-process (after an earlier one loaded a state) restores the wrong RNG state. A child process
-always saves a state as a first simulation does.
+sgcp_des.mobility.sumo_state``), so it is always the first SUMO session of its process: libsumo
+sessions of one process are not fully independent (measured with 1.28, see
+:mod:`.sumo`).
 """
 
 from __future__ import annotations
@@ -49,12 +50,12 @@ from .netgen import DEFAULT_CACHE_ROOT
 from .sumo_outputs import split_files
 
 #: bump when what is saved, or how the key is made, changes (invalidates every entry)
-STATE_CACHE_VERSION = 1
+STATE_CACHE_VERSION = 2
 #: where entries live by default: beside the generated networks (``.cache/sumo-state`` of a
 #: source checkout, else ``$XDG_CACHE_HOME/sgcp-des/sumo-state``)
 DEFAULT_STATE_ROOT = DEFAULT_CACHE_ROOT.parent / "sumo-state"
-#: options SUMO needs to write a state that restores exactly (RNG states; full precision)
-SAVE_OPTIONS = ("--save-state.rng", "true", "--save-state.precision", "17")
+#: options of the saving SUMO: every double written as it is
+SAVE_OPTIONS = ("--save-state.precision", "17")
 STATE_FILE = "state.xml.gz"
 META_FILE = "meta.json"
 

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +19,7 @@ from sgcp_des.mobility.netgen import IntersectionSpec, ensure_intersection
 from sgcp_des.mobility.sumo import SumoMobility
 from sgcp_des.rng import RngStreams
 
+ROOT = Path(__file__).resolve().parents[2]
 needs_sumo = pytest.mark.skipif(importlib.util.find_spec("libsumo") is None,
                                 reason="SUMO (eclipse-sumo / libsumo) not installed")
 
@@ -37,7 +40,22 @@ def _scenario(cfg: Path, cache: bool | str = True, seed: int = 3):
         "aoi_center": [200.0, 200.0], "aoi_radius_m": 150.0, "sumo_state_cache": cache}})
 
 
-def _run(cfg: Path, root: Path, cache: bool | str = True) -> tuple[str, int, list[tuple]]:
+def _run(cfg: Path, root: Path, cache: bool | str = True) -> tuple[str, int, list]:
+    """:func:`_run_here` in a process of its own, as a command-line run or a sweep's run is
+    (libsumo sessions of one process are not fully independent, mobility/sumo.py)."""
+    code = ("import json, sys; from pathlib import Path; "
+            "from tests.integration.test_sumo_state import _run_here; "
+            "print('ROWS ' + json.dumps(_run_here(Path(sys.argv[1]), Path(sys.argv[2]), "
+            "json.loads(sys.argv[3]))))")
+    proc = subprocess.run([sys.executable, "-c", code, str(cfg), str(root), json.dumps(cache)],
+                          cwd=ROOT, capture_output=True, text=True, check=False)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    line = [ln for ln in proc.stdout.splitlines() if ln.startswith("ROWS ")][-1]
+    source, teleports, rows = json.loads(line[5:])
+    return source, teleports, rows
+
+
+def _run_here(cfg: Path, root: Path, cache: bool | str = True) -> tuple[str, int, list[tuple]]:
     """(warm-up source, teleports, snapshots as plain tuples) of STEPS steps after t = 0."""
     sc = _scenario(cfg, cache)
     m = SumoMobility(sc, RngStreams(sc.sim.seed), state_root=root)
@@ -152,3 +170,14 @@ def test_publish_keeps_an_intact_entry_and_leaves_no_temporaries(tmp_path: Path)
     assert (e.time_s, e.teleports) == (1.5, 2)
     assert sorted(p.name for p in root.iterdir()) == ["k"]
     assert sumo_state.read_entry(root, "other") is None
+
+
+@needs_sumo
+def test_an_unwritable_cache_folder_only_costs_the_caching(small_cfg: Path,
+                                                           tmp_path: Path) -> None:
+    blocked = tmp_path / "not-a-folder"
+    blocked.write_text("a file where the cache folder would be")
+    source, _, rows = _run(small_cfg, blocked)
+    assert source == "fresh" and blocked.read_text().startswith("a file")
+    _, _, again = _run(small_cfg, tmp_path / "cache")
+    assert rows == again
