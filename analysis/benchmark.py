@@ -339,12 +339,12 @@ def report(results: dict, scale: list[int], scale_duration: float,
         lines.append(f"\nMobility (libsumo, default scene, {mob['vehicles_mean']:.0f} vehicles "
                      f"in the area): {mob['ms_per_sim_s']:.1f} CPU ms per simulated second "
                      f"(SUMO warm-up: {mob['warmup_cpu_s']:.1f} CPU s).")
-    lines += _warmup_lines(results)
     lid = results.get("lidar")
     if lid and "error" not in lid:
         keys = ", ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}"
                          for k, v in lid.items() if k != "peak_mib")
         lines.append(f"LiDAR frame (20 CAVs among 100 vehicles): {keys}.")
+    lines += _warmup_lines(results)
     return "\n".join(lines)
 
 

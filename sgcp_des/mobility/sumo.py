@@ -20,11 +20,10 @@ state and starts from it like a cached run does (``--load-state``), so both give
 snapshots. Off by default (``false``); ``"auto"`` uses the cache unless SUMO writes outputs of
 its own besides its logs (those outputs then cover the warm-up, as without the cache); with
 the cache, SUMO's outputs cover t >= 0. :attr:`SumoMobility.command` reproduces the
-in-memory warm-up (``sumo_state_cache = false``). Caveat (measured with libsumo 1.28): in a
-process that already ran a SUMO session of another seed, a session started from a saved state
-may evolve differently from the same start in a fresh process; the in-memory warm-up is not
-affected. Runs of the command line and of sweeps are one process each, so they are not
-affected; several runs in one Python process with the cache on are.
+in-memory warm-up (``sumo_state_cache = false``). The state is saved one step before t = 0
+and the run's SUMO makes that step after subscribing: a context subscription made right after
+a start holds the results of the process's previous libsumo session too (measured with
+libsumo 1.28), and the step replaces them.
 
 Conversions: SUMO's ``vehicle.getPosition`` is the front bumper; the box centre is length/2
 behind it along the heading. SUMO's angle (deg, 0 = north, clockwise) becomes the math heading
@@ -363,9 +362,14 @@ class SumoMobility:
             # begin + sumo_warmup_s, the same instant the FCD replay calls t = 0.
             for _ in range(self._warmup_steps + 1):
                 self._step()
+            self._subscribe_aoi()
         else:
+            # the state is saved one step before t = 0; the step after subscribing computes
+            # the subscription's first results (a subscription made right after a start holds
+            # the results of the process's previous session too, measured with libsumo 1.28)
             self._start_from_state()
-        self._subscribe_aoi()
+            self._subscribe_aoi()
+            self._step()
         self._k = 0
         return self.snapshot()
 
@@ -488,7 +492,7 @@ class SumoMobility:
         try:
             return sumo_state.warm_up_in_child(
                 self._with_outputs(plan) + list(sumo_state.SAVE_OPTIONS),
-                self._warmup_steps + 1, tmp / sumo_state.STATE_FILE)
+                self._warmup_steps, tmp / sumo_state.STATE_FILE)
         except RuntimeError as exc:
             raise ScenarioError(f"{self.inputs.label}: SUMO warm-up failed "
                                 f"({show(' '.join(str(exc).split()))})") from None

@@ -26,9 +26,8 @@ saved (``--save-state.rng``): after the load SUMO draws from the generators its 
 seeded, the same in both paths.
 
 The fresh warm-up runs in a child process (:func:`warm_up_in_child`, ``python -m
-sgcp_des.mobility.sumo_state``), so it is always the first SUMO session of its process: libsumo
-sessions of one process are not fully independent (measured with 1.28, see
-:mod:`.sumo`).
+sgcp_des.mobility.sumo_state``), so it is always the first SUMO session of its process and
+leaves the run's process one libsumo session.
 """
 
 from __future__ import annotations
@@ -50,7 +49,7 @@ from .netgen import DEFAULT_CACHE_ROOT
 from .sumo_outputs import split_files
 
 #: bump when what is saved, or how the key is made, changes (invalidates every entry)
-STATE_CACHE_VERSION = 2
+STATE_CACHE_VERSION = 3
 #: where entries live by default: beside the generated networks (``.cache/sumo-state`` of a
 #: source checkout, else ``$XDG_CACHE_HOME/sgcp-des/sumo-state``)
 DEFAULT_STATE_ROOT = DEFAULT_CACHE_ROOT.parent / "sumo-state"

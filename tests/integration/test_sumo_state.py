@@ -90,11 +90,12 @@ def test_cached_state_gives_the_snapshots_of_a_fresh_warmup(small_cfg: Path,
     assert cached == fresh and tel2 == tel1
     assert sum(len(r[1]) for r in fresh) > 100  # vehicles were compared
     assert len({r[3][0] for r in fresh if r[3]}) > 1  # and they moved
-    # without the cache the warm-up's own SUMO continues: same vehicles at t = 0
+    # without the cache the warm-up's own SUMO continues: the same vehicles at t = 0, within
+    # the one step (0.1 s) that the state path simulates after loading
     src3, _, memory = _run(small_cfg, root, cache=False)
     assert src3 == "memory"
     assert memory[0][1] == fresh[0][1]
-    np.testing.assert_allclose(memory[0][3], fresh[0][3], atol=1e-9)
+    np.testing.assert_allclose(memory[0][3], fresh[0][3], atol=2.0)
     assert _entries(root) == [entry]
 
 
@@ -181,3 +182,24 @@ def test_an_unwritable_cache_folder_only_costs_the_caching(small_cfg: Path,
     assert source == "fresh" and blocked.read_text().startswith("a file")
     _, _, again = _run(small_cfg, tmp_path / "cache")
     assert rows == again
+
+
+@needs_sumo
+def test_a_cached_start_does_not_see_the_previous_session(tmp_path: Path) -> None:
+    """Several runs in one process (the API, this suite): a run started from a saved state
+    right after a run of another seed gives what it gives alone (libsumo keeps a context
+    subscription's results across sessions; the step after subscribing replaces them)."""
+    from sgcp_des.config import load_scenario
+
+    out = []
+    for seed in (3, 1, 3):
+        sc = load_scenario(ROOT / "scenarios" / "intersection.toml", {
+            "mobility.sumo_warmup_s": 60.0, "mobility.sumo_state_cache": True,
+            "sim.seed": seed})
+        m = SumoMobility(sc, RngStreams(seed), state_root=tmp_path)
+        try:
+            snaps = [m.start()] + [m.advance(k * m.step_us) for k in range(1, 4)]
+            out.append([([m.names[int(i)] for i in s.ids], s.x.tolist()) for s in snaps])
+        finally:
+            m.close()
+    assert out[0] == out[2] and out[0] != out[1]
