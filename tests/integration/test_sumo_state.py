@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +19,7 @@ from sgcp_des.mobility.netgen import IntersectionSpec, ensure_intersection
 from sgcp_des.mobility.sumo import SumoMobility
 from sgcp_des.rng import RngStreams
 
+ROOT = Path(__file__).resolve().parents[2]
 needs_sumo = pytest.mark.skipif(importlib.util.find_spec("libsumo") is None,
                                 reason="SUMO (eclipse-sumo / libsumo) not installed")
 
@@ -37,7 +40,22 @@ def _scenario(cfg: Path, cache: bool | str = True, seed: int = 3):
         "aoi_center": [200.0, 200.0], "aoi_radius_m": 150.0, "sumo_state_cache": cache}})
 
 
-def _run(cfg: Path, root: Path, cache: bool | str = True) -> tuple[str, int, list[tuple]]:
+def _run(cfg: Path, root: Path, cache: bool | str = True) -> tuple[str, int, list]:
+    """:func:`_run_here` in a process of its own, as a command-line run or a sweep's run is
+    (libsumo sessions of one process are not fully independent, mobility/sumo.py)."""
+    code = ("import json, sys; from pathlib import Path; "
+            "from tests.integration.test_sumo_state import _run_here; "
+            "print('ROWS ' + json.dumps(_run_here(Path(sys.argv[1]), Path(sys.argv[2]), "
+            "json.loads(sys.argv[3]))))")
+    proc = subprocess.run([sys.executable, "-c", code, str(cfg), str(root), json.dumps(cache)],
+                          cwd=ROOT, capture_output=True, text=True, check=False)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    line = [ln for ln in proc.stdout.splitlines() if ln.startswith("ROWS ")][-1]
+    source, teleports, rows = json.loads(line[5:])
+    return source, teleports, rows
+
+
+def _run_here(cfg: Path, root: Path, cache: bool | str = True) -> tuple[str, int, list[tuple]]:
     """(warm-up source, teleports, snapshots as plain tuples) of STEPS steps after t = 0."""
     sc = _scenario(cfg, cache)
     m = SumoMobility(sc, RngStreams(sc.sim.seed), state_root=root)
@@ -72,11 +90,12 @@ def test_cached_state_gives_the_snapshots_of_a_fresh_warmup(small_cfg: Path,
     assert cached == fresh and tel2 == tel1
     assert sum(len(r[1]) for r in fresh) > 100  # vehicles were compared
     assert len({r[3][0] for r in fresh if r[3]}) > 1  # and they moved
-    # without the cache the warm-up's own SUMO continues: same vehicles at t = 0
+    # without the cache the warm-up's own SUMO continues: the same vehicles at t = 0, within
+    # the one step (0.1 s) that the state path simulates after loading
     src3, _, memory = _run(small_cfg, root, cache=False)
     assert src3 == "memory"
     assert memory[0][1] == fresh[0][1]
-    np.testing.assert_allclose(memory[0][3], fresh[0][3], atol=1e-9)
+    np.testing.assert_allclose(memory[0][3], fresh[0][3], atol=2.0)
     assert _entries(root) == [entry]
 
 
@@ -152,3 +171,35 @@ def test_publish_keeps_an_intact_entry_and_leaves_no_temporaries(tmp_path: Path)
     assert (e.time_s, e.teleports) == (1.5, 2)
     assert sorted(p.name for p in root.iterdir()) == ["k"]
     assert sumo_state.read_entry(root, "other") is None
+
+
+@needs_sumo
+def test_an_unwritable_cache_folder_only_costs_the_caching(small_cfg: Path,
+                                                           tmp_path: Path) -> None:
+    blocked = tmp_path / "not-a-folder"
+    blocked.write_text("a file where the cache folder would be")
+    source, _, rows = _run(small_cfg, blocked)
+    assert source == "fresh" and blocked.read_text().startswith("a file")
+    _, _, again = _run(small_cfg, tmp_path / "cache")
+    assert rows == again
+
+
+@needs_sumo
+def test_a_cached_start_does_not_see_the_previous_session(tmp_path: Path) -> None:
+    """Several runs in one process (the API, this suite): a run started from a saved state
+    right after a run of another seed gives what it gives alone (libsumo keeps a context
+    subscription's results across sessions; the step after subscribing replaces them)."""
+    from sgcp_des.config import load_scenario
+
+    out = []
+    for seed in (3, 1, 3):
+        sc = load_scenario(ROOT / "scenarios" / "intersection.toml", {
+            "mobility.sumo_warmup_s": 60.0, "mobility.sumo_state_cache": True,
+            "sim.seed": seed})
+        m = SumoMobility(sc, RngStreams(seed), state_root=tmp_path)
+        try:
+            snaps = [m.start()] + [m.advance(k * m.step_us) for k in range(1, 4)]
+            out.append([([m.names[int(i)] for i in s.ids], s.x.tolist()) for s in snaps])
+        finally:
+            m.close()
+    assert out[0] == out[2] and out[0] != out[1]
