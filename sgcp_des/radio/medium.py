@@ -174,8 +174,6 @@ class Medium:
         self._next_tb_id = 0
         #: radio index <-> node id and the free list (shared with the MAC when it passes one)
         self.registry = registry if registry is not None else RadioRegistry()
-        self._nodes = self.registry.nodes  # node id per radio index (the registry's list)
-        self._radio_of_node = self.registry.radio_of_node
         self._cap = 0
         self._listening = np.zeros(0, dtype=bool)
         self._alive = np.zeros(0, dtype=bool)
@@ -240,7 +238,7 @@ class Medium:
         """Remove radio ``idx``; its TBs not yet on the air are dropped (``tbs_dropped``)."""
         self.flush()
         idx = int(idx)
-        if not (0 <= idx < self._next_radio) or not self._alive[idx]:
+        if not (0 <= idx < self.registry.issued) or not self._alive[idx]:
             raise ValueError(f"radio {idx} not present")
         for slot, lst in self._slots.items():
             keep = [t for t in lst if t.tx != idx]
@@ -278,25 +276,17 @@ class Medium:
             raise ValueError(f"radio {idx} not present")
         self._listening[int(idx)] = bool(listening)
 
-    @property
-    def _next_radio(self) -> int:
-        return self.registry.issued
-
-    @property
-    def _nodes_arr(self) -> np.ndarray:
-        return self.registry.node_arr
-
     def node_of(self, idx: int) -> int:
         """Node (vehicle) id of radio ``idx``."""
-        return self._nodes[int(idx)]
+        return self.registry.node_of(idx)
 
     def radio_of(self, node_id: int) -> int | None:
         """Radio index of node ``node_id`` if present, else None."""
-        return self._radio_of_node.get(int(node_id))
+        return self.registry.radio_of(node_id)
 
     def is_alive(self, idx: int) -> bool:
         """True while radio ``idx`` is present."""
-        return 0 <= int(idx) < self._next_radio and bool(self._alive[int(idx)])
+        return 0 <= int(idx) < self.registry.issued and bool(self._alive[int(idx)])
 
     @property
     def n_radios(self) -> int:
@@ -368,7 +358,7 @@ class Medium:
         K = self.phy.n_subch
         if tb.subch_count < 1 or tb.subch_first < 0 or tb.subch_first + tb.subch_count > K:
             raise ValueError(f"TB subchannels {tb.subch_first}+{tb.subch_count} outside 0..{K}")
-        if not (0 <= tb.tx < self._next_radio and self._alive[tb.tx]):
+        if not (0 <= tb.tx < self.registry.issued and self._alive[tb.tx]):
             raise ValueError(f"TB from radio {tb.tx}, which is not present")
         if not 0 <= tb.mcs <= self.phy.max_mcs:
             raise ValueError(f"TB MCS {tb.mcs} outside 0..{self.phy.max_mcs}")
@@ -548,7 +538,7 @@ class Medium:
         tb0 = np.zeros(B + 1, dtype=np.int64)
         n_draw = 0
         prof = self._profile
-        rof = self._radio_of_node
+        rof = self.registry.radio_of_node
         for b, (_, tbs) in enumerate(block):
             tb0[b] = len(tbs_all)
             for t in tbs:
@@ -632,7 +622,7 @@ class Medium:
             return
         all_warm = (int(slots[0]) + 1) * slot_us >= self._warmup_us
         t_end = (slots + 1) * slot_us
-        nodes = self._nodes_arr
+        nodes = self.registry.node_arr
         # category codes in each sink's vocabulary: one lookup per TB, none per pair
         types = [t.packet.msg_type for t in tbs]
         msg_id = np.array([t.packet.msg_id for t in tbs], dtype=np.int64)
