@@ -51,80 +51,19 @@ IOU_THRESHOLDS: tuple[float, ...] = (0.3, 0.5, 0.7)
 # --------------------------------------------------------------------------------- IoU
 
 
-def _cross(ax, ay, bx, by):
-    return ax * by - ay * bx
-
-
-def _inside(px: np.ndarray, py: np.ndarray, box: np.ndarray, eps: float = 1e-9) -> np.ndarray:
-    """Whether points (P, k) lie inside (or on) rotated rectangles ``box`` (P, 5)."""
-    c, s = np.cos(box[:, 2:3]), np.sin(box[:, 2:3])
-    dx, dy = px - box[:, 0:1], py - box[:, 1:2]
-    u = c * dx + s * dy
-    v = -s * dx + c * dy
-    return (np.abs(u) <= 0.5 * box[:, 3:4] + eps) & (np.abs(v) <= 0.5 * box[:, 4:5] + eps)
-
-
 def intersection_area_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """BEV intersection area (P,) in m^2 of rotated rectangles ``a[i]`` and ``b[i]``.
 
     ``a``, ``b``: (P, 5) rows ``x, y, yaw, length, width`` (m, rad). The corners come from
     :func:`box_corners`; the per-pair polygon clipping runs compiled
     (:func:`~sgcp_des.perception.box_kernels.intersection_areas`, the module docstring's
-    construction, equal to the bit to :func:`intersection_area_pairs_numpy`)."""
+    construction; tested to the bit against the same construction as array operations)."""
     a = np.ascontiguousarray(np.asarray(a, dtype=float).reshape(-1, 5))
     b = np.ascontiguousarray(np.asarray(b, dtype=float).reshape(-1, 5))
     if len(a) == 0:
         return np.zeros(0)
     return intersection_areas(a, b, _corners(a), _corners(b), np.cos(a[:, 2]), np.sin(a[:, 2]),
                               np.cos(b[:, 2]), np.sin(b[:, 2]))
-
-
-def intersection_area_pairs_numpy(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """:func:`intersection_area_pairs` as array operations over all pairs at once (the
-    reference the compiled kernel is tested against)."""
-    a = np.asarray(a, dtype=float).reshape(-1, 5)
-    b = np.asarray(b, dtype=float).reshape(-1, 5)
-    p = len(a)
-    if p == 0:
-        return np.zeros(0)
-    ca = box_corners(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4])        # (P, 4, 2)
-    cb = box_corners(b[:, 0], b[:, 1], b[:, 2], b[:, 3], b[:, 4])
-    in_a = _inside(cb[..., 0], cb[..., 1], a)                            # b's corners in a
-    in_b = _inside(ca[..., 0], ca[..., 1], b)
-    # edge crossings: edges i of a (P, 4, 1) against edges j of b (P, 1, 4)
-    ea = np.roll(ca, -1, axis=1) - ca
-    eb = np.roll(cb, -1, axis=1) - cb
-    r = ea[:, :, None, :]
-    s = eb[:, None, :, :]
-    w = cb[:, None, :, :] - ca[:, :, None, :]
-    den = _cross(r[..., 0], r[..., 1], s[..., 0], s[..., 1])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = _cross(w[..., 0], w[..., 1], s[..., 0], s[..., 1]) / den
-        u = _cross(w[..., 0], w[..., 1], r[..., 0], r[..., 1]) / den
-    ok = (np.abs(den) > 1e-12) & (t >= 0) & (t <= 1) & (u >= 0) & (u <= 1)
-    t = np.where(ok, t, 0.0)
-    ix = ca[:, :, None, 0] + t * r[..., 0]
-    iy = ca[:, :, None, 1] + t * r[..., 1]
-    vx = np.concatenate([ca[..., 0], cb[..., 0], ix.reshape(p, 16)], axis=1)   # (P, 24)
-    vy = np.concatenate([ca[..., 1], cb[..., 1], iy.reshape(p, 16)], axis=1)
-    valid = np.concatenate([in_b, in_a, ok.reshape(p, 16)], axis=1)
-    nv = valid.sum(axis=1)
-    vx = np.where(valid, vx, 0.0)
-    vy = np.where(valid, vy, 0.0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mx = vx.sum(axis=1, keepdims=True) / nv[:, None]
-        my = vy.sum(axis=1, keepdims=True) / nv[:, None]
-    ang = np.where(valid, np.arctan2(vy - my, vx - mx), np.inf)
-    order = np.argsort(ang, axis=1)
-    vx = np.take_along_axis(vx, order, axis=1)
-    vy = np.take_along_axis(vy, order, axis=1)
-    vs = np.take_along_axis(valid, order, axis=1)
-    # absent vertices -> the first vertex: the closing edges then add zero area
-    vx = np.where(vs, vx, vx[:, :1])
-    vy = np.where(vs, vy, vy[:, :1])
-    area = 0.5 * np.abs(np.sum(vx * np.roll(vy, -1, axis=1) - np.roll(vx, -1, axis=1) * vy,
-                               axis=1))
-    return np.where(nv >= 3, area, 0.0)
 
 
 def iou_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:

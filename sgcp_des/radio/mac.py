@@ -105,11 +105,11 @@ from .flows import SpsFlow, SpsScheduler
 from .harq import Harq
 from .message_rows import DROP_CAUSES as DROP_CAUSES
 from .message_rows import MessageRows
-from .mode2 import SensingDatabase
 from .phy import Phy
 from .reassembly import Reassembly, Receiver
 from .registry import RadioRegistry
 from .reservations import PlannedTB
+from .sensing_database import SensingDatabase
 from .types import TB, MediumPort, Packet, SlotOutcome
 from .ue_mac import MacContext, MacMessage, PacketIntake, TxPath, UeMac
 from .ue_mac_grants import GrantScheduler

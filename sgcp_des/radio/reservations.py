@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .mode2 import choose
+from .selection import choose
 
 #: TS 38.212 SCI format 1-A time resource assignment: the resources a first-stage SCI
 #: indicates lie within 32 slots (offsets 1 .. 31 from the SCI's own slot)

@@ -30,10 +30,10 @@ import numpy as np
 from ..config import Scenario, t_proc_slots
 from ..units import ms_to_slots, s_to_us
 from .message_rows import DROP_OF_STAT
-from .mode2 import SensingDatabase, cr_window_slots
 from .phy import Phy
 from .registry import RadioRegistry
 from .reservations import PlannedTB, announced
+from .sensing_database import SensingDatabase, cr_window_slots
 from .types import BROADCAST, TB, MediumPort, Packet
 
 if TYPE_CHECKING:

@@ -21,12 +21,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..units import ms_to_slots
-from .mode2 import (
-    N_PRIORITIES,
+from .mode2 import channel_occupancy_ratio, cr_limit
+from .reservations import RESERVATION_SPAN_SLOTS, PlannedTB, pick_chain, span_rows
+from .selection import (
     CandidateSet,
-    channel_occupancy_ratio,
     choose,
-    cr_limit,
     keep_lowest_srssi,
     preemption,
     reevaluation,
@@ -34,7 +33,7 @@ from .mode2 import (
     srssi_metric,
     srssi_step_slots,
 )
-from .reservations import RESERVATION_SPAN_SLOTS, PlannedTB, pick_chain, span_rows
+from .sensing_database import N_PRIORITIES
 from .ue_mac import MacContext, MacMessage, TxPath, UeMac
 
 if TYPE_CHECKING:

@@ -6,15 +6,73 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sgcp_des.perception.evaluation import (
-    intersection_area_pairs,
-    intersection_area_pairs_numpy,
-    iou_pairs,
-)
+from sgcp_des.perception.evaluation import intersection_area_pairs, iou_pairs
 from sgcp_des.perception.fusion import nms_keep
-from sgcp_des.perception.grid import Boxes
+from sgcp_des.perception.grid import Boxes, box_corners
 from sgcp_des.perception.lidar import PointCloud
 from sgcp_des.perception.shape import object_geometry
+
+
+def _cross(ax, ay, bx, by):
+    return ax * by - ay * bx
+
+
+def _inside(px: np.ndarray, py: np.ndarray, box: np.ndarray, eps: float = 1e-9) -> np.ndarray:
+    """Whether points (P, k) lie inside (or on) rotated rectangles ``box`` (P, 5)."""
+    c, s = np.cos(box[:, 2:3]), np.sin(box[:, 2:3])
+    dx, dy = px - box[:, 0:1], py - box[:, 1:2]
+    u = c * dx + s * dy
+    v = -s * dx + c * dy
+    return (np.abs(u) <= 0.5 * box[:, 3:4] + eps) & (np.abs(v) <= 0.5 * box[:, 4:5] + eps)
+
+
+def intersection_area_pairs_numpy(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`intersection_area_pairs` as array operations over all pairs at once (the
+    reference the compiled kernel is tested against; the simulator's formulation before it
+    was compiled)."""
+    a = np.asarray(a, dtype=float).reshape(-1, 5)
+    b = np.asarray(b, dtype=float).reshape(-1, 5)
+    p = len(a)
+    if p == 0:
+        return np.zeros(0)
+    ca = box_corners(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4])        # (P, 4, 2)
+    cb = box_corners(b[:, 0], b[:, 1], b[:, 2], b[:, 3], b[:, 4])
+    in_a = _inside(cb[..., 0], cb[..., 1], a)                            # b's corners in a
+    in_b = _inside(ca[..., 0], ca[..., 1], b)
+    # edge crossings: edges i of a (P, 4, 1) against edges j of b (P, 1, 4)
+    ea = np.roll(ca, -1, axis=1) - ca
+    eb = np.roll(cb, -1, axis=1) - cb
+    r = ea[:, :, None, :]
+    s = eb[:, None, :, :]
+    w = cb[:, None, :, :] - ca[:, :, None, :]
+    den = _cross(r[..., 0], r[..., 1], s[..., 0], s[..., 1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = _cross(w[..., 0], w[..., 1], s[..., 0], s[..., 1]) / den
+        u = _cross(w[..., 0], w[..., 1], r[..., 0], r[..., 1]) / den
+    ok = (np.abs(den) > 1e-12) & (t >= 0) & (t <= 1) & (u >= 0) & (u <= 1)
+    t = np.where(ok, t, 0.0)
+    ix = ca[:, :, None, 0] + t * r[..., 0]
+    iy = ca[:, :, None, 1] + t * r[..., 1]
+    vx = np.concatenate([ca[..., 0], cb[..., 0], ix.reshape(p, 16)], axis=1)   # (P, 24)
+    vy = np.concatenate([ca[..., 1], cb[..., 1], iy.reshape(p, 16)], axis=1)
+    valid = np.concatenate([in_b, in_a, ok.reshape(p, 16)], axis=1)
+    nv = valid.sum(axis=1)
+    vx = np.where(valid, vx, 0.0)
+    vy = np.where(valid, vy, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mx = vx.sum(axis=1, keepdims=True) / nv[:, None]
+        my = vy.sum(axis=1, keepdims=True) / nv[:, None]
+    ang = np.where(valid, np.arctan2(vy - my, vx - mx), np.inf)
+    order = np.argsort(ang, axis=1)
+    vx = np.take_along_axis(vx, order, axis=1)
+    vy = np.take_along_axis(vy, order, axis=1)
+    vs = np.take_along_axis(valid, order, axis=1)
+    # absent vertices -> the first vertex: the closing edges then add zero area
+    vx = np.where(vs, vx, vx[:, :1])
+    vy = np.where(vs, vy, vy[:, :1])
+    area = 0.5 * np.abs(np.sum(vx * np.roll(vy, -1, axis=1) - np.roll(vx, -1, axis=1) * vy,
+                               axis=1))
+    return np.where(nv >= 3, area, 0.0)
 
 
 def _boxes(rng: np.random.Generator, n: int, spread: float = 2.0) -> np.ndarray:
