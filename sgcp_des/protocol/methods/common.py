@@ -292,8 +292,14 @@ class CooperativeMethod(Method):
         margin = phy.la_margin_db(1, ch.fast_fading)
         top = int(self.sc.phy.unicast_mcs_max)
 
+        # the planners ask for the same (subchannel, MCS) profile once per candidate resource
+        profiles: dict[tuple[int, int], np.ndarray] = {}
+
         def emission(k: int, sinr_db: float) -> np.ndarray:
-            return self.emission_profile(k, 1, phy.la_mcs(sinr_db, margin, top, 1))
+            key = (int(k), phy.la_mcs(sinr_db, margin, top, 1))
+            if key not in profiles:
+                profiles[key] = self.emission_profile(key[0], 1, key[1])
+            return profiles[key]
 
         plan = linksched.schedule_links(
             x, rho, need, cells, self.utility.f, comm_range_m=self.prot.comm_range_m,
