@@ -28,7 +28,7 @@ import numpy as np
 from ..config import ChannelConfig
 from ..rng import RngStreams
 from . import gain_kernels
-from .gain_kernels import evolve_shadowing
+from .gain_kernels import evolve_shadowing, refresh_moved_pairs
 
 #: speed of light, m/s
 C_LIGHT_M_S = 299_792_458.0
@@ -41,6 +41,10 @@ MIN_DISTANCE_M = 1.0
 #: Distance clamp of WINNER+ B1, m: the TR 36.885 (Annex A) V2V model uses the path loss at
 #: 3 m below 3 m.
 WINNER_MIN_DISTANCE_M = 3.0
+
+#: distance slope (dB per decade) of the log-distance LOS models the compiled refresh covers
+#: (:func:`pathloss_umi_los`, :func:`pathloss_highway_los`)
+_PL_SLOPE = {"umi-los": 21.0, "highway-los": 20.0}
 
 
 def _clamped(d_m: np.ndarray | float, d_min: float) -> np.ndarray:
@@ -447,14 +451,36 @@ class GainModel:
         self._pos[idx] = xy
         sigma = self.cfg.shadowing_std_db
         na = alive.size
+        ma = move[alive]
+        n_draw = 0
         if sigma > 0.0 and na > 1:
-            ma = move[alive]
             # pairs (i < j) with a moved endpoint: all but those of two unmoved radios
             still = int(np.count_nonzero(ma == 0.0))
             n_draw = na * (na - 1) // 2 - still * (still - 1) // 2
-            if n_draw:
-                z = self._rng.standard_normal(n_draw)
-                evolve_shadowing(alive, ma, self._shadow, z, sigma,
-                                 float(self.cfg.shadowing_decorr_m))
+        z = self._rng.standard_normal(n_draw) if n_draw else np.zeros(0)
+        if self._compiled_refresh():
+            self._refresh_moved(alive, ma, z, sigma, n_draw > 0)
+            return
+        if n_draw:
+            evolve_shadowing(alive, ma, self._shadow, z, sigma,
+                             float(self.cfg.shadowing_decorr_m))
         moved = np.unique(idx)
         self._refresh(moved, alive)
+
+    def _compiled_refresh(self) -> bool:
+        """Whether :meth:`update` refreshes through the compiled one-pass kernel (path loss a
+        function of the 3-D distance alone, no building blockage)."""
+        return self.cfg.pathloss in _PL_SLOPE and not self.cfg.building_blockage
+
+    def _refresh_moved(self, alive: np.ndarray, move: np.ndarray, normals: np.ndarray,
+                       sigma: float, evolve: bool) -> None:
+        """Shadowing update and refresh of every pair with a moved endpoint in one compiled
+        pass (:func:`~sgcp_des.radio.gain_kernels.refresh_moved_pairs`; the same draws and
+        bits as :func:`evolve_shadowing` followed by :meth:`_refresh`)."""
+        c = self.cfg
+        refresh_moved_pairs(alive, move, self._pos, self._height, self._shadow, normals,
+                            sigma, float(c.shadowing_decorr_m), evolve,
+                            float(self.wrap_length_m or 0.0), _PL_SLOPE[c.pathloss],
+                            float(20.0 * np.log10(c.carrier_ghz)), MIN_DISTANCE_M,
+                            float(c.antenna_gain_tx_db), float(c.antenna_gain_rx_db),
+                            self._dist, self._gain, self._gain_lin)

@@ -260,22 +260,29 @@ def test_building_blockage_switch():
 @given(seed=st.integers(0, 1000), model=st.sampled_from(["umi-los", "highway-los"]),
        wrap=st.booleans(), n=st.integers(2, 30))
 def test_symmetric_refresh_equals_the_full_block_bit_for_bit(seed, model, wrap, n) -> None:
-    """The one-pass upper-triangle refresh gives every entry the full block computation
-    gives (same draws, radios entering, leaving and moving, heights differing)."""
+    """The compiled one-pass refresh of the moved pairs (update) and the numpy upper-triangle
+    refresh give every entry the full block computation gives (same draws, radios entering,
+    leaving, moving -- all or some, or none of them --, heights differing)."""
     models = []
-    for full in (False, True):
+    for variant in ("compiled", "symmetric", "full"):
         g = GainModel(ChannelConfig(pathloss=model), RngStreams(seed), capacity=4,
                       wrap_length_m=500.0 if wrap else None)
-        if full:
+        if variant != "compiled":
+            g._compiled_refresh = lambda: False
+        if variant == "full":
             g._refresh_symmetric = lambda idx, g=g: g._refresh_block(idx, idx)
         rng = np.random.default_rng(seed)
         for i in range(n):
             g.add(i, rng.uniform(0, 500, 2), float(rng.choice([1.5, 1.5, 3.0])))
         g.remove(n // 2)
         alive = np.flatnonzero(g.alive)
-        for _ in range(3):
-            g.update(alive, g.positions[alive] + rng.normal(0, 20, (alive.size, 2)))
+        for step in range(4):
+            xy = g.positions[alive] + rng.normal(0, 20, (alive.size, 2))
+            if step == 2:  # some radios stand still (their pairs keep their values)
+                still = rng.random(alive.size) < 0.5
+                xy[still] = g.positions[alive][still]
+            g.update(alive, xy)
         models.append(g)
-    a, b = models
-    for arr in ("mean_gain_db", "mean_gain_lin", "distance_m", "shadowing_db"):
-        np.testing.assert_array_equal(getattr(a, arr), getattr(b, arr))
+    for other in models[1:]:
+        for arr in ("mean_gain_db", "mean_gain_lin", "distance_m", "shadowing_db"):
+            np.testing.assert_array_equal(getattr(models[0], arr), getattr(other, arr))
