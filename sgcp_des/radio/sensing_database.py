@@ -19,7 +19,8 @@ from ..config import Scenario, t_proc_slots
 from ..units import dbm_to_mw, ms_to_slots, slots_per_ms
 from . import sensing_kernels
 from .channel import noise_dbm
-from .sensing_kernels import DEAD, log_tbs, resolve_cells
+from .sensing_kernels import (DEAD, busy_cells, log_tbs, prune_announced, record_rings,
+                              resolve_cells)
 from .types import TB
 
 N_PRIORITIES = 8  # SL priority levels 1 (highest) .. 8 (TS 38.321, ETSI PPPP)
@@ -54,33 +55,6 @@ def pool_slot_pattern(tdd_pattern: Sequence[str], sl_bitmap: Sequence[int]) -> n
     out = np.zeros(is_ul.size, dtype=bool)
     out[is_ul] = np.tile(np.asarray(bits, dtype=bool), n_ul * reps // len(bits))
     return None if out.all() else out
-
-
-def _ring_rows(tags: np.ndarray, slots: np.ndarray, arrays: Sequence[np.ndarray],
-               fills: Sequence[float], flags: np.ndarray | None = None) -> np.ndarray:
-    """Ring rows of ``slots`` (distinct, spanning less than the ring); rows that held an
-    older slot are cleared (for every radio, and in the radio-major summary ``flags``)
-    first, and take their new slot's tag."""
-    if slots.size == 1:  # one slot (the usual urgent resolution): scalar bookkeeping
-        s = int(slots[0])
-        w0 = s % tags.size
-        if tags[w0] != s:
-            for arr, fill in zip(arrays, fills, strict=True):
-                arr[w0] = fill
-            if flags is not None:
-                flags[:, w0] = False
-            tags[w0] = s
-        return np.array([w0], dtype=np.int64)
-    w = slots % tags.size
-    stale = tags[w] != slots
-    if stale.any():
-        ws = w[stale]
-        for arr, fill in zip(arrays, fills, strict=True):
-            arr[ws] = fill
-        if flags is not None:
-            flags[:, ws] = False
-        tags[ws] = slots[stale]
-    return w
 
 
 class SensingDatabase:
@@ -142,6 +116,8 @@ class SensingDatabase:
         a_cr, _ = cr_window_slots(self.mu)
         self.own_slots = max(self.window_slots, a_cr)
         self.cbr_rssi_threshold_dbm = float(m2.cbr_rssi_threshold_dbm)
+        #: the CBR threshold as the least busy float32 S-RSSI, mW (busy_threshold_mw)
+        self._busy_mw = busy_threshold_mw(self.cbr_rssi_threshold_dbm)
         self._cap = 0
         # the rings (allocated by _alloc, see the class doc)
         self.own_subch: np.ndarray
@@ -152,7 +128,7 @@ class SensingDatabase:
         # rows of the medium's radio-index column array, per (that array, mapping version):
         # the medium passes the same array until its radio set changes
         self._map_version = 0
-        self._cols_cache: tuple = (None, -1, None, None, 0)
+        self._cols_cache: tuple = (None, -1, None, None)
         self._radio_of_row = np.zeros(0, dtype=np.int64)
         self._row_arr = np.full(64, -1, dtype=np.int64)  # row per radio index (-1: none)
         self.tags = np.full(self.window_slots, -1, dtype=np.int64)
@@ -162,7 +138,7 @@ class SensingDatabase:
         # _e_rsrp (rows, E); _n_e entries in use, in slot order unless _unsorted
         self._e_int = np.zeros((_LOG_MIN, 7), dtype=np.int64)
         self._e_rtx = np.full((_LOG_MIN, 2 * MAX_ANNOUNCED), DEAD, dtype=np.int64)
-        self._e_rsrp = np.zeros((0, _LOG_MIN), dtype=np.float32)
+        self._e_rsrp = np.zeros((_LOG_MIN, 0), dtype=np.float32)
         self._n_e = 0
         self._unsorted = False
         self._calls = 0  # recording calls so far (the log's call column)
@@ -188,14 +164,14 @@ class SensingDatabase:
         # ``own_any[r, v]`` is True exactly when ``own_subch[v, r, :]`` is non-zero: a
         # contiguous row per radio for the unmonitored-slot scan
         own_any = np.zeros((cap, V), dtype=bool)
-        e_rsrp = np.full((cap, self._e_int.shape[0]), -np.inf, dtype=np.float32)
+        e_rsrp = np.full((self._e_int.shape[0], cap), -np.inf, dtype=np.float32)
         old = self._cap
         if old:
             own[:, :old] = self.own_subch
             rssi[:, :old] = self.rssi_mw
             radio_of_row[:old] = self._radio_of_row
             own_any[:old] = self._own_any
-            e_rsrp[:old] = self._e_rsrp
+            e_rsrp[:, :old] = self._e_rsrp
         self.own_subch, self.rssi_mw = own, rssi
         self._own_any = own_any
         self._e_rsrp = e_rsrp
@@ -215,7 +191,7 @@ class SensingDatabase:
         self._sort()
         n = self._n_e
         s = self._e_int[:n, 0]
-        return self._e_rsrp[:, :n][:, self.tags[s % self.tags.size] == s]
+        return self._e_rsrp[:n][self.tags[s % self.tags.size] == s].T
 
     def grow(self, capacity: int) -> None:
         """Make room for at least ``capacity`` radios (doubling)."""
@@ -236,7 +212,7 @@ class SensingDatabase:
         self.own_subch[:, row] = 0
         self.rssi_mw[:, row] = 0.0
         self._own_any[row] = False
-        self._e_rsrp[row] = -np.inf
+        self._e_rsrp[:, row] = -np.inf
         self._radio_of_row[row] = radio
         self._row_of[radio] = row
         if radio >= self._row_arr.size:
@@ -251,7 +227,7 @@ class SensingDatabase:
         """Forget radio ``radio`` (its decoded SCIs and announced resources); its row is
         reused by a later radio."""
         row = self._row_of.pop(int(radio))
-        self._e_rsrp[row] = -np.inf
+        self._e_rsrp[:, row] = -np.inf
         self._radio_of_row[row] = -1
         self._row_arr[int(radio)] = -1
         self._free.append(row)
@@ -288,10 +264,10 @@ class SensingDatabase:
         new_of[keep] = np.arange(keep.size)
         e_int = np.zeros((size, 7), dtype=np.int64)
         e_rtx = np.full((size, 2 * MAX_ANNOUNCED), DEAD, dtype=np.int64)
-        e_rsrp = np.full((self._cap, size), -np.inf, dtype=np.float32)
+        e_rsrp = np.full((size, self._cap), -np.inf, dtype=np.float32)
         e_int[:keep.size] = self._e_int[keep]
         e_rtx[:keep.size] = self._e_rtx[keep]
-        e_rsrp[:, :keep.size] = self._e_rsrp[:, keep]
+        e_rsrp[:keep.size] = self._e_rsrp[keep]
         self._e_int, self._e_rtx, self._e_rsrp = e_int, e_rtx, e_rsrp
         self._ann = np.sort(new_of[self._ann])
         self._n_e = int(keep.size)
@@ -306,12 +282,7 @@ class SensingDatabase:
         """Announced resources reserved before ``first_slot`` are gone."""
         if not self._ann.size:
             return
-        rtx = self._e_rtx[self._ann]
-        slots = rtx[:, 0::2]
-        slots[slots < first_slot] = DEAD
-        rtx[:, 0::2] = slots
-        self._e_rtx[self._ann] = rtx
-        self._ann = self._ann[(slots != DEAD).any(axis=1)]
+        self._ann = prune_announced(self._e_rtx, self._ann, int(first_slot))
 
     # ------------------------------------------------------------------ writing
     def record(self, slot: int, tbs: Sequence[TB], rsrp_dbm: np.ndarray, sci_ok: np.ndarray,
@@ -331,10 +302,10 @@ class SensingDatabase:
                           np.asarray(sci_ok)[:, :ncol].reshape(n, ncol),
                           np.asarray(rssi_dbm)[None, :, :])
 
-    def _rows_of_cols(self, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-        """``(cv, rows, n_cols)``: the positions in ``cols`` of the radios the database knows
-        and their rows (cached while the medium passes the same array)."""
-        cached_cols, version, cv, r, n_cols = self._cols_cache
+    def _rows_of_cols(self, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(cv, rows)``: the positions in ``cols`` of the radios the database knows and
+        their rows (cached while the medium passes the same array)."""
+        cached_cols, version, cv, r = self._cols_cache
         if cols is not cached_cols or version != self._map_version:
             rmap = self._row_arr
             c = np.asarray(cols, dtype=np.int64)
@@ -343,9 +314,8 @@ class SensingDatabase:
             rows[inside] = rmap[c[inside]]
             cv = np.flatnonzero(rows >= 0)
             r = rows[cv]
-            n_cols = c.size
-            self._cols_cache = (cols, self._map_version, cv, r, n_cols)
-        return cv, r, n_cols
+            self._cols_cache = (cols, self._map_version, cv, r)
+        return cv, r
 
     def record_batch(self, slots: np.ndarray, tbs: Sequence[TB], tb_slot: np.ndarray,
                      cols: np.ndarray, rsrp_dbm: np.ndarray, sci_ok: np.ndarray,
@@ -377,46 +347,30 @@ class SensingDatabase:
                               sci_ok[k:], rssi_dbm[cut:], rssi_linear)
             return
         tb_slot = np.asarray(tb_slot, dtype=np.int64)
-        cv, r, n_cols = self._rows_of_cols(cols)
-        _ring_rows(self.tags, slots, (), ())
-        v = _ring_rows(self.own_tags, slots, (self.own_subch,), (0,), self._own_any)
-        u = _ring_rows(self.rssi_tags, slots, (self.rssi_mw,), (0.0,))
-        if r.size:
-            src = rssi_dbm if cv.size == n_cols else rssi_dbm[:, cv, :]
-            if not rssi_linear:
-                src = np.power(np.float32(10.0), np.asarray(src, np.float32) / np.float32(10.0))
-            self.rssi_mw[u[:, None], r[None, :], :] = src
+        cv, r = self._rows_of_cols(cols)
+        if rssi_linear:
+            src = np.asarray(rssi_dbm, dtype=np.float32)
+        else:
+            src = np.power(np.float32(10.0), np.asarray(rssi_dbm, np.float32) / np.float32(10.0))
         if slots[0] < self._last_slot:
             self._unsorted = True
         self._last_slot = max(self._last_slot, int(slots[-1]))
-        if len(tbs) == 0:
-            return
-        tx, first, cnt, prio, tslot, rri_tb = np.array(
-            [(t.tx, t.subch_first, t.subch_count, t.packet.priority, t.slot,
-              t.rri_slots if (t.reserved_next and t.rri_slots > 0) else 0) for t in tbs],
-            dtype=np.int64).T.copy()  # one contiguous row per field (the kernel's types)
-        self._record_own(slots, tb_slot, v, tx, tslot, cnt, prio)
-        if r.size == 0:
+        n = len(tbs)
+        if n:
+            tx, first, cnt, prio, tslot, rri_tb = np.array(
+                [(t.tx, t.subch_first, t.subch_count, t.packet.priority, t.slot,
+                  t.rri_slots if (t.reserved_next and t.rri_slots > 0) else 0) for t in tbs],
+                dtype=np.int64).T.copy()  # one contiguous row per field (the kernel's types)
+        else:
+            tx = first = cnt = prio = tslot = rri_tb = np.zeros(0, dtype=np.int64)
+        record_rings(slots, self.tags, self.own_tags, self.own_subch, self._own_any,
+                     self.rssi_tags, self.rssi_mw, cv, r, src, tb_slot, tx, tslot, cnt, prio,
+                     self._row_arr)
+        if n == 0 or r.size == 0:
             return
         prio = np.minimum(np.maximum(prio, 1), N_PRIORITIES)
         self._log(int(slots[0]), slots[tb_slot], tbs, first, cnt, rri_tb, prio, tslot,
                   np.asarray(rsrp_dbm), np.asarray(sci_ok), cv, r)
-
-    def _record_own(self, slots: np.ndarray, tb_slot: np.ndarray, v: np.ndarray,
-                    tx: np.ndarray, tslot: np.ndarray, cnt: np.ndarray,
-                    prio: np.ndarray) -> None:
-        """Own transmissions (half-duplex: not monitored) per priority, in own-ring rows
-        ``v``; a radio sends at most K subchannels per slot, far below the uint8 range."""
-        rmap = self._row_arr
-        tx_rows = np.full(tx.size, -1, dtype=np.int64)
-        tin = tx < rmap.size
-        tx_rows[tin] = rmap[tx[tin]]
-        mine = (tx_rows >= 0) & (tslot == slots[tb_slot])
-        if mine.any():
-            p = np.minimum(np.maximum(prio[mine], 1), N_PRIORITIES) - 1
-            vm_rows, tm_rows = v[tb_slot[mine]], tx_rows[mine]
-            np.add.at(self.own_subch, (vm_rows, tm_rows, p), cnt[mine].astype(np.uint8))
-            self._own_any[tm_rows, vm_rows] = True  # cnt >= 1: the cell is now non-zero
 
     def _log(self, first_slot: int, slot: np.ndarray, tbs: Sequence[TB], first: np.ndarray,
              cnt: np.ndarray, rri: np.ndarray, prio: np.ndarray, tslot: np.ndarray,
@@ -455,7 +409,7 @@ class SensingDatabase:
         selection kernels read (:func:`~sgcp_des.radio.sensing_kernels.reservation_block`)."""
         self._sort()
         row = self.row_of(radio)
-        return self._e_int, self._e_rtx, self._e_rsrp[row], self._n_e, self._ann
+        return self._e_int, self._e_rtx, self._e_rsrp[:, row], self._n_e, self._ann
 
     def _cells(self, radio: int, n: int, only_reserving: bool) -> tuple:
         e_int, _, rsrp_row, n_e, _ = self.log_view(radio)
@@ -565,14 +519,54 @@ class SensingDatabase:
         ``100 ms x K`` subchannels."""
         row = self.row_of(radio)
         U = self.cbr_slots
-        m = np.arange(int(slot) - U, int(slot), dtype=np.int64)
-        u = m % self.rssi_slots
-        valid = self.rssi_tags[u] == m
-        with np.errstate(divide="ignore", invalid="ignore"):
-            rssi_dbm = np.log10(self.rssi_mw[u[valid], row])
-        rssi_dbm *= np.float32(10.0)  # as float32 dBm: the medium's S-RSSI precision
-        busy = rssi_dbm > self.cbr_rssi_threshold_dbm
-        return float(np.count_nonzero(busy)) / float(U * self.n_subch)
+        if self._busy_mw is None:
+            return _cbr_numpy(self, row, int(slot))
+        busy = busy_cells(self.rssi_mw, self.rssi_tags, row, int(slot) - U, int(slot),
+                          self._busy_mw)
+        return float(busy) / float(U * self.n_subch)
+
+
+def _rssi_dbm32(rssi_mw: np.ndarray) -> np.ndarray:
+    """S-RSSI in dBm as float32 (the medium's S-RSSI precision): ``10 log10`` of float32
+    mW."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rssi_dbm = np.log10(rssi_mw)
+    rssi_dbm *= np.float32(10.0)
+    return rssi_dbm
+
+
+def _cbr_numpy(db: SensingDatabase, row: int, slot: int) -> float:
+    """:meth:`SensingDatabase.cbr` through the dBm values (where no exact linear threshold
+    was found)."""
+    U = db.cbr_slots
+    m = np.arange(slot - U, slot, dtype=np.int64)
+    u = m % db.rssi_slots
+    valid = db.rssi_tags[u] == m
+    busy = _rssi_dbm32(db.rssi_mw[u[valid], row]) > db.cbr_rssi_threshold_dbm
+    return float(np.count_nonzero(busy)) / float(U * db.n_subch)
+
+
+def busy_threshold_mw(threshold_dbm: float) -> np.float32 | None:
+    """The smallest float32 S-RSSI (mW) whose float32 dBm value (:func:`_rssi_dbm32`)
+    exceeds ``threshold_dbm``, so that the CBR compares in mW with the same outcome as in
+    dBm (``NaN``: no S-RSSI does). Found by bisection over the float32 bit patterns; None
+    if the dBm conversion is not monotone around it (then the CBR goes through dBm)."""
+    def busy(bits: np.ndarray) -> np.ndarray:
+        return _rssi_dbm32(np.asarray(bits, dtype=np.uint32).view(np.float32)) > threshold_dbm
+
+    lo, hi = 0, 0x7F800000  # 0 mW (-inf dBm) and +inf mW
+    if not busy(np.array([hi]))[0]:
+        return np.float32(np.nan)
+    while hi - lo > 1:  # busy(lo) False, busy(hi) True
+        mid = (lo + hi) // 2
+        if busy(np.array([mid]))[0]:
+            hi = mid
+        else:
+            lo = mid
+    near = np.arange(max(hi - 4096, 0), min(hi + 4096, 0x7F800001), dtype=np.int64)
+    if not np.array_equal(busy(near), near >= hi):
+        return None
+    return np.array([hi], dtype=np.uint32).view(np.float32)[0]
 
 
 def _noise_mw(scenario: Scenario, phy: object) -> float:

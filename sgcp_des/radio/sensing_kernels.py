@@ -37,9 +37,10 @@ def log_tbs(e0, slot, first, count, rri, prio, tb_slot, batch, rtx_slot, rtx_fir
 
     ``e_int[e] = (slot sensed, first subchannel, subchannels, P_rsvp_RX slots (0: none),
     prio_RX, TB slot, recording call)``; ``e_rtx[e] = (slot 1, first 1, slot 2, first 2)`` of
-    the further resources the SCI announces (``DEAD`` where none); ``e_rsrp[rows[c], e]`` the
+    the further resources the SCI announces (``DEAD`` where none); ``e_rsrp[e, rows[c]]`` the
     PSSCH-RSRP (dBm, float32) at database row ``rows[c]`` when ``sci_ok[i, cv[c]]`` and
-    ``rsrp_dbm[i, cv[c]]`` is finite (the log is pre-filled with ``-inf``)."""
+    ``rsrp_dbm[i, cv[c]]`` is finite (the log is pre-filled with ``-inf``). The log is
+    TB-major: the writes of one TB are one row."""
     for i in range(slot.size):
         e = e0 + i
         e_int[e, 0] = slot[i]
@@ -51,10 +52,102 @@ def log_tbs(e0, slot, first, count, rri, prio, tb_slot, batch, rtx_slot, rtx_fir
         e_int[e, 6] = batch
         for j in range(4):
             e_rtx[e, j] = rtx_slot[i, j // 2] if j % 2 == 0 else rtx_first[i, j // 2]
+        out = e_rsrp[e]
         for c in range(cv.size):
             v = rsrp_dbm[i, cv[c]]
             if sci_ok[i, cv[c]] and np.isfinite(v):
-                e_rsrp[rows[c], e] = np.float32(v)
+                out[rows[c]] = np.float32(v)
+
+
+@njit(cache=True)
+def _claim(tags, s):
+    """Ring row of slot ``s`` and whether it held another slot (to be cleared first); the
+    row takes the tag ``s``."""
+    w = s % tags.size
+    stale = tags[w] != s
+    tags[w] = s
+    return w, stale
+
+
+@njit(cache=True)
+def record_rings(slots, tags, own_tags, own_subch, own_any, rssi_tags, rssi_mw, cv, rows,
+                 rssi_src, tb_slot, tx, tslot, count, prio, row_of_radio):
+    """The ring part of one recording call (distinct ``slots`` spanning less than each
+    ring): every ring row of a slot that held an older slot is cleared (``own_subch`` to 0,
+    ``own_any`` False for every radio, ``rssi_mw`` to 0) and tagged with the slot; the
+    S-RSSI ``rssi_src[b, cv[c], :]`` (float32 mW) of slot ``b`` goes to radio row
+    ``rows[c]``; each TB ``i`` whose transmitter ``tx[i]`` has a row and whose slot
+    ``tslot[i]`` is the slot it was sent in adds its ``count[i]`` subchannels to its
+    transmitter's own-ring row of priority ``prio[i]`` (clamped to 1..8) and marks the slot
+    as transmitted (half-duplex: not monitored)."""
+    B = slots.size
+    v_of = np.empty(B, dtype=np.int64)
+    for b in range(B):
+        s = slots[b]
+        _claim(tags, s)
+        v, stale = _claim(own_tags, s)
+        if stale:
+            own_subch[v] = 0
+            own_any[:, v] = False
+        v_of[b] = v
+        u, stale = _claim(rssi_tags, s)
+        if stale:
+            rssi_mw[u] = 0.0
+        dst = rssi_mw[u]
+        src = rssi_src[b]
+        for c in range(rows.size):
+            d = dst[rows[c]]
+            x = src[cv[c]]
+            for k in range(d.size):
+                d[k] = x[k]
+    n_p = own_subch.shape[2]
+    for i in range(tx.size):
+        t = tx[i]
+        if t < 0 or t >= row_of_radio.size:
+            continue
+        r = row_of_radio[t]
+        if r < 0 or tslot[i] != slots[tb_slot[i]]:
+            continue
+        p = min(max(prio[i], 1), n_p) - 1
+        v = v_of[tb_slot[i]]
+        own_subch[v, r, p] += np.uint8(count[i])
+        own_any[r, v] = True
+
+
+@njit(cache=True)
+def prune_announced(e_rtx, ann, first_slot):
+    """Announced resources reserved before ``first_slot`` are gone (set to ``DEAD``);
+    returns the entries of ``ann`` with a resource left, in their order."""
+    keep = np.empty(ann.size, dtype=np.int64)
+    q = 0
+    for e in ann:
+        alive = False
+        for j in range(0, e_rtx.shape[1], 2):
+            if e_rtx[e, j] < first_slot:
+                e_rtx[e, j] = DEAD
+            else:
+                alive = True
+        if alive:
+            keep[q] = e
+            q += 1
+    return keep[:q].copy()
+
+
+@njit(cache=True)
+def busy_cells(rssi_mw, rssi_tags, row, lo, hi, busy_mw):
+    """The (slot, subchannel) cells of radio row ``row`` in the slots ``[lo, hi)`` still
+    held by the S-RSSI ring whose S-RSSI (mW, float32) is at least ``busy_mw``."""
+    U = rssi_tags.size
+    c = 0
+    for m in range(lo, hi):
+        u = m % U
+        if rssi_tags[u] != m:
+            continue
+        x = rssi_mw[u, row]
+        for k in range(x.size):
+            if x[k] >= busy_mw:
+                c += 1
+    return c
 
 
 @njit(cache=True)
@@ -423,24 +516,31 @@ def pick_row(per_row, u):
 
 
 def warm_up(n_subch: int) -> None:
-    """Load (or compile) the kernels for the database's argument types."""
+    """Load (or compile) the kernels for the database's argument types (the RSRP of one
+    radio is a column of the TB-major log: a strided view)."""
     i1 = np.zeros(1, dtype=np.int64)
     e_int = np.zeros((1, 7), dtype=np.int64)
     e_rtx = np.full((1, 4), DEAD, dtype=np.int64)
     e_rsrp = np.full((1, 1), -np.inf, dtype=np.float32)
+    col = e_rsrp[:, 0]
     log_tbs(0, i1, i1, np.ones(1, dtype=np.int64), i1, i1, i1, 0,
             np.full((1, 2), DEAD, dtype=np.int64), np.zeros((1, 2), dtype=np.int64),
             np.zeros((1, 1)), np.ones((1, 1), dtype=np.bool_), i1, i1, e_int, e_rtx, e_rsrp)
+    own = np.zeros((1, 1, 8), dtype=np.uint8)
+    rssi = np.zeros((1, 1, n_subch), dtype=np.float32)
+    record_rings(i1, i1.copy(), i1.copy(), own, np.zeros((1, 1), dtype=np.bool_), i1.copy(),
+                 rssi, i1, i1, rssi.copy(), i1, i1, i1, i1, i1, i1)
+    prune_announced(e_rtx, i1, 0)
+    busy_cells(rssi, i1, 0, 0, 1, np.float32(1.0))
     th = np.zeros(N_TH, dtype=np.float32)
     tags = np.full(1, -1, dtype=np.int64)
-    resolve_cells(e_int, e_rsrp[0], 1, tags, 0, 1, n_subch, False)
-    block = reservation_block(e_int, e_rtx, e_rsrp[0], 1, i1, tags, 1, 0, 1, n_subch, 0, 0,
+    resolve_cells(e_int, col, 1, tags, 0, 1, n_subch, False)
+    block = reservation_block(e_int, e_rtx, col, 1, i1, tags, 1, 0, 1, n_subch, 0, 0,
                               0, 0, 1, 1, th, True, 9)
     candidate_mask(block, np.ones(1, dtype=np.bool_), 0.0, 3.0, 0.0)
     b1 = np.ones(1, dtype=np.bool_)
-    select_mask(b1, i1, i1, e_int, e_rtx, e_rsrp[0], 1, i1, tags, 1, 0, 1, n_subch, 0, 0, 0,
+    select_mask(b1, i1, i1, e_int, e_rtx, col, 1, i1, tags, 1, 0, 1, n_subch, 0, 0, 0,
                 1, 1, th, True, 0.0, 3.0, 0.0, b1, b1)
     unmonitored_rows(i1, i1, 0, 1, 0, 1, 0, 1)
     project_unmonitored(i1, i1, 0, 1, 1)
     pick_row(np.ones(1), 0.5)
-
