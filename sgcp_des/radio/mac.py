@@ -220,6 +220,7 @@ class Sidelink:
         """Building footprints of the map (they can block links, ``channel.building_blockage``)."""
         self.medium.flush()  # slots already on the air keep the gains they were sent with
         self.gains.set_buildings(buildings)
+        self._rx.listening_changed()
 
     def link_mcs(self, src: int, dst: int, size_bytes: int = 1,
                  n_subch: int | None = None) -> int:
@@ -315,6 +316,7 @@ class Sidelink:
         ids = np.asarray(node_ids).reshape(-1)
         idx = np.array([nodes[int(i)].idx for i in ids], dtype=np.int64)
         self.medium.update_positions(idx, np.asarray(xy, dtype=float).reshape(-1, 2))
+        self._rx.listening_changed()  # the traced destinations follow the distances
 
     def set_receiver(self, node_id: int, callback: Receiver | None) -> None:
         """Call ``callback(packet, t_us)`` when a packet addressed (or broadcast) to

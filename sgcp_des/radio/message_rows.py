@@ -11,6 +11,7 @@ written in runs of one message type, each coded by the sink after its pending ro
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -34,9 +35,6 @@ DROP_OF_STAT = {"dropped_deadline": "deadline", "dropped_no_resource": "no_resou
 #: broadcast message rows buffered before they are written to the table
 ROW_BUFFER_ROWS = 1 << 16
 _DROP_INDEX = {c: i for i, c in enumerate(DROP_CAUSES)}
-#: a broadcast message's rows not written yet: packet, destination ids, t_delivered (us,
-#: NaN), last radio loss cause per destination (index in CAUSES, -1: none), drop reason
-_Pending = tuple[Packet, np.ndarray, np.ndarray, np.ndarray, str]
 #: radio cause code (index into CAUSES; -1, the last entry: none) -> index into DROP_CAUSES
 _RADIO_DROP = np.array([_DROP_INDEX.get(c, _DROP_INDEX["not_received"]) for c in CAUSES]
                        + [_DROP_INDEX["not_received"]], dtype=np.int64)
@@ -51,85 +49,122 @@ def drop_cause_index(drop: str, delivered: np.ndarray, fail: np.ndarray) -> np.n
 
 
 class MessageRows:
-    """Writer of the messages table ``table`` (a :class:`~sgcp_des.trace.Table`)."""
+    """Writer of the messages table ``table`` (a :class:`~sgcp_des.trace.Table`).
+
+    Broadcast rows wait in column buffers (:attr:`dst`, :attr:`t`, :attr:`fail`, filled
+    in place from :meth:`reserve` on, e.g. by the reassembly's compiled gather) with one
+    entry per message in the per-message lists (packet, row count, drop reason)."""
 
     def __init__(self, table: Any) -> None:
         self.table = table
         self.enabled = bool(table.enabled)
-        #: broadcast rows not written yet: (packet, destination ids, t_delivered, last radio
-        #: loss cause, drop reason); their drop causes are coded per run at write time
-        self._buf: list[_Pending] = []
-        self._rows = 0
+        #: buffered broadcast rows: destination node id, t_delivered (us, NaN), last radio
+        #: loss cause (index in CAUSES, -1: none); rows ``[0, pos)`` are taken
+        self.dst = np.zeros(0, dtype=np.int64)
+        self.t = np.zeros(0)
+        self.fail = np.zeros(0, dtype=np.int16)
+        self._pos = 0
+        self._pk: list[Packet] = []  # per buffered message: packet, rows, drop reason
+        self._n: list[int] = []
+        self._drop: list[str] = []
         self._lut: np.ndarray | None = None  # the table's codes of DROP_CAUSES
         table.add_pending(self.write)
 
     def unicast(self, p: Packet, t_done: float, drop: str, fail_dst: int) -> None:
         """The row of a unicast message (``t_done``: delivery time, us, NaN if never)."""
         self.write()  # rows stay in finalisation order
-        late = bool(np.isfinite(t_done) and t_done > p.deadline_us)
-        cause = DROP_CAUSES[int(drop_cause_index(drop, np.array([np.isfinite(t_done)]),
-                                                 np.array([fail_dst]))[0])]
+        done = t_done == t_done and abs(t_done) != math.inf  # finite, without numpy
+        late = bool(done and t_done > p.deadline_us)
+        if done:
+            cause = "delivered"
+        else:
+            cause = drop if drop else DROP_CAUSES[int(_RADIO_DROP[fail_dst])]
         self.table.add_values(int(p.msg_id), str(p.msg_type), int(p.src), int(p.dst),
                               int(p.size_bytes), int(p.t_created_us), float(t_done),
                               int(p.cycle), late, int(p.deadline_us), cause)
+
+    def reserve(self, n: int) -> int:
+        """Room for ``n`` more buffered rows; returns the first row they go to."""
+        need = self._pos + int(n)
+        if need > self.dst.size:
+            size = max(need, ROW_BUFFER_ROWS, 2 * self.dst.size)
+            for name in ("dst", "t", "fail"):
+                old = getattr(self, name)
+                new = np.empty(size, dtype=old.dtype)
+                new[:self._pos] = old[:self._pos]
+                setattr(self, name, new)
+        return self._pos
+
+    def commit(self, p: Packet, drop: str, n: int) -> None:
+        """The ``n`` rows filled from the reserved position are message ``p``'s (MAC drop
+        reason ``drop``, "" if none)."""
+        self._pk.append(p)
+        self._n.append(int(n))
+        self._drop.append(drop)
+        self._pos += int(n)
+        if self._pos >= ROW_BUFFER_ROWS:
+            self.write()
 
     def broadcast(self, p: Packet, dst_ids: np.ndarray, t: np.ndarray, drop: str,
                   fail: np.ndarray) -> None:
         """The rows of a broadcast message: destination node ids, delivery time per
         destination (us, NaN: not delivered), last radio loss cause per destination."""
-        self._buf.append((p, dst_ids, t, fail, drop))
-        self._rows += dst_ids.size
-        if self._rows >= ROW_BUFFER_ROWS:
-            self.write()
+        n = int(dst_ids.size)
+        pos = self.reserve(n)
+        self.dst[pos:pos + n] = dst_ids
+        self.t[pos:pos + n] = t
+        self.fail[pos:pos + n] = fail
+        self.commit(p, drop, n)
 
     def write(self) -> None:
         """Write the buffered broadcast rows, in order, one extend per run of one type."""
-        buf = self._buf
-        if not buf:
+        pk = self._pk
+        if not pk:
             return
-        self._buf = []
-        self._rows = 0
+        n, drop, rows = self._n, self._drop, self._pos
+        self._pk, self._n, self._drop, self._pos = [], [], [], 0
         if self._lut is None:
             self._lut = self.table.category_lut("drop_cause", DROP_CAUSES)
-        start = 0
-        for k in range(1, len(buf) + 1):
-            if k == len(buf) or buf[k][0].msg_type != buf[start][0].msg_type:
-                self._extend(buf[start:k])
-                start = k
+        # copies: the sink keeps the arrays it is given, the buffers are reused
+        dst, t, fail = self.dst[:rows].copy(), self.t[:rows].copy(), self.fail[:rows].copy()
+        start = r0 = 0
+        for k in range(1, len(pk) + 1):
+            if k == len(pk) or pk[k].msg_type != pk[start].msg_type:
+                r1 = r0 + sum(n[start:k])
+                self._extend(pk[start:k], n[start:k], drop[start:k], dst[r0:r1], t[r0:r1],
+                             fail[r0:r1])
+                start, r0 = k, r1
 
-    def _extend(self, run: list[_Pending]) -> None:
+    def _extend(self, pk: list[Packet], n: list[int], drop: list[str], dst: np.ndarray,
+                t: np.ndarray, fail: np.ndarray) -> None:
         """One extend for broadcast messages of one type (scalars broadcast by the sink: the
         message type becomes one category code, given after the sink's pending rows)."""
-        p = run[0][0]
+        p = pk[0]
         lut = self._lut
         assert lut is not None
-        if len(run) == 1:
-            _, dst_ids, t, fail, drop = run[0]
-            codes = lut[drop_cause_index(drop, np.isfinite(t), fail)]
+        if len(pk) == 1:
+            codes = lut[drop_cause_index(drop[0], np.isfinite(t), fail)]
             self.table.extend(msg_id=int(p.msg_id), msg_type=str(p.msg_type), src=int(p.src),
-                              dst=dst_ids, bytes=int(p.size_bytes),
+                              dst=dst, bytes=int(p.size_bytes),
                               t_created_us=int(p.t_created_us), t_delivered_us=t,
                               cycle=int(p.cycle), late=np.isfinite(t) & (t > p.deadline_us),
                               deadline_us=int(p.deadline_us), drop_cause=codes)
             return
-        pk = [r[0] for r in run]
-        sizes = np.array([r[1].size for r in run], dtype=np.int64)
+        sizes = np.array(n, dtype=np.int64)
 
         def rep(values: list[int]) -> np.ndarray:
             return np.repeat(np.asarray(values, dtype=np.int64), sizes)
 
-        t_all = np.concatenate([r[2] for r in run])
-        delivered = np.isfinite(t_all)
+        delivered = np.isfinite(t)
         # drop_cause_index of every message at once: its reason, else the radio cause
-        reason = rep([_DROP_INDEX[r[4]] if r[4] else -1 for r in run])
-        lost = np.where(reason >= 0, reason, _RADIO_DROP[np.concatenate([r[3] for r in run])])
+        reason = rep([_DROP_INDEX[d] if d else -1 for d in drop])
+        lost = np.where(reason >= 0, reason, _RADIO_DROP[fail])
         codes = lut[np.where(delivered, _DROP_INDEX["delivered"], lost)]
-        deadline = rep([int(q.deadline_us) for q in pk])
-        self.table.extend(msg_id=rep([int(q.msg_id) for q in pk]), msg_type=str(p.msg_type),
-                          src=rep([int(q.src) for q in pk]),
-                          dst=np.concatenate([r[1] for r in run]),
-                          bytes=rep([int(q.size_bytes) for q in pk]),
-                          t_created_us=rep([int(q.t_created_us) for q in pk]),
-                          t_delivered_us=t_all, cycle=rep([int(q.cycle) for q in pk]),
-                          late=delivered & (t_all > deadline), deadline_us=deadline,
+        deadline = rep([q.deadline_us for q in pk])
+        self.table.extend(msg_id=rep([q.msg_id for q in pk]), msg_type=str(p.msg_type),
+                          src=rep([q.src for q in pk]), dst=dst,
+                          bytes=rep([q.size_bytes for q in pk]),
+                          t_created_us=rep([q.t_created_us for q in pk]),
+                          t_delivered_us=t, cycle=rep([q.cycle for q in pk]),
+                          late=delivered & (t > deadline), deadline_us=deadline,
                           drop_cause=codes)

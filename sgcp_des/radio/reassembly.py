@@ -19,14 +19,13 @@ import numpy as np
 from . import reassembly_kernels
 from .channel import GainModel
 from .message_rows import MessageRows
-from .reassembly_kernels import broadcast_tb, traced_dests
+from .reassembly_kernels import broadcast_tb, take_rows
 from .types import TB, Packet, SlotOutcome
-from .ue_mac import EMPTY_BOOL, MacContext, MacMessage
+from .ue_mac import MacContext, MacMessage
 
 Receiver = Callable[[Packet, int], None]
 
 _NO_GOT = np.zeros((0, 0), dtype=bool)  # single-segment broadcasts keep no segment mask
-_NO_FAIL = np.zeros(0, dtype=np.int16)  # untraced broadcasts keep no loss causes
 
 
 class Reassembly:
@@ -40,10 +39,13 @@ class Reassembly:
         self.on_nack = on_nack
         self.receivers: dict[int, Receiver] = {}  # radio index -> callback
         self._has_cb = np.zeros(64, dtype=bool)
-        self._listen_idx: np.ndarray | None = None  # cached listening radio indices
-        self._listen_mask = EMPTY_BOOL  # the same as a mask over the gain capacity
-        self._nan_cap = np.zeros(0)  # NaN per radio index (template of t_del)
-        self._none_cap = np.zeros(0, dtype=np.int16)  # -1 per radio index (of fail)
+        #: traced destinations per source radio (:meth:`_dest_matrix`), None: to compute
+        self._dests: np.ndarray | None = None
+        #: the reception pool: one row per broadcast message in flight, one column per radio
+        #: index: delivery time (us, NaN: not yet) and last loss cause (-1: none)
+        self._pool_t = np.zeros((0, 0))
+        self._pool_f = np.zeros((0, 0), dtype=np.int16)
+        self._free: list[int] = []  # free rows of the pool
         self._scratch = np.zeros(64, dtype=np.int64)  # radios completing a packet, per TB
         reassembly_kernels.warm_up()
 
@@ -64,9 +66,9 @@ class Reassembly:
         self.listening_changed()
 
     def listening_changed(self) -> None:
-        """Forget the cached set of listening radios."""
-        self._listen_idx = None
-        self._listen_mask = EMPTY_BOOL
+        """Forget the traced destinations (listening radios, radios or positions changed:
+        call it after every change of the gain model's distances)."""
+        self._dests = None
 
     def set_receiver(self, idx: int, callback: Receiver | None) -> None:
         """The receive callback of radio ``idx`` (None: none)."""
@@ -144,11 +146,11 @@ class Reassembly:
         """A unicast TB was resolved: ACK (segment received; the packet delivered once all
         are) or NACK; returns True on a NACK the HARQ entity has to answer."""
         seg = int(tb.seg)
-        if msg.got[seg] or msg.lost:
+        if msg.acked[seg] or msg.lost:
             return False
         if msg.dst_idx >= 0 and bool(ok[rx == msg.dst_idx].any()):  # ACK
-            msg.got[seg] = True
-            if msg.got.all():
+            msg.acked[seg] = True
+            if all(msg.acked):
                 msg.t_done = float(t_end)
                 msg.more = False
                 self.ctx.stats["delivered_unicast"] += 1
@@ -164,14 +166,21 @@ class Reassembly:
         failure of a receiver wins); call the callbacks of the radios that completed it."""
         if rx.size == 0:
             return
-        if msg.t_del.size < self.gains.capacity:  # every radio index is below the capacity
-            self.grow_msg(msg, self.gains.capacity)
-        fail = msg.fail
+        cap = self.gains.capacity  # every radio index is below it
+        if self._pool_t.shape[1] < cap:
+            self._grow_pool(cap, 0)
+        got = msg.got
+        if got is None:
+            got = _NO_GOT
+        elif got.shape[1] < cap:
+            g = np.zeros((msg.n_seg, cap), dtype=bool)
+            g[:, :got.shape[1]] = got
+            msg.got = got = g
         if self._scratch.size < rx.size:
             self._scratch = np.empty(max(rx.size, 2 * self._scratch.size), dtype=np.int64)
-        k = broadcast_tb(msg.t_del, msg.got if msg.n_seg > 1 else _NO_GOT, int(tb.seg),
-                         _NO_FAIL if fail is None else fail, fail is not None, rx, ok, cause,
-                         float(t_end), self._scratch)
+        row = msg.row
+        k = broadcast_tb(self._pool_t[row], got, int(tb.seg), self._pool_f[row], msg.traced,
+                         rx, ok, cause, float(t_end), self._scratch)
         if k == 0 or not self.receivers:
             return
         new = self._scratch[:k].copy()
@@ -183,7 +192,7 @@ class Reassembly:
     # ------------------------------------------------------------------ tracing
     def finalize(self, msg: MacMessage) -> None:
         """Write the message rows (:class:`~sgcp_des.radio.message_rows.MessageRows`) and
-        forget the message."""
+        forget the message (its pool row serves the next one)."""
         if msg.finalized:
             return
         msg.finalized = True
@@ -191,18 +200,22 @@ class Reassembly:
         self.ctx.msgs.pop(msg.packet, None)
         msg.node.msgs.discard(msg.packet)
         if not msg.traced:
+            if msg.row >= 0:
+                self._pool_t[msg.row] = np.nan  # untraced: no loss causes were kept
+                self._free.append(msg.row)
             return
         if msg.unicast:
             self.rows.unicast(msg.packet, msg.t_done, msg.drop, msg.fail_dst)
             return
         self.ensure_dests(msg)
-        dests = msg.dests
-        if dests.size == 0:
-            return
-        self.grow_msg(msg, int(dests.max()) + 1)
-        fail = msg.fail[dests] if msg.fail is not None else np.full(dests.size, -1)
-        self.rows.broadcast(msg.packet, self.ctx.registry.node_arr[dests], msg.t_del[dests],
-                            msg.drop, fail)
+        dests, row = msg.dests, msg.row
+        rows = self.rows
+        pos = rows.reserve(dests.size)
+        k = take_rows(self._pool_t[row], self._pool_f[row], dests, self.ctx.registry.node_arr,
+                      rows.dst, rows.t, rows.fail, pos)
+        self._free.append(row)
+        if k:
+            rows.commit(msg.packet, msg.drop, k)
 
     def finalize_all(self, drop: str) -> int:
         """Finalize every message still pending, ``drop`` as the cause of those without one
@@ -216,52 +229,48 @@ class Reassembly:
 
     def ensure_dests(self, msg: MacMessage) -> None:
         """Fix the traced destinations (broadcast: listening nodes within the reporting
-        range of the source now) and allocate the per-receiver delivery arrays."""
+        range of the source now) and give the message its row of the reception pool."""
         if msg.first_tx_done:
             return
         msg.first_tx_done = True
         if msg.unicast:
             return
         cap = self.gains.capacity
-        if self._nan_cap.size != cap:  # templates copied per message (cheaper than full)
-            self._nan_cap = np.full(cap, np.nan)
-            self._none_cap = np.full(cap, -1, dtype=np.int16)
-        msg.t_del = self._nan_cap.copy()
+        if self._pool_t.shape[1] < cap or not self._free:
+            self._grow_pool(cap, 1)
+        msg.row = self._free.pop()
         if msg.n_seg > 1:
             msg.got = np.zeros((msg.n_seg, cap), dtype=bool)
-        if not msg.traced:  # no message rows: neither destinations nor loss causes needed
-            return
-        msg.fail = self._none_cap.copy()
-        if self._listen_idx is None:
-            self._listen_idx = np.array(sorted(n.idx for n in self.ctx.nodes.values()
-                                               if n.listening), dtype=np.int64)
-        listen = self._listen_idx
-        src = msg.node.idx
-        if src < cap:
-            # listening, within the reporting range (NaN: not), not the source: ascending
-            # radio indices, as the listening list is
-            if self._listen_mask.size != cap:
-                self._listen_mask = np.zeros(cap, dtype=bool)
-                self._listen_mask[listen] = True
-            msg.dests = traced_dests(self.gains.distance_m[src], self.ctx.report_range,
-                                     self._listen_mask, src)
-        else:
-            msg.dests = listen[listen != src]
+        if msg.traced:  # no message rows: no destinations needed
+            msg.dests = self._dest_matrix()[msg.node.idx]
 
-    def grow_msg(self, msg: MacMessage, need: int) -> None:
-        """Make the broadcast per-receiver arrays cover radio index ``need - 1``."""
-        size = msg.t_del.size
-        if need <= size:
+    def _dest_matrix(self) -> np.ndarray:
+        """``(cap, cap)`` bool: ``[s, r]`` radio ``r`` listens, is within the reporting range
+        of ``s`` (NaN distance: not) and is not ``s``; computed once per set of positions and
+        listening radios, never changed afterwards (messages keep rows of it)."""
+        mat = self._dests
+        if mat is None:
+            cap = self.gains.capacity
+            listen = np.zeros(cap, dtype=bool)
+            listen[[n.idx for n in self.ctx.nodes.values() if n.listening]] = True
+            mat = self.gains.distance_m[:cap, :cap] <= self.ctx.report_range
+            mat &= listen[None, :]
+            np.fill_diagonal(mat, False)
+            self._dests = mat
+        return mat
+
+    def _grow_pool(self, cols: int, rows: int) -> None:
+        """Make the reception pool at least ``cols`` radios wide with ``rows`` free rows."""
+        n, c = self._pool_t.shape
+        cols = max(cols, c)
+        add = max(rows - len(self._free), 0)
+        if add:
+            add = max(add, n, 16)
+        if cols == c and add == 0:
             return
-        cap = max(need, 2 * size)
-        t = np.full(cap, np.nan)
-        t[:size] = msg.t_del
-        msg.t_del = t
-        if msg.fail is not None:
-            f = np.full(cap, -1, dtype=np.int16)
-            f[:size] = msg.fail
-            msg.fail = f
-        if msg.got.ndim == 2:
-            g = np.zeros((msg.n_seg, cap), dtype=bool)
-            g[:, :size] = msg.got
-            msg.got = g
+        t = np.full((n + add, cols), np.nan)
+        f = np.full((n + add, cols), -1, dtype=np.int16)
+        t[:n, :c] = self._pool_t
+        f[:n, :c] = self._pool_f
+        self._pool_t, self._pool_f = t, f
+        self._free.extend(range(n + add - 1, n - 1, -1))

@@ -1,6 +1,8 @@
-"""Compiled inner loop of the reception side (numba, ``cache=True``; the model is in
+"""Compiled inner loops of the reception side (numba, ``cache=True``; the model is in
 :mod:`~sgcp_des.radio.reassembly`): one broadcast TB's (TB, receiver) pairs applied to its
-message's per-radio arrays in a single pass instead of a chain of small numpy calls."""
+message's row of the per-radio reception pool in a single pass, and a final message's rows
+gathered into the message-row buffer (its pool row reset for reuse) in another, instead of
+chains of small numpy calls per TB and per message."""
 
 from __future__ import annotations
 
@@ -14,8 +16,10 @@ def broadcast_tb(t_del, got, seg, fail, track_fail, rx, ok, cause, t_end, new_ou
     ended at ``t_end`` (us) to its message, and return ``k``: ``new_out[:k]`` are the radios
     that completed the packet with this TB, in pair order.
 
-    A pair received marks the segment at the radio (``got[seg, r]``, when ``got`` has rows:
-    a multi-segment packet) and, when the radio has no delivery time yet (``t_del[r]`` NaN)
+    ``t_del`` / ``fail`` are the message's per-radio delivery times (us, NaN: none yet) and
+    last loss causes (index in CAUSES, -1: none), e.g. its row of the reception pool. A pair
+    received marks the segment at the radio (``got[seg, r]``, when ``got`` has rows: a
+    multi-segment packet) and, when the radio has no delivery time yet (``t_del[r]`` NaN)
     and now holds every segment, sets ``t_del[r] = t_end``. A pair lost records its cause in
     ``fail[r]`` (the last failure of a radio wins) when ``track_fail``."""
     multi = got.shape[0] > 0
@@ -42,23 +46,35 @@ def broadcast_tb(t_del, got, seg, fail, track_fail, rx, ok, cause, t_end, new_ou
 
 
 @njit(cache=True)
-def traced_dests(dist_row, report_range_m, listening, src):
-    """Radio indices (ascending) of the listening radios within ``report_range_m`` (m) of the
-    source (``dist_row``: its distances, NaN where no radio), the source excluded."""
-    out = np.empty(dist_row.size, dtype=np.int64)
-    k = 0
-    for r in range(dist_row.size):
-        if dist_row[r] <= report_range_m and listening[r] and r != src:
-            out[k] = r
+def take_rows(t_del, fail, dests, node_of, out_dst, out_t, out_fail, pos):
+    """Append the rows of a final broadcast message to the row buffer at ``pos`` and reset
+    its reception state; returns how many rows.
+
+    ``dests[r]``: radio ``r`` is a traced destination (ascending radio index gives the row
+    order); a row holds the node id ``node_of[r]``, the delivery time ``t_del[r]`` (us,
+    NaN) and the last loss cause ``fail[r]``. Afterwards every ``t_del`` is NaN and every
+    ``fail`` -1 (the pool row can serve the next message)."""
+    k = pos
+    for r in range(dests.size):
+        if dests[r]:
+            out_dst[k] = node_of[r]
+            out_t[k] = t_del[r]
+            out_fail[k] = fail[r]
             k += 1
-    return out[:k].copy()
+    for r in range(t_del.size):
+        t_del[r] = np.nan
+        fail[r] = -1
+    return k - pos
 
 
 def warm_up() -> None:
     """Load (or compile) the kernels for the MAC's argument types."""
-    traced_dests(np.zeros(2), 1.0, np.ones(2, dtype=bool), 0)
+    t_pool = np.full((1, 1), np.nan)
+    f_pool = np.full((1, 1), -1, dtype=np.int16)
     got = np.zeros((2, 1), dtype=bool)
     for g in (got, np.zeros((0, 0), dtype=bool)):
-        broadcast_tb(np.full(1, np.nan), g, 0, np.full(1, -1, dtype=np.int16), True,
-                     np.zeros(1, dtype=np.int64), np.ones(1, dtype=bool),
-                     np.zeros(1, dtype=np.int8), 1.0, np.zeros(1, dtype=np.int64))
+        broadcast_tb(t_pool[0], g, 0, f_pool[0], True, np.zeros(1, dtype=np.int64),
+                     np.ones(1, dtype=bool), np.zeros(1, dtype=np.int8), 1.0,
+                     np.zeros(1, dtype=np.int64))
+    take_rows(t_pool[0], f_pool[0], np.ones(1, dtype=bool), np.zeros(1, dtype=np.int64),
+              np.zeros(1, dtype=np.int64), np.zeros(1), np.zeros(1, dtype=np.int16), 0)

@@ -55,17 +55,6 @@ class UeMac:
     msgs: set[Packet] = field(default_factory=set)
 
 
-def _frozen_empty(dtype: Any) -> np.ndarray:
-    a = np.zeros(0, dtype=dtype)
-    a.flags.writeable = False
-    return a
-
-
-EMPTY_INT = _frozen_empty(np.int64)
-EMPTY_FLOAT = _frozen_empty(np.float64)
-EMPTY_BOOL = _frozen_empty(bool)
-
-
 @dataclass(slots=True, eq=False)
 class MacMessage:
     """Transmission and reception state of one packet."""
@@ -85,22 +74,23 @@ class MacMessage:
     lost: bool = False  # a unicast segment can no longer arrive
     finalized: bool = False
     first_tx_done: bool = False  # destinations fixed
-    # The array fields start as shared read-only empty arrays (no allocation per message);
-    # each is replaced, never written in place, before it holds anything.
-    #: broadcast: traced destination radio indices
-    dests: np.ndarray = field(default_factory=EMPTY_INT.view)
-    #: broadcast: delivery time per radio index (NaN)
-    t_del: np.ndarray = field(default_factory=EMPTY_FLOAT.view)
-    #: (n_seg,) unicast / (n_seg, cap) multi-segment broadcast
-    got: np.ndarray = field(default_factory=EMPTY_BOOL.view)
-    #: (n_seg,) HARQ retransmissions used (unicast)
-    retx: np.ndarray = field(default_factory=EMPTY_INT.view)
-    #: (n_seg,) first transmission committed
-    sent: np.ndarray = field(default_factory=EMPTY_BOOL.view)
+    #: broadcast: row of the reception pool (per-radio delivery times and loss causes,
+    #: :class:`~sgcp_des.radio.reassembly.Reassembly`), -1: none yet
+    row: int = -1
+    #: traced broadcast: mask of the destination radio indices (a row of the reassembly's
+    #: destination matrix, never written)
+    dests: np.ndarray | None = None
+    #: multi-segment broadcast: (n_seg, cap) segments received per radio index
+    got: np.ndarray | None = None
+    #: unicast: segments acknowledged
+    acked: list[bool] = field(default_factory=list)
+    #: unicast: HARQ retransmissions used per segment
+    retx: list[int] = field(default_factory=list)
+    #: first transmission committed, per segment
+    sent: list[bool] = field(default_factory=list)
     t_done: float = math.nan  # unicast delivery time
     nacks: list[tuple[int, int]] = field(default_factory=list)  # grant HARQ: (seg, tx slot)
     drop: str = ""  # why the MAC gave the packet up (a DROP_CAUSES name; "" while it tries)
-    fail: np.ndarray | None = None  # broadcast: last radio loss cause per radio index (-1)
     fail_dst: int = -1  # unicast: last radio loss cause at the destination (index in CAUSES)
 
     @property
@@ -328,10 +318,10 @@ class PacketIntake:
                          seg_bytes=seg_bytes, harq_max=int(ctx.scenario.mac.harq_max_retx),
                          traced=(int(packet.t_created_us) >= ctx.warmup_us and self.traced),
                          serial=self._serial)
-        msg.sent = np.zeros(n_seg, dtype=bool)
+        msg.sent = [False] * n_seg
         if unicast:
-            msg.got = np.zeros(n_seg, dtype=bool)
-            msg.retx = np.zeros(n_seg, dtype=np.int64)
+            msg.acked = [False] * n_seg
+            msg.retx = [0] * n_seg
         ctx.msgs[packet] = msg
         node.msgs.add(packet)
         return msg

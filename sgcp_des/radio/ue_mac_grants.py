@@ -134,7 +134,7 @@ class GrantScheduler:
     def _close(self, msgs: list[MacMessage]) -> None:
         """The grant is over: count what stayed unsent, finalize what is complete."""
         for m in msgs:
-            unsent = int(np.count_nonzero(~m.sent))
+            unsent = m.sent.count(False)
             if unsent and not m.finalized:
                 self.ctx.stats["segments_unsent"] += unsent
                 self.ctx.count_drop(m, "dropped_deadline")

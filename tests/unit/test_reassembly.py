@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sgcp_des.radio.reassembly_kernels import broadcast_tb, traced_dests
+from sgcp_des.radio.reassembly_kernels import broadcast_tb, take_rows
 
 
 def _reference(t_del, got, seg, fail, rx, ok, cause, t_end):
@@ -53,15 +53,67 @@ def test_broadcast_tb_matches_the_numpy_steps(seed, cap, n_seg, n_tb, traced):
 
 
 @settings(max_examples=60, deadline=None)
-@given(seed=st.integers(0, 2**31 - 1), cap=st.integers(1, 20))
-def test_traced_dests_matches_the_mask(seed, cap):
+@given(seed=st.integers(0, 2**31 - 1), cap=st.integers(1, 20), pos=st.integers(0, 5))
+def test_take_rows_gathers_the_destinations_in_radio_order_and_resets(seed, cap, pos):
     rng = np.random.default_rng(seed)
-    dist = np.where(rng.random(cap) < 0.2, np.nan, rng.uniform(0, 600, cap))
-    listening = rng.random(cap) < 0.7
-    src = int(rng.integers(0, cap))
-    sel = (dist <= 300.0) & listening
-    sel[src] = False
-    assert list(traced_dests(dist, 300.0, listening, src)) == list(sel.nonzero()[0])
+    t = np.where(rng.random(cap) < 0.5, rng.uniform(0, 1e6, cap), np.nan)
+    fail = rng.integers(-1, 5, cap).astype(np.int16)
+    dests = rng.random(cap) < 0.6
+    node_of = rng.permutation(100)[:cap].astype(np.int64)
+    out_d, out_t = np.full(pos + cap, -7, np.int64), np.full(pos + cap, -7.0)
+    out_f = np.full(pos + cap, -7, np.int16)
+    ref = np.flatnonzero(dests)  # the numpy formulation: fancy indexing by the radios
+    ref_d, ref_t, ref_f = node_of[ref], t[ref], fail[ref]
+    k = take_rows(t, fail, dests, node_of, out_d, out_t, out_f, pos)
+    assert k == ref.size
+    assert list(out_d[pos:pos + k]) == list(ref_d) and list(out_f[pos:pos + k]) == list(ref_f)
+    np.testing.assert_array_equal(out_t[pos:pos + k], ref_t)
+    assert (out_d[:pos] == -7).all() and (out_d[pos + k:] == -7).all()
+    assert np.isnan(t).all() and (fail == -1).all()
+
+
+def _sidelink(**cfg):
+    import simpy
+
+    from sgcp_des.config import scenario_from_dict
+    from sgcp_des.radio import Sidelink
+    from sgcp_des.rng import RngStreams
+    from sgcp_des.trace import TraceSinks
+
+    return Sidelink(simpy.Environment(), scenario_from_dict(cfg), RngStreams(2), TraceSinks())
+
+
+def test_traced_destinations_follow_positions_and_listening():
+    """A broadcast's rows are the listening nodes within the reporting range of the source
+    when its first TB was booked (brute force over the nodes), across moves and listening
+    changes between messages."""
+    from sgcp_des.radio import BROADCAST, Packet
+
+    sl = _sidelink(sim={"report_range_m": 100.0})
+    xs = [0.0, 50.0, 90.0, 150.0, 260.0]
+    for k, x in enumerate(xs):
+        sl.add_node(k, (x, 0.0))
+    expect = []
+
+    def send_and_expect(t_us):
+        if t_us:
+            sl.env.run(until=t_us)
+        pkt = Packet(sl.new_msg_id(), "m", 0, BROADCAST, 100, t_us, t_us + 100_000)
+        sl.send(pkt)
+        listening = [k for k in sl.node_ids() if sl._ctx.nodes[k].listening]
+        pos = {k: sl.gains.positions[sl.radio_of(k)] for k in sl.node_ids()}
+        expect.extend((pkt.msg_id, k) for k in listening if k != 0
+                      and np.hypot(*(pos[k] - pos[0])) <= 100.0)
+
+    send_and_expect(0)
+    sl.update_positions(np.array([0, 3]), np.array([[120.0, 0.0], [200.0, 0.0]]))
+    send_and_expect(200_000)
+    sl.set_listening(3, False)
+    send_and_expect(400_000)
+    sl.env.run(until=600_000)
+    sl.flush_messages()
+    frame = sl.sinks["messages"].frame()
+    assert sorted(zip(frame.msg_id, frame.dst, strict=True)) == sorted(expect)
 
 
 def test_reception_kernels_are_loaded_at_setup_for_the_run_types():
@@ -77,7 +129,7 @@ def test_reception_kernels_are_loaded_at_setup_for_the_run_types():
     sl = Sidelink(simpy.Environment(), scenario_from_dict({}), RngStreams(2), TraceSinks())
     if not hasattr(broadcast_tb, "signatures"):
         return  # NUMBA_DISABLE_JIT=1: nothing is compiled
-    before = (len(broadcast_tb.signatures), len(traced_dests.signatures))
+    before = (len(broadcast_tb.signatures), len(take_rows.signatures))
     for k in range(4):
         sl.add_node(k, (20.0 * k, 0.0))
     size = int(sl.phy.tb_bytes(int(sl.scenario.phy.broadcast_mcs), sl.phy.n_subch)) + 5
@@ -87,4 +139,4 @@ def test_reception_kernels_are_loaded_at_setup_for_the_run_types():
     sl.flush_messages()
     frame = sl.sinks["messages"].frame()
     assert len(frame) == 6 and frame.t_delivered_us.notna().any()
-    assert (len(broadcast_tb.signatures), len(traced_dests.signatures)) == before
+    assert (len(broadcast_tb.signatures), len(take_rows.signatures)) == before
