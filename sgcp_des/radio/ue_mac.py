@@ -22,6 +22,7 @@ The sidelink MAC is split by role, as 5G-LENA splits its NR sidelink UE MAC:
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -64,7 +65,7 @@ class MacMessage:
     unicast: bool
     dst_idx: int  # radio index of the unicast destination (-1: absent / broadcast)
     mcs: int
-    seg_bytes: list[int]
+    seg_bytes: Sequence[int]  # never written (segments() shares one per size and MCS)
     harq_max: int
     traced: bool  # its rows are written (created after the warm-up, messages table on)
     serial: int  # creation order (the registry's pending watch)
@@ -188,37 +189,43 @@ class TxPath:
     def submit_tb(self, msg: MacMessage, slot: int, first: int, count: int, seg: int,
                   retx: int, rri_slots: int = 0, reserved_next: bool = False) -> None:
         """Put one TB on the air now (no re-evaluation or pre-emption check)."""
-        p = PlannedTB(msg=msg, seg=int(seg), retx=int(retx), slot=int(slot), first=int(first),
-                      count=int(count), rri_slots=int(rri_slots),
-                      reserved_next=bool(reserved_next))
-        self.book(p)
-        self.emit(p)
+        slot, count, seg, retx = int(slot), int(count), int(seg), int(retx)
+        self._account(msg, slot, count, seg, retx)
+        self._send(msg, slot, int(first), count, seg, retx, int(rri_slots), bool(reserved_next),
+                   (), ())
 
     def book(self, p: PlannedTB) -> None:
         """Account a TB whose resource is selected: the node's planned slots, the message's
         outstanding TBs, the TB counter."""
-        msg = p.msg
+        self._account(p.msg, p.slot, p.count, p.seg, p.retx)
+
+    def _account(self, msg: MacMessage, slot: int, count: int, seg: int, retx: int) -> None:
         if not msg.first_tx_done:
             self.rx.ensure_dests(msg)
-        msg.node.planned[p.slot] = (p.count, int(msg.packet.priority))
+        msg.node.planned[slot] = (count, int(msg.packet.priority))
         msg.outstanding += 1
-        if p.retx == 0:
-            msg.sent[p.seg] = True
+        if retx == 0:
+            msg.sent[seg] = True
         self.ctx.stats["tbs"] += 1
 
     def emit(self, p: PlannedTB) -> None:
         """Hand a booked TB to the medium; its SCI announces the later copies of its chain."""
-        msg = p.msg
         p.emitted = True
         rtx_slots, rtx_first = ((), ()) if p.chain is None else announced(p)
-        tb = TB(tx=msg.node.idx, slot=p.slot, subch_first=p.first, subch_count=p.count,
-                mcs=msg.mcs, tb_bytes=int(msg.seg_bytes[p.seg]), packet=msg.packet, seg=p.seg,
-                n_seg=msg.n_seg, retx=p.retx, rri_slots=p.rri_slots,
-                reserved_next=p.reserved_next, rtx_slots=rtx_slots, rtx_first=rtx_first)
-        if self.ctx.lazy_ok and not (msg.unicast or msg.granted or self.rx.receivers):
-            self.ctx.medium.submit(tb, urgent=False)
+        self._send(p.msg, p.slot, p.first, p.count, p.seg, p.retx, p.rri_slots,
+                   p.reserved_next, rtx_slots, rtx_first)
+
+    def _send(self, msg: MacMessage, slot: int, first: int, count: int, seg: int, retx: int,
+              rri_slots: int, reserved_next: bool, rtx_slots: tuple[int, ...],
+              rtx_first: tuple[int, ...]) -> None:
+        """The TB record of a booked TB, to the medium (lazily when no process awaits it)."""
+        tb = TB(msg.node.idx, slot, first, count, msg.mcs, int(msg.seg_bytes[seg]), msg.packet,
+                seg, len(msg.seg_bytes), retx, rri_slots, reserved_next, rtx_slots, rtx_first)
+        ctx = self.ctx
+        if ctx.lazy_ok and not (msg.unicast or msg.granted or self.rx.receivers):
+            ctx.medium.submit(tb, urgent=False)
         else:
-            self.ctx.medium.submit(tb)
+            ctx.medium.submit(tb)
 
     def drop(self, msg: MacMessage, reason: str) -> None:
         """Give the packet up for ``reason`` (counted); final once no TB of it is in flight."""
@@ -242,7 +249,7 @@ class PacketIntake:
     def __init__(self, ctx: MacContext, traced: bool) -> None:
         self.ctx = ctx
         self.traced = traced  # the messages table is written
-        self._seg_cache: dict[tuple[int, int], tuple[int, list[int]]] = {}
+        self._seg_cache: dict[tuple[int, int], tuple[int, tuple[int, ...]]] = {}
         self._serial = 0  # messages created (serials of MacMessage)
 
     @property
@@ -286,30 +293,30 @@ class PacketIntake:
                     mcs = phy.la_mcs(sinr, phy.la_margin_db(L2, ray), pc.unicast_mcs_max, L2)
         return int(mcs), True, dst.idx
 
-    def segments(self, mcs: int, size: int) -> tuple[int, list[int]]:
+    def segments(self, mcs: int, size: int) -> tuple[int, tuple[int, ...]]:
         """``(L, segment sizes)``: one TB on the fewest subchannels that carry ``size`` bytes,
         else TBs of ``K`` subchannels (the last one shorter)."""
         key = (int(mcs), int(size))
         hit = self._seg_cache.get(key)
         if hit is not None:
-            return hit[0], list(hit[1])
+            return hit
         phy = self.ctx.phy
         K = phy.n_subch
         L = phy.min_subchannels(mcs, size)
         cap = int(phy.tb_bytes(mcs, L))
         if cap >= size:
-            out = (L, [int(size)])
+            out = (L, (int(size),))
         else:
             cap = int(phy.tb_bytes(mcs, K))
             if cap <= 0:
                 raise ValueError(f"MCS {mcs} carries no payload on {K} subchannels")
             n = -(-int(size) // cap)
-            out = (K, [cap] * (n - 1) + [int(size) - cap * (n - 1)])
+            out = (K, (cap,) * (n - 1) + (int(size) - cap * (n - 1),))
         self._seg_cache[key] = out
-        return out[0], list(out[1])
+        return out
 
     def new_msg(self, node: UeMac, packet: Packet, mcs: int, unicast: bool, dst_idx: int,
-                seg_bytes: list[int]) -> MacMessage:
+                seg_bytes: Sequence[int]) -> MacMessage:
         """The message record of ``packet`` (registered as pending)."""
         ctx = self.ctx
         n_seg = len(seg_bytes)

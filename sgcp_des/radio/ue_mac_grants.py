@@ -12,7 +12,9 @@ segment only goes on a resource that can carry it. Granted resources are not re-
 
 from __future__ import annotations
 
+from bisect import bisect_left
 from collections.abc import Generator
+from itertools import accumulate
 from typing import Any
 
 import numpy as np
@@ -52,15 +54,26 @@ class GrantScheduler:
         res = sorted(((int(s), int(f), int(c)) for s, f, c in grant), key=lambda r: r[0])
         width = max((c for _, _, c in res), default=ctx.phy.n_subch)
         msgs = []
+        # per destination: link adaptation at the grant's width (the medium's state does not
+        # change within this call); per MCS: the capacities of the resources
+        la: dict[int, tuple[int, bool, int]] = {}
+        caps: dict[int, tuple[list[int], list[int]]] = {}
         for packet in packets:
             if int(packet.src) != src:
                 raise ValueError("send_on_grant: packets of several nodes")
             ctx.stats["packets"] += 1
-            m, unicast, dst_idx = self.intake.mcs_for(node, packet, width)
+            dst = int(packet.dst)
+            hit = la.get(dst)
+            if hit is None:
+                hit = la[dst] = self.intake.mcs_for(node, packet, width)
+            m, unicast, dst_idx = hit
             if mcs is not None:
                 m = int(mcs)
+            cap = caps.get(m)
+            if cap is None:
+                cap = caps[m] = self._capacities(m, res)
             msg = self.intake.new_msg(node, packet, m, unicast, dst_idx,
-                                      self._segments(m, packet.size_bytes, res))
+                                      self._segments(int(packet.size_bytes), *cap))
             if not unicast:
                 msg.harq_max = 0
             msg.more = True
@@ -68,20 +81,24 @@ class GrantScheduler:
             msgs.append(msg)
         ctx.env.process(self._process(msgs, res))
 
-    def _segments(self, mcs: int, size: int, res: list[Resource]) -> list[int]:
-        """Segment sizes of a ``size``-byte packet on the resources in order (one TB each)."""
-        remaining = int(size)
-        seg_bytes: list[int] = []
-        for _, _, cnt in res:
-            if remaining <= 0:
-                break
-            b = min(remaining, int(self.ctx.phy.tb_bytes(mcs, cnt)))
-            if b > 0:
-                seg_bytes.append(b)
-                remaining -= b
-        if remaining > 0 or not seg_bytes:  # the grant cannot carry the packet: send what fits
-            seg_bytes.append(max(remaining, 1))
-        return seg_bytes
+    def _capacities(self, mcs: int, res: list[Resource]) -> tuple[list[int], list[int]]:
+        """Bytes per resource at ``mcs``, in order, resources carrying nothing left out, and
+        their running sums."""
+        tbb = self.ctx.phy.tb_bytes
+        caps = [b for b in (int(tbb(mcs, cnt)) for _, _, cnt in res) if b > 0]
+        return caps, list(accumulate(caps))
+
+    @staticmethod
+    def _segments(size: int, caps: list[int], cum: list[int]) -> list[int]:
+        """Segment sizes of a ``size``-byte packet on the resources in order (one TB each,
+        ``caps`` bytes each, running sums ``cum``): whole resources, the last one partly
+        filled; what the grant cannot carry goes in one more segment."""
+        if size <= 0:
+            return [1]
+        k = bisect_left(cum, size)  # the first resource where the packet is complete
+        if k < len(caps):
+            return caps[:k] + [size - (cum[k - 1] if k else 0)]
+        return caps + [size - cum[-1]] if caps else [size]
 
     def _process(self, msgs: list[MacMessage], res: list[Resource]) -> Generator[Any, Any, None]:
         """Decide each granted resource half a slot before it (see the module doc)."""
