@@ -32,6 +32,7 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.stats import nbinom
 
 from .messages import CELL_COUNT_BYTES, CELL_ID_BYTES, CELLSET_HEADER_BYTES, ID_BYTES, SEG_BYTES
@@ -137,40 +138,81 @@ def pack_points(counts, tb_bytes: int, n_tbs: int, fmt: UploadFormat
     starting the next (a cell may continue in the next message and costs its cell entry in
     both). Returns, per message, ``(cell position, first point, n points)`` pieces; points
     that do not fit are left out (the lowest-priority ones)."""
-    counts = [int(c) for c in np.asarray(counts, dtype=np.int64).tolist()]
-    bpp, per_cell = fmt.bytes_per_point, fmt.per_cell_bytes
+    msg, pos, start, k = pack_pieces(counts, tb_bytes, n_tbs, fmt)
+    out: list[list[tuple[int, int, int]]] = [[] for _ in range(int(msg[-1]) + 1 if len(msg)
+                                                                 else 0)]
+    for j, c, a, n in zip(msg.tolist(), pos.tolist(), start.tolist(), k.tolist(),
+                          strict=True):
+        out[j].append((c, a, n))
+    return out
+
+
+def pack_pieces(counts, tb_bytes: int, n_tbs: int, fmt: UploadFormat
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`pack_points` as arrays, one entry per piece in message order: ``(message,
+    cell position, first point, n points)`` (int64 each)."""
+    c = np.ascontiguousarray(np.asarray(counts, dtype=np.int64).reshape(-1))
     room0 = int(tb_bytes) - fmt.header_bytes - fmt.fixed_bytes
-    out: list[list[tuple[int, int, int]]] = []
-    pos, start = 0, 0
-    while len(out) < int(n_tbs) and pos < len(counts):
+    return _pack(c, room0, int(fmt.per_cell_bytes), int(fmt.bytes_per_point),
+                 max(0, int(n_tbs)))
+
+
+@njit(cache=True)
+def _pack(counts, room0, per_cell, bpp, n_tbs):
+    """The greedy fill of :func:`pack_points` in one pass. A piece ends either where its
+    cell ends or where its message is full, so there are at most ``len(counts) + n_tbs``."""
+    cap = counts.shape[0] + n_tbs
+    msg = np.empty(cap, dtype=np.int64)
+    pos_out = np.empty(cap, dtype=np.int64)
+    start_out = np.empty(cap, dtype=np.int64)
+    k_out = np.empty(cap, dtype=np.int64)
+    n = 0
+    n_msgs = 0
+    pos = 0
+    start = 0
+    n_cells = counts.shape[0]
+    while n_msgs < n_tbs and pos < n_cells:
         room = room0
-        msg: list[tuple[int, int, int]] = []
-        while pos < len(counts):
+        first = n
+        while pos < n_cells:
             left = counts[pos] - start
             if left <= 0:
-                pos, start = pos + 1, 0
+                pos += 1
+                start = 0
                 continue
             k = min(left, (room - per_cell) // bpp)
             if k <= 0:
                 break
-            msg.append((pos, start, k))
+            msg[n] = n_msgs
+            pos_out[n] = pos
+            start_out[n] = start
+            k_out[n] = k
+            n += 1
             room -= per_cell + k * bpp
             start += k
-        if not msg:
+        if n == first:
             break  # not even one point fits a TB
-        out.append(msg)
-    return out
+        n_msgs += 1
+    return msg[:n], pos_out[:n], start_out[:n], k_out[:n]
 
 
 def points_that_fit(counts, tb_bytes: int, n_tbs: int, fmt: UploadFormat) -> int:
     """Points :func:`pack_points` sends."""
-    return int(sum(k for msg in pack_points(counts, tb_bytes, n_tbs, fmt) for _, _, k in msg))
+    return fit_counts(counts, tb_bytes, n_tbs, fmt)[1]
 
 
 def cells_that_fit(counts, tb_bytes: int, n_tbs: int, fmt: UploadFormat) -> int:
     """How many of the cells (in order) get at least one point sent by :func:`pack_points`."""
-    msgs = pack_points(counts, tb_bytes, n_tbs, fmt)
-    return 0 if not msgs else int(msgs[-1][-1][0]) + 1
+    return fit_counts(counts, tb_bytes, n_tbs, fmt)[0]
+
+
+def fit_counts(counts, tb_bytes: int, n_tbs: int, fmt: UploadFormat) -> tuple[int, int]:
+    """``(cells, points)``: :func:`cells_that_fit` and :func:`points_that_fit` from one
+    packing."""
+    _, pos, _, k = pack_pieces(counts, tb_bytes, n_tbs, fmt)
+    if len(pos) == 0:
+        return 0, 0
+    return int(pos[-1]) + 1, int(k.sum())
 
 
 @dataclass(frozen=True, slots=True)
@@ -201,3 +243,7 @@ class LinkBudget:
     def cells_fit(self, n: int, width: int, counts) -> int:
         """Cells (in order) vehicle ``n`` sends at least one point of at ``width``."""
         return cells_that_fit(counts, int(self.tb_bytes[n, int(width)]), self.n_tbs, self.fmt)
+
+    def fit_both(self, n: int, width: int, counts) -> tuple[int, int]:
+        """``(cells, points)``: :meth:`cells_fit` and :meth:`fit` from one packing."""
+        return fit_counts(counts, int(self.tb_bytes[n, int(width)]), self.n_tbs, self.fmt)

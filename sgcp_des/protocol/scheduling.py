@@ -296,19 +296,26 @@ def cell_priority(leader: int, m: int, mask: np.ndarray, rho: np.ndarray, f: Uti
     return _best_first(np.asarray(mask, bool), gains)
 
 
-def _fit_member(m: int, mask: np.ndarray, gains_m: np.ndarray, rho: np.ndarray, width: int,
+def _ranked(m: int, mask: np.ndarray, gains_m: np.ndarray, rho: np.ndarray,
+            delay: DelayModel) -> tuple[np.ndarray, np.ndarray]:
+    """Member m's cells of ``mask`` best gain first and their estimated points (what
+    :func:`_fit_member` cuts; the same for every width it is asked about)."""
+    idx = _best_first(mask, gains_m)
+    return idx, delay.cell_points(rho[m, idx])
+
+
+def _fit_member(m: int, mask: np.ndarray, ranked: tuple[np.ndarray, np.ndarray], width: int,
                 links: LinkBudget | None, delay: DelayModel, room_bytes: float
                 ) -> tuple[np.ndarray | None, float]:
-    """Member m's cells (best gain first) cut to what a grant of ``width`` subchannels
-    carries (:meth:`LinkBudget.cells_fit`: the last cell may be sent in part) and to the
-    payload room left by T^cp; returns (mask or None, payload bytes planned)."""
-    idx = _best_first(mask, gains_m)
-    pts = delay.cell_points(rho[m, idx])
+    """Member m's cells (``ranked``: :func:`_ranked` of ``mask``) cut to what a grant of
+    ``width`` subchannels carries (:meth:`LinkBudget.cells_fit`: the last cell may be sent
+    in part) and to the payload room left by T^cp; returns (mask or None, payload bytes
+    planned)."""
+    idx, pts = ranked
     if links is not None:
         if width > links.max_width or links.tb_bytes[m, width] <= 0:
             return None, 0.0
-        k = links.cells_fit(m, width, pts)
-        sent = links.fit(m, width, pts)
+        k, sent = links.fit_both(m, width, pts)
     else:
         k, sent = len(idx), int(pts.sum())
     # T^cp: largest prefix whose points fit the payload room
@@ -485,13 +492,15 @@ def _schedule_members(leader: int, wanted: list[tuple[int, np.ndarray, np.ndarra
     chosen: list[int] = []
     cells: dict[int, np.ndarray] = {}
     payload: dict[int, float] = {}
-    want: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    want: dict[int, np.ndarray] = {}
+    ranks: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     widths: dict[int, int] = {}
     for m, mask, g in wanted:
         if len(chosen) >= cap:
             break
         if delay is not None:
-            out, pay = _fit_member(m, mask, g, rho, 1, links, delay, room)
+            ranks[m] = _ranked(m, mask, g, rho, delay)
+            out, pay = _fit_member(m, mask, ranks[m], 1, links, delay, room)
             if out is None:
                 continue
             mask_m = out
@@ -502,13 +511,12 @@ def _schedule_members(leader: int, wanted: list[tuple[int, np.ndarray, np.ndarra
         chosen.append(m)
         cells[m] = mask_m
         widths[m] = 1
-        want[m] = (mask, g)
+        want[m] = mask
     left = cap - len(chosen)
     if delay is not None and links is not None:
         for m in list(chosen):
             while left > 0 and widths[m] < links.max_width:
-                mask, g = want[m]
-                out, pay = _fit_member(m, mask, g, rho, widths[m] + 1, links, delay,
+                out, pay = _fit_member(m, want[m], ranks[m], widths[m] + 1, links, delay,
                                        room + payload[m])
                 if out is None or pay <= payload[m]:
                     break
@@ -520,8 +528,8 @@ def _schedule_members(leader: int, wanted: list[tuple[int, np.ndarray, np.ndarra
     first, width = assign_blocks(chosen, widths, np.asarray(subchannels, np.int64), previous)
     for m in chosen:
         if width[m] < widths[m] and delay is not None:  # no contiguous room: narrower grant
-            mask, g = want[m]
-            out, _ = _fit_member(m, mask, g, rho, width[m], links, delay, float("inf"))
+            out, _ = _fit_member(m, want[m], ranks[m], width[m], links, delay,
+                                 float("inf"))
             if out is not None:
                 cells[m] = out & cells[m]  # _fit_member never returns an empty mask
     return Schedule(int(leader), cells, first, {m: w for m, w in width.items() if w != 1})

@@ -266,3 +266,43 @@ def test_baselines_use_planned_mcs_and_slot_level_half_duplex(method):
     both = len(nodes_tx & nodes_rx)
     if method == "mug":
         assert both > 0  # some CAV uploads and receives within one window
+
+
+def _reference_pack(counts, tb_bytes, n_tbs, fmt):
+    """The greedy fill written as plain loops (the definition :func:`dp.pack_points` runs
+    compiled)."""
+    out, pos, start = [], 0, 0
+    room0 = tb_bytes - fmt.header_bytes - fmt.fixed_bytes
+    while len(out) < n_tbs and pos < len(counts):
+        room, msg = room0, []
+        while pos < len(counts):
+            left = counts[pos] - start
+            if left <= 0:
+                pos, start = pos + 1, 0
+                continue
+            k = min(left, (room - fmt.per_cell_bytes) // fmt.bytes_per_point)
+            if k <= 0:
+                break
+            msg.append((pos, start, k))
+            room -= fmt.per_cell_bytes + k * fmt.bytes_per_point
+            start += k
+        if not msg:
+            break
+        out.append(msg)
+    return out
+
+
+@settings(max_examples=80, deadline=None)
+@given(counts=st.lists(st.integers(0, 400), min_size=0, max_size=15),
+       tb=st.integers(40, 5000), n_tbs=st.integers(0, 10))
+def test_pack_pieces_match_the_loop_definition(counts, tb, n_tbs):
+    ref = _reference_pack(counts, tb, n_tbs, FMT)
+    assert dp.pack_points(counts, tb, n_tbs, FMT) == ref
+    msg, pos, start, k = dp.pack_pieces(counts, tb, n_tbs, FMT)
+    flat = [(j, *piece) for j, m in enumerate(ref) for piece in m]
+    assert list(zip(msg.tolist(), pos.tolist(), start.tolist(), k.tolist())) == flat
+    sent = sum(p[2] for m in ref for p in m)
+    cells = ref[-1][-1][0] + 1 if ref else 0
+    assert dp.fit_counts(counts, tb, n_tbs, FMT) == (cells, sent)
+    assert dp.points_that_fit(counts, tb, n_tbs, FMT) == sent
+    assert dp.cells_that_fit(counts, tb, n_tbs, FMT) == cells

@@ -457,23 +457,29 @@ class CooperativeMethod(Method):
         sorted_cells = cloud.cell[order]
         lo = np.searchsorted(sorted_cells, cells, side="left")
         hi = np.searchsorted(sorted_cells, cells, side="right")
-        msgs = dataplane.pack_points(hi - lo, plan.tb_bytes, plan.n_tbs, self.ufmt)
-        if not msgs:
+        msg_of, pos, start, k = dataplane.pack_pieces(hi - lo, plan.tb_bytes, plan.n_tbs,
+                                                      self.ufmt)
+        if len(k) == 0:
             self.stats["upload_links_empty"] += 1
             return 0
+        n_msgs = int(msg_of[-1]) + 1
+        # the points of every piece in message order, then cut at the message boundaries
+        ends = np.cumsum(k)
+        flat = np.repeat(lo[pos] + start - (ends - k), k) + np.arange(int(ends[-1]))
+        piece_bounds = np.searchsorted(msg_of, np.arange(n_msgs + 1))
+        point_bounds = np.concatenate([[0], ends])[piece_bounds]
+        segments = encode_segments(cloud.take(order[flat]), point_bounds, self.pcfg)
         now = int(self.env.now)
-        packets, sent = [], 0
-        for seg, pieces in enumerate(msgs):
-            chunk = np.concatenate([order[lo[c] + a:lo[c] + a + k] for c, a, k in pieces])
-            sub = payload.encode_cloud(cloud.take(chunk), self.pcfg)
+        packets = []
+        for seg, sub in enumerate(segments):
+            p0, p1 = piece_bounds[seg], piece_bounds[seg + 1]
             msg = PointCloudSegment(src=src, dst=dst, cycle=ctx.cycle, t_created_us=now,
-                                    cluster=cluster,
-                                    cells=np.array([cells[c] for c, _, _ in pieces]),
-                                    points_per_cell=np.array([k for _, _, k in pieces]),
-                                    seg=seg, n_seg=len(msgs), point_bytes=sub.size_bytes)
+                                    cluster=cluster, cells=cells[pos[p0:p1]],
+                                    points_per_cell=k[p0:p1], seg=seg, n_seg=n_msgs,
+                                    point_bytes=sub.size_bytes)
             packets.append(self.packet(msg, deadline_us, payload=(msg, sub)))
-            sent += len(chunk)
             self.stats["upload_bytes_sent"] += packets[-1].size_bytes
+        sent = int(ends[-1])
         self.sidelink.send_on_grant(packets, grant.resources(), mcs=grant.mcs)
         self.stats["uploads_sent"] += len(packets)
         self.stats["upload_points_sent"] += sent
@@ -502,7 +508,9 @@ class CooperativeMethod(Method):
         msg = DetectionsMsg(src=vid, dst=BROADCAST, cycle=ctx.cycle,
                             t_created_us=int(self.env.now), x=dets.x, y=dets.y, yaw=dets.yaw,
                             length=dets.length, width=dets.width, score=dets.score)
-        self.send_message(msg, ctx.t0 + self.deadline_off_us, payload=(msg, dets))
+        # labelled "late" once here, not by each receiver: every receiver holds the same list
+        self.send_message(msg, ctx.t0 + self.deadline_off_us,
+                          payload=(msg, dets.with_source("late")))
 
     def on_packet(self, vid: int, packet: Packet, t_us: int) -> None:
         """A packet for ``vid`` was completely received at ``t_us``."""
@@ -535,7 +543,7 @@ class CooperativeMethod(Method):
             if ctx is None or ctx.closed or vid not in ctx.frames:
                 self.stats["detections_late"] += 1
                 return
-            ctx.frames[vid].received.append(dets.with_source("late"))
+            ctx.frames[vid].received.append(dets)  # labelled "late" by the sender
             self.stats["detections_received"] += 1
         else:
             self.on_control(vid, packet, t_us, ctx)
@@ -587,6 +595,28 @@ class CooperativeMethod(Method):
                                 "p99": float(np.percentile(self._fusion_ms, 99))}
         out["protocol"] = {k: float(v) for k, v in s.items()}
         return out
+
+
+def encode_segments(cloud: PointCloud, bounds: np.ndarray, cfg) -> list[payload.EncodedCloud]:
+    """:func:`payload.encode_cloud` of each run ``bounds[j] .. bounds[j + 1]`` of ``cloud``'s
+    points (the segments of one upload, in order). The intensity is a function of each point
+    alone, so it is computed once for the whole upload; so are the ``raw`` bytes (a fixed
+    record per point, cut at the segment boundaries). Other encodings code each segment on
+    its own (their headers and quantisation depend on the segment's extent)."""
+    inten = payload.intensity(cloud.points, cloud.src_xy, cfg.lidar_height_m)
+    enc, prec = cfg.payload_encoding, cfg.payload_precision_m
+    b = [int(v) for v in np.asarray(bounds).tolist()]
+    whole = payload.encode(cloud.points, inten, enc, prec) if enc == "raw" else b""
+    out = []
+    for a, z in zip(b[:-1], b[1:], strict=True):
+        if enc == "raw":
+            data = whole[a * payload.RAW_BYTES_PER_POINT:z * payload.RAW_BYTES_PER_POINT]
+        else:
+            data = payload.encode(cloud.points[a:z], inten[a:z], enc, prec)
+        src = None if cloud.src_xy is None else cloud.src_xy[a:z]
+        out.append(payload.EncodedCloud(data, enc, prec, cloud.hit[a:z], cloud.cell[a:z], src,
+                                        cloud.grid_m))
+    return out
 
 
 def snapshot_rows(snap: Snapshot, ids: np.ndarray) -> np.ndarray:
