@@ -9,12 +9,13 @@ DataFrame. The run attaches sinks; components never open files.
 A trace level switches the big tables off: a disabled table accepts calls and drops them.
 
 **Streaming.** Once a table holds ``chunk_rows`` rows in memory, they are written as one row
-group of a private spill file (``pyarrow.parquet.ParquetWriter``, category columns as their
-int16 codes) and dropped, so the memory a long run needs for its traces stays bounded by a
-chunk per table. :meth:`TraceSinks.write` converts the spill file row group by row group into
-the output ``<name>.parquet`` (codes back to categories); :meth:`Table.frame` reads it back
-whole, :meth:`Table.iter_columns` one row group at a time (the message metrics are streaming
-aggregates over it). The spill folder is removed when the sinks are closed or collected.
+group (an Arrow IPC record batch, :data:`SPILL_OPTIONS`) of a private spill file, category
+columns as their int16 codes, and dropped, so the memory a long run needs for its traces stays
+bounded by a chunk per table. :meth:`TraceSinks.write` converts the spill file row group by
+row group into the output ``<name>.parquet`` (codes back to categories); :meth:`Table.frame`
+reads it back whole, :meth:`Table.iter_columns` one row group at a time (the message metrics
+are streaming aggregates over it). The spill folder is removed when the sinks are closed or
+collected.
 """
 
 from __future__ import annotations
@@ -167,12 +168,40 @@ _NARROW = {"slot": np.int32, "tx": np.int32, "rx": np.int32, "subch_first": np.i
            "distance_m": np.float32, "sinr_db": np.float32}
 
 
-#: ParquetWriter options of the private spill files, which only this module reads back: LZ4
-#: (cheaper than the default Snappy to write and read), no column statistics, and dictionary
-#: encoding only for the category codes (passed per table), not for ids and times, whose
-#: dictionaries overflow and fall back after costing their build (measured on a 1 Mi-row
-#: messages chunk: write 320 -> 140 ms, write + read 400 -> 220 ms, file 12 -> 16 MB)
-SPILL_OPTIONS: dict[str, Any] = {"compression": "lz4", "write_statistics": False}
+#: Arrow IPC options of the private spill files, which only this module reads back: the
+#: column buffers as they are, LZ4-compressed, with none of parquet's page encoding (measured on
+#: a 1 Mi-row messages chunk: write 120 ms as LZ4 parquet without statistics -> 45 ms, reading
+#: four columns back 33 -> 30-50 ms, file 6.4 -> 7.1 MB); the output files stay parquet
+SPILL_OPTIONS = pa.ipc.IpcWriteOptions(compression="lz4")
+
+
+class _SpillWriter:
+    """One spill segment being written: an Arrow IPC file of record batches (row groups)."""
+
+    def __init__(self, path: Path, schema: pa.Schema) -> None:
+        self._sink = pa.OSFile(str(path), "wb")
+        self._writer = pa.ipc.new_file(self._sink, schema, options=SPILL_OPTIONS)
+
+    def write_table(self, tab: pa.Table) -> None:
+        """Append ``tab`` as record batches."""
+        self._writer.write_table(tab)
+
+    def close(self) -> None:
+        """Write the footer and close the file (it can be read then)."""
+        self._writer.close()
+        self._sink.close()
+
+
+def _spilled_groups(path: Path, cols: list[str] | None = None) -> Iterator[pa.Table]:
+    """The row groups (record batches) of a closed spill segment, as tables (``cols``: only
+    these columns)."""
+    with pa.OSFile(str(path), "rb") as src:
+        reader = pa.ipc.open_file(src)
+        for g in range(reader.num_record_batches):
+            batch = reader.get_batch(g)
+            if cols is not None:
+                batch = batch.select(cols)
+            yield pa.Table.from_batches([batch])
 
 
 class _Const:
@@ -212,7 +241,7 @@ class Table:
         self._spill_dir = spill_dir  # callable returning the spill folder (made on demand)
         self._mem_rows = 0
         self._segments: list[Path] = []
-        self._writer: pq.ParquetWriter | None = None
+        self._writer: _SpillWriter | None = None
         #: writers holding rows back (e.g. the MAC's message rows): called before rows are read
         self._pending: list[Callable[[], None]] = []
 
@@ -309,7 +338,8 @@ class Table:
             self._mem_rows += n
 
     def spill(self) -> None:
-        """Write the rows held in memory as one row group of the spill file; drop them."""
+        """Write the rows held in memory as one row group (record batch) of the spill file;
+        drop them."""
         self._flush_rows()
         if not self._chunks or self._spill_dir is None:
             return
@@ -317,11 +347,10 @@ class Table:
                 for c in self.columns}
         tab = pa.table(cols)
         if self._writer is None:  # a new segment (earlier ones were closed to be read)
-            path = Path(self._spill_dir()) / f"{self.name}.{len(self._segments)}.parquet"
+            path = Path(self._spill_dir()) / f"{self.name}.{len(self._segments)}.arrow"
             self._segments.append(path)
-            self._writer = pq.ParquetWriter(path, tab.schema, **SPILL_OPTIONS,
-                                            use_dictionary=sorted(self._vocab))
-        self._writer.write_table(tab, row_group_size=len(tab))
+            self._writer = _SpillWriter(path, tab.schema)
+        self._writer.write_table(tab)
         self._chunks = []
         self._mem_rows = 0
 
@@ -343,9 +372,7 @@ class Table:
             self._writer.close()
             self._writer = None
         for path in self._segments:
-            src = pq.ParquetFile(path)
-            for g in range(src.num_row_groups):
-                yield src.read_row_group(g)
+            yield from _spilled_groups(path)
 
     def _categories(self, col: str) -> list[str]:
         vocab = self._vocab[col]
@@ -366,9 +393,7 @@ class Table:
             self._writer.close()
             self._writer = None
         for path in self._segments:
-            src = pq.ParquetFile(path)
-            for g in range(src.num_row_groups):
-                tab = src.read_row_group(g, columns=cols)
+            for tab in _spilled_groups(path, cols):
                 yield {c: tab.column(c).to_numpy() for c in cols}
         if self._chunks:
             yield {c: self._column(c) for c in cols}
