@@ -63,7 +63,8 @@ class MessageRows:
         self.dst = np.zeros(0, dtype=np.int64)
         self.t = np.zeros(0)
         self.fail = np.zeros(0, dtype=np.int16)
-        self._pos = 0
+        self._pos = 0  # rows committed to a message
+        self._end = 0  # rows filled (committed or not yet)
         self._pk: list[Packet] = []  # per buffered message: packet, rows, drop reason
         self._n: list[int] = []
         self._drop: list[str] = []
@@ -84,16 +85,22 @@ class MessageRows:
                               int(p.cycle), late, int(p.deadline_us), cause)
 
     def reserve(self, n: int) -> int:
-        """Room for ``n`` more buffered rows; returns the first row they go to."""
-        need = self._pos + int(n)
+        """Room for ``n`` more buffered rows; returns the first row they go to (then
+        :meth:`fill` with how many were written, and :meth:`commit` each message's)."""
+        need = self._end + int(n)
         if need > self.dst.size:
             size = max(need, ROW_BUFFER_ROWS, 2 * self.dst.size)
             for name in ("dst", "t", "fail"):
                 old = getattr(self, name)
                 new = np.empty(size, dtype=old.dtype)
-                new[:self._pos] = old[:self._pos]
+                new[:self._end] = old[:self._end]
                 setattr(self, name, new)
-        return self._pos
+        return self._end
+
+    def fill(self, n: int) -> None:
+        """``n`` rows were written from the reserved position on (their messages follow
+        in :meth:`commit`, in row order)."""
+        self._end += int(n)
 
     def commit(self, p: Packet, drop: str, n: int) -> None:
         """The ``n`` rows filled from the reserved position are message ``p``'s (MAC drop
@@ -114,6 +121,7 @@ class MessageRows:
         self.dst[pos:pos + n] = dst_ids
         self.t[pos:pos + n] = t
         self.fail[pos:pos + n] = fail
+        self.fill(n)
         self.commit(p, drop, n)
 
     def write(self) -> None:
@@ -121,12 +129,15 @@ class MessageRows:
         pk = self._pk
         if not pk:
             return
-        n, drop, rows = self._n, self._drop, self._pos
-        self._pk, self._n, self._drop, self._pos = [], [], [], 0
-        if self._lut is None:
-            self._lut = self.table.category_lut("drop_cause", DROP_CAUSES)
+        n, drop, rows, end = self._n, self._drop, self._pos, self._end
+        self._pk, self._n, self._drop = [], [], []
         # copies: the sink keeps the arrays it is given, the buffers are reused
         dst, t, fail = self.dst[:rows].copy(), self.t[:rows].copy(), self.fail[:rows].copy()
+        for buf in (self.dst, self.t, self.fail):  # rows filled, not committed yet: to the front
+            buf[:end - rows] = buf[rows:end]
+        self._pos, self._end = 0, end - rows
+        if self._lut is None:
+            self._lut = self.table.category_lut("drop_cause", DROP_CAUSES)
         start = r0 = 0
         for k in range(1, len(pk) + 1):
             if k == len(pk) or pk[k].msg_type != pk[start].msg_type:

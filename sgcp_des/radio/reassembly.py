@@ -19,7 +19,7 @@ import numpy as np
 from . import reassembly_kernels
 from .channel import GainModel
 from .message_rows import MessageRows
-from .reassembly_kernels import broadcast_tb, take_rows
+from .reassembly_kernels import FINAL, TRACED, broadcast_tb, slot_broadcasts, take_rows
 from .types import TB, Packet, SlotOutcome
 from .ue_mac import MacContext, MacMessage
 
@@ -42,9 +42,15 @@ class Reassembly:
         #: traced destinations per source radio (:meth:`_dest_matrix`), None: to compute
         self._dests: np.ndarray | None = None
         #: the reception pool: one row per broadcast message in flight, one column per radio
-        #: index: delivery time (us, NaN: not yet) and last loss cause (-1: none)
+        #: index: delivery time (us, NaN: not yet), last loss cause (-1: none), and whether
+        #: the radio is a traced destination
         self._pool_t = np.zeros((0, 0))
         self._pool_f = np.zeros((0, 0), dtype=np.int16)
+        self._pool_d = np.zeros((0, 0), dtype=bool)  # traced destination (radio index)
+        # per-TB scratch of the one-pass slots (:meth:`_all_broadcast`)
+        self._rows_s = np.zeros(0, dtype=np.int64)
+        self._flags_s = np.zeros(0, dtype=np.int8)
+        self._counts_s = np.zeros(0, dtype=np.int64)
         self._free: list[int] = []  # free rows of the pool
         self._scratch = np.zeros(64, dtype=np.int64)  # radios completing a packet, per TB
         reassembly_kernels.warm_up()
@@ -85,6 +91,8 @@ class Reassembly:
         slot = int(outcome.slot)
         t_end = (slot + 1) * self.ctx.slot_us
         tbs = outcome.tbs
+        if not self.receivers and self._all_broadcast(outcome, t_end):
+            return
         if len(tbs) == 1:  # the common case: every pair belongs to the one TB
             rx_all = np.asarray(outcome.rx, dtype=np.int64)
             ok_all = np.asarray(outcome.delivered, dtype=bool)
@@ -122,6 +130,61 @@ class Reassembly:
         for msg in finals:
             if not msg.finalized and msg.outstanding == 0 and not msg.more:
                 self.finalize(msg)
+
+    def _all_broadcast(self, outcome: SlotOutcome, t_end: int) -> bool:
+        """:meth:`on_slot` in one compiled pass (:func:`slot_broadcasts`) when every TB of
+        the slot is a single-segment broadcast (or of a message already final) and no radio
+        has a callback: then no code outside the MAC runs between the TBs and the pass is
+        the per-TB path exactly. Returns False, having changed nothing, otherwise."""
+        tbs = outcome.tbs
+        msgs = self.ctx.msgs
+        found = [msgs.get(tb.packet) for tb in tbs]
+        for msg in found:
+            if msg is not None and not msg.finalized and (msg.unicast or msg.got is not None):
+                return False
+        n = len(tbs)
+        if self._rows_s.size < n:
+            self._rows_s = np.empty(2 * n, dtype=np.int64)
+            self._flags_s = np.empty(2 * n, dtype=np.int8)
+            self._counts_s = np.empty(2 * n, dtype=np.int64)
+        rows_s, flags_s = self._rows_s, self._flags_s
+        node_of = self.ctx.node_of_idx
+        finals: list[tuple[int, MacMessage]] = []
+        for i, tb in enumerate(tbs):
+            node = node_of.get(tb.tx)
+            if node is not None:
+                node.planned.pop(tb.slot, None)
+            msg = found[i]
+            if msg is None or msg.finalized:
+                rows_s[i] = -1
+                flags_s[i] = 0
+                continue
+            msg.outstanding -= 1
+            rows_s[i] = msg.row
+            flag = TRACED if msg.traced else 0
+            if msg.outstanding == 0 and not msg.more:
+                flag |= FINAL
+                finals.append((i, msg))
+            flags_s[i] = flag
+        cap = self.gains.capacity
+        if self._pool_t.shape[1] < cap:
+            self._grow_pool(cap, 0)
+        rows = self.rows
+        pos = rows.reserve(len(finals) * self._pool_t.shape[1])
+        k = slot_broadcasts(outcome.tb_index, outcome.rx, outcome.delivered, outcome.cause,
+                            float(t_end), rows_s[:n], flags_s[:n], self._pool_t, self._pool_f,
+                            self._pool_d, self.ctx.registry.node_arr, rows.dst, rows.t,
+                            rows.fail, pos, self._counts_s)
+        rows.fill(k)
+        counts = self._counts_s
+        for i, msg in finals:
+            msg.finalized = True
+            self.ctx.msgs.pop(msg.packet, None)
+            msg.node.msgs.discard(msg.packet)
+            self._free.append(msg.row)
+            if counts[i]:
+                rows.commit(msg.packet, msg.drop, int(counts[i]))
+        return True
 
     @staticmethod
     def note_losses(msg: MacMessage, rx: np.ndarray, ok: np.ndarray,
@@ -208,13 +271,14 @@ class Reassembly:
             self.rows.unicast(msg.packet, msg.t_done, msg.drop, msg.fail_dst)
             return
         self.ensure_dests(msg)
-        dests, row = msg.dests, msg.row
+        row = msg.row
         rows = self.rows
-        pos = rows.reserve(dests.size)
-        k = take_rows(self._pool_t[row], self._pool_f[row], dests, self.ctx.registry.node_arr,
-                      rows.dst, rows.t, rows.fail, pos)
+        pos = rows.reserve(self._pool_d.shape[1])
+        k = take_rows(self._pool_t[row], self._pool_f[row], self._pool_d[row],
+                      self.ctx.registry.node_arr, rows.dst, rows.t, rows.fail, pos)
         self._free.append(row)
         if k:
+            rows.fill(k)
             rows.commit(msg.packet, msg.drop, k)
 
     def finalize_all(self, drop: str) -> int:
@@ -242,7 +306,8 @@ class Reassembly:
         if msg.n_seg > 1:
             msg.got = np.zeros((msg.n_seg, cap), dtype=bool)
         if msg.traced:  # no message rows: no destinations needed
-            msg.dests = self._dest_matrix()[msg.node.idx]
+            mat = self._dest_matrix()
+            self._pool_d[msg.row, :mat.shape[1]] = mat[msg.node.idx]
 
     def _dest_matrix(self) -> np.ndarray:
         """``(cap, cap)`` bool: ``[s, r]`` radio ``r`` listens, is within the reporting range
@@ -270,7 +335,9 @@ class Reassembly:
             return
         t = np.full((n + add, cols), np.nan)
         f = np.full((n + add, cols), -1, dtype=np.int16)
+        d = np.zeros((n + add, cols), dtype=bool)
         t[:n, :c] = self._pool_t
         f[:n, :c] = self._pool_f
-        self._pool_t, self._pool_f = t, f
+        d[:n, :c] = self._pool_d
+        self._pool_t, self._pool_f, self._pool_d = t, f, d
         self._free.extend(range(n + add - 1, n - 1, -1))

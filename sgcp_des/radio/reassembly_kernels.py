@@ -52,8 +52,8 @@ def take_rows(t_del, fail, dests, node_of, out_dst, out_t, out_fail, pos):
 
     ``dests[r]``: radio ``r`` is a traced destination (ascending radio index gives the row
     order); a row holds the node id ``node_of[r]``, the delivery time ``t_del[r]`` (us,
-    NaN) and the last loss cause ``fail[r]``. Afterwards every ``t_del`` is NaN and every
-    ``fail`` -1 (the pool row can serve the next message)."""
+    NaN) and the last loss cause ``fail[r]``. Afterwards every ``t_del`` is NaN, every
+    ``fail`` -1 and every ``dests`` False (the pool row can serve the next message)."""
     k = pos
     for r in range(dests.size):
         if dests[r]:
@@ -64,6 +64,53 @@ def take_rows(t_del, fail, dests, node_of, out_dst, out_t, out_fail, pos):
     for r in range(t_del.size):
         t_del[r] = np.nan
         fail[r] = -1
+        dests[r] = False
+    return k - pos
+
+
+#: flags of a TB in :func:`slot_broadcasts`: its message is traced / final after it
+TRACED, FINAL = 1, 2
+
+
+@njit(cache=True)
+def slot_broadcasts(tb_index, rx, ok, cause, t_end, rows, flags, t_pool, f_pool, d_pool,
+                    node_of, out_dst, out_t, out_fail, pos, counts):
+    """One slot whose TBs are all single-segment broadcasts, in one pass: the pairs
+    ``(tb_index[j], rx[j], ok[j], cause[j])`` applied to the pool rows ``rows[i]`` of the
+    TBs' messages (-1: a TB to ignore) as :func:`broadcast_tb` does, then the rows of every
+    message final after its TB (``flags[i] & FINAL``; written when ``flags[i] & TRACED``)
+    appended in TB order at ``pos`` as :func:`take_rows` does, ``counts[i]`` rows each, and
+    their pool rows reset. Returns the rows appended."""
+    for j in range(rx.size):
+        i = tb_index[j]
+        row = rows[i]
+        if row < 0:
+            continue
+        r = rx[j]
+        if ok[j]:
+            if np.isnan(t_pool[row, r]):
+                t_pool[row, r] = t_end
+        elif flags[i] & TRACED:
+            f_pool[row, r] = cause[j]
+    k = pos
+    for i in range(rows.size):
+        counts[i] = 0
+        if not flags[i] & FINAL:
+            continue
+        row = rows[i]
+        c0 = k
+        for r in range(d_pool.shape[1]):
+            if d_pool[row, r]:
+                if flags[i] & TRACED:
+                    out_dst[k] = node_of[r]
+                    out_t[k] = t_pool[row, r]
+                    out_fail[k] = f_pool[row, r]
+                    k += 1
+                d_pool[row, r] = False
+        for r in range(t_pool.shape[1]):
+            t_pool[row, r] = np.nan
+            f_pool[row, r] = -1
+        counts[i] = k - c0
     return k - pos
 
 
@@ -76,5 +123,10 @@ def warm_up() -> None:
         broadcast_tb(t_pool[0], g, 0, f_pool[0], True, np.zeros(1, dtype=np.int64),
                      np.ones(1, dtype=bool), np.zeros(1, dtype=np.int8), 1.0,
                      np.zeros(1, dtype=np.int64))
-    take_rows(t_pool[0], f_pool[0], np.ones(1, dtype=bool), np.zeros(1, dtype=np.int64),
-              np.zeros(1, dtype=np.int64), np.zeros(1), np.zeros(1, dtype=np.int16), 0)
+    d_pool = np.ones((1, 1), dtype=bool)
+    out = (np.zeros(1, dtype=np.int64), np.zeros(1), np.zeros(1, dtype=np.int16))
+    take_rows(t_pool[0], f_pool[0], d_pool[0], np.zeros(1, dtype=np.int64), *out, 0)
+    one = np.zeros(1, dtype=np.int64)
+    slot_broadcasts(one, one, np.ones(1, dtype=bool), np.zeros(1, dtype=np.int8), 1.0, one,
+                    np.zeros(1, dtype=np.int8), t_pool, f_pool, d_pool, one, *out, 0,
+                    np.zeros(1, dtype=np.int64))

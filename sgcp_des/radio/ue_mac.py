@@ -75,12 +75,9 @@ class MacMessage:
     lost: bool = False  # a unicast segment can no longer arrive
     finalized: bool = False
     first_tx_done: bool = False  # destinations fixed
-    #: broadcast: row of the reception pool (per-radio delivery times and loss causes,
-    #: :class:`~sgcp_des.radio.reassembly.Reassembly`), -1: none yet
+    #: broadcast: row of the reception pool (per-radio delivery times, loss causes and
+    #: traced destinations, :class:`~sgcp_des.radio.reassembly.Reassembly`), -1: none yet
     row: int = -1
-    #: traced broadcast: mask of the destination radio indices (a row of the reassembly's
-    #: destination matrix, never written)
-    dests: np.ndarray | None = None
     #: multi-segment broadcast: (n_seg, cap) segments received per radio index
     got: np.ndarray | None = None
     #: unicast: segments acknowledged

@@ -732,3 +732,48 @@ def test_drop_cause_index_by_hand():
     assert [DROP_CAUSES[i] for i in got] == ["delivered", "collision", "not_received"]
     got = drop_cause_index("node_left", np.array([True, False]), np.array([1, 2]))
     assert [DROP_CAUSES[i] for i in got] == ["delivered", "node_left"]
+
+
+def test_message_rows_filled_ahead_of_commits_survive_a_write(monkeypatch):
+    """Rows of several messages filled at once (the one-pass slots) and committed one by
+    one, the buffer written in between (a small buffer): the same rows and order as
+    writing each message alone."""
+    from sgcp_des.radio import message_rows
+    from sgcp_des.radio.message_rows import DROP_CAUSES, MessageRows, drop_cause_index
+
+    monkeypatch.setattr(message_rows, "ROW_BUFFER_ROWS", 5)
+    ref_t = TraceSinks("full")["messages"]
+    buf_t = TraceSinks("full")["messages"]
+    rows = MessageRows(buf_t)
+    rng = np.random.default_rng(5)
+    lut = ref_t.category_lut("drop_cause", DROP_CAUSES)
+    k = 0
+    for _group in range(12):
+        group = []
+        for _ in range(int(rng.integers(2, 7))):
+            k += 1
+            n = int(rng.integers(0, 4))
+            p = Packet(msg_id=k, msg_type=["cam", "cpm"][k % 2], src=k % 5, dst=BROADCAST,
+                       size_bytes=100, t_created_us=1000 * k, deadline_us=1000 * k + 500)
+            dst = np.arange(n, dtype=np.int64) + 10
+            t = np.where(rng.random(n) < 0.5, 1000.0 * k + rng.integers(0, 900, n), np.nan)
+            fail = rng.integers(-1, 5, n).astype(np.int16)
+            group.append((p, dst, t, fail))
+        pos = rows.reserve(sum(g[1].size for g in group) + 3)
+        for p, dst, t, fail in group:
+            n = dst.size
+            rows.dst[pos:pos + n], rows.t[pos:pos + n], rows.fail[pos:pos + n] = dst, t, fail
+            pos += n
+        rows.fill(sum(g[1].size for g in group))
+        for p, dst, t, fail in group:
+            if dst.size:
+                rows.commit(p, "", dst.size)
+                ref_t.extend(msg_id=p.msg_id, msg_type=p.msg_type, src=p.src, dst=dst,
+                             bytes=p.size_bytes, t_created_us=p.t_created_us,
+                             t_delivered_us=t, cycle=p.cycle,
+                             late=np.isfinite(t) & (t > p.deadline_us),
+                             deadline_us=p.deadline_us,
+                             drop_cause=lut[drop_cause_index("", np.isfinite(t), fail)])
+    a, b = buf_t.frame(), ref_t.frame()
+    assert len(a) == len(b) > 0
+    assert a.astype(str).equals(b.astype(str))
