@@ -114,19 +114,27 @@ def slot_broadcasts(tb_index, rx, ok, cause, t_end, rows, flags, t_pool, f_pool,
     return k - pos
 
 
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
 def warm_up() -> None:
-    """Load (or compile) the kernels for the MAC's argument types."""
+    """Load (or compile) the kernels for the MAC's argument types: the medium's pair arrays
+    are read-only (a slot's own slices), reordered copies of them writable."""
     t_pool = np.full((1, 1), np.nan)
     f_pool = np.full((1, 1), -1, dtype=np.int16)
-    got = np.zeros((2, 1), dtype=bool)
-    for g in (got, np.zeros((0, 0), dtype=bool)):
-        broadcast_tb(t_pool[0], g, 0, f_pool[0], True, np.zeros(1, dtype=np.int64),
-                     np.ones(1, dtype=bool), np.zeros(1, dtype=np.int8), 1.0,
-                     np.zeros(1, dtype=np.int64))
     d_pool = np.ones((1, 1), dtype=bool)
-    out = (np.zeros(1, dtype=np.int64), np.zeros(1), np.zeros(1, dtype=np.int16))
-    take_rows(t_pool[0], f_pool[0], d_pool[0], np.zeros(1, dtype=np.int64), *out, 0)
     one = np.zeros(1, dtype=np.int64)
-    slot_broadcasts(one, one, np.ones(1, dtype=bool), np.zeros(1, dtype=np.int8), 1.0, one,
-                    np.zeros(1, dtype=np.int8), t_pool, f_pool, d_pool, one, *out, 0,
-                    np.zeros(1, dtype=np.int64))
+    for frozen in (False, True):
+        pairs = (np.zeros(1, dtype=np.int64), np.ones(1, dtype=bool),
+                 np.zeros(1, dtype=np.int8))
+        if frozen:
+            pairs = tuple(_frozen(a) for a in pairs)
+        for g in (np.zeros((2, 1), dtype=bool), np.zeros((0, 0), dtype=bool)):
+            broadcast_tb(t_pool[0], g, 0, f_pool[0], True, *pairs, 1.0,
+                         np.zeros(1, dtype=np.int64))
+    out = (np.zeros(1, dtype=np.int64), np.zeros(1), np.zeros(1, dtype=np.int16))
+    take_rows(t_pool[0], f_pool[0], d_pool[0], one, *out, 0)
+    slot_broadcasts(one, *pairs, 1.0, one, np.zeros(1, dtype=np.int8), t_pool, f_pool,
+                    d_pool, one, *out, 0, np.zeros(1, dtype=np.int64))
