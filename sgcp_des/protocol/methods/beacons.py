@@ -3,6 +3,7 @@ SB-SPS (the usual Mode 2 PRR study: ``traffic.beacon_bytes`` every ``beacon_peri
 
 from __future__ import annotations
 
+from functools import partial
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -25,6 +26,8 @@ class BeaconsMethod(Method):
         super().__init__(sim)
         self.period_us = ms_to_us(self.sc.traffic.beacon_period_ms)
         self.procs: dict[int, Any] = {}
+        #: per vehicle: the timeout of its next beacon and the callback it holds
+        self._ticks: dict[int, tuple[Any, Any]] = {}
         self.generated = 0
 
     def _has_radio(self, snap: Snapshot, i: int) -> bool:
@@ -45,6 +48,9 @@ class BeaconsMethod(Method):
             if proc is not None:
                 if proc.is_alive:
                     proc.interrupt("left")
+                tick = self._ticks.pop(vid, None)
+                if tick is not None:  # the next beacon's timeout fires without effect
+                    tick[0].callbacks.remove(tick[1])
                 self.sidelink.remove_node(vid)
 
     def positions_updated(self, snap: Snapshot) -> None:
@@ -54,6 +60,9 @@ class BeaconsMethod(Method):
             self.sidelink.update_positions(ids, np.column_stack([snap.x[rows], snap.y[rows]]))
 
     def _beacon(self, vid: int):
+        """Start of a vehicle's beacons: the jitter, the SB-SPS flow, the first beacon; the
+        later ones follow from :meth:`_tick` (a timeout callback per beacon, no process
+        wake-up: the events are the same, in the same order)."""
         import simpy
 
         tr = self.sc.traffic
@@ -62,17 +71,22 @@ class BeaconsMethod(Method):
             if tr.beacon_jitter:
                 yield self.env.timeout(int(rng.integers(0, self.period_us)))
             flow = self.sidelink.open_sps(vid, tr.beacon_bytes, tr.beacon_period_ms)
-            while True:
-                now = int(self.env.now)
-                pkt = Packet(msg_id=self.sidelink.new_msg_id(), msg_type="beacon", src=vid,
-                             dst=BROADCAST, size_bytes=tr.beacon_bytes, t_created_us=now,
-                             deadline_us=now + self.period_us,
-                             cycle=now // self.sim.cycle_us)
-                flow.submit(pkt)
-                self.generated += 1
-                yield self.env.timeout(self.period_us)
         except simpy.Interrupt:
             return
+        self._tick(vid, flow)
+
+    def _tick(self, vid: int, flow: Any, _event: Any = None) -> None:
+        """Beacon of ``vid`` now on ``flow``; the next one a period later."""
+        now = int(self.env.now)
+        pkt = Packet(msg_id=self.sidelink.new_msg_id(), msg_type="beacon", src=vid,
+                     dst=BROADCAST, size_bytes=self.sc.traffic.beacon_bytes, t_created_us=now,
+                     deadline_us=now + self.period_us, cycle=now // self.sim.cycle_us)
+        flow.submit(pkt)
+        self.generated += 1
+        ev = self.env.timeout(self.period_us)
+        cb = partial(self._tick, vid, flow)
+        ev.callbacks.append(cb)
+        self._ticks[vid] = (ev, cb)
 
     def finalize(self) -> dict[str, Any]:
         return {"beacons_generated": self.generated}
