@@ -248,6 +248,7 @@ class PacketIntake:
         self.traced = traced  # the messages table is written
         self._seg_cache: dict[tuple[int, int], tuple[int, tuple[int, ...]]] = {}
         self._serial = 0  # messages created (serials of MacMessage)
+        self._harq_max = int(ctx.scenario.mac.harq_max_retx)
 
     @property
     def issued_serial(self) -> int:
@@ -318,14 +319,11 @@ class PacketIntake:
         ctx = self.ctx
         n_seg = len(seg_bytes)
         self._serial += 1
-        msg = MacMessage(packet=packet, node=node, unicast=unicast, dst_idx=dst_idx, mcs=mcs,
-                         seg_bytes=seg_bytes, harq_max=int(ctx.scenario.mac.harq_max_retx),
-                         traced=(int(packet.t_created_us) >= ctx.warmup_us and self.traced),
-                         serial=self._serial)
-        msg.sent = [False] * n_seg
-        if unicast:
-            msg.acked = [False] * n_seg
-            msg.retx = [0] * n_seg
+        # every list given: no default factory runs per message
+        msg = MacMessage(packet, node, unicast, dst_idx, mcs, seg_bytes, self._harq_max,
+                         int(packet.t_created_us) >= ctx.warmup_us and self.traced,
+                         self._serial, acked=[False] * n_seg if unicast else [],
+                         retx=[0] * n_seg if unicast else [], sent=[False] * n_seg, nacks=[])
         ctx.msgs[packet] = msg
         node.msgs.add(packet)
         return msg
