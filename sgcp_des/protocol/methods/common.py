@@ -179,12 +179,29 @@ class CooperativeMethod(Method):
     def region(self, xy: np.ndarray, radius_m: float) -> np.ndarray:
         """Cells whose centre is within ``radius_m`` of ``xy`` (memoised within a cycle: the
         protocol asks for the same vehicles' sensing and requirement regions many times)."""
-        key = (round(float(xy[0]), 3), round(float(xy[1]), 3), float(radius_m))
+        key = _region_key(xy, radius_m)
         out = self._regions.get(key)
         if out is None:
             out = self.grid.cells_within(np.asarray(xy, dtype=float), radius_m)
             self._regions[key] = out
         return out
+
+    def region_radii(self) -> tuple[float, ...]:
+        """Radii (m) of the regions asked around every CAV's position in a cycle (computed
+        for all CAVs at once at the cycle start): the sensing region."""
+        return (float(self.pcfg.r_sens_m),)
+
+    def _prime_regions(self, xy: np.ndarray) -> None:
+        """:meth:`region` of every position ``xy`` (n, 2) m for each of :meth:`region_radii`,
+        in one :meth:`Grid.cells_within_many` call per radius (the same cells, sorted, as one
+        call per position)."""
+        if len(xy) == 0:
+            return
+        for radius in self.region_radii():
+            owner, cells = self.grid.cells_within_many(xy, radius)
+            bounds = np.searchsorted(owner, np.arange(len(xy) + 1)).tolist()
+            for k, q in enumerate(xy):
+                self._regions.setdefault(_region_key(q, radius), cells[bounds[k]:bounds[k + 1]])
 
     def cycle_started(self, cycle: int, snap: Snapshot) -> None:
         self._regions.clear()
@@ -210,11 +227,12 @@ class CooperativeMethod(Method):
             self._building_edges = lidar.building_edges(self.sim.mobility.buildings)
         frames: dict[int, CavFrame] = {}
         vel = snap.velocity_xy()
-        for vid, r in zip(vids.tolist(), rows.tolist(), strict=True):
+        xys = np.column_stack([snap.x[rows], snap.y[rows]]).astype(float)
+        self._prime_regions(xys)
+        for vid, r, xy in zip(vids.tolist(), rows.tolist(), xys, strict=True):
             cloud = lidar.scan(r, boxes, self._building_edges, self.pcfg, rng, self.geometry)
             cells, rho = cloud.density()
-            xy = np.array([snap.x[r], snap.y[r]])
-            frames[vid] = CavFrame(vid, cloud, xy, vel[r].copy(), cells, rho,
+            frames[vid] = CavFrame(vid, cloud, xy.copy(), vel[r].copy(), cells, rho,
                                    self.region(xy, self.pcfg.r_sens_m))
         if measuring:
             n = len(snap.ids)
@@ -595,6 +613,12 @@ class CooperativeMethod(Method):
                                 "p99": float(np.percentile(self._fusion_ms, 99))}
         out["protocol"] = {k: float(v) for k, v in s.items()}
         return out
+
+
+def _region_key(xy: np.ndarray, radius_m: float) -> tuple[float, float, float]:
+    """Memo key of a region: the position to the millimetre (two vehicles are never that
+    close) and the radius."""
+    return (round(float(xy[0]), 3), round(float(xy[1]), 3), float(radius_m))
 
 
 def encode_segments(cloud: PointCloud, bounds: np.ndarray, cfg) -> list[payload.EncodedCloud]:
