@@ -6,6 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from sgcp_des.perception.utility import Utility
 from sgcp_des.protocol.methods import linksched as ls
 
 
@@ -233,3 +234,70 @@ def test_concurrent_mcs_counts_the_near_members_leakage_by_hand():
     assert got[1] == min(planned[1], phy.la_mcs(sinr_db, phy.la_margin_db(1, ray), top, 1))
     assert got[1] < planned[1]
     assert _method_with({1: near, 2: far}, inband=False).concurrent_mcs(0, uploads) == planned
+
+
+def _reference_sinr_db(members, subch, profiles, links, g, p_mw, n_mw):
+    """The planned SINR as the plain double loop (interferers added one by one)."""
+    out = []
+    for i, b in enumerate(members):
+        lb, kb = links[b], subch[i]
+        interf = 0.0
+        for j, c in enumerate(members):
+            if c == b or (profiles[j] is None and subch[j] != kb):
+                continue
+            w = 1.0 if profiles[j] is None else float(profiles[j][kb])
+            interf += p_mw * g[links[c].tx, lb.rx] * w
+        out.append(10.0 * np.log10(p_mw * g[lb.tx, lb.rx] / (n_mw + interf)))
+    return np.array(out)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 12), st.integers(1, 6), st.booleans())
+def test_sinr_matrix_form_equals_the_loop_bit_for_bit(seed, n_links, n_subch, leaky):
+    rng = np.random.default_rng(seed)
+    n = 8
+    g = 10.0 ** (rng.uniform(-120.0, -60.0, (n, n)) / 10.0)
+    links = [ls.Link(int(a), int(b), np.ones(3, bool))
+             for a, b in (rng.choice(n, 2, replace=False) for _ in range(n_links))]
+    members = rng.permutation(n_links).tolist()
+    subch = rng.integers(0, n_subch, n_links).tolist()
+    profiles = ([10.0 ** (rng.uniform(-5.0, 0.0, n_subch)) for _ in members] if leaky
+                else [None] * n_links)
+    got = ls._sinr_db(members, subch, profiles, links, g, 200.0, 1e-10)
+    np.testing.assert_array_equal(got, _reference_sinr_db(members, subch, profiles, links, g,
+                                                          200.0, 1e-10))
+
+
+def _reference_candidates(x, rho, need, f, comm_range_m):
+    """The candidate links and weights as the plain per-pair loop."""
+    n = len(x)
+    out = []
+    for j in range(n):
+        cand = []
+        for i in range(n):
+            if i == j or np.linalg.norm(x[i] - x[j]) > comm_range_m:
+                continue
+            mask = need[j] & (rho[i] > 0)
+            if mask.any():
+                w = float(np.sum(f(rho[j, mask] + rho[i, mask]) - f(rho[j, mask])))
+                if w > 0:
+                    cand.append((w, i, mask))
+        cand.sort(key=lambda t: (-t[0], t[1]))
+        out += [(i, j, w, mask) for w, i, mask in cand]
+    return out
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(2, 9), st.integers(1, 40))
+def test_candidate_links_equal_the_pair_loop_bit_for_bit(seed, n, n_cells):
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(0.0, 150.0, (n, 2))
+    rho = np.where(rng.random((n, n_cells)) < 0.5, rng.exponential(1.0, (n, n_cells)), 0.0)
+    need = rng.random((n, n_cells)) < 0.6
+    fu = Utility().f  # the simulator's utility (expm1)
+    links, w = ls.candidate_links(x, rho, need, fu, 100.0)
+    ref = _reference_candidates(x, rho, need, fu, 100.0)
+    assert [(lk.tx, lk.rx) for lk in links] == [(i, j) for i, j, _, _ in ref]
+    assert w.tolist() == [r[2] for r in ref]
+    for lk, r in zip(links, ref, strict=True):
+        np.testing.assert_array_equal(lk.cells, r[3])

@@ -310,14 +310,19 @@ class CooperativeMethod(Method):
         margin = phy.la_margin_db(1, ch.fast_fading)
         top = int(self.sc.phy.unicast_mcs_max)
 
-        # the planners ask for the same (subchannel, MCS) profile once per candidate resource
+        # the planners ask for the same (subchannel, MCS) profile once per candidate resource,
+        # mostly at the same planned SINR (-inf: the lowest MCS)
         profiles: dict[tuple[int, int], np.ndarray] = {}
+        by_sinr: dict[tuple[int, float], np.ndarray] = {}
 
         def emission(k: int, sinr_db: float) -> np.ndarray:
-            key = (int(k), phy.la_mcs(sinr_db, margin, top, 1))
-            if key not in profiles:
-                profiles[key] = self.emission_profile(key[0], 1, key[1])
-            return profiles[key]
+            out = by_sinr.get((int(k), float(sinr_db)))
+            if out is None:
+                key = (int(k), phy.la_mcs(sinr_db, margin, top, 1))
+                if key not in profiles:
+                    profiles[key] = self.emission_profile(key[0], 1, key[1])
+                out = by_sinr[(int(k), float(sinr_db))] = profiles[key]
+            return out
 
         plan = linksched.schedule_links(
             x, rho, need, cells, self.utility.f, comm_range_m=self.prot.comm_range_m,

@@ -55,16 +55,20 @@ def candidate_links(x: np.ndarray, rho: np.ndarray, need: np.ndarray, f: Utility
     links (positive weight only) and their weights."""
     n = len(x)
     d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=-1)
+    has = rho > 0
     links, weights = [], []
     for j in range(n):
         cand = []
+        masks = need[j][None, :] & has  # masks[i]: the cells link i -> j would carry
+        useful = masks.any(axis=1)
+        # f is elementwise: the gain of every cell for every provider at once; each link's
+        # weight sums its own cells, in cell order, as the per-link sum does
+        gain = f(rho[j][None, :] + rho) - f(rho[j])[None, :]
         for i in range(n):
-            if i == j or d[i, j] > comm_range_m:
+            if i == j or d[i, j] > comm_range_m or not useful[i]:
                 continue
-            mask = need[j] & (rho[i] > 0)
-            if not mask.any():
-                continue
-            w = float(np.sum(f(rho[j, mask] + rho[i, mask]) - f(rho[j, mask])))
+            mask = masks[i]
+            w = float(np.sum(gain[i, mask]))
             if w > 0:
                 cand.append((w, i, mask))
         cand.sort(key=lambda t: (-t[0], t[1]))
@@ -108,23 +112,26 @@ def _sinr_db(members: list[int], subch: list[int], profiles: list[np.ndarray | N
              links: list[Link], g: np.ndarray, p_mw: float, n_mw: float) -> np.ndarray:
     """Planned SINR (dB) of each link ``members[i]`` on subchannel ``subch[i]`` with the
     other links of its phase as interferers, link ``c`` weighted by ``profiles[c]`` at the
-    victim's subchannel (None: co-channel only, weight 1 on its own subchannel)."""
-    out = np.empty(len(members))
-    for i, b in enumerate(members):
-        lb, kb = links[b], subch[i]
-        interf = sum(p_mw * g[links[c].tx, lb.rx] * _weight(profiles[j], kb)
-                     for j, c in enumerate(members) if c != b
-                     and (profiles[j] is not None or subch[j] == kb))
-        out[i] = 10.0 * np.log10(p_mw * g[lb.tx, lb.rx] / (n_mw + interf))
-    return out
+    victim's subchannel (None: co-channel only, weight 1 on its own subchannel).
 
-
-def _weight(profile: np.ndarray | None, k_victim: int) -> float:
-    """Power of a TB with ``profile`` arriving on ``k_victim``, relative to its in-band power
-    (None: the co-channel case, 1)."""
-    if profile is None:
-        return 1.0
-    return float(profile[k_victim])
+    All (interferer, victim) terms at once; each victim's interference is summed over the
+    interferers in order (a running sum, as a loop would add them; a term that does not
+    count is 0 and leaves the sum unchanged)."""
+    m = len(members)
+    if m == 0:
+        return np.empty(0)
+    ids = np.asarray(members, dtype=np.int64)
+    tx = np.array([links[c].tx for c in members], dtype=np.int64)
+    rx = np.array([links[c].rx for c in members], dtype=np.int64)
+    k = np.asarray(subch, dtype=np.int64)
+    w = np.empty((m, m))  # w[j, i]: weight of interferer j on victim i's subchannel
+    for j, prof in enumerate(profiles):
+        w[j] = prof[k] if prof is not None else (k == k[j])
+    terms = p_mw * g[tx[:, None], rx[None, :]] * w
+    terms = np.where(ids[:, None] != ids[None, :], terms, 0.0)
+    interf = np.cumsum(terms, axis=0)[-1]
+    ratio = p_mw * g[tx, rx] / (n_mw + interf)
+    return np.array([10.0 * np.log10(v) for v in ratio])
 
 
 def _phase_view(pl: Placement, ph: int) -> tuple[list[int], list[int]]:
