@@ -329,7 +329,7 @@ class CavAgent:
         self.state.neighbours[msg.src] = Neighbour(
             msg.src, msg.cycle, np.array([msg.x_m, msg.y_m]), np.array([msg.vx_mps, msg.vy_mps]),
             msg.role, msg.cluster, msg.cells, msg.densities(self.p.quant),
-            msg.cluster_size, frozenset(int(m) for m in msg.members))
+            msg.cluster_size, frozenset(msg.members.tolist()))
 
     # ------------------------------------------------------------------ cluster view
 

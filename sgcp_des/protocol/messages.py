@@ -117,12 +117,13 @@ class DensityQuantizer:
     def encode(self, rho) -> np.ndarray:
         """uint8 codes of densities ``rho`` (points/m^2; negative values are an error)."""
         r = np.asarray(rho, dtype=float)
-        if np.any(r < 0) or not np.all(np.isfinite(r)):
+        # min >= 0 and max < inf: every value finite and non-negative (NaN fails both)
+        if r.size and not (r.min() >= 0.0 and r.max() < np.inf):
             raise ValueError("DensityQuantizer.encode: densities must be finite and >= 0")
-        with np.errstate(divide="ignore"):
-            k = np.floor(np.log(np.maximum(r, self.rho_min) / self.rho_min)
-                         / np.log(self.ratio)) + 1.0
-        k = np.clip(k, 1, 255)
+        # the argument of the log is >= 1 (rho_min > 0), so k >= 1 before the clip
+        k = np.floor(np.log(np.maximum(r, self.rho_min) / self.rho_min)
+                     / np.log(self.ratio)) + 1.0
+        k = np.minimum(np.maximum(k, 1.0), 255.0)
         return np.where(r > 0, k, 0).astype(np.uint8)
 
     def decode(self, code) -> np.ndarray:
@@ -195,8 +196,12 @@ def _array_field() -> Any:
 
 
 def _frozen_array(value: Any, dtype: type) -> np.ndarray:
-    # np.array copies: the flattened copy aliases nothing the caller holds
-    a: np.ndarray = np.array(value, dtype=dtype).reshape(-1)
+    # a copy: the flattened array aliases nothing the caller holds
+    a: np.ndarray
+    if type(value) is np.ndarray and value.ndim == 1 and value.dtype == dtype:
+        a = value.copy()  # the common case (protocol arrays), without the conversion
+    else:
+        a = np.array(value, dtype=dtype).reshape(-1)
     a.setflags(write=False)
     return a
 
