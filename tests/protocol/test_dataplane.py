@@ -300,7 +300,7 @@ def test_pack_pieces_match_the_loop_definition(counts, tb, n_tbs):
     assert dp.pack_points(counts, tb, n_tbs, FMT) == ref
     msg, pos, start, k = dp.pack_pieces(counts, tb, n_tbs, FMT)
     flat = [(j, *piece) for j, m in enumerate(ref) for piece in m]
-    assert list(zip(msg.tolist(), pos.tolist(), start.tolist(), k.tolist())) == flat
+    assert list(zip(msg.tolist(), pos.tolist(), start.tolist(), k.tolist(), strict=True)) == flat
     sent = sum(p[2] for m in ref for p in m)
     cells = ref[-1][-1][0] + 1 if ref else 0
     assert dp.fit_counts(counts, tb, n_tbs, FMT) == (cells, sent)
