@@ -161,11 +161,54 @@ def intersection_areas(a, b, ca, cb, cos_a, sin_a, cos_b, sin_b):
 
 
 @njit(cache=True)
+def corners(b, cos_b, sin_b):
+    """Corners (n, 4, 2) of boxes ``b`` (n, 5) with heading cosines / sines ``cos_b``,
+    ``sin_b``: :func:`~sgcp_des.perception.grid.box_corners`' arithmetic (front-left,
+    rear-left, rear-right, front-right; ``x + c lx - s ly``, ``y + s lx + c ly``)."""
+    out = np.empty((b.shape[0], 4, 2))
+    for i in range(b.shape[0]):
+        c = cos_b[i]
+        s = sin_b[i]
+        for k in range(4):
+            lx = b[i, 3] * (0.5 if k == 0 or k == 3 else -0.5)
+            ly = b[i, 4] * (0.5 if k < 2 else -0.5)
+            out[i, k, 0] = b[i, 0] + c * lx - s * ly
+            out[i, k, 1] = b[i, 1] + s * lx + c * ly
+    return out
+
+
+@njit(cache=True)
+def _apart(c, i, j, ax, ay):
+    """Whether the corners ``c[i]`` and ``c[j]`` (n, 4, 2) project onto the axis (ax, ay)
+    and its normal as intervals more than 1e-6 m apart (a separating axis: the rectangles
+    are disjoint by far more than the 1e-9 m inside tolerance of :func:`_pair_area`, whose
+    area is then 0)."""
+    for axis in range(2):
+        px = ax if axis == 0 else -ay
+        py = ay if axis == 0 else ax
+        lo_i = hi_i = c[i, 0, 0] * px + c[i, 0, 1] * py
+        lo_j = hi_j = c[j, 0, 0] * px + c[j, 0, 1] * py
+        for k in range(1, 4):
+            pi = c[i, k, 0] * px + c[i, k, 1] * py
+            pj = c[j, k, 0] * px + c[j, k, 1] * py
+            lo_i = min(lo_i, pi)
+            hi_i = max(hi_i, pi)
+            lo_j = min(lo_j, pj)
+            hi_j = max(hi_j, pj)
+        if lo_j > hi_i + 1e-6 or lo_i > hi_j + 1e-6:
+            return True
+    return False
+
+
+@njit(cache=True)
 def nms_suppress(b, c, cos_b, sin_b, iou_threshold):
     """Greedy NMS over boxes ``b`` (n, 5) already in decreasing score, corners ``c``
     (n, 4, 2): ``keep`` (n,) bool. Box ``j`` is suppressed by a kept ``i < j`` whose
     circumscribed circle overlaps its own and whose IoU with it exceeds ``iou_threshold``;
-    the IoU is computed only for such pairs while ``j`` is still alive."""
+    the IoU is computed only for such pairs while ``j`` is still alive. Pairs apart by the
+    sum of the radii along x or y (with a margin far above rounding) are skipped before the
+    exact circle test, and (for a threshold >= 0) pairs with a separating axis before the
+    IoU."""
     n = b.shape[0]
     vx, vy, ok, ang, idx, sx, sy, term = _scratch()
     half = np.empty(n)
@@ -178,9 +221,17 @@ def nms_suppress(b, c, cos_b, sin_b, iou_threshold):
         for j in range(i + 1, n):
             if not alive[j]:
                 continue
-            d = np.hypot(b[i, 0] - b[j, 0], b[i, 1] - b[j, 1])
-            if not d < half[i] + half[j]:
+            reach = half[i] + half[j]
+            dx = b[i, 0] - b[j, 0]
+            dy = b[i, 1] - b[j, 1]
+            far = reach * (1.0 + 1e-9)
+            if abs(dx) >= far or abs(dy) >= far:
                 continue
+            if not np.hypot(dx, dy) < reach:
+                continue
+            if iou_threshold >= 0.0 and (_apart(c, i, j, cos_b[i], sin_b[i])
+                                         or _apart(c, i, j, cos_b[j], sin_b[j])):
+                continue            # disjoint: IoU 0, never above the threshold
             if _pair_iou(b, b, c, c, cos_b, sin_b, cos_b, sin_b, i, j, vx, vy, ok, ang, idx,
                          sx, sy, term) > iou_threshold:
                 alive[j] = False
@@ -242,6 +293,6 @@ def warm_up() -> None:
     c = np.zeros((2, 4, 2))
     cs, sn = np.cos(b[:, 2]), np.sin(b[:, 2])
     intersection_areas(b, b, c, c, cs, sn, cs, sn)
-    nms_suppress(b, c, cs, sn, 0.5)
+    nms_suppress(b, corners(b, cs, sn), cs, sn, 0.5)
     i = np.zeros(2, dtype=np.int64)
     frame_pair_ious(i, i + 2, np.arange(2), b, b, c, c, cs, sn, cs, sn)

@@ -70,8 +70,9 @@ Waymo's single-agent AP at 0-30 m and 30-50 m under its LEVEL_1 protocol.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TypeAlias
 
 import numpy as np
 import pandas as pd
@@ -92,6 +93,8 @@ FP_LENGTH_M = 4.5
 FP_WIDTH_M = 1.8
 #: false-positive centre jitter around its ground-point anchor, m
 FP_JITTER_M = 0.5
+#: false-positive anchors: ground returns (k, 2) in m, none, or a callable giving them
+Anchors: TypeAlias = "np.ndarray | None | Callable[[], np.ndarray]"
 
 
 @dataclass(frozen=True)
@@ -262,11 +265,15 @@ def box_sigmas(n_points: np.ndarray, cov_u: np.ndarray, cov_v: np.ndarray,
 
 
 def _false_positives(rng: np.random.Generator, rate: float, score_max: float,
-                     fp_anchors_xy: np.ndarray | None, source: str) -> Detections:
+                     anchors: Anchors, source: str) -> Detections:
     """``Poisson(rate)`` ghost boxes on random ground returns, scores uniform in
-    ``[0.05, score_max]`` (module docstring)."""
+    ``[0.05, score_max]`` (module docstring). ``anchors``: the ground returns (k, 2), or a
+    callable giving them, asked only when a false positive is drawn."""
     n_fp = int(rng.poisson(rate)) if rate > 0 else 0
-    if n_fp == 0 or fp_anchors_xy is None or len(fp_anchors_xy) == 0:
+    if n_fp == 0:
+        return Detections.empty()
+    fp_anchors_xy = anchors() if callable(anchors) else anchors
+    if fp_anchors_xy is None or len(fp_anchors_xy) == 0:
         return Detections.empty()
     anchors = np.asarray(fp_anchors_xy, dtype=float)[rng.integers(0, len(fp_anchors_xy), n_fp)]
     jit = rng.normal(0.0, FP_JITTER_M, (n_fp, 2))
@@ -280,13 +287,14 @@ def _false_positives(rng: np.random.Generator, rate: float, score_max: float,
 
 def detect(object_ids: np.ndarray, object_counts: np.ndarray, truth: Boxes,
            rng: np.random.Generator, cfg: PerceptionConfig,
-           fp_anchors_xy: np.ndarray | None = None, source: str = "own") -> Detections:
+           fp_anchors_xy: Anchors = None, source: str = "own") -> Detections:
     """Detections of the point-count model from the point counts of objects (module
     docstring).
 
     ``object_ids`` / ``object_counts``: vehicles with points in the point set and how many
     (ids absent from ``truth`` are ignored); ``truth``: true boxes; ``fp_anchors_xy`` (k, 2):
-    ground returns on which false positives may appear (none without anchors). Draws from
+    ground returns on which false positives may appear (none without anchors), or a callable
+    giving them (asked only when a false positive is drawn). Draws from
     ``rng`` in a fixed order for a given input, so the same seed gives the same output."""
     ids = np.asarray(object_ids, dtype=np.int64)
     cnt = np.asarray(object_counts, dtype=float)
@@ -320,7 +328,7 @@ def detect(object_ids: np.ndarray, object_counts: np.ndarray, truth: Boxes,
 
 
 def detect_geometry(geo: ObjectGeometry, truth: Boxes, rng: np.random.Generator,
-                    cfg: PerceptionConfig, fp_anchors_xy: np.ndarray | None = None,
+                    cfg: PerceptionConfig, fp_anchors_xy: Anchors = None,
                     source: str = "own") -> Detections:
     """Detections of the geometry-aware model from the per-object features ``geo``
     (:func:`~sgcp_des.perception.shape.object_geometry`; model in the module docstring).
@@ -362,6 +370,6 @@ def detect_cloud(cloud: PointCloud, truth: Boxes, rng: np.random.Generator,
     ``cloud.hit`` and the points themselves, false-positive anchors on its ground returns."""
     if cfg.detector == "count":
         ids, counts = cloud.object_counts()
-        return detect(ids, counts, truth, rng, cfg, cloud.ground_xy(), source)
-    return detect_geometry(object_geometry(cloud, truth), truth, rng, cfg, cloud.ground_xy(),
+        return detect(ids, counts, truth, rng, cfg, cloud.ground_xy, source)
+    return detect_geometry(object_geometry(cloud, truth), truth, rng, cfg, cloud.ground_xy,
                            source)

@@ -23,9 +23,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .box_kernels import nms_suppress
+from .box_kernels import corners, nms_suppress
 from .detector import Detections
-from .grid import box_corners
 from .lidar import PointCloud
 
 
@@ -98,8 +97,8 @@ def nms_keep(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float) -> np.
         return np.zeros(0, dtype=np.int64)
     order = np.argsort(-np.asarray(scores), kind="stable")
     b = np.ascontiguousarray(np.asarray(boxes, dtype=float).reshape(-1, 5)[order])
-    c = box_corners(b[:, 0], b[:, 1], b[:, 2], b[:, 3], b[:, 4])
-    alive = nms_suppress(b, c, np.cos(b[:, 2]), np.sin(b[:, 2]), float(iou_threshold))
+    cos_b, sin_b = np.cos(b[:, 2]), np.sin(b[:, 2])
+    alive = nms_suppress(b, corners(b, cos_b, sin_b), cos_b, sin_b, float(iou_threshold))
     return order[alive].astype(np.int64)
 
 

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from functools import reduce
 
 import numpy as np
+from numba import njit
 
 #: multiplier of ``ix`` in a packed cell id
 _IX_MUL = np.int64(2**31)
@@ -105,26 +106,24 @@ class Grid:
 
         For several points ``xy`` (m, 2) the union of their regions is returned (the cluster
         requirement region ``G_S^req`` of members at ``xy``)."""
-        _, cells = self.cells_within_many(np.atleast_2d(xy), radius)
+        pts = np.asarray(xy, dtype=float).reshape(-1, 2)
+        if len(pts) == 1:
+            # one point: its cells come sorted and distinct from the stencil already
+            return self.cells_within_many(pts, radius)[1]
+        _, cells = self.cells_within_many(pts, radius)
         return np.unique(cells)
 
     def cells_within_many(self, xy: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
         """For each point ``xy[i]`` (m, 2), the cells whose centre is within ``radius`` m.
 
         Returns ``(owner, cells)`` flat arrays: ``cells[k]`` is within radius of
-        ``xy[owner[k]]``; per owner the cells are sorted by id."""
-        pts = np.asarray(xy, dtype=float).reshape(-1, 2)
+        ``xy[owner[k]]``; per owner the cells are sorted by id (the stencil is in
+        lexicographic (dx, dy) order). One compiled pass over points x stencil with the
+        arithmetic of the array form ``((ix + dx + 1/2) g - x)^2 + (...)^2 <= r^2``."""
+        pts = np.ascontiguousarray(np.asarray(xy, dtype=float).reshape(-1, 2))
         st = self._stencil(radius)
         ix, iy = self.index_of(pts)
-        cx = ix[:, None] + st[None, :, 0]
-        cy = iy[:, None] + st[None, :, 1]
-        ddx = (cx + 0.5) * self.cell_m - pts[:, 0:1]
-        ddy = (cy + 0.5) * self.cell_m - pts[:, 1:2]
-        inside = ddx**2 + ddy**2 <= radius**2
-        owner = np.broadcast_to(np.arange(len(pts))[:, None], inside.shape)[inside]
-        cells = pack_cells(cx[inside], cy[inside])
-        # the stencil is in lexicographic (dx, dy) order, so ids are sorted per owner already
-        return owner.astype(np.int64), cells
+        return _stencil_cells(ix, iy, pts, st, float(self.cell_m), float(radius) ** 2)
 
     def sensing_region(self, xy: np.ndarray, r_sens_m: float) -> np.ndarray:
         """``G^sens``: cells whose centre is within ``R_sens`` of ``xy`` (union for many)."""
@@ -137,13 +136,73 @@ class Grid:
 
     def count_per_cell(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Unique cell ids and the number of occurrences of each (e.g. points per cell)."""
-        return np.unique(np.asarray(cells, dtype=np.int64), return_counts=True)
+        return count_cells(cells)
 
     def density(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Points per cell as density: ``(cells, rho)`` with rho in points/m^2, given the cell
         id of each point (``rho_i,g = count / cell area``, paper Sec. III-A)."""
         u, c = self.count_per_cell(cells)
         return u, c / self.cell_area_m2
+
+
+def count_cells(cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(cells, return_counts=True)`` of packed cell ids: sorted distinct cells and
+    how often each occurs. Cells of a frame lie in a small window of the grid, so they are
+    counted in a table over that window (compiled) rather than sorted; ids spread wider fall
+    back to the sort."""
+    c = np.ascontiguousarray(cells, dtype=np.int64).ravel()
+    out = _window_counts(c)
+    if out is None:
+        return np.unique(c, return_counts=True)
+    return out
+
+
+@njit(cache=True)
+def _window_bounds(c):
+    """Smallest and largest ``ix`` and ``iy`` of packed cells ``c`` (n >= 1)."""
+    ix0 = ix1 = c[0] // _IX_MUL
+    iy0 = iy1 = c[0] % _IX_MUL
+    for k in range(1, c.size):
+        ix = c[k] // _IX_MUL
+        iy = c[k] % _IX_MUL
+        ix0 = min(ix0, ix)
+        ix1 = max(ix1, ix)
+        iy0 = min(iy0, iy)
+        iy1 = max(iy1, iy)
+    return ix0, ix1, iy0, iy1
+
+
+@njit(cache=True)
+def _table_counts(c, ix0, iy0, nx, ny):
+    """Distinct cells of ``c`` in id order and their counts, through an (nx, ny) table
+    anchored at cell (ix0, iy0) (``iy`` offset by 2**30 as packed)."""
+    table = np.zeros(nx * ny, dtype=np.int64)
+    for k in range(c.size):
+        table[(c[k] // _IX_MUL - ix0) * ny + (c[k] % _IX_MUL - iy0)] += 1
+    m = 0
+    for q in range(table.size):
+        m += table[q] > 0
+    cells = np.empty(m, dtype=np.int64)
+    counts = np.empty(m, dtype=np.int64)
+    j = 0
+    for q in range(table.size):
+        if table[q] > 0:
+            cells[j] = (q // ny + ix0) * _IX_MUL + (q % ny + iy0)
+            counts[j] = table[q]
+            j += 1
+    return cells, counts
+
+
+def _window_counts(c: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """:func:`count_cells` through a table when the cells' window is at most about four
+    times their number (None otherwise)."""
+    if len(c) == 0:
+        return None
+    ix0, ix1, iy0, iy1 = _window_bounds(c)
+    nx, ny = int(ix1 - ix0) + 1, int(iy1 - iy0) + 1
+    if nx * ny > 4 * len(c) + 1024:
+        return None
+    return _table_counts(c, ix0, iy0, nx, ny)
 
 
 def region_union(*regions: np.ndarray) -> np.ndarray:
@@ -173,6 +232,27 @@ def lookup(cells: np.ndarray, values: np.ndarray, query: np.ndarray,
     hit = cells[pos] == q
     out[hit] = np.asarray(values, dtype=float)[pos[hit]]
     return out
+
+
+@njit(cache=True)
+def _stencil_cells(ix, iy, pts, st, cell_m, r2):
+    """``(owner, cells)`` of :meth:`Grid.cells_within_many`: per point ``(ix, iy, x, y)``
+    the stencil offsets whose cell centre is within ``sqrt(r2)`` m, packed."""
+    m = ix.size
+    owner = np.empty(m * st.shape[0], dtype=np.int64)
+    cells = np.empty(m * st.shape[0], dtype=np.int64)
+    n = 0
+    for i in range(m):
+        for q in range(st.shape[0]):
+            cx = ix[i] + st[q, 0]
+            cy = iy[i] + st[q, 1]
+            ddx = (cx + 0.5) * cell_m - pts[i, 0]
+            ddy = (cy + 0.5) * cell_m - pts[i, 1]
+            if ddx * ddx + ddy * ddy <= r2:
+                owner[n] = i
+                cells[n] = cx * _IX_MUL + (cy + _IY_OFF)
+                n += 1
+    return owner[:n], cells[:n]
 
 
 # ------------------------------------------------------------------------------ boxes

@@ -45,7 +45,7 @@ import numpy as np
 from numba import njit
 
 from ..config import PerceptionConfig
-from .grid import Boxes, Grid
+from .grid import _IX_MUL, _IY_OFF, Boxes, count_cells
 
 #: hit label of a ground return
 GROUND = -1
@@ -83,6 +83,37 @@ class LidarGeometry:
         return float(abs(e[0] - e[-1]) / (len(e) - 1)) if len(e) > 1 else 0.0
 
 
+#: placeholder sensor positions of a cloud without them (:meth:`PointCloud.take`)
+_NO_SRC = np.zeros((0, 2))
+
+
+@njit(cache=True)
+def _gather(points, hit, cell, src, has_src, idx):
+    """Rows ``idx`` of a cloud's per-point arrays (``src`` only when ``has_src``); negative
+    indices count from the end, out-of-range ones raise as numpy's."""
+    n = hit.size
+    m = idx.size
+    p = np.empty((m, 3))
+    h = np.empty(m, dtype=np.int64)
+    c = np.empty(m, dtype=np.int64)
+    s = np.empty((m if has_src else 0, 2))
+    for k in range(m):
+        i = idx[k]
+        if i < -n or i >= n:
+            raise IndexError("take: index out of range")
+        if i < 0:
+            i += n
+        p[k, 0] = points[i, 0]
+        p[k, 1] = points[i, 1]
+        p[k, 2] = points[i, 2]
+        h[k] = hit[i]
+        c[k] = cell[i]
+        if has_src:
+            s[k, 0] = src[i, 0]
+            s[k, 1] = src[i, 1]
+    return p, h, c, s
+
+
 @dataclass(frozen=True)
 class PointCloud:
     """A set of LiDAR points (one sensor's frame, or a fused union of several).
@@ -109,18 +140,30 @@ class PointCloud:
         return self.src_xy
 
     def take(self, idx: np.ndarray) -> PointCloud:
-        """The points ``idx`` (index array or boolean mask) as a plain :class:`PointCloud`."""
-        src = None if self.src_xy is None else self.src_xy[idx]
-        return PointCloud(self.points[idx], self.hit[idx], self.cell[idx], self.grid_m, src)
+        """The points ``idx`` (index array or boolean mask) as a plain :class:`PointCloud`
+        (one compiled gather of every per-point array)."""
+        sel = np.asarray(idx)
+        if sel.dtype == np.bool_:
+            if sel.shape != self.hit.shape:
+                raise IndexError("take: the mask does not match the points")
+            sel = np.flatnonzero(sel)
+        has_src = self.src_xy is not None
+        pts, hit, cell, src = _gather(
+            np.ascontiguousarray(self.points, dtype=np.float64).reshape(-1, 3),
+            np.ascontiguousarray(self.hit, dtype=np.int64),
+            np.ascontiguousarray(self.cell, dtype=np.int64),
+            (np.ascontiguousarray(self.src_xy, dtype=np.float64).reshape(-1, 2) if has_src
+             else _NO_SRC), has_src, np.ascontiguousarray(sel, dtype=np.int64).ravel())
+        return PointCloud(pts, hit, cell, self.grid_m, src if has_src else None)
 
     def density(self) -> tuple[np.ndarray, np.ndarray]:
         """``(cells, rho)``: sorted cells holding points and their density, points/m^2."""
-        cells, counts = np.unique(self.cell, return_counts=True)
+        cells, counts = count_cells(self.cell)
         return cells, counts / float(self.grid_m) ** 2
 
     def cell_counts(self) -> tuple[np.ndarray, np.ndarray]:
         """``(cells, counts)``: points per cell."""
-        return np.unique(self.cell, return_counts=True)
+        return count_cells(self.cell)
 
     def object_counts(self) -> tuple[np.ndarray, np.ndarray]:
         """``(ids, counts)``: points on each vehicle (ground and building returns excluded)."""
@@ -133,7 +176,7 @@ class PointCloud:
 
     def ground_xy(self) -> np.ndarray:
         """x-y of the ground returns (n, 2), m (anchors for detector false positives)."""
-        return self.points[self.hit == GROUND, :2]
+        return self.points[np.flatnonzero(self.hit == GROUND), :2]
 
     @staticmethod
     def concat(clouds: Sequence[PointCloud], grid_m: float | None = None) -> PointCloud:
@@ -263,50 +306,6 @@ def _slab_intervals(dirs, c, s, u0, v0, hl, hw, t_in, t_out):
                 t_out[a, b] = hi
 
 
-@njit(cache=True)
-def _first_box_contact(t_in, t_out, tan_t, h, heights, ids):
-    """Per (channel, azimuth) the nearest first contact of the beam with a box solid and that
-    box's id (module doc: the side face at ``t_in`` when ``0 <= z(t_in) <= h_k``, else the
-    roof at ``t_roof = (h_k - h) / tan(theta)`` for a downward beam, when ``t_roof <=
-    t_out``); +inf (id ``GROUND``) where no box is met. ``t_in`` (A, n) with boxes that
-    contain the sensor already set to +inf. Among equal distances the box entered first
-    wins."""
-    C = tan_t.size
-    A, n = t_in.shape
-    t_obj = np.full((C, A), np.inf)
-    id_obj = np.full((C, A), GROUND, dtype=np.int64)
-    for a in range(A):
-        for b in range(n):
-            ti = t_in[a, b]
-            if not np.isfinite(ti):
-                continue
-            hk = heights[b]
-            for ch in range(C):
-                tt = tan_t[ch]
-                z_in = h + tt * ti
-                if z_in >= 0.0 and z_in <= hk:
-                    cand = ti
-                elif z_in > hk and tt < 0.0 and (hk - h) / tt <= t_out[a, b]:
-                    cand = (hk - h) / tt
-                else:
-                    continue
-                best = t_obj[ch, a]
-                if cand < best or (cand == best and ti < _entry_of(t_in, a, id_obj[ch, a],
-                                                                    ids)):
-                    t_obj[ch, a] = cand
-                    id_obj[ch, a] = ids[b]
-    return t_obj, id_obj
-
-
-@njit(cache=True)
-def _entry_of(t_in, a, box_id, ids):
-    """Entry distance along ray ``a`` of the box whose id is ``box_id`` (tie-breaks only)."""
-    for b in range(ids.size):
-        if ids[b] == box_id:
-            return t_in[a, b]
-    return np.inf
-
-
 def ray_segment_distance(origin: np.ndarray, directions: np.ndarray, seg_a: np.ndarray,
                          seg_d: np.ndarray) -> np.ndarray:
     """Distance along 2-D rays (A,) to segments ``a + u d``, ``u in [0, 1]`` (E,): (A, E) m,
@@ -341,65 +340,250 @@ def scan(sensor_index: int, boxes: Boxes,
 def _scan(sensor_index: int, boxes: Boxes, edges: BuildingEdges,
           cfg: PerceptionConfig, rng: np.random.Generator | None,
           geo: LidarGeometry) -> LidarFrame:
-    """:func:`scan` with the building edges precomputed (shared by :func:`scan_all`)."""
-    h = geo.height_m
+    """:func:`scan` with the building edges precomputed (shared by :func:`scan_all`).
+
+    The trigonometry (azimuth directions, channel tangents and cosines, box headings) is
+    numpy's; everything after it, from the culling of boxes and walls to the packed cells of
+    the returns, runs in one compiled pass (:func:`_cast`) with the arithmetic of the array
+    formulation in the module docstring, so a frame is the same to the bit."""
+    h = float(geo.height_m)
     sx, sy = float(boxes.x[sensor_index]), float(boxes.y[sensor_index])
-    origin = np.array([sx, sy])
     phase = 0.0
     if rng is not None and cfg.lidar_random_phase:
         phase = float(rng.uniform(0.0, geo.dphi))
     phi = phase + geo.dphi * np.arange(geo.n_azimuth)
-    dirs = np.stack([np.cos(phi), np.sin(phi)], axis=-1)
-    tan_t = np.tan(geo.elevations_rad)                            # (C,)
-    t_max = geo.range_m                                           # horizontal <= slant range
-
-    # vehicles that can be reached within range (own vehicle excluded)
-    half_diag = 0.5 * np.hypot(boxes.length, boxes.width)
-    near = np.hypot(boxes.x - sx, boxes.y - sy) - half_diag <= t_max
-    near[sensor_index] = False
-    idx = np.flatnonzero(near)
-    t_in, t_out = ray_box_interval(origin, dirs, boxes.x[idx], boxes.y[idx],
-                                   boxes.heading[idx], boxes.length[idx], boxes.width[idx])
-    t_in = np.where(t_in < 0.0, np.inf, t_in)                     # sensor inside: ignore
-    a_n = geo.n_azimuth
-    t_obj, id_obj = _first_box_contact(t_in, t_out, np.ascontiguousarray(tan_t, dtype=float),
-                                       float(h), np.ascontiguousarray(boxes.height[idx],
-                                                                      dtype=float),
-                                       np.ascontiguousarray(boxes.ids[idx], dtype=np.int64))
-
-    # buildings: first wall crossing per azimuth, solid on [0, H_b]
-    near_edges = edges.near(origin, t_max)
-    seg_a, seg_d = near_edges.a, near_edges.d
-    if len(seg_a):
-        t_b = ray_segment_distance(origin, dirs, seg_a, seg_d).min(axis=1)   # (A,)
-        with np.errstate(invalid="ignore"):
-            z_b = h + tan_t[:, None] * t_b[None]
-        t_bld = np.where((z_b >= 0.0) & (z_b <= cfg.building_height_m), t_b[None], np.inf)
-    else:
-        t_bld = np.full((len(tan_t), a_n), np.inf)
-
-    with np.errstate(divide="ignore"):
-        t_gnd = np.where(tan_t < 0.0, -h / tan_t, np.inf)[:, None]       # (C, 1)
-
-    t_best = np.minimum(np.minimum(t_obj, t_bld), t_gnd)
-    label = np.where(t_obj <= np.minimum(t_bld, t_gnd), id_obj,
-                     np.where(t_bld <= t_gnd, BUILDING, GROUND)).astype(np.int64)
-    cos_t = np.cos(geo.elevations_rad)[:, None]
-    valid = np.isfinite(t_best) & (t_best / cos_t <= geo.range_m)
+    elev = geo.elevations_rad
+    shape = (len(elev), geo.n_azimuth)
     if rng is not None and cfg.lidar_dropoff_rate > 0.0:
-        valid &= rng.random(valid.shape) >= cfg.lidar_dropoff_rate
-
-    ci, ai = np.nonzero(valid)
-    t = t_best[ci, ai]
-    lab = label[ci, ai]
-    z = np.where(lab == GROUND, 0.0, h + tan_t[ci] * t)
-    px = sx + t * dirs[ai, 0]
-    py = sy + t * dirs[ai, 1]
-    pts = np.stack([px, py, z], axis=-1)
-    grid = Grid(cfg.grid_m)
-    cell = grid.cell_of(pts[:, :2])
-    return LidarFrame(pts, lab, cell, cfg.grid_m, np.tile([sx, sy], (len(pts), 1)),
+        kept = rng.random(shape) >= cfg.lidar_dropoff_rate
+    else:
+        kept = np.ones((1, 1), dtype=np.bool_)      # broadcast: nothing dropped
+    pts, lab, cell = _cast(
+        phase, float(geo.dphi), np.cos(phi), np.sin(phi), np.tan(elev), np.cos(elev), h, float(geo.range_m),
+        _f64(boxes.x), _f64(boxes.y), np.cos(boxes.heading), np.sin(boxes.heading),
+        _f64(boxes.length), _f64(boxes.width), _f64(boxes.height),
+        np.ascontiguousarray(boxes.ids, dtype=np.int64), int(sensor_index),
+        _f64(edges.a).reshape(-1, 2), _f64(edges.d).reshape(-1, 2),
+        float(cfg.building_height_m), kept, sx, sy, float(cfg.grid_m))
+    src = np.empty((len(lab), 2))
+    src[:, 0] = sx
+    src[:, 1] = sy
+    return LidarFrame(pts, lab, cell, cfg.grid_m, src,
                       sensor_id=int(boxes.ids[sensor_index]), origin=np.array([sx, sy, h]))
+
+
+def _f64(a: np.ndarray) -> np.ndarray:
+    """``a`` as a contiguous float64 array (no copy when it already is one)."""
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+@njit(cache=True)
+def _near_boxes(sx, sy, bx, by, length, width, sensor, t_max):
+    """Rows of the boxes that can be reached within ``t_max`` m of the sensor at (sx, sy):
+    centre distance minus half-diagonal ``<= t_max`` (the sensor's own row excluded)."""
+    out = np.empty(bx.size, dtype=np.int64)
+    n = 0
+    for b in range(bx.size):
+        half_diag = 0.5 * np.hypot(length[b], width[b])
+        if b != sensor and np.hypot(bx[b] - sx, by[b] - sy) - half_diag <= t_max:
+            out[n] = b
+            n += 1
+    return out[:n]
+
+
+@njit(cache=True)
+def _near_edges(sx, sy, seg_a, seg_d, radius):
+    """Indices of the wall edges passing within ``radius`` m of (sx, sy) (point-segment
+    distance, :meth:`BuildingEdges.near`'s arithmetic)."""
+    out = np.empty(seg_a.shape[0], dtype=np.int64)
+    n = 0
+    for e in range(seg_a.shape[0]):
+        w0 = sx - seg_a[e, 0]
+        w1 = sy - seg_a[e, 1]
+        d0 = seg_d[e, 0]
+        d1 = seg_d[e, 1]
+        dd = d0 * d0 + d1 * d1
+        u = 0.0
+        if dd > 0:
+            u = min(max((w0 * d0 + w1 * d1) / dd, 0.0), 1.0)
+        if np.hypot(w0 - u * d0, w1 - u * d1) <= radius:
+            out[n] = e
+            n += 1
+    return out[:n]
+
+
+@njit(cache=True)
+def _wall_distance(ox, oy, rx, ry, seg_a, seg_d, near):
+    """Distance along the 2-D ray ``o + t r`` to its first crossing of the edges ``near``
+    (:func:`ray_segment_distance`'s arithmetic), +inf when it crosses none."""
+    best = np.inf
+    for k in range(near.size):
+        e = near[k]
+        d0 = seg_d[e, 0]
+        d1 = seg_d[e, 1]
+        den = rx * d1 - ry * d0
+        if den == 0.0:
+            continue
+        wx = seg_a[e, 0] - ox
+        wy = seg_a[e, 1] - oy
+        t = (wx * d1 - wy * d0) / den
+        u = (wx * ry - wy * rx) / den
+        if t >= 0.0 and u >= 0.0 and u <= 1.0 and t < best:
+            best = t
+    return best
+
+
+@njit(cache=True)
+def _ray_box(ox, oy, dx, dy, bx, by, c, s, hl, hw, b):
+    """Entry and exit distance of the 2-D ray from (ox, oy) along (dx, dy) through box ``b``
+    (slab method of :func:`ray_box_interval`, same arithmetic); entry +inf where the ray
+    misses the box or starts inside it (the sensor within overlapping data)."""
+    ux = ox - bx[b]
+    uy = oy - by[b]
+    u0 = c[b] * ux + s[b] * uy
+    v0 = -s[b] * ux + c[b] * uy
+    du = dx * c[b] + dy * s[b]
+    dv = -dx * s[b] + dy * c[b]
+    lo_u, hi_u = _slab(u0, du, 0.5 * hl[b])
+    lo_v, hi_v = _slab(v0, dv, 0.5 * hw[b])
+    lo = max(lo_u, lo_v)
+    hi = min(hi_u, hi_v)
+    if lo > hi or hi < 0.0:
+        return np.inf, np.inf
+    return (np.inf if lo < 0.0 else lo), hi
+
+
+@njit(cache=True)
+def _azimuth_span(ox, oy, bx, by, half_diag, phase, dphi, n_az):
+    """First and last azimuth index (unwrapped, ``last - first < n_az``) of the rays that can
+    meet a box of circumscribed radius ``half_diag`` centred (bx, by): those within the
+    circle's angular half-width of its bearing, widened by a margin far above rounding
+    (every other ray misses the circle, hence the box, by more than 1e-5 m); all rays when
+    the sensor is at the circle."""
+    d = np.hypot(bx - ox, by - oy)
+    if d <= half_diag * (1.0 + 1e-6) + 1e-6:
+        return 0, n_az - 1
+    half = np.arcsin(half_diag / d) + 1e-6
+    bearing = np.arctan2(by - oy, bx - ox)
+    first = int(np.floor((bearing - half - phase) / dphi)) - 1
+    last = int(np.ceil((bearing + half - phase) / dphi)) + 1
+    if last - first >= n_az:
+        return 0, n_az - 1
+    return first, last
+
+
+@njit(cache=True)
+def _box_contacts(a, k, ti, to, tan_t, h, heights, ids, rows, t_in, t_obj, id_obj):
+    """Per channel, whether the beam of azimuth ``a`` first meets box ``rows[k]`` (entry
+    ``ti``, exit ``to`` along its ray) nearer than the boxes before it, into column ``a`` of
+    ``t_obj`` / ``id_obj`` (C, A) (module doc: the side face at ``t_in`` when ``0 <= z(t_in)
+    <= h_k``, else the roof at ``t_roof = (h_k - h) / tan(theta)`` for a downward beam, when
+    ``t_roof <= t_out``). Among equal distances the box entered first wins (``t_in`` (A, n)
+    the entries of the boxes before ``k``)."""
+    hk = heights[rows[k]]
+    for ch in range(tan_t.size):
+        tt = tan_t[ch]
+        z_in = h + tt * ti
+        if z_in >= 0.0 and z_in <= hk:
+            cand = ti
+        elif z_in > hk and tt < 0.0 and (hk - h) / tt <= to:
+            cand = (hk - h) / tt
+        else:
+            continue
+        best = t_obj[ch, a]
+        if cand < best or (cand == best and ti < _entry_in_row(t_in, a, id_obj[ch, a], ids,
+                                                               rows)):
+            t_obj[ch, a] = cand
+            id_obj[ch, a] = ids[rows[k]]
+
+
+@njit(cache=True)
+def _entry_in_row(t_in, a, box_id, ids, rows):
+    """Entry distance along ray ``a`` of the first box ``rows[k]`` whose id is ``box_id``
+    (tie-breaks)."""
+    for k in range(rows.size):
+        if ids[rows[k]] == box_id:
+            return t_in[a, k]
+    return np.inf
+
+
+@njit(cache=True)
+def _cast(phase, dphi, cos_p, sin_p, tan_t, cos_t, h, range_m, bx, by, c, s, length, width,
+          heights, ids, sensor, seg_a, seg_d, bld_h, kept, sx, sy, cell_m):
+    """One frame (module docstring) of the sensor in box row ``sensor`` at (sx, sy), mount
+    height ``h``: beams ``(channel, azimuth)`` with azimuth cosines / sines (A,) and channel
+    tangents / cosines (C,); ``kept`` (C, A) or (1, 1) the returns not dropped. Returns the
+    points (n, 3), hit labels (n,) and packed cells (n,) of the valid returns in
+    (channel, azimuth) order. Azimuth ``a`` is ``phase + a dphi`` (rad)."""
+    n_ch = tan_t.size
+    n_az = cos_p.size
+    rows = _near_boxes(sx, sy, bx, by, length, width, sensor, range_m)
+    near = _near_edges(sx, sy, seg_a, seg_d, range_m)
+    t_obj = np.full((n_ch, n_az), np.inf)
+    id_obj = np.full((n_ch, n_az), GROUND, dtype=np.int64)
+    # box-major: each box meets only the rays of its angular span; for a given beam the boxes
+    # still come in row order, as the tie-break needs
+    t_in = np.full((n_az, rows.size), np.inf)
+    for k in range(rows.size):
+        b = rows[k]
+        half_diag = 0.5 * np.hypot(length[b], width[b])
+        first, last = _azimuth_span(sx, sy, bx[b], by[b], half_diag, phase, dphi, n_az)
+        for q in range(first, last + 1):
+            a = q % n_az
+            ti, to = _ray_box(sx, sy, cos_p[a], sin_p[a], bx, by, c, s, length, width, b)
+            if not np.isfinite(ti):
+                continue
+            t_in[a, k] = ti
+            _box_contacts(a, k, ti, to, tan_t, h, heights, ids, rows, t_in, t_obj, id_obj)
+    t_wall = np.full(n_az, np.inf)
+    if near.size:
+        for a in range(n_az):
+            t_wall[a] = _wall_distance(sx, sy, cos_p[a], sin_p[a], seg_a, seg_d, near)
+    return _returns(t_obj, id_obj, t_wall, cos_p, sin_p, tan_t, cos_t, h, range_m, bld_h,
+                    kept, sx, sy, cell_m)
+
+
+@njit(cache=True)
+def _returns(t_obj, id_obj, t_wall, cos_p, sin_p, tan_t, cos_t, h, range_m, bld_h, kept,
+             sx, sy, cell_m):
+    """The nearest of box, wall and ground contact per beam, the valid returns (in range,
+    not dropped) as points, labels and packed cells (:mod:`.grid`'s packing), in one pass
+    over the beams (outputs sliced from beam-sized buffers)."""
+    n_ch, n_az = t_obj.shape
+    pts = np.empty((n_ch * n_az, 3))
+    lab = np.empty(n_ch * n_az, dtype=np.int64)
+    cell = np.empty(n_ch * n_az, dtype=np.int64)
+    per_beam = kept.shape[0] > 1
+    n = 0
+    for ch in range(n_ch):
+        tt = tan_t[ch]
+        t_gnd = -h / tt if tt < 0.0 else np.inf
+        for a in range(n_az):
+            tw = t_wall[a]
+            z_b = h + tt * tw
+            t_bld = tw if (z_b >= 0.0 and z_b <= bld_h) else np.inf
+            to = t_obj[ch, a]
+            t = min(min(to, t_bld), t_gnd)
+            if not (np.isfinite(t) and t / cos_t[ch] <= range_m):
+                continue
+            if per_beam and not kept[ch, a]:
+                continue
+            if to <= min(t_bld, t_gnd):
+                lb = id_obj[ch, a]
+            elif t_bld <= t_gnd:
+                lb = BUILDING
+            else:
+                lb = GROUND
+            px = sx + t * cos_p[a]
+            py = sy + t * sin_p[a]
+            pts[n, 0] = px
+            pts[n, 1] = py
+            pts[n, 2] = 0.0 if lb == GROUND else h + tt * t
+            lab[n] = lb
+            cell[n] = (np.int64(np.floor(px / cell_m)) * _IX_MUL
+                       + (np.int64(np.floor(py / cell_m)) + _IY_OFF))
+            n += 1
+    return pts[:n], lab[:n], cell[:n]
 
 
 def scan_all(cav_indices: Sequence[int] | np.ndarray, boxes: Boxes,

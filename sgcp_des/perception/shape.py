@@ -81,32 +81,57 @@ def viewpoint_spread(obj: np.ndarray, bearing_xy: np.ndarray, n_obj: int) -> np.
 
 
 @njit(cache=True)
-def _group_extents(inv, u, v, length, width, k, tol_m):
-    """Per object ``g`` of the points ``inv == g``: count, span of ``u`` and of ``v`` (m) and
-    the number of faces carrying a point (``u >= L/2 - tol``, ``u <= -L/2 + tol``, the same
-    across with ``W``), in one pass over the points."""
+def _point_objects(hit, sid):
+    """Per point, its rank in the sorted truth ids ``sid`` (-1: ground, building or an id
+    absent from the truth), and per rank whether any point is on it."""
+    rank = np.full(hit.size, -1, dtype=np.int64)
+    present = np.zeros(sid.size, dtype=np.bool_)
+    for p in range(hit.size):
+        h = hit[p]
+        if h < 0:
+            continue
+        r = np.searchsorted(sid, h)
+        if r < sid.size and sid[r] == h:
+            rank[p] = r
+            present[r] = True
+    return rank, present
+
+
+@njit(cache=True)
+def _group_extents(points, obj, row, tx, ty, tc, ts, tl, tw, k, tol_m):
+    """Per object ``g`` of the points ``obj == g`` (truth row ``row[g]``, centre ``tx, ty``,
+    heading cosine / sine ``tc, ts``, length ``tl``, width ``tw``): count, span of ``u`` and
+    of ``v`` (m, in the box frame) and the number of faces carrying a point (``u >= L/2 -
+    tol``, ``u <= -L/2 + tol``, the same across with ``W``), in one pass over the points."""
     n = np.zeros(k, dtype=np.int64)
     hi_u = np.full(k, -np.inf)
     lo_u = np.full(k, np.inf)
     hi_v = np.full(k, -np.inf)
     lo_v = np.full(k, np.inf)
     face = np.zeros((k, 4), dtype=np.bool_)
-    for p in range(inv.size):
-        g = inv[p]
+    for p in range(obj.size):
+        g = obj[p]
+        if g < 0:
+            continue
+        b = row[g]
+        dx = points[p, 0] - tx[b]
+        dy = points[p, 1] - ty[b]
+        u = tc[b] * dx + ts[b] * dy
+        v = -ts[b] * dx + tc[b] * dy
         n[g] += 1
-        hi_u[g] = max(hi_u[g], u[p])
-        lo_u[g] = min(lo_u[g], u[p])
-        hi_v[g] = max(hi_v[g], v[p])
-        lo_v[g] = min(lo_v[g], v[p])
-        hl = 0.5 * length[g]
-        hw = 0.5 * width[g]
-        if u[p] >= hl - tol_m:
+        hi_u[g] = max(hi_u[g], u)
+        lo_u[g] = min(lo_u[g], u)
+        hi_v[g] = max(hi_v[g], v)
+        lo_v[g] = min(lo_v[g], v)
+        hl = 0.5 * tl[b]
+        hw = 0.5 * tw[b]
+        if u >= hl - tol_m:
             face[g, 0] = True
-        if u[p] <= -hl + tol_m:
+        if u <= -hl + tol_m:
             face[g, 1] = True
-        if v[p] >= hw - tol_m:
+        if v >= hw - tol_m:
             face[g, 2] = True
-        if v[p] <= -hw + tol_m:
+        if v <= -hw + tol_m:
             face[g, 3] = True
     faces = np.zeros(k, dtype=np.int64)
     for g in range(k):
@@ -115,25 +140,64 @@ def _group_extents(inv, u, v, length, width, k, tol_m):
     return n, hi_u - lo_u, hi_v - lo_v, faces
 
 
-def _object_rows(hit: np.ndarray, truth: Boxes,
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """For the vehicle points ``hit`` (ids): ``(keep, ids, inv, row)`` with ``keep`` the points
-    on a vehicle of ``truth``, ``ids`` the sorted distinct ids among them, ``inv`` each kept
-    point's index into ``ids`` and ``row`` the truth row of each id (``np.unique`` of the ids
-    through the sorted truth ids, as a count over the ~100 vehicles instead of a sort of every
-    point)."""
+@njit(cache=True)
+def _sensor_runs(obj, src):
+    """The points on an object with a known sensor, in order, as runs of equal sensor x-y:
+    the point index of each run head and each point's run (-1 for the other points)."""
+    run = np.full(obj.size, -1, dtype=np.int64)
+    heads = np.empty(obj.size, dtype=np.int64)
+    n_run = 0
+    last = -1
+    for p in range(obj.size):
+        if obj[p] < 0 or not (np.isfinite(src[p, 0]) and np.isfinite(src[p, 1])):
+            continue
+        if last < 0 or src[p, 0] != src[last, 0] or src[p, 1] != src[last, 1]:
+            heads[n_run] = p
+            n_run += 1
+        run[p] = n_run - 1
+        last = p
+    return heads[:n_run], run
+
+
+@njit(cache=True)
+def _object_sensor_pairs(obj, run, run_sensor, k, n_src):
+    """Distinct (object, sensor) pairs of the points, sorted by object then sensor rank:
+    ``(obj, sensor)`` arrays (``run_sensor`` the sensor rank of each run)."""
+    seen = np.zeros((k, n_src), dtype=np.bool_)
+    for p in range(obj.size):
+        if run[p] >= 0:
+            seen[obj[p], run_sensor[run[p]]] = True
+    m = 0
+    for g in range(k):
+        for j in range(n_src):
+            m += seen[g, j]
+    po = np.empty(m, dtype=np.int64)
+    ps = np.empty(m, dtype=np.int64)
+    q = 0
+    for g in range(k):
+        for j in range(n_src):
+            if seen[g, j]:
+                po[q] = g
+                ps[q] = j
+                q += 1
+    return po, ps
+
+
+def _object_rows(hit: np.ndarray, truth: Boxes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For the points' hit labels: ``(obj, ids, row)`` with ``obj`` each point's object index
+    (-1 for points on no vehicle of ``truth``), ``ids`` the sorted distinct vehicle ids with
+    points and ``row`` the truth row of each (through the sorted truth ids: a count over the
+    ~100 vehicles instead of a sort of every point)."""
     order = np.argsort(truth.ids, kind="stable")
-    sid = truth.ids[order]
+    sid = np.ascontiguousarray(truth.ids[order], dtype=np.int64)
     if len(sid) == 0:
         z = np.zeros(0, dtype=np.int64)
-        return np.zeros(len(hit), dtype=bool), z, z, z
-    pos = np.clip(np.searchsorted(sid, hit), 0, len(sid) - 1)
-    keep = sid[pos] == hit
-    rank = pos[keep]
-    present = np.bincount(rank, minlength=len(sid)) > 0
+        return np.full(len(hit), -1, dtype=np.int64), z, z
+    rank, present = _point_objects(np.ascontiguousarray(hit, dtype=np.int64), sid)
+    slot = np.cumsum(present) - 1
     ranks = np.flatnonzero(present)
-    inv = (np.cumsum(present) - 1)[rank]
-    return keep, sid[ranks].astype(np.int64), inv.astype(np.int64), order[ranks]
+    obj = np.where(rank >= 0, slot[rank], -1)
+    return obj, sid[ranks], order[ranks]
 
 
 def _unique_rows(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -148,74 +212,74 @@ def _unique_rows(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return srt[new], inv
 
 
-def _view_pairs(inv: np.ndarray, src: np.ndarray, k: int,
+def _view_pairs(obj: np.ndarray, src: np.ndarray, k: int,
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Distinct (object, sensor x-y rounded to 1 mm) pairs of points with a known sensor,
-    sorted by object then sensor x, y (``np.unique(..., axis=0)`` of the triples): ``(obj,
-    sensor_x, sensor_y)``. A cloud holds each sensor's points as runs, so the sensors are
-    found among the run heads and each point's pair is a small integer key."""
-    change = np.ones(len(src), dtype=bool)
-    change[1:] = (src[1:, 0] != src[:-1, 0]) | (src[1:, 1] != src[:-1, 1])
-    heads, h_inv = _unique_rows(np.round(src[change], 3))
-    n_src = len(heads)
-    srank = h_inv[np.cumsum(change) - 1]
-    key = inv * n_src + srank
-    if k * n_src <= 4 * len(key) + 1024:
-        pk = np.flatnonzero(np.bincount(key, minlength=k * n_src))
-    else:
-        pk = np.unique(key)
-    ps = pk % n_src
-    return pk // n_src, heads[ps, 0], heads[ps, 1]
+    """Distinct (object, sensor x-y rounded to 1 mm) pairs of the points on an object with a
+    known sensor, sorted by object then sensor x, y: ``(obj, sensor_x, sensor_y)``. A cloud
+    holds each sensor's points as runs, so the sensors are found among the run heads."""
+    heads, run = _sensor_runs(obj, src)
+    sensors, run_sensor = _unique_rows(np.round(src[heads], 3))
+    po, ps = _object_sensor_pairs(obj, run, run_sensor, k, len(sensors))
+    return po, sensors[ps, 0], sensors[ps, 1]
 
 
 def object_geometry(cloud: PointCloud, truth: Boxes, tol_m: float = FACE_TOL_M,
                     ) -> ObjectGeometry:
     """:class:`ObjectGeometry` of every vehicle of ``truth`` with points in ``cloud``
-    (definitions in the module docstring; hits on ids absent from ``truth`` are ignored)."""
-    on = cloud.hit >= 0
-    if not on.any():
-        return _empty()
-    keep, ids, inv, row = _object_rows(cloud.hit[on], truth)
-    if not keep.any():
-        return _empty()
+    (definitions in the module docstring; hits on ids absent from ``truth`` are ignored).
+    The per-point passes run compiled; the box frame uses numpy's cosines and sines of the
+    headings, so the features equal the array formulation's to the bit."""
+    obj, ids, row = _object_rows(cloud.hit, truth)
     k = len(ids)
-    row_all = row[inv]
-    pts = cloud.points[on][keep]
-    src = cloud.sources()[on][keep]
-    cx, cy, hd = truth.x[row_all], truth.y[row_all], truth.heading[row_all]
-    c, s = np.cos(hd), np.sin(hd)
-    dx, dy = pts[:, 0] - cx, pts[:, 1] - cy
-    u = c * dx + s * dy
-    v = -s * dx + c * dy
+    if k == 0:
+        return _empty()
+    pts = np.ascontiguousarray(cloud.points, dtype=np.float64)
+    n, span_u, span_v, faces = _group_extents(
+        pts, obj, row, _f64(truth.x), _f64(truth.y), np.cos(truth.heading),
+        np.sin(truth.heading), _f64(truth.length), _f64(truth.width), k, float(tol_m))
     length, width = truth.length[row], truth.width[row]
-    n, span_u, span_v, faces = _group_extents(inv, u, v, np.ascontiguousarray(length),
-                                              np.ascontiguousarray(width), k, float(tol_m))
     cov_u = np.clip(span_u / length, 0.0, 1.0)
     cov_v = np.clip(span_v / width, 0.0, 1.0)
 
-    known = np.all(np.isfinite(src), axis=1)
     spread = np.zeros(k)
     rng_m = np.full(k, np.nan)
     n_views = np.zeros(k, dtype=np.int64)
-    if known.any():
+    if cloud.src_xy is not None:
         # distinct (object, sensor position) pairs: one viewing direction per sensor
-        pobj, sx, sy = _view_pairs(inv[known], src[known], k)
-        bx = sx - truth.x[row][pobj]
-        by = sy - truth.y[row][pobj]
-        dist = np.hypot(bx, by)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            e = np.column_stack([bx, by]) / dist[:, None]
-        e = np.where(np.isfinite(e), e, 0.0)
-        spread = viewpoint_spread(pobj, e, k)
-        n_views = np.bincount(pobj, minlength=k)
-        dmin = np.full(k, np.inf)
-        np.minimum.at(dmin, pobj, dist)
-        rng_m = np.where(np.isfinite(dmin), dmin, np.nan)
+        pobj, sx, sy = _view_pairs(obj, np.ascontiguousarray(cloud.src_xy, dtype=np.float64),
+                                   k)
+        if len(pobj):
+            spread, n_views, rng_m = _view_features(pobj, sx, sy, truth.x[row],
+                                                    truth.y[row], k)
     return ObjectGeometry(ids, n, cov_u, cov_v, faces, spread, rng_m, n_views)
 
 
+def _view_features(pobj: np.ndarray, sx: np.ndarray, sy: np.ndarray, cx: np.ndarray,
+                   cy: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Viewpoint spread, distinct sensors and range (m) per object from its (object, sensor
+    x-y) pairs; objects centred ``cx, cy``."""
+    bx = sx - cx[pobj]
+    by = sy - cy[pobj]
+    dist = np.hypot(bx, by)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        e = np.column_stack([bx, by]) / dist[:, None]
+    e = np.where(np.isfinite(e), e, 0.0)
+    spread = viewpoint_spread(pobj, e, k)
+    n_views = np.bincount(pobj, minlength=k)
+    dmin = np.full(k, np.inf)
+    np.minimum.at(dmin, pobj, dist)
+    return spread, n_views, np.where(np.isfinite(dmin), dmin, np.nan)
+
+
+def _f64(a: np.ndarray) -> np.ndarray:
+    """``a`` as a contiguous float64 array (no copy when it already is one)."""
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
 def warm_up() -> None:
-    """Load (or compile, the first time) :func:`_group_extents` for its argument types."""
-    i = np.zeros(1, dtype=np.int64)
-    f = np.zeros(1)
-    _group_extents(i, f, f, f + 1.0, f + 1.0, 1, FACE_TOL_M)
+    """Load (or compile, the first time) the per-point kernels for their argument types."""
+    truth = Boxes.from_arrays([3, 5], [0.0, 9.0], [0.0, 0.0], [0.0, 0.5], 4.5, 1.8)
+    pts = np.array([[2.25, 0.0, 1.0], [9.0, 0.9, 1.0], [0.0, 0.0, 0.0]])
+    src = np.array([[0.0, 5.0], [0.0, 5.0], [np.nan, np.nan]])
+    object_geometry(PointCloud(pts, np.array([3, 5, -1]), np.zeros(3, dtype=np.int64), 10.0,
+                               src), truth)
