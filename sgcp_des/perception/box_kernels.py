@@ -179,18 +179,24 @@ def corners(b, cos_b, sin_b):
 
 @njit(cache=True)
 def _apart(c, i, j, ax, ay):
-    """Whether the corners ``c[i]`` and ``c[j]`` (n, 4, 2) project onto the axis (ax, ay)
-    and its normal as intervals more than 1e-6 m apart (a separating axis: the rectangles
-    are disjoint by far more than the 1e-9 m inside tolerance of :func:`_pair_area`, whose
-    area is then 0)."""
+    """:func:`_apart2` of two boxes of the same corner array."""
+    return _apart2(c, c, i, j, ax, ay)
+
+
+@njit(cache=True)
+def _apart2(ca, cb, i, j, ax, ay):
+    """Whether the corners ``ca[i]`` and ``cb[j]`` ((n, 4, 2) arrays) project onto the axis
+    (ax, ay) or its normal as intervals more than 1e-6 m apart (a separating axis: the
+    rectangles are disjoint by far more than the 1e-9 m inside tolerance of
+    :func:`_pair_area`, which then finds no vertex and an area of exactly 0)."""
     for axis in range(2):
         px = ax if axis == 0 else -ay
         py = ay if axis == 0 else ax
-        lo_i = hi_i = c[i, 0, 0] * px + c[i, 0, 1] * py
-        lo_j = hi_j = c[j, 0, 0] * px + c[j, 0, 1] * py
+        lo_i = hi_i = ca[i, 0, 0] * px + ca[i, 0, 1] * py
+        lo_j = hi_j = cb[j, 0, 0] * px + cb[j, 0, 1] * py
         for k in range(1, 4):
-            pi = c[i, k, 0] * px + c[i, k, 1] * py
-            pj = c[j, k, 0] * px + c[j, k, 1] * py
+            pi = ca[i, k, 0] * px + ca[i, k, 1] * py
+            pj = cb[j, k, 0] * px + cb[j, k, 1] * py
             lo_i = min(lo_i, pi)
             hi_i = max(hi_i, pi)
             lo_j = min(lo_j, pj)
@@ -254,16 +260,23 @@ def _pair_iou(a, b, ca, cb, cos_a, sin_a, cos_b, sin_b, i, j, vx, vy, ok, ang, i
 @njit(cache=True)
 def _circles_meet(a, b, i, j):
     """Whether the circumscribed circles of ``a[i]`` and ``b[j]`` overlap (centre distance
-    below the sum of the half-diagonals, as ``0.5 (diag_a + diag_b)``)."""
+    below the sum of the half-diagonals, as ``0.5 (diag_a + diag_b)``); pairs apart along x
+    or y by more than that (with a margin far above rounding) are decided first."""
     reach = 0.5 * (np.hypot(a[i, 3], a[i, 4]) + np.hypot(b[j, 3], b[j, 4]))
-    return np.hypot(a[i, 0] - b[j, 0], a[i, 1] - b[j, 1]) < reach
+    dx = a[i, 0] - b[j, 0]
+    dy = a[i, 1] - b[j, 1]
+    far = reach * (1.0 + 1e-9)
+    if abs(dx) >= far or abs(dy) >= far:
+        return False        # hypot >= max(|dx|, |dy|): decided without it
+    return np.hypot(dx, dy) < reach
 
 
 @njit(cache=True)
 def frame_pair_ious(start, stop, go, det, gt, cd, cg, cos_d, sin_d, cos_g, sin_g):
     """(detection, ground truth) pairs of the same frame whose circumscribed circles overlap,
     with their IoU: detection ``d`` meets the ground truths ``go[start[d]:stop[d]]`` (rows of
-    ``gt`` sorted by frame), pairs in that order. Returns ``(i_det, i_gt, iou)``."""
+    ``gt`` sorted by frame), pairs in that order. Returns ``(i_det, i_gt, iou)``; pairs with a
+    separating axis get IoU 0 without the clipping (which gives exactly 0 for them)."""
     n = 0
     for d in range(det.shape[0]):
         for k in range(start[d], stop[d]):
@@ -280,10 +293,34 @@ def frame_pair_ious(start, stop, go, det, gt, cd, cg, cos_d, sin_d, cos_g, sin_g
             if _circles_meet(det, gt, d, g):
                 i_det[m] = d
                 i_gt[m] = g
-                iou[m] = _pair_iou(det, gt, cd, cg, cos_d, sin_d, cos_g, sin_g, d, g, vx, vy,
-                                   ok, ang, idx, sx, sy, term)
+                if _apart2(cd, cg, d, g, cos_d[d], sin_d[d]) or _apart2(cd, cg, d, g, cos_g[g],
+                                                                        sin_g[g]):
+                    iou[m] = 0.0        # disjoint: the polygon clipping finds no vertex
+                else:
+                    iou[m] = _pair_iou(det, gt, cd, cg, cos_d, sin_d, cos_g, sin_g, d, g, vx,
+                                       vy, ok, ang, idx, sx, sy, term)
                 m += 1
     return i_det, i_gt, iou
+
+
+@njit(cache=True)
+def greedy_true_positives(order, first, last, cand_gt, cand_iou, n_gt, threshold):
+    """OpenCOOD's greedy matching over many frames: detections in ``order``; detection ``d``
+    has candidate ground truths ``cand_gt[first[d]:last[d]]`` by decreasing IoU
+    (``cand_iou``); the first still free one decides: a true positive when its IoU >=
+    ``threshold`` (that ground truth is then taken). Returns ``tp`` (n_det,) bool."""
+    free = np.ones(n_gt, dtype=np.bool_)
+    tp = np.zeros(first.size, dtype=np.bool_)
+    for q in range(order.size):
+        d = order[q]
+        for k in range(first[d], last[d]):
+            g = cand_gt[k]
+            if free[g]:
+                if cand_iou[k] >= threshold:
+                    tp[d] = True
+                    free[g] = False
+                break
+    return tp
 
 
 def warm_up() -> None:
@@ -296,3 +333,4 @@ def warm_up() -> None:
     nms_suppress(b, corners(b, cs, sn), cs, sn, 0.5)
     i = np.zeros(2, dtype=np.int64)
     frame_pair_ious(i, i + 2, np.arange(2), b, b, c, c, cs, sn, cs, sn)
+    greedy_true_positives(i, i, i + 1, i, np.ones(2), 2, 0.5)

@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
-from .box_kernels import frame_pair_ious, intersection_areas
+from .box_kernels import frame_pair_ious, greedy_true_positives, intersection_areas
 from .grid import box_corners
 
 if TYPE_CHECKING:
@@ -195,20 +195,12 @@ def average_precision(det_frame: np.ndarray, det_boxes: np.ndarray, det_scores: 
     last = np.searchsorted(i_det, np.arange(len(det_frame)), side="right")
     # matching order: per frame, decreasing score (frames are independent)
     order = np.lexsort((-det_scores, det_frame))
-    gl, il = i_gt.tolist(), iou.tolist()
-    fl, ll = first.tolist(), last.tolist()
     out = {}
     for thr in thresholds:
-        free = np.ones(n_gt, dtype=bool).tolist()
-        tp = np.zeros(len(det_frame), dtype=bool)
-        for d in order.tolist():
-            # the free ground truth of highest IoU decides (OpenCOOD's greedy rule)
-            for k in range(fl[d], ll[d]):
-                if free[gl[k]]:
-                    if il[k] >= thr:
-                        tp[d] = True
-                        free[gl[k]] = False
-                    break
+        # the free ground truth of highest IoU decides (OpenCOOD's greedy rule)
+        tp = greedy_true_positives(order.astype(np.int64), first.astype(np.int64),
+                                   last.astype(np.int64), i_gt.astype(np.int64),
+                                   iou.astype(np.float64), int(n_gt), float(thr))
         rank = np.argsort(-det_scores, kind="stable") if ranking == "global" else order
         out[thr] = voc_ap(tp[rank], n_gt)
     return out

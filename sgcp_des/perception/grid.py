@@ -330,3 +330,10 @@ class Boxes:
             return np.full(q.shape, -1, dtype=np.int64)
         pos = np.clip(np.searchsorted(sid, q), 0, len(sid) - 1)
         return np.where(sid[pos] == q, order[pos], -1).astype(np.int64)
+
+
+def warm_up() -> None:
+    """Load (or compile, the first time) the grid kernels for their argument types."""
+    g = Grid(10.0)
+    g.cells_within(np.array([1.0, 2.0]), 15.0)
+    count_cells(g.cells_within(np.array([[1.0, 2.0], [30.0, 2.0]]), 15.0))

@@ -1,5 +1,6 @@
 """Load the compiled perception kernels before a run (numba, ``cache=True``): the LiDAR ray
-casting, the per-object geometry, the payload intensity and the rotated-box intersection. A
+casting, the per-object geometry, the payload intensity, the rotated-box intersection, NMS and
+the AP matching, the cell regions and counts and the point-cloud gather. A
 run's CPU time then holds no compilation or cache load, and the first cycle costs what the
 others do."""
 
@@ -8,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..config import PerceptionConfig
-from . import box_kernels, payload, shape
+from . import box_kernels, grid, payload, shape
 from .lidar import random_urban_boxes, scan
 
 
@@ -17,6 +18,9 @@ def warm_up(cfg: PerceptionConfig) -> None:
     vehicles, two boxes)."""
     box_kernels.warm_up()
     shape.warm_up()
+    grid.warm_up()
     payload.intensity(np.zeros((1, 3)), np.zeros((1, 2)), cfg.lidar_height_m)
     rng = np.random.default_rng(0)
-    scan(0, random_urban_boxes(3, rng), None, cfg, rng)
+    frame = scan(0, random_urban_boxes(3, rng), None, cfg, rng)
+    frame.take(np.arange(min(len(frame), 2)))
+    frame.density()
