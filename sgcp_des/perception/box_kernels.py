@@ -161,11 +161,60 @@ def intersection_areas(a, b, ca, cb, cos_a, sin_a, cos_b, sin_b):
 
 
 @njit(cache=True)
+def corners(b, cos_b, sin_b):
+    """Corners (n, 4, 2) of boxes ``b`` (n, 5) with heading cosines / sines ``cos_b``,
+    ``sin_b``: :func:`~sgcp_des.perception.grid.box_corners`' arithmetic (front-left,
+    rear-left, rear-right, front-right; ``x + c lx - s ly``, ``y + s lx + c ly``)."""
+    out = np.empty((b.shape[0], 4, 2))
+    for i in range(b.shape[0]):
+        c = cos_b[i]
+        s = sin_b[i]
+        for k in range(4):
+            lx = b[i, 3] * (0.5 if k == 0 or k == 3 else -0.5)
+            ly = b[i, 4] * (0.5 if k < 2 else -0.5)
+            out[i, k, 0] = b[i, 0] + c * lx - s * ly
+            out[i, k, 1] = b[i, 1] + s * lx + c * ly
+    return out
+
+
+@njit(cache=True)
+def _apart(c, i, j, ax, ay):
+    """:func:`_apart2` of two boxes of the same corner array."""
+    return _apart2(c, c, i, j, ax, ay)
+
+
+@njit(cache=True)
+def _apart2(ca, cb, i, j, ax, ay):
+    """Whether the corners ``ca[i]`` and ``cb[j]`` ((n, 4, 2) arrays) project onto the axis
+    (ax, ay) or its normal as intervals more than 1e-6 m apart (a separating axis: the
+    rectangles are disjoint by far more than the 1e-9 m inside tolerance of
+    :func:`_pair_area`, which then finds no vertex and an area of exactly 0)."""
+    for axis in range(2):
+        px = ax if axis == 0 else -ay
+        py = ay if axis == 0 else ax
+        lo_i = hi_i = ca[i, 0, 0] * px + ca[i, 0, 1] * py
+        lo_j = hi_j = cb[j, 0, 0] * px + cb[j, 0, 1] * py
+        for k in range(1, 4):
+            pi = ca[i, k, 0] * px + ca[i, k, 1] * py
+            pj = cb[j, k, 0] * px + cb[j, k, 1] * py
+            lo_i = min(lo_i, pi)
+            hi_i = max(hi_i, pi)
+            lo_j = min(lo_j, pj)
+            hi_j = max(hi_j, pj)
+        if lo_j > hi_i + 1e-6 or lo_i > hi_j + 1e-6:
+            return True
+    return False
+
+
+@njit(cache=True)
 def nms_suppress(b, c, cos_b, sin_b, iou_threshold):
     """Greedy NMS over boxes ``b`` (n, 5) already in decreasing score, corners ``c``
     (n, 4, 2): ``keep`` (n,) bool. Box ``j`` is suppressed by a kept ``i < j`` whose
     circumscribed circle overlaps its own and whose IoU with it exceeds ``iou_threshold``;
-    the IoU is computed only for such pairs while ``j`` is still alive."""
+    the IoU is computed only for such pairs while ``j`` is still alive. Pairs apart by the
+    sum of the radii along x or y (with a margin far above rounding) are skipped before the
+    exact circle test, and (for a threshold >= 0) pairs with a separating axis before the
+    IoU."""
     n = b.shape[0]
     vx, vy, ok, ang, idx, sx, sy, term = _scratch()
     half = np.empty(n)
@@ -178,9 +227,17 @@ def nms_suppress(b, c, cos_b, sin_b, iou_threshold):
         for j in range(i + 1, n):
             if not alive[j]:
                 continue
-            d = np.hypot(b[i, 0] - b[j, 0], b[i, 1] - b[j, 1])
-            if not d < half[i] + half[j]:
+            reach = half[i] + half[j]
+            dx = b[i, 0] - b[j, 0]
+            dy = b[i, 1] - b[j, 1]
+            far = reach * (1.0 + 1e-9)
+            if abs(dx) >= far or abs(dy) >= far:
                 continue
+            if not np.hypot(dx, dy) < reach:
+                continue
+            if iou_threshold >= 0.0 and (_apart(c, i, j, cos_b[i], sin_b[i])
+                                         or _apart(c, i, j, cos_b[j], sin_b[j])):
+                continue            # disjoint: IoU 0, never above the threshold
             if _pair_iou(b, b, c, c, cos_b, sin_b, cos_b, sin_b, i, j, vx, vy, ok, ang, idx,
                          sx, sy, term) > iou_threshold:
                 alive[j] = False
@@ -203,16 +260,23 @@ def _pair_iou(a, b, ca, cb, cos_a, sin_a, cos_b, sin_b, i, j, vx, vy, ok, ang, i
 @njit(cache=True)
 def _circles_meet(a, b, i, j):
     """Whether the circumscribed circles of ``a[i]`` and ``b[j]`` overlap (centre distance
-    below the sum of the half-diagonals, as ``0.5 (diag_a + diag_b)``)."""
+    below the sum of the half-diagonals, as ``0.5 (diag_a + diag_b)``); pairs apart along x
+    or y by more than that (with a margin far above rounding) are decided first."""
     reach = 0.5 * (np.hypot(a[i, 3], a[i, 4]) + np.hypot(b[j, 3], b[j, 4]))
-    return np.hypot(a[i, 0] - b[j, 0], a[i, 1] - b[j, 1]) < reach
+    dx = a[i, 0] - b[j, 0]
+    dy = a[i, 1] - b[j, 1]
+    far = reach * (1.0 + 1e-9)
+    if abs(dx) >= far or abs(dy) >= far:
+        return False        # hypot >= max(|dx|, |dy|): decided without it
+    return np.hypot(dx, dy) < reach
 
 
 @njit(cache=True)
 def frame_pair_ious(start, stop, go, det, gt, cd, cg, cos_d, sin_d, cos_g, sin_g):
     """(detection, ground truth) pairs of the same frame whose circumscribed circles overlap,
     with their IoU: detection ``d`` meets the ground truths ``go[start[d]:stop[d]]`` (rows of
-    ``gt`` sorted by frame), pairs in that order. Returns ``(i_det, i_gt, iou)``."""
+    ``gt`` sorted by frame), pairs in that order. Returns ``(i_det, i_gt, iou)``; pairs with a
+    separating axis get IoU 0 without the clipping (which gives exactly 0 for them)."""
     n = 0
     for d in range(det.shape[0]):
         for k in range(start[d], stop[d]):
@@ -229,10 +293,34 @@ def frame_pair_ious(start, stop, go, det, gt, cd, cg, cos_d, sin_d, cos_g, sin_g
             if _circles_meet(det, gt, d, g):
                 i_det[m] = d
                 i_gt[m] = g
-                iou[m] = _pair_iou(det, gt, cd, cg, cos_d, sin_d, cos_g, sin_g, d, g, vx, vy,
-                                   ok, ang, idx, sx, sy, term)
+                if _apart2(cd, cg, d, g, cos_d[d], sin_d[d]) or _apart2(cd, cg, d, g, cos_g[g],
+                                                                        sin_g[g]):
+                    iou[m] = 0.0        # disjoint: the polygon clipping finds no vertex
+                else:
+                    iou[m] = _pair_iou(det, gt, cd, cg, cos_d, sin_d, cos_g, sin_g, d, g, vx,
+                                       vy, ok, ang, idx, sx, sy, term)
                 m += 1
     return i_det, i_gt, iou
+
+
+@njit(cache=True)
+def greedy_true_positives(order, first, last, cand_gt, cand_iou, n_gt, threshold):
+    """OpenCOOD's greedy matching over many frames: detections in ``order``; detection ``d``
+    has candidate ground truths ``cand_gt[first[d]:last[d]]`` by decreasing IoU
+    (``cand_iou``); the first still free one decides: a true positive when its IoU >=
+    ``threshold`` (that ground truth is then taken). Returns ``tp`` (n_det,) bool."""
+    free = np.ones(n_gt, dtype=np.bool_)
+    tp = np.zeros(first.size, dtype=np.bool_)
+    for q in range(order.size):
+        d = order[q]
+        for k in range(first[d], last[d]):
+            g = cand_gt[k]
+            if free[g]:
+                if cand_iou[k] >= threshold:
+                    tp[d] = True
+                    free[g] = False
+                break
+    return tp
 
 
 def warm_up() -> None:
@@ -242,6 +330,7 @@ def warm_up() -> None:
     c = np.zeros((2, 4, 2))
     cs, sn = np.cos(b[:, 2]), np.sin(b[:, 2])
     intersection_areas(b, b, c, c, cs, sn, cs, sn)
-    nms_suppress(b, c, cs, sn, 0.5)
+    nms_suppress(b, corners(b, cs, sn), cs, sn, 0.5)
     i = np.zeros(2, dtype=np.int64)
     frame_pair_ious(i, i + 2, np.arange(2), b, b, c, c, cs, sn, cs, sn)
+    greedy_true_positives(i, i, i + 1, i, np.ones(2), 2, 0.5)
