@@ -77,19 +77,34 @@ class Simulation:
 
     # ------------------------------------------------------------------ main loop
 
-    def _record_seen(self, snap: Snapshot) -> None:
-        t = snap.t_us
+    def _record_seen(self, snap: Snapshot, prev: Snapshot | None, entered: np.ndarray,
+                     left: np.ndarray) -> None:
+        """Update :attr:`_seen` for the vehicles that entered or left (O(changes), not
+        O(vehicles) per step): a vehicle's last snapshot is ``prev`` when it left, and the
+        current one (:meth:`_seen_rows`) while it is still reported."""
         seen = self._seen
-        for i, vid in enumerate(snap.ids.tolist()):
-            row = seen.get(vid)
-            if row is None:
+        if prev is not None:
+            for vid in left.tolist():
+                seen[vid][1] = prev.t_us
+        if not len(entered):
+            return
+        t = snap.t_us
+        rows = np.searchsorted(snap.ids, entered)
+        for i, vid in zip(rows.tolist(), entered.tolist(), strict=True):
+            if vid not in seen:
                 seen[vid] = [t, t, str(snap.vtype[i]), bool(snap.is_cav[i])]
-            else:
-                row[1] = t
+
+    def _seen_rows(self) -> dict[int, list]:
+        """Every vehicle a snapshot reported: id -> [first_us, last_us, vtype, is_cav]."""
+        snap = self.snapshot
+        if snap is not None:
+            for vid in snap.ids.tolist():
+                self._seen[vid][1] = snap.t_us
+        return self._seen
 
     def _apply_snapshot(self, snap: Snapshot, prev: Snapshot | None) -> None:
-        self._record_seen(snap)
         entered, left = diff_ids(prev, snap)
+        self._record_seen(snap, prev, entered, left)
         self.counters["vehicles_entered"] += len(entered)
         self.counters["vehicles_left"] += len(left)
         self.snapshot = snap
@@ -180,7 +195,7 @@ class Simulation:
 
         names = getattr(self.mobility, "names", {})
         rows = [(vid, str(names.get(vid, vid)), vtype, is_cav, False, first, last)
-                for vid, (first, last, vtype, is_cav) in sorted(self._seen.items())]
+                for vid, (first, last, vtype, is_cav) in sorted(self._seen_rows().items())]
         if self._has_rsu():
             rows.append((RSU_ID, "rsu", "rsu", False, True, 0, self.end_us))
         cols = ["id", "sumo_id", "vtype", "is_cav", "is_rsu", "first_seen_us", "last_seen_us"]
@@ -198,7 +213,7 @@ class Simulation:
         interest centre (m; None for sources without one), its radius, the vehicle and CAV
         counts (distinct vehicles ever reported), whether an RSU took part, the number of
         building footprints, and the SUMO command line (SUMO sources only)."""
-        vt = self._seen.values()
+        vt = self._seen_rows().values()
         aoi = getattr(self.mobility, "aoi_xy", None)
         out: dict[str, Any] = {
             "aoi_center_m": [float(aoi[0]), float(aoi[1])] if aoi is not None else None,

@@ -116,6 +116,8 @@ def diff_ids(prev: Snapshot | None, cur: Snapshot) -> tuple[np.ndarray, np.ndarr
     """
     if prev is None:
         return cur.ids.copy(), np.empty(0, dtype=np.int64)
+    if np.array_equal(prev.ids, cur.ids):  # the usual step: nobody entered or left
+        return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64)
     entered = np.setdiff1d(cur.ids, prev.ids, assume_unique=True)
     left = np.setdiff1d(prev.ids, cur.ids, assume_unique=True)
     return entered, left

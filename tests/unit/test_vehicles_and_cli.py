@@ -12,6 +12,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import sgcp_des as sd
 from sgcp_des import cli
@@ -202,3 +204,51 @@ def test_report_command_side_by_side_csv_of_two_real_runs(tmp_path, capsys):
     # the runs are untouched; the combined figures name the message type
     assert not (a.path / "figures").exists()
     assert (rep / "latency_cdf_beacon.png").is_file()
+
+
+class _NoMethod:
+    """A method that ignores every snapshot (the driver's bookkeeping alone is tested)."""
+
+    def vehicles_left(self, left):
+        pass
+
+    def vehicles_entered(self, entered, snap):
+        pass
+
+    def positions_updated(self, snap):
+        pass
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.sets(st.integers(0, 7), max_size=8), min_size=1, max_size=12))
+def test_first_and_last_seen_against_every_snapshot(present):
+    """first_seen_us / last_seen_us (kept from the vehicles that enter and leave) equal the
+    first and last snapshot that reported each vehicle, found by scanning every snapshot;
+    vehicles leave and re-enter in any pattern."""
+    from sgcp_des.mobility.base import Snapshot, empty_snapshot, sorted_snapshot
+    from sgcp_des.sim import Simulation
+
+    sim = Simulation(sd.tiny_scene(POSITIONS, method="beacons", duration_s=0.1))
+    sim.method = _NoMethod()
+    prev: Snapshot | None = None
+    brute: dict[int, list] = {}
+    for k, ids in enumerate(present):
+        t = 100_000 * k
+        ids_a = np.array(sorted(ids), dtype=np.int64)
+        n = len(ids_a)
+        snap = empty_snapshot(t) if not n else sorted_snapshot(
+            t, ids_a, x=np.zeros(n), y=np.zeros(n), speed=np.zeros(n), heading=np.zeros(n),
+            length=np.ones(n), width=np.ones(n), height=np.ones(n),
+            vtype=np.array([f"type{i % 3}" for i in ids_a], dtype=object),
+            is_cav=ids_a % 2 == 0)
+        sim._apply_snapshot(snap, prev)
+        prev = snap
+        for vid in ids_a.tolist():
+            brute.setdefault(vid, [t, t, f"type{vid % 3}", vid % 2 == 0])[1] = t
+    veh = sim.vehicles_frame()
+    assert veh["id"].tolist() == sorted(brute)
+    assert veh["first_seen_us"].tolist() == [brute[v][0] for v in sorted(brute)]
+    assert veh["last_seen_us"].tolist() == [brute[v][1] for v in sorted(brute)]
+    assert veh["vtype"].tolist() == [brute[v][2] for v in sorted(brute)]
+    assert veh["is_cav"].tolist() == [brute[v][3] for v in sorted(brute)]
+    assert sim.resolved()["vehicles"] == len(brute)
