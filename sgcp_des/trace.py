@@ -343,9 +343,11 @@ class Table:
         self._flush_rows()
         if not self._chunks or self._spill_dir is None:
             return
-        cols = {c: self._column(c).astype(self._spill_dtype(c), copy=False)
-                for c in self.columns}
-        tab = pa.table(cols)
+        # one record batch per chunk, each column cast to its spill type on its own: the
+        # chunks are never concatenated in memory (a messages chunk of 2^20 rows is ~80 MB)
+        tab = pa.Table.from_batches([pa.record_batch(
+            [self._spill_array(c, ch[c]) for c in self.columns], names=self.columns)
+            for ch in self._chunks])
         if self._writer is None:  # a new segment (earlier ones were closed to be read)
             path = Path(self._spill_dir()) / f"{self.name}.{len(self._segments)}.arrow"
             self._segments.append(path)
@@ -353,6 +355,13 @@ class Table:
         self._writer.write_table(tab)
         self._chunks = []
         self._mem_rows = 0
+
+    def _spill_array(self, col: str, part: np.ndarray | _Const) -> np.ndarray:
+        """One chunk's column ``col`` in its spill type (a constant chunk expanded)."""
+        dt = self._spill_dtype(col)
+        if isinstance(part, _Const):
+            return np.full(part.n, part.value, dtype=dt)
+        return part.astype(dt, copy=False)
 
     def _spill_dtype(self, col: str) -> Any:
         """Storage type of a column in the spill files (one schema for every row group)."""
@@ -371,8 +380,22 @@ class Table:
         if self._writer is not None:
             self._writer.close()
             self._writer = None
+        yield from self._spilled(None)
+
+    def _spilled(self, cols: list[str] | None) -> Iterator[pa.Table]:
+        """The spilled rows as tables of at least ``chunk_rows`` rows (the last one maybe
+        fewer), each made of the record batches of one or more spills (not concatenated)."""
+        held: list[pa.Table] = []
+        rows = 0
         for path in self._segments:
-            yield from _spilled_groups(path)
+            for tab in _spilled_groups(path, cols):
+                held.append(tab)
+                rows += tab.num_rows
+                if rows >= (self.chunk_rows or 0):
+                    yield pa.concat_tables(held)
+                    held, rows = [], 0
+        if held:
+            yield pa.concat_tables(held)
 
     def _categories(self, col: str) -> list[str]:
         vocab = self._vocab[col]
@@ -392,9 +415,8 @@ class Table:
         if self._writer is not None:  # close the open segment so it can be read
             self._writer.close()
             self._writer = None
-        for path in self._segments:
-            for tab in _spilled_groups(path, cols):
-                yield {c: tab.column(c).to_numpy() for c in cols}
+        for tab in self._spilled(cols):
+            yield {c: tab.column(c).to_numpy() for c in cols}
         if self._chunks:
             yield {c: self._column(c) for c in cols}
 
@@ -423,7 +445,7 @@ class Table:
                 out = self._to_output(tab)
                 if writer is None:
                     writer = pq.ParquetWriter(path, out.schema)
-                writer.write_table(out)
+                writer.write_table(out, row_group_size=max(out.num_rows, 1))
         finally:
             if writer is not None:
                 writer.close()
