@@ -135,6 +135,37 @@ def _percentiles_of_counts(values: np.ndarray, counts: np.ndarray) -> dict[str, 
     return {"p50": p[0], "p90": p[1], "p99": p[2], "n": int(counts.sum())}
 
 
+#: a message type's latency parts merged into one beyond this many (MessageTally)
+_MAX_PARTS = 64
+#: widest value range (us) :func:`distinct_counts` counts by bins instead of sorting
+_MAX_BINS = 1 << 22
+
+
+def distinct_counts(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(x, return_counts=True)`` of float values: by one bincount when they are
+    whole numbers over a range of at most :data:`_MAX_BINS` (delivery latencies in us), by
+    sorting otherwise; the same arrays either way (tested)."""
+    if x.size:
+        lo, hi = float(x.min()), float(x.max())
+        if (math.isfinite(lo) and math.isfinite(hi) and hi - lo < _MAX_BINS
+                and bool((x == np.floor(x)).all())):
+            cnt = np.bincount((x - lo).astype(np.int64))
+            nz = np.flatnonzero(cnt)
+            return (nz + lo).astype(np.float64), cnt[nz].astype(np.int64)
+    v, c = np.unique(x, return_counts=True)
+    return v, c.astype(np.int64)
+
+
+def _merge_counts(parts: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct values (ascending) and summed counts of several (values, counts) parts."""
+    if len(parts) == 1:
+        return parts[0]
+    v, inv = np.unique(np.concatenate([p[0] for p in parts]), return_inverse=True)
+    cnt = np.zeros(v.size, dtype=np.int64)
+    np.add.at(cnt, inv.reshape(-1), np.concatenate([p[1] for p in parts]))
+    return v, cnt
+
+
 class MessageTally:
     """Streaming aggregates of the messages table, chunk by chunk (:meth:`add`), for the
     message metrics (:meth:`metrics`): rows, lost and late rows per message type and the
@@ -169,18 +200,19 @@ class MessageTally:
         ok = ~lost
         lat = t_delivered_us[ok] - t_created_us[ok]
         oc = codes[ok]
-        for c in np.unique(oc):
-            v, cnt = np.unique(lat[oc == c], return_counts=True)
-            self._lat.setdefault(int(c), []).append((v, cnt))
+        present = np.flatnonzero(np.bincount(oc)) if oc.size else oc
+        for c in present.tolist():
+            parts = self._lat.setdefault(int(c), [])
+            parts.append(distinct_counts(lat if present.size == 1 else lat[oc == c]))
+            if len(parts) > _MAX_PARTS:  # memory bounded by the distinct latencies
+                parts[:] = [_merge_counts(parts)]
 
     def _latency(self, members: list[int]) -> tuple[np.ndarray, np.ndarray]:
         """Distinct latencies (ms, ascending) and their counts over the types ``members``."""
         parts = [p for c in members for p in self._lat.get(c, [])]
         if not parts:
             return np.zeros(0), np.zeros(0, dtype=np.int64)
-        v, inv = np.unique(np.concatenate([p[0] for p in parts]), return_inverse=True)
-        cnt = np.zeros(v.size, dtype=np.int64)
-        np.add.at(cnt, inv.reshape(-1), np.concatenate([p[1] for p in parts]))
+        v, cnt = _merge_counts(parts)
         return v / 1000.0, cnt
 
     def _groups(self, categories: list[str]) -> list[tuple[str, str, list[int]]]:

@@ -11,7 +11,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sgcp_des.config import load_scenario
-from sgcp_des.metrics import PHASES, MessageTally, message_metrics, percentiles_of_counts
+from sgcp_des.metrics import (
+    _MAX_PARTS,
+    PHASES,
+    MessageTally,
+    distinct_counts,
+    message_metrics,
+    percentiles_of_counts,
+)
 from sgcp_des.sim import Simulation
 from sgcp_des.trace import TraceSinks
 from tests.perf.test_reference_hashes import CASES, table_hash
@@ -149,3 +156,34 @@ def test_reception_metrics_stream_equal_the_whole_table(chunks, chunk_rows) -> N
     assert got == want
     assert list(got.get("reception_causes", {})) == list(want.get("reception_causes", {}))
     sinks.close()
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.integers(-10, 10**5) | st.sampled_from([0.5, 2.25, 1e12, -3.0]),
+                min_size=0, max_size=60))
+def test_distinct_counts_equal_numpy_unique(xs) -> None:
+    """The binned count of whole numbers (and the sorting fallback for fractions and wide
+    ranges) gives np.unique's values and counts, same dtypes."""
+    x = np.asarray(xs, dtype=float)
+    v, c = distinct_counts(x)
+    rv, rc = np.unique(x, return_counts=True)
+    assert v.dtype == rv.dtype and c.dtype == np.int64
+    assert v.tobytes() == rv.tobytes() and c.tolist() == rc.tolist()
+
+
+def test_message_tally_merging_its_parts_changes_nothing() -> None:
+    """A tally fed many more chunks than it keeps parts gives the latency percentiles of
+    one tally fed the whole table at once."""
+    rng = np.random.default_rng(3)
+    chunks = []
+    for _ in range(3 * _MAX_PARTS):
+        n = int(rng.integers(1, 30))
+        created = rng.integers(0, 10_000, n).astype(np.int64)
+        dl = np.where(rng.random(n) < 0.2, np.nan, created + rng.integers(0, 400, n) * 250.0)
+        chunks.append((rng.integers(0, 2, n), dl, rng.random(n) < 0.3, created))
+    many, one = MessageTally(), MessageTally()
+    for ch in chunks:
+        many.add(*ch)
+    one.add(*(np.concatenate(col) for col in zip(*chunks, strict=True)))
+    assert max(len(p) for p in many._lat.values()) <= _MAX_PARTS
+    assert many.metrics(["beacon", "grant"]) == one.metrics(["beacon", "grant"])
