@@ -67,7 +67,7 @@ from .. import units
 from ..config import Scenario
 from ..rng import RngStreams
 from ..trace import TraceSinks
-from . import link_kernels, physics
+from . import physics
 from .channel import noise_dbm
 from .phy import Phy
 from .registry import RADIO_REUSE_HOLD_US as RADIO_REUSE_HOLD_US
@@ -75,7 +75,6 @@ from .registry import RadioRegistry
 from .slot_interfaces import MeanGains, PerSlotSensing, SensingSink
 from .types import BROADCAST, CAUSES, TB, SlotListener, SlotOutcome
 
-_OK, _HD = CAUSES.index("ok"), CAUSES.index("half_duplex")
 _CAUSE_NAMES = np.array(CAUSES, dtype=object)
 
 #: Largest number of TBs resolved in one vectorized block (bounds the (TB x radio x
@@ -108,18 +107,20 @@ class _Block:
 
 @dataclass(slots=True)
 class _Resolved:
-    """What :func:`~sgcp_des.radio.physics.resolve_block` returns (its doc has the units)."""
+    """What :func:`~sgcp_des.radio.physics.resolve_block` writes (its doc has the units)."""
 
     total: np.ndarray  # (B, m, K) slot totals, mW; empty unless a PerSlotSensing asks
     rssi_mw: np.ndarray  # (B, m, K) float32 S-RSSI
     rsrp_dbm: np.ndarray  # (n, m)
     sci_ok: np.ndarray  # (n, m)
-    pi: np.ndarray  # evaluated pairs: TB, column, SINR (dB), cause, I+N (mW), distance (m)
-    pr: np.ndarray
+    pi: np.ndarray  # evaluated pairs: TB, receiver radio, SINR (dB), cause, delivered,
+    rx: np.ndarray  # distance (m)
     sinr_db: np.ndarray
     cause: np.ndarray
-    inn_mw: np.ndarray
+    delivered: np.ndarray
     dist_m: np.ndarray
+    bounds: list[int]  # (B+1) first pair of each slot
+    max_dist_m: float  # largest pair distance (-inf: no pair)
 
 
 class Medium:
@@ -181,7 +182,9 @@ class Medium:
         self._link_in_mw = np.full((0, 0), np.nan)
         self._alive_idx = np.zeros(0, dtype=np.int64)
         self._col_of = np.zeros(0, dtype=np.int64)
+        self._listen_cols = np.zeros(0, dtype=bool)  # listening of the kernel's columns
         self._no_fading = np.zeros((0, 0, scenario.phy.subchannels))
+        self._fad_buf = np.zeros((0, 0, scenario.phy.subchannels))  # fading draws, reused
         # TB profiles by (first, count, mcs, power): own mask, emission, power per subchannel
         self._prof_of: dict[tuple[int, int, int, float], int] = {}
         self._p_emis = np.zeros((16, K))
@@ -189,10 +192,10 @@ class Medium:
         self._p_count = np.zeros(16, dtype=np.int64)  # own subchannels of the profile
         self._p_first = np.zeros(16, dtype=np.int64)  # its first own subchannel
         self._p_beta = np.ones(16)  # EESM beta of the profile's MCS
+        self._p_thr = np.zeros(16)  # decoding threshold (linear) of the profile
         self._power_of_l = [self._tb_power_uncached(L) for L in range(K + 1)]
         self._sync_capacity()
         physics.warm_up(K)
-        link_kernels.warm_up()
         self._threads = physics.thread_count()
         self.tbs_total = 0
         self.busy_slots = 0
@@ -261,6 +264,8 @@ class Medium:
         self._col_of = np.full(self._cap, -1, dtype=np.int64)
         self._col_of[self._alive_idx] = np.arange(self._alive_idx.size)
         self._no_fading = np.zeros((0, self._alive_idx.size, self.phy.n_subch))
+        self._fad_buf = np.zeros((8, self._alive_idx.size, self.phy.n_subch))
+        self._listen_cols = self._listening[self._alive_idx]
 
     def update_positions(self, idx_array: np.ndarray, xy_array: np.ndarray) -> None:
         """Move radios (forwarded to :meth:`GainModel.update`), positions in m. Slots that
@@ -275,6 +280,7 @@ class Medium:
         if not self._alive[int(idx)]:
             raise ValueError(f"radio {idx} not present")
         self._listening[int(idx)] = bool(listening)
+        self._listen_cols = self._listening[self._alive_idx]
 
     def node_of(self, idx: int) -> int:
         """Node (vehicle) id of radio ``idx``."""
@@ -476,6 +482,9 @@ class Medium:
             pbeta = np.ones(n)
             pbeta[:pid] = self._p_beta
             self._p_beta = pbeta
+            pthr = np.zeros(n)
+            pthr[:pid] = self._p_thr
+            self._p_thr = pthr
             emis[:pid], psub[:pid] = self._p_emis, self._p_sub
             pcount[:pid], pfirst[:pid] = self._p_count, self._p_first
             self._p_emis, self._p_sub = emis, psub
@@ -487,6 +496,7 @@ class Medium:
         self._p_count[pid] = int(np.count_nonzero(o))
         self._p_first[pid] = int(np.argmax(o))
         self._p_beta[pid] = float(self.phy.esm_beta(mcs)) if self.phy.cfg.esm == "eesm" else 1.0
+        self._p_thr[pid] = self.phy.threshold_table_lin[mcs, self._p_count[pid]]
         self._prof_of[key] = pid
         return pid
 
@@ -495,29 +505,25 @@ class Medium:
         update link estimates, counters, trace and sensing; call the listener."""
         blk = self._gather(block)
         res = self._physics(blk)
-        link_kernels.update_links(res.pi, res.pr, blk.tx, self._alive_idx, res.sinr_db,
-                                  res.inn_mw, res.cause, _HD, self._cap,
-                                  self._last_sinr.reshape(-1), self._link_in_mw.reshape(-1),
-                                  self._ewma_w)
-        rx = self._alive_idx[res.pr]
-        delivered = res.cause == _OK
         # the pair arrays go to the trace uncopied and to the listener as slices: read-only
-        for a in (rx, delivered, res.pi, res.sinr_db, res.cause, res.dist_m):
+        for a in (res.rx, res.delivered, res.pi, res.sinr_db, res.cause, res.dist_m):
             a.flags.writeable = False
         self.tbs_total += blk.tx.size
         self.busy_slots += blk.slots.size
         self.pairs_evaluated += int(res.pi.size)
         self.resolve_blocks += 1
-        pair_bounds = np.searchsorted(res.pi, blk.tb0)
         self._trace(blk.slots, blk.tbs, blk.si, blk.tx, blk.first, blk.count, blk.mcs, res.pi,
-                    rx, res.sinr_db, delivered, res.cause, res.dist_m)
+                    res.rx, res.sinr_db, res.delivered, res.cause, res.dist_m, res.max_dist_m)
         self._sense(blk, res)
-        outs = [SlotOutcome(slot=int(blk.slots[b]), tbs=blk.tbs[blk.tb0[b]:blk.tb0[b + 1]],
-                            tb_index=res.pi[a:z] - blk.tb0[b], rx=rx[a:z],
-                            sinr_db=res.sinr_db[a:z], delivered=delivered[a:z],
-                            cause=res.cause[a:z], distance_m=res.dist_m[a:z])
-                for b, (a, z) in enumerate(zip(pair_bounds[:-1].tolist(),
-                                               pair_bounds[1:].tolist(), strict=True))]
+        pb, tb0 = res.bounds, blk.tb0.tolist()
+        slots = blk.slots.tolist()
+        outs = [SlotOutcome(slot=slots[b], tbs=blk.tbs[tb0[b]:tb0[b + 1]],
+                            tb_index=res.pi[pb[b]:pb[b + 1]] - tb0[b],
+                            rx=res.rx[pb[b]:pb[b + 1]], sinr_db=res.sinr_db[pb[b]:pb[b + 1]],
+                            delivered=res.delivered[pb[b]:pb[b + 1]],
+                            cause=res.cause[pb[b]:pb[b + 1]],
+                            distance_m=res.dist_m[pb[b]:pb[b + 1]])
+                for b in range(len(slots))]
         if self.listener is not None:
             for out in outs:
                 self.listener.on_slot(out)
@@ -569,28 +575,36 @@ class Medium:
 
     def _physics(self, blk: _Block) -> _Resolved:
         """Fading draws (Exp(1) per drawn row, present radio and subchannel) and the compiled
-        slot physics of the block (:func:`~sgcp_des.radio.physics.resolve_block`)."""
+        slot physics of the block (:func:`~sgcp_des.radio.physics.resolve_block`), which also
+        updates the link estimates."""
         phy = self.phy
         alive = self._alive_idx
         m = alive.size
         n = blk.tx.size
+        K = phy.n_subch
         ff = bool(self.ch.fast_fading)
         if ff:
-            fading = self._fading.standard_exponential(size=(blk.n_draw, m, phy.n_subch))
+            if self._fad_buf.shape[0] < blk.n_draw:
+                self._fad_buf = np.zeros((max(blk.n_draw, 2 * self._fad_buf.shape[0]), m, K))
+            fading = self._fad_buf[:blk.n_draw]
+            self._fading.standard_exponential(out=fading)
         else:
             fading = self._no_fading
-        pid = blk.pid
-        res = physics.resolve_block(
-            blk.tb0, blk.tx, blk.fad_rows, fading, ff, self.gains.mean_gain_lin,
-            self.gains.distance_m, alive, self._col_of, self._listening[alive], blk.dst,
-            self._p_sub[pid], self._p_emis[pid], blk.first, blk.count, self._p_beta[pid],
-            phy.cfg.esm == "eesm", phy.threshold_table_lin[blk.mcs, blk.count],
-            self._sens_mw, self._cull_mw, self._noise_mw, bool(phy.sci_decoding),
-            self._sci_thr_lin, phy.subch_prbs * 12, isinstance(self.sensing, PerSlotSensing),
+        keep_total = isinstance(self.sensing, PerSlotSensing)
+        out = physics.block_outputs(blk.slots.size, n, m, K, keep_total)
+        total, rssi, rsrp, sci_loc, pint, pflt, pcode, bounds = out
+        q, dmax = physics.resolve_block(
+            blk.tb0, blk.tx, blk.pid, blk.fad_rows, fading, ff, self.gains.mean_gain_lin,
+            self.gains.distance_m, alive, self._col_of, self._listen_cols, blk.dst,
+            self._p_sub, self._p_emis, self._p_first, self._p_count, self._p_beta, self._p_thr,
+            phy.cfg.esm == "eesm", self._sens_mw, self._cull_mw, self._noise_mw,
+            bool(phy.sci_decoding), self._sci_thr_lin, phy.subch_prbs * 12, keep_total, *out,
+            self._last_sinr.reshape(-1), self._link_in_mw.reshape(-1), self._cap, self._ewma_w,
             self._threads > 1 and n * m >= PARALLEL_MIN_PAIRS, self._threads)
-        total, rssi, rsrp, sci_loc, pi, pr, sinr_db, cause, inn, dist, _ = res
-        return _Resolved(total=total, rssi_mw=rssi, rsrp_dbm=rsrp, sci_ok=sci_loc, pi=pi,
-                         pr=pr, sinr_db=sinr_db, cause=cause, inn_mw=inn, dist_m=dist)
+        return _Resolved(total=total, rssi_mw=rssi, rsrp_dbm=rsrp, sci_ok=sci_loc,
+                         pi=pint[0, :q], rx=pint[2, :q], sinr_db=pflt[0, :q],
+                         cause=pcode[0, :q], delivered=pcode[1, :q].view(np.bool_),
+                         dist_m=pflt[2, :q], bounds=bounds.tolist(), max_dist_m=float(dmax))
 
     def _sense(self, blk: _Block, res: _Resolved) -> None:
         """Hand the sensed values of the block to the sensing sink, if any."""
@@ -608,7 +622,7 @@ class Medium:
     def _trace(self, slots: np.ndarray, tbs: list[TB], si: np.ndarray, tx: np.ndarray,
                first: np.ndarray, count: np.ndarray, mcs: np.ndarray, pi: np.ndarray,
                rx: np.ndarray, sinr_db: np.ndarray, delivered: np.ndarray, cause: np.ndarray,
-               dist: np.ndarray) -> None:
+               dist: np.ndarray, max_dist_m: float) -> None:
         """One transmissions row per TB (t_us = slot start) and one receptions row per
         evaluated pair within the reporting range (t_us = slot end), for the slots that end
         at or after the warm-up."""
@@ -639,7 +653,7 @@ class Medium:
             tab.extend(**cols)
         if rtab.enabled and pi.size:
             sel: slice | np.ndarray
-            if all_warm and float(dist.max()) <= self._report_range_m:
+            if all_warm and max_dist_m <= self._report_range_m:
                 sel = slice(None)  # every pair: no masked copies
             else:
                 mask = dist <= self._report_range_m

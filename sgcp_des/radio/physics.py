@@ -32,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from .link_kernels import update_links
 from .types import CAUSES
 
 OK, HALF_DUPLEX, OUT_OF_RANGE, PROPAGATION, COLLISION, SCI = (
@@ -143,19 +144,57 @@ def _transmitters(tb0, tx, col_of, m):
 
 
 @njit(cache=True)
-def _columns(c0, c1, tb0, tx, fad_row, fading, fast_fading, gain, alive, is_tx_b, p_sub,
-             emis, first, count, beta, eesm, thr, sens_mw, cull_mw, noise_mw, sci_on, sci_thr,
-             re_per_subch, keep_total, nt_max, total, rssi, rsrp, sci_loc, eff_all, cause_all,
-             inn_all):
+def _pair_offsets(tb0, tx, dst, col_of, listening, lcum, bounds):
+    """Offset of every TB's first evaluated pair (n+1,; TB-major, columns ascending:
+    broadcasts at every listening column but the sender's, unicast TBs at their
+    destination's column only) and of every slot's first pair in ``bounds`` (B+1,)."""
+    n = tx.size
+    m = listening.size
+    off = np.empty(n + 1, dtype=np.int64)
+    q = 0
+    for i in range(n):
+        off[i] = q
+        d = dst[i]
+        if d == DST_BROADCAST:
+            ct = col_of[tx[i]]
+            q += lcum[m] - (1 if ct >= 0 and listening[ct] else 0)
+        elif d >= 0 and col_of[d] >= 0:
+            q += 1
+    off[n] = q
+    for b in range(tb0.size):
+        bounds[b] = off[tb0[b]]
+    return off
+
+
+@njit(cache=True, inline="always")
+def _pair_slot(i, c, r, tx_i, dst_i, col_of, listening, lcum, off):
+    """Position of the pair (TB i, column c, radio r) among the evaluated pairs, -1 if it is
+    not evaluated (its rank among the TB's evaluated columns needs no counter, so column
+    ranges can run on different threads)."""
+    if dst_i == DST_BROADCAST:
+        if not listening[c] or r == tx_i:
+            return -1
+        ct = col_of[tx_i]
+        return off[i] + lcum[c] - (1 if 0 <= ct < c and listening[ct] else 0)
+    return off[i] if r == dst_i else -1
+
+
+@njit(cache=True)
+def _columns(c0, c1, tb0, tx, pid, fad_row, fading, fast_fading, gain, dist, alive, col_of,
+             is_tx_b, listening, lcum, off, dst, p_sub, emis, first, count, beta, thr, eesm,
+             sens_mw, cull_mw, noise_mw, sci_on, sci_thr, re_per_subch, keep_total, total,
+             rssi, rsrp, sci_loc, pint, pflt, pcode):
     """Every slot of the block at columns ``c0 .. c1-1``: received powers, slot totals
-    (:func:`_slot_totals`), S-RSSI and the outcome of each TB. Writes only these columns of
-    the outputs, so column ranges can run in parallel with the same results. (One loop
-    body, no call per column or TB: a call passing the arrays costs more than the work.)"""
+    (:func:`slot_power_mw`), S-RSSI, sensing values and the outcome of each evaluated pair.
+    Writes only these columns of the outputs (and their pairs), so column ranges can run in
+    parallel with the same results. (One loop body, no call per column or TB: a call passing
+    the arrays costs more than the work.)"""
     K = emis.shape[1]
+    nt_max = 1
+    for b in range(tb0.size - 1):
+        nt_max = max(nt_max, tb0[b + 1] - tb0[b])
     prx = np.empty((nt_max, K))
-    prx_c = np.empty((nt_max, K))
     keep = np.empty(nt_max, dtype=np.bool_)
-    tot = np.empty(K)
     tot_c = np.empty(K)
     noise32 = np.float32(noise_mw)
     culling = cull_mw > 0.0
@@ -166,36 +205,57 @@ def _columns(c0, c1, tb0, tx, fad_row, fading, fast_fading, gain, alive, is_tx_b
             r = alive[c]
             for j in range(nt):
                 i = a + j
-                g = gain[tx[i], r]
-                keep[j] = (p_sub[i] * g >= cull_mw) if culling else True
+                p = pid[i]
+                pg = p_sub[p] * gain[tx[i], r]
+                keep[j] = (pg >= cull_mw) if culling else True
+                fr = fad_row[i]
                 for k in range(K):
-                    f = fading[fad_row[i], c, k] if fast_fading else 1.0
-                    v = received_power_mw(f, p_sub[i], g, emis[i, k])
-                    prx[j, k] = v
-                    prx_c[j, k] = v if keep[j] else 0.0
+                    f = fading[fr, c, k] if fast_fading else 1.0
+                    prx[j, k] = f * pg * emis[p, k]  # received_power_mw
             hd = is_tx_b[b, c]
             for k in range(K):
-                tot[k] = slot_power_mw(prx[:, k], nt)
+                # slot_power_mw over every TB and over the kept ones: x_0 + (x_1 + ...)
+                t = prx[0, k]
+                tc = t if keep[0] else 0.0
+                if nt > 1:
+                    s = prx[1, k]
+                    sc = s if keep[1] else 0.0
+                    for j in range(2, nt):
+                        x = prx[j, k]
+                        s += x
+                        sc += x if keep[j] else 0.0
+                    t = t + s
+                    tc = tc + sc
                 if keep_total:
-                    total[b, c, k] = tot[k]
-                rssi[b, c, k] = np.nan if hd else np.float32(tot[k]) + noise32
-                tot_c[k] = slot_power_mw(prx_c[:, k], nt) if culling else tot[k]
+                    total[b, c, k] = t
+                rssi[b, c, k] = np.nan if hd else np.float32(t) + noise32
+                tot_c[k] = tc if culling else t
             for j in range(nt):
                 i = a + j
-                L = count[i]
+                p = pid[i]
+                L = count[p]
                 s_sum, t_sum, t_alone, i_sum, sci_ok, sci_alone = _tb_sums(
-                    prx, j, tot_c, keep[j], first[i], L, noise_mw, beta[i], eesm, sci_on,
+                    prx, j, tot_c, keep[j], first[p], L, noise_mw, beta[p], eesm, sci_on,
                     sci_thr)
-                eff = effective_sinr_lin(t_sum, L, beta[i], eesm)
-                eff0 = effective_sinr_lin(t_alone, L, beta[i], eesm)
-                in_range = (p_sub[i] * L) * gain[tx[i], r] >= sens_mw
-                eff_all[i, c] = eff
-                inn_all[i, c] = i_sum / L
-                cause_all[i, c] = loss_cause(hd, in_range, sci_ok, eff >= thr[i], sci_alone,
-                                             eff0 >= thr[i])
+                in_range = (p_sub[p] * L) * gain[tx[i], r] >= sens_mw
                 rsrp[i, c] = np.nan if hd else 10.0 * np.log10(
                     pssch_rsrp_mw(s_sum, L * re_per_subch))
                 sci_loc[i, c] = in_range and not hd and sci_ok
+                q = _pair_slot(i, c, r, tx[i], dst[i], col_of, listening, lcum, off)
+                if q < 0:
+                    continue
+                eff = effective_sinr_lin(t_sum, L, beta[p], eesm)
+                eff0 = effective_sinr_lin(t_alone, L, beta[p], eesm)
+                cause = loss_cause(hd, in_range, sci_ok, eff >= thr[p], sci_alone,
+                                   eff0 >= thr[p])
+                pint[0, q] = i
+                pint[1, q] = c
+                pint[2, q] = r
+                pflt[0, q] = 10.0 * np.log10(eff)
+                pflt[1, q] = i_sum / L
+                pflt[2, q] = dist[tx[i], r]
+                pcode[0, q] = cause
+                pcode[1, q] = cause == OK
 
 
 @njit(cache=True, inline="always")
@@ -229,121 +289,79 @@ def _tb_sums(prx, j, tot_c, kept, f0, L, noise_mw, beta, eesm, sci_on, sci_thr):
     return s_sum, t_sum, t_alone, i_sum, sci_ok, sci_alone
 
 
-@njit(cache=True)
-def _columns_serial(tb0, tx, fad_row, fading, fast_fading, gain, alive, is_tx_b, p_sub,
-                    emis, first, count, beta, eesm, thr, sens_mw, cull_mw, noise_mw, sci_on,
-                    sci_thr, re_per_subch, keep_total, nt_max, total, rssi, rsrp, sci_loc,
-                    eff_all, cause_all, inn_all):
-    """:func:`_columns` over every column, on the calling thread."""
-    _columns(0, alive.size, tb0, tx, fad_row, fading, fast_fading, gain, alive, is_tx_b,
-             p_sub, emis, first, count, beta, eesm, thr, sens_mw, cull_mw, noise_mw, sci_on,
-             sci_thr, re_per_subch, keep_total, nt_max, total, rssi, rsrp, sci_loc, eff_all,
-             cause_all, inn_all)
-
-
 @njit(cache=True, parallel=True)
-def _columns_parallel(parts, tb0, tx, fad_row, fading, fast_fading, gain, alive, is_tx_b,
-                      p_sub, emis, first, count, beta, eesm, thr, sens_mw, cull_mw, noise_mw,
-                      sci_on, sci_thr, re_per_subch, keep_total, nt_max, total, rssi, rsrp,
-                      sci_loc, eff_all, cause_all, inn_all):
+def _columns_parallel(parts, tb0, tx, pid, fad_row, fading, fast_fading, gain, dist, alive,
+                      col_of, is_tx_b, listening, lcum, off, dst, p_sub, emis, first, count,
+                      beta, thr, eesm, sens_mw, cull_mw, noise_mw, sci_on, sci_thr,
+                      re_per_subch, keep_total, total, rssi, rsrp, sci_loc, pint, pflt, pcode):
     """:func:`_columns` over every column in ``parts`` contiguous ranges spread over numba's
     threads (no shared accumulator: the results do not depend on the number of threads)."""
     m = alive.size
-    for p in prange(parts):
-        _columns(p * m // parts, (p + 1) * m // parts, tb0, tx, fad_row, fading, fast_fading,
-                 gain, alive, is_tx_b, p_sub, emis, first, count, beta, eesm, thr, sens_mw,
-                 cull_mw, noise_mw, sci_on, sci_thr, re_per_subch, keep_total, nt_max, total,
-                 rssi, rsrp, sci_loc, eff_all, cause_all, inn_all)
+    for part in prange(parts):
+        _columns(part * m // parts, (part + 1) * m // parts, tb0, tx, pid, fad_row, fading,
+                 fast_fading, gain, dist, alive, col_of, is_tx_b, listening, lcum, off, dst,
+                 p_sub, emis, first, count, beta, thr, eesm, sens_mw, cull_mw, noise_mw,
+                 sci_on, sci_thr, re_per_subch, keep_total, total, rssi, rsrp, sci_loc, pint,
+                 pflt, pcode)
 
 
 @njit(cache=True)
-def _evaluated_pairs(tx, dst, alive, listening, dist, eff_all, cause_all, inn_all):
-    """The evaluated pairs, TB-major, columns ascending: broadcasts at every listening radio
-    but the sender, unicast TBs at their destination only."""
-    n = tx.size
-    m = alive.size
-    pi = np.empty(n * m, dtype=np.int64)
-    pr = np.empty(n * m, dtype=np.int64)
-    eff_p = np.empty(n * m)
-    cause_p = np.empty(n * m, dtype=np.int8)
-    inn_p = np.empty(n * m)
-    dist_p = np.empty(n * m)
-    q = 0
-    for i in range(n):
-        d = dst[i]
-        for c in range(m):
-            r = alive[c]
-            if d == DST_BROADCAST:
-                ev = listening[c] and r != tx[i]
-            else:
-                ev = r == d
-            if ev:
-                pi[q] = i
-                pr[q] = c
-                eff_p[q] = 10.0 * np.log10(eff_all[i, c])
-                cause_p[q] = cause_all[i, c]
-                inn_p[q] = inn_all[i, c]
-                dist_p[q] = dist[tx[i], r]
-                q += 1
-    return (pi[:q], pr[:q], eff_p[:q], cause_p[:q], inn_p[:q], dist_p[:q], q)
+def resolve_block(tb0, tx, pid, fad_row, fading, fast_fading, gain, dist, alive, col_of,
+                  listening, dst, p_sub, emis, first, count, beta, thr, eesm, sens_mw, cull_mw,
+                  noise_mw, sci_on, sci_thr, re_per_subch, keep_total, total, rssi, rsrp,
+                  sci_loc, pint, pflt, pcode, bounds, link_sinr, link_inn, link_cap,
+                  link_weight, parallel=False, threads=1):
+    """Resolve a block of slots (all TBs of slot b in rows ``tb0[b] .. tb0[b+1]-1``) into the
+    caller's arrays; returns ``(n_pairs, max_distance_m)``.
 
+    Inputs per TB i: transmitter radio ``tx``, profile ``pid`` (a row of the profile tables:
+    power per subchannel ``p_sub`` (mW), emission profile ``emis`` (rows, K), own subchannels
+    ``first .. first+count-1``, EESM ``beta``, decoding threshold ``thr`` (linear)), fading
+    row ``fad_row`` into ``fading`` (rows, m, K; Exp(1) draws, unused unless
+    ``fast_fading``), destination radio ``dst`` (``DST_BROADCAST`` for broadcast, -1 for an
+    absent one). Per radio: ``alive`` (m,) radio indices of the columns, ``col_of`` (cap,)
+    their column (-1 absent), ``listening`` (m,). ``gain`` and ``dist`` (cap, cap) the mean
+    gains (linear) and distances (m). Thresholds in mW / linear; ``cull_mw`` 0 disables
+    culling; ``re_per_subch`` the REs of one subchannel. ``parallel``: spread the columns in
+    ``threads`` ranges over numba's threads (same results; worth it for large blocks only).
 
-@njit(cache=True)
-def resolve_block(tb0, tx, fad_row, fading, fast_fading, gain, dist, alive, col_of,
-                  listening, dst, p_sub, emis, first, count, beta, eesm, thr, sens_mw, cull_mw,
-                  noise_mw, sci_on, sci_thr, re_per_subch, keep_total, parallel=False,
-                  threads=1):
-    """Resolve a block of slots (all TBs of slot b in rows ``tb0[b] .. tb0[b+1]-1``).
-
-    Inputs per TB i: transmitter radio ``tx``, fading row ``fad_row`` into ``fading``
-    (rows, m, K; Exp(1) draws, unused unless ``fast_fading``), destination radio ``dst``
-    (``DST_BROADCAST`` for broadcast, -1 for an absent one), power per subchannel ``p_sub``
-    (mW), emission profile ``emis`` (n, K), own subchannels ``first .. first+count-1``, EESM
-    ``beta``, decoding threshold ``thr`` (linear). Per radio: ``alive`` (m,) radio indices of
-    the columns, ``col_of`` (cap,) their column (-1 absent), ``listening`` (m,). ``gain`` and
-    ``dist`` (cap, cap) the mean gains (linear) and distances (m). Thresholds in mW /
-    linear; ``cull_mw`` 0 disables culling; ``re_per_subch`` the REs of one subchannel.
-    ``parallel``: spread the columns in ``threads`` ranges over numba's threads (same
-    results; worth it for large blocks only).
-
-    Returns ``(total, rssi, rsrp, sci_loc, pi, pr, sinr_db, cause, inn, dist_p, n_pairs)``:
-    total power per (slot, column, subchannel) (mW, every TB, no noise; only when
-    ``keep_total``, else an empty array), the S-RSSI ``total + N`` (mW, float32 as the sensing
-    database keeps it, NaN where the column transmits), the PSSCH-RSRP (dBm, NaN
-    at transmitters) and decoded-SCI flag per (TB, column) for sensing, and per evaluated pair
-    (TB-major, columns ascending; first ``n_pairs`` entries) its TB, column, effective SINR
-    (dB), cause, mean interference plus noise on the TB's subchannels (mW) and distance (m).
+    Outputs: ``total`` (B, m, K) the power per (slot, column, subchannel) (mW, every TB, no
+    noise; written only when ``keep_total``), ``rssi`` (B, m, K) the S-RSSI ``total + N``
+    (mW, float32 as the sensing database keeps it, NaN where the column transmits),
+    ``rsrp`` (n, m) the PSSCH-RSRP (dBm, NaN at transmitters) and ``sci_loc`` (n, m) the
+    decoded-SCI flag for sensing; per evaluated pair q (TB-major, columns ascending; the
+    first ``n_pairs`` entries, at least ``n m`` long) ``pint[:, q]`` its TB, column and
+    receiver radio, ``pflt[:, q]`` its effective SINR (dB), mean interference plus noise on
+    the TB's subchannels (mW) and distance (m), ``pcode[:, q]`` its cause and whether it
+    was delivered; ``bounds`` (B+1,) each slot's first pair. Then the link estimates
+    (``link_sinr``, ``link_inn``: flat ``link_cap``-square views) take every pair, in pair
+    order (:func:`~sgcp_des.radio.link_kernels.update_links`).
     """
-    B = tb0.size - 1
-    n = tx.size
     m = alive.size
-    K = emis.shape[1]
-    total = np.empty((B if keep_total else 0, m, K))
-    rssi = np.empty((B, m, K), dtype=np.float32)
-    rsrp = np.empty((n, m))
-    sci_loc = np.zeros((n, m), dtype=np.bool_)
-    eff_all = np.empty((n, m))
-    cause_all = np.empty((n, m), dtype=np.int8)
-    inn_all = np.empty((n, m))
-    nt_max = 1
-    for b in range(B):
-        nt_max = max(nt_max, tb0[b + 1] - tb0[b])
     is_tx_b = _transmitters(tb0, tx, col_of, m)
+    lcum = np.empty(m + 1, dtype=np.int64)
+    lcum[0] = 0
+    for c in range(m):
+        lcum[c + 1] = lcum[c] + (1 if listening[c] else 0)
+    off = _pair_offsets(tb0, tx, dst, col_of, listening, lcum, bounds)
     if parallel:
-        _columns_parallel(max(1, min(threads, m)), tb0, tx, fad_row, fading, fast_fading,
-                          gain, alive, is_tx_b, p_sub, emis, first, count, beta, eesm, thr,
-                          sens_mw, cull_mw, noise_mw, sci_on, sci_thr, re_per_subch,
-                          keep_total, nt_max, total, rssi, rsrp, sci_loc, eff_all, cause_all,
-                          inn_all)
+        _columns_parallel(max(1, min(threads, m)), tb0, tx, pid, fad_row, fading,
+                          fast_fading, gain, dist, alive, col_of, is_tx_b, listening, lcum,
+                          off, dst, p_sub, emis, first, count, beta, thr, eesm, sens_mw,
+                          cull_mw, noise_mw, sci_on, sci_thr, re_per_subch, keep_total, total,
+                          rssi, rsrp, sci_loc, pint, pflt, pcode)
     else:
-        _columns_serial(tb0, tx, fad_row, fading, fast_fading, gain, alive, is_tx_b, p_sub,
-                        emis, first, count, beta, eesm, thr, sens_mw, cull_mw, noise_mw,
-                        sci_on, sci_thr, re_per_subch, keep_total, nt_max, total, rssi, rsrp,
-                        sci_loc, eff_all, cause_all, inn_all)
-    pi, pr, eff_p, cause_p, inn_p, dist_p, q = _evaluated_pairs(tx, dst, alive, listening,
-                                                                dist, eff_all, cause_all,
-                                                                inn_all)
-    return (total, rssi, rsrp, sci_loc, pi, pr, eff_p, cause_p, inn_p, dist_p, q)
+        _columns(0, m, tb0, tx, pid, fad_row, fading, fast_fading, gain, dist, alive, col_of,
+                 is_tx_b, listening, lcum, off, dst, p_sub, emis, first, count, beta, thr,
+                 eesm, sens_mw, cull_mw, noise_mw, sci_on, sci_thr, re_per_subch, keep_total,
+                 total, rssi, rsrp, sci_loc, pint, pflt, pcode)
+    q = off[tx.size]
+    dmax = -np.inf
+    for j in range(q):
+        dmax = max(dmax, pflt[2, j])
+    update_links(pint[0, :q], pint[1, :q], tx, alive, pflt[0, :q], pflt[1, :q], pcode[0, :q],
+                 HALF_DUPLEX, link_cap, link_sinr, link_inn, link_weight)
+    return q, dmax
 
 
 def thread_count() -> int:
@@ -357,6 +375,19 @@ def thread_count() -> int:
         return 1
 
 
+def block_outputs(n_slots: int, n_tbs: int, m: int, n_subch: int,
+                  keep_total: bool) -> tuple[np.ndarray, ...]:
+    """Uninitialized output arrays of :func:`resolve_block` for a block of ``n_slots``
+    slots, ``n_tbs`` TBs, ``m`` columns and ``n_subch`` subchannels: ``(total, rssi, rsrp,
+    sci_loc, pint, pflt, pcode, bounds)``."""
+    pairs = n_tbs * m
+    return (np.empty((n_slots if keep_total else 0, m, n_subch)),
+            np.empty((n_slots, m, n_subch), dtype=np.float32), np.empty((n_tbs, m)),
+            np.empty((n_tbs, m), dtype=np.bool_), np.empty((3, pairs), dtype=np.int64),
+            np.empty((3, pairs)), np.empty((2, pairs), dtype=np.int8),
+            np.empty(n_slots + 1, dtype=np.int64))
+
+
 def warm_up(n_subch: int) -> None:
     """Load (or compile, the first time) :func:`resolve_block` for the medium's argument types
     with a one-TB, one-radio block, so that the first busy slot of a run costs what the others
@@ -365,7 +396,8 @@ def warm_up(n_subch: int) -> None:
     f1 = np.ones(1)
     g = np.ones((1, 1))
     for parallel in (False, True):
-        resolve_block(np.array([0, 1], dtype=np.int64), i1, i1, np.ones((1, 1, n_subch)),
+        resolve_block(np.array([0, 1], dtype=np.int64), i1, i1, i1, np.ones((1, 1, n_subch)),
                       True, g, g, i1, i1, np.ones(1, dtype=np.bool_), np.full(1, DST_BROADCAST),
-                      f1, np.ones((1, n_subch)), i1, np.ones(1, dtype=np.int64), f1, False, f1,
-                      0.0, 0.0, 1.0, True, 1.0, 1, False, parallel, 2)
+                      f1, np.ones((1, n_subch)), i1, np.ones(1, dtype=np.int64), f1, f1, False,
+                      0.0, 0.0, 1.0, True, 1.0, 1, False, *block_outputs(1, 1, 1, n_subch, False),
+                      np.full(1, np.nan), np.full(1, np.nan), 1, 0.5, parallel, 2)

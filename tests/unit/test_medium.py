@@ -42,8 +42,8 @@ class RecordingFading:
         self.gen = gen
         self.draws = []
 
-    def standard_exponential(self, size):
-        a = self.gen.standard_exponential(size=size)
+    def standard_exponential(self, size=None, out=None):
+        a = self.gen.standard_exponential(size=size, out=out)
         self.draws.append(a.copy())
         return a
 

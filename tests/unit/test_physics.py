@@ -75,8 +75,8 @@ def test_logarithms_match_numpy() -> None:
 
 def brute(args):
     """Per (TB, radio) loops straight from the equations of the medium's module doc."""
-    (tb0, tx, fad_row, fading, ff, gain, dist, alive, _col, listening, dst, p_sub, emis, first,
-     count, beta, eesm, thr, sens, cull, noise, sci_on, sci_thr, re, _keep) = args
+    (tb0, tx, _pid, fad_row, fading, ff, gain, dist, alive, _col, listening, dst, p_sub, emis,
+     first, count, beta, thr, eesm, sens, cull, noise, sci_on, sci_thr, re, _keep) = args
     out = {}
     for b in range(tb0.size - 1):
         tbs = range(tb0[b], tb0[b + 1])
@@ -140,10 +140,32 @@ def random_block(seed: int, cull: float, eesm: bool, ff: bool):
     dst = np.where(rng.random(n) < 0.7, physics.DST_BROADCAST,
                    rng.choice(alive, size=n)).astype(np.int64)
     fading = rng.standard_exponential(size=(n, alive.size, K))
-    return (tb0, tx, np.arange(n, dtype=np.int64), fading, ff, gain, dist, alive, col,
-            rng.random(alive.size) < 0.8, dst, np.full(n, 40.0), emis, first, count,
-            rng.uniform(1, 3, n), eesm, 10 ** rng.uniform(-0.5, 1.0, n), 1e-10, cull, 1e-11,
-            True, 0.8, 120, True)
+    # the profile tables hold one row per TB, in reverse order (pid maps TB i to row n-1-i)
+    pid = np.arange(n - 1, -1, -1, dtype=np.int64)
+    return (tb0, tx, pid, np.arange(n, dtype=np.int64), fading, ff, gain, dist, alive, col,
+            rng.random(alive.size) < 0.8, dst, np.full(n, 40.0), emis[::-1].copy(),
+            first[::-1].copy(), count[::-1].copy(), rng.uniform(1, 3, n),
+            10 ** rng.uniform(-0.5, 1.0, n), eesm, 1e-10, cull, 1e-11, True, 0.8, 120, True)
+
+
+def per_tb(args):
+    """The block's arguments with the profile tables in TB order (pid the identity)."""
+    a = list(args)
+    pid = a[2]
+    for j in (12, 13, 14, 15, 16, 17):
+        a[j] = a[j][pid]
+    a[2] = np.arange(pid.size, dtype=np.int64)
+    return tuple(a)
+
+
+def resolve(args, parallel=False):
+    """Run :func:`physics.resolve_block` on fresh outputs; returns them and the pair count."""
+    tb0, alive, emis = args[0], args[8], args[13]
+    out = physics.block_outputs(tb0.size - 1, args[1].size, alive.size, emis.shape[1], True)
+    cap = args[6].shape[0]
+    links = (np.full(cap * cap, np.nan), np.full(cap * cap, np.nan))
+    q, dmax = physics.resolve_block(*args, *out, *links, cap, 0.5, parallel, 2)
+    return out, int(q), float(dmax), links
 
 
 @settings(max_examples=25, deadline=None)
@@ -151,10 +173,25 @@ def random_block(seed: int, cull: float, eesm: bool, ff: bool):
        ff=st.booleans())
 def test_resolve_block_matches_brute_force(seed, cull, eesm, ff) -> None:
     args = random_block(seed, cull, eesm, ff)
-    total, rssi, rsrp, sci_loc, pi, pr, sinr_db, cause, inn, dist, q = \
-        physics.resolve_block(*args)
+    (total, rssi, rsrp, sci_loc, pint, pflt, pcode, bounds), q, dmax, links = resolve(args)
+    pi, pr, rx = pint[0, :q], pint[1, :q], pint[2, :q]
+    sinr_db, inn, dist = pflt[0, :q], pflt[1, :q], pflt[2, :q]
+    cause, delivered = pcode[0, :q], pcode[1, :q]
+    args = per_tb(args)
     ref = brute(args)
-    alive, tx, dist_all = args[7], args[1], args[6]
+    alive, tx, dist_all = args[8], args[1], args[7]
+    assert np.array_equal(rx, alive[pr])
+    assert np.array_equal(delivered, cause == physics.OK)
+    assert np.array_equal(bounds, np.searchsorted(pi, args[0]))
+    assert dmax == (dist.max() if q else -np.inf)
+    # the link estimates take every pair but the half-duplex ones, the newest last
+    cap = args[6].shape[0]
+    want_links = {}
+    for j in range(q):
+        if cause[j] != physics.HALF_DUPLEX:
+            want_links[int(tx[pi[j]]) * cap + int(rx[j])] = sinr_db[j]
+    got = {int(k): links[0][k] for k in np.flatnonzero(~np.isnan(links[0]))}
+    assert got == want_links
     want = [(i, c) for (i, r), v in sorted(ref.items()) if v[3]
             for c in [int(np.flatnonzero(alive == r)[0])]]
     assert sorted(zip(pi.tolist(), pr.tolist(), strict=True)) == sorted(want)
@@ -173,7 +210,7 @@ def test_resolve_block_matches_brute_force(seed, cull, eesm, ff) -> None:
             assert rsrp[i, c] == pytest.approx(10 * math.log10(v[5]), rel=1e-9)
             assert sci_loc[i, c] == v[6]
     # S-RSSI: every TB on the subchannel plus noise, NaN where the radio transmits
-    fading, ff_, gain, emis, p_sub, tb0 = args[3], args[4], args[5], args[12], args[11], args[0]
+    fading, ff_, gain, emis, p_sub, tb0 = args[4], args[5], args[6], args[13], args[12], args[0]
     for b in range(tb0.size - 1):
         txs = set(tx[tb0[b]:tb0[b + 1]].tolist())
         for c, r in enumerate(alive):
@@ -184,7 +221,7 @@ def test_resolve_block_matches_brute_force(seed, cull, eesm, ff) -> None:
                 if int(r) in txs:
                     assert np.isnan(rssi[b, c, k])
                 else:
-                    assert rssi[b, c, k] == pytest.approx(t + args[20], rel=1e-6)
+                    assert rssi[b, c, k] == pytest.approx(t + args[21], rel=1e-6)
 
 
 @settings(max_examples=10, deadline=None)
@@ -192,9 +229,14 @@ def test_resolve_block_matches_brute_force(seed, cull, eesm, ff) -> None:
 def test_parallel_kernel_gives_the_serial_results_bit_for_bit(seed, cull, eesm) -> None:
     """Columns on numba's threads: every output identical to the one-thread pass."""
     args = random_block(seed, cull, eesm, True)
-    ser = physics.resolve_block(*args, False)
-    par = physics.resolve_block(*args, True)
-    for a, b in zip(ser, par, strict=True):
+    ser, q_s, d_s, links_s = resolve(args, False)
+    par, q_p, d_p, links_p = resolve(args, True)
+    assert (q_s, d_s) == (q_p, d_p)
+    for j, (a, b) in enumerate(zip(ser, par, strict=True)):
+        if j in (4, 5, 6):  # the pair arrays: their first q entries
+            a, b = a[:, :q_s], b[:, :q_s]
+        np.testing.assert_array_equal(a, b)
+    for a, b in zip(links_s, links_p, strict=True):
         np.testing.assert_array_equal(a, b)
 
 
