@@ -375,8 +375,13 @@ def thread_count() -> int:
         return 1
 
 
+#: ``(total, rssi, rsrp, sci_loc, pint, pflt, pcode, bounds)`` of :func:`resolve_block`
+BlockOutputs = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                     np.ndarray, np.ndarray]
+
+
 def block_outputs(n_slots: int, n_tbs: int, m: int, n_subch: int,
-                  keep_total: bool) -> tuple[np.ndarray, ...]:
+                  keep_total: bool) -> BlockOutputs:
     """Uninitialized output arrays of :func:`resolve_block` for a block of ``n_slots``
     slots, ``n_tbs`` TBs, ``m`` columns and ``n_subch`` subchannels: ``(total, rssi, rsrp,
     sci_loc, pint, pflt, pcode, bounds)``."""
