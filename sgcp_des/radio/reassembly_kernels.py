@@ -126,15 +126,15 @@ def warm_up() -> None:
     f_pool = np.full((1, 1), -1, dtype=np.int16)
     d_pool = np.ones((1, 1), dtype=bool)
     one = np.zeros(1, dtype=np.int64)
+    out_d, out_t, out_f = np.zeros(1, dtype=np.int64), np.zeros(1), np.zeros(1, dtype=np.int16)
     for frozen in (False, True):
-        pairs = (np.zeros(1, dtype=np.int64), np.ones(1, dtype=bool),
-                 np.zeros(1, dtype=np.int8))
+        rx, ok, cause = (np.zeros(1, dtype=np.int64), np.ones(1, dtype=bool),
+                         np.zeros(1, dtype=np.int8))
         if frozen:
-            pairs = tuple(_frozen(a) for a in pairs)
+            rx, ok, cause = _frozen(rx), _frozen(ok), _frozen(cause)
         for g in (np.zeros((2, 1), dtype=bool), np.zeros((0, 0), dtype=bool)):
-            broadcast_tb(t_pool[0], g, 0, f_pool[0], True, *pairs, 1.0,
+            broadcast_tb(t_pool[0], g, 0, f_pool[0], True, rx, ok, cause, 1.0,
                          np.zeros(1, dtype=np.int64))
-    out = (np.zeros(1, dtype=np.int64), np.zeros(1), np.zeros(1, dtype=np.int16))
-    take_rows(t_pool[0], f_pool[0], d_pool[0], one, *out, 0)
-    slot_broadcasts(one, *pairs, 1.0, one, np.zeros(1, dtype=np.int8), t_pool, f_pool,
-                    d_pool, one, *out, 0, np.zeros(1, dtype=np.int64))
+    take_rows(t_pool[0], f_pool[0], d_pool[0], one, out_d, out_t, out_f, 0)
+    slot_broadcasts(one, rx, ok, cause, 1.0, one, np.zeros(1, dtype=np.int8), t_pool, f_pool,
+                    d_pool, one, out_d, out_t, out_f, 0, np.zeros(1, dtype=np.int64))

@@ -303,7 +303,7 @@ class PacketIntake:
         L = phy.min_subchannels(mcs, size)
         cap = int(phy.tb_bytes(mcs, L))
         if cap >= size:
-            out = (L, (int(size),))
+            out: tuple[int, tuple[int, ...]] = (L, (int(size),))
         else:
             cap = int(phy.tb_bytes(mcs, K))
             if cap <= 0:

@@ -17,8 +17,6 @@ from collections.abc import Generator
 from itertools import accumulate
 from typing import Any
 
-import numpy as np
-
 from .harq import Harq
 from .reassembly import Reassembly
 from .types import Packet

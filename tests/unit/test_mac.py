@@ -760,7 +760,7 @@ def test_message_rows_filled_ahead_of_commits_survive_a_write(monkeypatch):
             fail = rng.integers(-1, 5, n).astype(np.int16)
             group.append((p, dst, t, fail))
         pos = rows.reserve(sum(g[1].size for g in group) + 3)
-        for p, dst, t, fail in group:
+        for _p, dst, t, fail in group:
             n = dst.size
             rows.dst[pos:pos + n], rows.t[pos:pos + n], rows.fail[pos:pos + n] = dst, t, fail
             pos += n
