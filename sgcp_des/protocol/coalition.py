@@ -145,7 +145,18 @@ def beta(i: int, members, x: np.ndarray, v: np.ndarray, t_stab_s: float, r_sens:
     if pred.size == 0:
         return 0.0
     req_cells = np.asarray(cells, dtype=np.int64)[req[s].any(axis=0)]
-    return float(np.isin(pred, req_cells).sum() / pred.size)
+    return float(_count_in(pred, req_cells) / pred.size)
+
+
+def _count_in(values: np.ndarray, pool: np.ndarray) -> int:
+    """How many of ``values`` are in ``pool`` (``np.isin(values, pool).sum()``; by binary
+    search when ``pool`` is strictly increasing, as a sorted cell universe is)."""
+    if pool.size == 0 or values.size == 0:
+        return 0
+    if pool.size > 1 and not bool(np.all(pool[1:] > pool[:-1])):
+        return int(np.isin(values, pool).sum())
+    pos = np.minimum(np.searchsorted(pool, values), pool.size - 1)
+    return int(np.count_nonzero(pool[pos] == values))
 
 
 def delta_v(i: int, members, rho: np.ndarray, req: np.ndarray, f: Utility, x: np.ndarray,

@@ -366,3 +366,12 @@ def test_best_move_replays_formation(seed, n):
         full = {int(c): N_MAX for c in np.unique(labels)}
         assert co.best_move(i, labels, x, v, rho, sens, req, f, **kwargs(cells),
                             sizes=full) is None
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(-20, 20), max_size=15, unique=True),
+       st.lists(st.integers(-20, 20), max_size=15), st.booleans())
+def test_count_in_equals_isin(values, pool, sort_pool):
+    v = np.array(values, dtype=np.int64)
+    p = np.array(sorted(set(pool)) if sort_pool else pool, dtype=np.int64)
+    assert co._count_in(v, p) == int(np.isin(v, p).sum())
