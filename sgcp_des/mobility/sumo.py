@@ -9,8 +9,10 @@ network's busiest signalized junction, radius ``aoi_radius_m``). It reads only t
 near the AOI: a context subscription (set after the warm-up, which reads nothing) on a point of
 interest at the AOI centre returns position, angle and speed of every vehicle within
 ``aoi_radius_m`` + :data:`CONTEXT_MARGIN_M` of its front bumper, so a large city costs what its
-AOI holds; the exact centre test follows, and vehicles keep SUMO's ``getIDList`` order (ids are
-assigned in that order), so snapshots equal those of reading every vehicle.
+AOI holds: no per-step call lists every vehicle of the network (``vehicle.getIDList``). The exact
+centre test follows; nothing depends on the order the vehicles are read in (new ids are
+numbered by name within a snapshot, :class:`~.base.IdMap`, and rows are sorted by id), so
+snapshots equal those of reading every vehicle.
 
 Warm-up state cache (``mobility.sumo_state_cache``, :mod:`.sumo_state`): the state SUMO
 reaches at the end of the warm-up is saved in a tool-owned cache keyed by every input that
@@ -566,7 +568,7 @@ class SumoMobility:
         """The current SUMO state as a Snapshot (vehicles whose centre is in the AOI)."""
         c = self._ls.constants
         near = self._ls.poi.getContextSubscriptionResults(_AOI_POI)
-        names = [i for i in self._ls.vehicle.getIDList() if i in near]
+        names = sorted(near)
         n = len(names)
         t_us = self._k * self.step_us
         vals = [near[i] for i in names]
