@@ -59,6 +59,7 @@ from __future__ import annotations
 
 import heapq
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 import simpy
@@ -103,6 +104,9 @@ class _Block:
     n_draw: int  # fading rows drawn
     first: np.ndarray  # (n,) first own subchannel
     count: np.ndarray  # (n,) own subchannels
+    msg_id: np.ndarray  # (n,) the TB's packet
+    tb_bytes: np.ndarray  # (n,)
+    retx: np.ndarray  # (n,)
 
 
 @dataclass(slots=True)
@@ -113,8 +117,9 @@ class _Resolved:
     rssi_mw: np.ndarray  # (B, m, K) float32 S-RSSI
     rsrp_dbm: np.ndarray  # (n, m)
     sci_ok: np.ndarray  # (n, m)
-    pi: np.ndarray  # evaluated pairs: TB, receiver radio, SINR (dB), cause, delivered,
-    rx: np.ndarray  # distance (m)
+    pi: np.ndarray  # evaluated pairs: TB, its index in its slot, receiver radio, SINR (dB),
+    local: np.ndarray  # cause, delivered, distance (m)
+    rx: np.ndarray
     sinr_db: np.ndarray
     cause: np.ndarray
     delivered: np.ndarray
@@ -194,6 +199,8 @@ class Medium:
         self._p_beta = np.ones(16)  # EESM beta of the profile's MCS
         self._p_thr = np.zeros(16)  # decoding threshold (linear) of the profile
         self._power_of_l = [self._tb_power_uncached(L) for L in range(K + 1)]
+        # profile id by (first, count, MCS); -1 until first seen
+        self._pid_lut = np.full((K, K + 1, phy.max_mcs + 1), -1, dtype=np.int64)
         self._sync_capacity()
         physics.warm_up(K)
         self._threads = physics.thread_count()
@@ -506,19 +513,19 @@ class Medium:
         blk = self._gather(block)
         res = self._physics(blk)
         # the pair arrays go to the trace uncopied and to the listener as slices: read-only
-        for a in (res.rx, res.delivered, res.pi, res.sinr_db, res.cause, res.dist_m):
+        for a in (res.rx, res.delivered, res.pi, res.local, res.sinr_db, res.cause,
+                  res.dist_m):
             a.flags.writeable = False
         self.tbs_total += blk.tx.size
         self.busy_slots += blk.slots.size
         self.pairs_evaluated += int(res.pi.size)
         self.resolve_blocks += 1
-        self._trace(blk.slots, blk.tbs, blk.si, blk.tx, blk.first, blk.count, blk.mcs, res.pi,
-                    res.rx, res.sinr_db, res.delivered, res.cause, res.dist_m, res.max_dist_m)
+        self._trace(blk, res)
         self._sense(blk, res)
         pb, tb0 = res.bounds, blk.tb0.tolist()
         slots = blk.slots.tolist()
         outs = [SlotOutcome(slot=slots[b], tbs=blk.tbs[tb0[b]:tb0[b + 1]],
-                            tb_index=res.pi[pb[b]:pb[b + 1]] - tb0[b],
+                            tb_index=res.local[pb[b]:pb[b + 1]],
                             rx=res.rx[pb[b]:pb[b + 1]], sinr_db=res.sinr_db[pb[b]:pb[b + 1]],
                             delivered=res.delivered[pb[b]:pb[b + 1]],
                             cause=res.cause[pb[b]:pb[b + 1]],
@@ -529,49 +536,37 @@ class Medium:
                 self.listener.on_slot(out)
         return outs
 
+    def _profile_id(self, first: int, count: int, mcs: int) -> int:
+        """:meth:`_profile` of a TB as :meth:`submit` set its power (from its subchannel
+        count), remembered in the (first, count, MCS) table the block gather reads."""
+        pid = self._profile(first, count, mcs, self.tb_power_dbm(count))
+        self._pid_lut[first, count, mcs] = pid
+        return pid
+
     def _gather(self, block: list[tuple[int, list[TB]]]) -> _Block:
-        """One Python pass over the TBs of ``block``: per-TB arrays, and the fading row of
-        each TB (the TBs of one radio in a slot share its channel: one row per distinct
-        transmitter of the slot, in sorted order when a radio sends twice)."""
+        """One Python pass over the TBs of ``block`` into per-TB arrays (one comprehension,
+        one conversion); their profile ids, fading rows (:func:`~sgcp_des.radio.physics.
+        block_rows`) and slot positions."""
         B = len(block)
-        tbs_all: list[TB] = []
-        tx_l: list[int] = []
-        pid_l: list[int] = []
-        mcs_l: list[int] = []
-        dst_l: list[int] = []
-        si_l: list[int] = []
-        fad_rows: list[int] = []
+        tbs_all = [t for _, tbs in block for t in tbs]
+        n = len(tbs_all)
         tb0 = np.zeros(B + 1, dtype=np.int64)
-        n_draw = 0
-        prof = self._profile
+        np.cumsum([len(tbs) for _, tbs in block], out=tb0[1:])
         rof = self.registry.radio_of_node
-        for b, (_, tbs) in enumerate(block):
-            tb0[b] = len(tbs_all)
-            for t in tbs:
-                tbs_all.append(t)
-                tx_l.append(t.tx)
-                pid_l.append(prof(t.subch_first, t.subch_count, t.mcs, t.power_dbm))
-                mcs_l.append(t.mcs)
-                d = t.packet.dst
-                dst_l.append(-2 if d == BROADCAST else rof.get(d, -1))
-                si_l.append(b)
-            txs = tx_l[tb0[b]:]
-            if len(set(txs)) == len(txs):
-                fad_rows.extend(range(n_draw, n_draw + len(txs)))
-                n_draw += len(txs)
-            else:
-                u = sorted(set(txs))
-                pos = {r: k for k, r in enumerate(u)}
-                fad_rows.extend(n_draw + pos[r] for r in txs)
-                n_draw += len(u)
-        tb0[B] = len(tbs_all)
-        pid = np.array(pid_l, dtype=np.int64)
+        f = np.fromiter(chain.from_iterable(
+            (t.tx, t.subch_first, t.subch_count, t.mcs,
+             physics.DST_BROADCAST if (d := t.packet.dst) == BROADCAST else rof.get(d, -1),
+             t.packet.msg_id, t.tb_bytes, t.retx) for t in tbs_all),
+            dtype=np.int64, count=8 * n).reshape(n, 8).T.copy()
+        tx, first, count, mcs = f[0], f[1], f[2], f[3]
+        pid = self._pid_lut[first, count, mcs]
+        for i in np.flatnonzero(pid < 0).tolist():
+            pid[i] = self._profile_id(int(first[i]), int(count[i]), int(mcs[i]))
+        fad_rows, n_draw, si = physics.block_rows(tb0, tx)
         return _Block(slots=np.array([s for s, _ in block], dtype=np.int64), tbs=tbs_all,
-                      tb0=tb0, tx=np.array(tx_l, dtype=np.int64), pid=pid,
-                      mcs=np.array(mcs_l, dtype=np.int64),
-                      dst=np.array(dst_l, dtype=np.int64), si=np.array(si_l, dtype=np.int64),
-                      fad_rows=np.asarray(fad_rows, dtype=np.int64), n_draw=n_draw,
-                      first=self._p_first[pid], count=self._p_count[pid])
+                      tb0=tb0, tx=tx, pid=pid, mcs=mcs, dst=f[4], si=si, fad_rows=fad_rows,
+                      n_draw=int(n_draw), first=first, count=count, msg_id=f[5],
+                      tb_bytes=f[6], retx=f[7])
 
     def _physics(self, blk: _Block) -> _Resolved:
         """Fading draws (Exp(1) per drawn row, present radio and subchannel) and the compiled
@@ -602,7 +597,8 @@ class Medium:
             self._last_sinr.reshape(-1), self._link_in_mw.reshape(-1), self._cap, self._ewma_w,
             self._threads > 1 and n * m >= PARALLEL_MIN_PAIRS, self._threads)
         return _Resolved(total=total, rssi_mw=rssi, rsrp_dbm=rsrp, sci_ok=sci_loc,
-                         pi=pint[0, :q], rx=pint[2, :q], sinr_db=pflt[0, :q],
+                         pi=pint[0, :q], local=pint[1, :q], rx=pint[3, :q],
+                         sinr_db=pflt[0, :q],
                          cause=pcode[0, :q], delivered=pcode[1, :q].view(np.bool_),
                          dist_m=pflt[2, :q], bounds=bounds.tolist(), max_dist_m=float(dmax))
 
@@ -619,13 +615,13 @@ class Medium:
             sensing.record_batch(blk.slots, blk.tbs, blk.si, self._alive_idx, res.rsrp_dbm,
                                  res.sci_ok, res.rssi_mw, rssi_linear=True)
 
-    def _trace(self, slots: np.ndarray, tbs: list[TB], si: np.ndarray, tx: np.ndarray,
-               first: np.ndarray, count: np.ndarray, mcs: np.ndarray, pi: np.ndarray,
-               rx: np.ndarray, sinr_db: np.ndarray, delivered: np.ndarray, cause: np.ndarray,
-               dist: np.ndarray, max_dist_m: float) -> None:
+    def _trace(self, blk: _Block, res: _Resolved) -> None:
         """One transmissions row per TB (t_us = slot start) and one receptions row per
         evaluated pair within the reporting range (t_us = slot end), for the slots that end
         at or after the warm-up."""
+        slots, tbs, si, tx = blk.slots, blk.tbs, blk.si, blk.tx
+        pi, rx, sinr_db, delivered = res.pi, res.rx, res.sinr_db, res.delivered
+        cause, dist = res.cause, res.dist_m
         tab = self.sinks["transmissions"]
         rtab = self.sinks["receptions"]
         if not (tab.enabled or rtab.enabled):
@@ -639,21 +635,19 @@ class Medium:
         nodes = self.registry.node_arr
         # category codes in each sink's vocabulary: one lookup per TB, none per pair
         types = [t.packet.msg_type for t in tbs]
-        msg_id = np.array([t.packet.msg_id for t in tbs], dtype=np.int64)
+        msg_id = blk.msg_id
         tsel = (t_end >= self._warmup_us)[si]
         if tab.enabled:
-            tb_bytes = np.array([t.tb_bytes for t in tbs], dtype=np.int64)
-            retx = np.array([t.retx for t in tbs], dtype=np.int64)
             cols = dict(t_us=slots[si] * slot_us, slot=slots[si], tx=nodes[tx], msg_id=msg_id,
-                        msg_type=tab.category_lut("msg_type", types), subch_first=first,
-                        subch_count=count,
-                        tb_bytes=tb_bytes, mcs=mcs, retx=retx)
+                        msg_type=tab.category_lut("msg_type", types), subch_first=blk.first,
+                        subch_count=blk.count, tb_bytes=blk.tb_bytes, mcs=blk.mcs,
+                        retx=blk.retx)
             if not all_warm:
                 cols = {k: v[tsel] for k, v in cols.items()}
             tab.extend(**cols)
         if rtab.enabled and pi.size:
             sel: slice | np.ndarray
-            if all_warm and max_dist_m <= self._report_range_m:
+            if all_warm and res.max_dist_m <= self._report_range_m:
                 sel = slice(None)  # every pair: no masked copies
             else:
                 mask = dist <= self._report_range_m

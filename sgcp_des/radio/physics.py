@@ -144,6 +144,36 @@ def _transmitters(tb0, tx, col_of, m):
 
 
 @njit(cache=True)
+def block_rows(tb0, tx):
+    """Per TB of a block: the row of its transmitter in the block's fading draws, and its
+    slot's position b; and the number of rows. The TBs of one radio in a slot share its
+    channel, so each slot draws one row per distinct transmitter, in the order the TBs come
+    when they all differ, else in ascending radio order."""
+    n = tx.size
+    rows = np.empty(n, dtype=np.int64)
+    si = np.empty(n, dtype=np.int64)
+    n_draw = 0
+    for b in range(tb0.size - 1):
+        a, z = tb0[b], tb0[b + 1]
+        si[a:z] = b
+        distinct = True
+        for i in range(a + 1, z):
+            for j in range(a, i):
+                if tx[j] == tx[i]:
+                    distinct = False
+        if distinct:
+            for i in range(a, z):
+                rows[i] = n_draw + i - a
+            n_draw += z - a
+            continue
+        u = np.unique(tx[a:z])
+        for i in range(a, z):
+            rows[i] = n_draw + np.searchsorted(u, tx[i])
+        n_draw += u.size
+    return rows, n_draw, si
+
+
+@njit(cache=True)
 def _pair_offsets(tb0, tx, dst, col_of, listening, lcum, bounds):
     """Offset of every TB's first evaluated pair (n+1,; TB-major, columns ascending:
     broadcasts at every listening column but the sender's, unicast TBs at their
@@ -249,8 +279,9 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fading, fast_fading, gain, dist, ali
                 cause = loss_cause(hd, in_range, sci_ok, eff >= thr[p], sci_alone,
                                    eff0 >= thr[p])
                 pint[0, q] = i
-                pint[1, q] = c
-                pint[2, q] = r
+                pint[1, q] = j
+                pint[2, q] = c
+                pint[3, q] = r
                 pflt[0, q] = 10.0 * np.log10(eff)
                 pflt[1, q] = i_sum / L
                 pflt[2, q] = dist[tx[i], r]
@@ -330,11 +361,12 @@ def resolve_block(tb0, tx, pid, fad_row, fading, fast_fading, gain, dist, alive,
     (mW, float32 as the sensing database keeps it, NaN where the column transmits),
     ``rsrp`` (n, m) the PSSCH-RSRP (dBm, NaN at transmitters) and ``sci_loc`` (n, m) the
     decoded-SCI flag for sensing; per evaluated pair q (TB-major, columns ascending; the
-    first ``n_pairs`` entries, at least ``n m`` long) ``pint[:, q]`` its TB, column and
-    receiver radio, ``pflt[:, q]`` its effective SINR (dB), mean interference plus noise on
-    the TB's subchannels (mW) and distance (m), ``pcode[:, q]`` its cause and whether it
-    was delivered; ``bounds`` (B+1,) each slot's first pair. Then the link estimates
-    (``link_sinr``, ``link_inn``: flat ``link_cap``-square views) take every pair, in pair
+    first ``n_pairs`` entries, at least ``n m`` long) ``pint[:, q]`` its TB, the TB's index
+    within its slot, column and receiver radio, ``pflt[:, q]`` its effective SINR (dB),
+    mean interference plus noise on the TB's subchannels (mW) and distance (m),
+    ``pcode[:, q]`` its cause and whether it was delivered; ``bounds`` (B+1,) each slot's
+    first pair. Then the link estimates (``link_sinr``, ``link_inn``: flat
+    ``link_cap``-square views) take every pair, in pair
     order (:func:`~sgcp_des.radio.link_kernels.update_links`).
     """
     m = alive.size
@@ -359,7 +391,7 @@ def resolve_block(tb0, tx, pid, fad_row, fading, fast_fading, gain, dist, alive,
     dmax = -np.inf
     for j in range(q):
         dmax = max(dmax, pflt[2, j])
-    update_links(pint[0, :q], pint[1, :q], tx, alive, pflt[0, :q], pflt[1, :q], pcode[0, :q],
+    update_links(pint[0, :q], pint[2, :q], tx, alive, pflt[0, :q], pflt[1, :q], pcode[0, :q],
                  HALF_DUPLEX, link_cap, link_sinr, link_inn, link_weight)
     return q, dmax
 
@@ -388,7 +420,7 @@ def block_outputs(n_slots: int, n_tbs: int, m: int, n_subch: int,
     pairs = n_tbs * m
     return (np.empty((n_slots if keep_total else 0, m, n_subch)),
             np.empty((n_slots, m, n_subch), dtype=np.float32), np.empty((n_tbs, m)),
-            np.empty((n_tbs, m), dtype=np.bool_), np.empty((3, pairs), dtype=np.int64),
+            np.empty((n_tbs, m), dtype=np.bool_), np.empty((4, pairs), dtype=np.int64),
             np.empty((3, pairs)), np.empty((2, pairs), dtype=np.int8),
             np.empty(n_slots + 1, dtype=np.int64))
 
@@ -400,6 +432,7 @@ def warm_up(n_subch: int) -> None:
     i1 = np.zeros(1, dtype=np.int64)
     f1 = np.ones(1)
     g = np.ones((1, 1))
+    block_rows(np.array([0, 1], dtype=np.int64), i1)
     for parallel in (False, True):
         resolve_block(np.array([0, 1], dtype=np.int64), i1, i1, i1, np.ones((1, 1, n_subch)),
                       True, g, g, i1, i1, np.ones(1, dtype=np.bool_), np.full(1, DST_BROADCAST),

@@ -174,7 +174,7 @@ def resolve(args, parallel=False):
 def test_resolve_block_matches_brute_force(seed, cull, eesm, ff) -> None:
     args = random_block(seed, cull, eesm, ff)
     (total, rssi, rsrp, sci_loc, pint, pflt, pcode, bounds), q, dmax, links = resolve(args)
-    pi, pr, rx = pint[0, :q], pint[1, :q], pint[2, :q]
+    pi, local, pr, rx = pint[0, :q], pint[1, :q], pint[2, :q], pint[3, :q]
     sinr_db, inn, dist = pflt[0, :q], pflt[1, :q], pflt[2, :q]
     cause, delivered = pcode[0, :q], pcode[1, :q]
     args = per_tb(args)
@@ -183,6 +183,7 @@ def test_resolve_block_matches_brute_force(seed, cull, eesm, ff) -> None:
     assert np.array_equal(rx, alive[pr])
     assert np.array_equal(delivered, cause == physics.OK)
     assert np.array_equal(bounds, np.searchsorted(pi, args[0]))
+    assert np.array_equal(local, pi - args[0][np.searchsorted(args[0], pi, side="right") - 1])
     assert dmax == (dist.max() if q else -np.inf)
     # the link estimates take every pair but the half-duplex ones, the newest last
     cap = args[6].shape[0]
