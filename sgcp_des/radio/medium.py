@@ -59,7 +59,6 @@ from __future__ import annotations
 
 import heapq
 from dataclasses import dataclass
-from itertools import chain
 
 import numpy as np
 import simpy
@@ -547,22 +546,21 @@ class Medium:
         """One Python pass over the TBs of ``block`` into per-TB arrays (one comprehension,
         one conversion); their profile ids, fading rows (:func:`~sgcp_des.radio.physics.
         block_rows`) and slot positions."""
-        B = len(block)
         tbs_all = [t for _, tbs in block for t in tbs]
-        n = len(tbs_all)
-        tb0 = np.zeros(B + 1, dtype=np.int64)
-        np.cumsum([len(tbs) for _, tbs in block], out=tb0[1:])
+        bounds = [0]
+        for _, tbs in block:
+            bounds.append(bounds[-1] + len(tbs))
+        tb0 = np.array(bounds, dtype=np.int64)
         rof = self.registry.radio_of_node
-        f = np.fromiter(chain.from_iterable(
-            (t.tx, t.subch_first, t.subch_count, t.mcs,
-             physics.DST_BROADCAST if (d := t.packet.dst) == BROADCAST else rof.get(d, -1),
-             t.packet.msg_id, t.tb_bytes, t.retx) for t in tbs_all),
-            dtype=np.int64, count=8 * n).reshape(n, 8).T.copy()
+        f = np.array([(t.tx, t.subch_first, t.subch_count, t.mcs,
+                       physics.DST_BROADCAST if (d := t.packet.dst) == BROADCAST
+                       else rof.get(d, -1), t.packet.msg_id, t.tb_bytes, t.retx)
+                      for t in tbs_all], dtype=np.int64).T.copy()
         tx, first, count, mcs = f[0], f[1], f[2], f[3]
-        pid = self._pid_lut[first, count, mcs]
-        for i in np.flatnonzero(pid < 0).tolist():
-            pid[i] = self._profile_id(int(first[i]), int(count[i]), int(mcs[i]))
-        fad_rows, n_draw, si = physics.block_rows(tb0, tx)
+        fad_rows, si, pid, n_draw, unknown = physics.block_rows(tb0, f, self._pid_lut)
+        if unknown:
+            for i in np.flatnonzero(pid < 0).tolist():
+                pid[i] = self._profile_id(int(first[i]), int(count[i]), int(mcs[i]))
         return _Block(slots=np.array([s for s, _ in block], dtype=np.int64), tbs=tbs_all,
                       tb0=tb0, tx=tx, pid=pid, mcs=mcs, dst=f[4], si=si, fad_rows=fad_rows,
                       n_draw=int(n_draw), first=first, count=count, msg_id=f[5],

@@ -144,14 +144,22 @@ def _transmitters(tb0, tx, col_of, m):
 
 
 @njit(cache=True)
-def block_rows(tb0, tx):
-    """Per TB of a block: the row of its transmitter in the block's fading draws, and its
-    slot's position b; and the number of rows. The TBs of one radio in a slot share its
-    channel, so each slot draws one row per distinct transmitter, in the order the TBs come
-    when they all differ, else in ascending radio order."""
+def block_rows(tb0, f, pid_lut):
+    """Per TB of a block (``f`` rows: transmitter, first subchannel, count, MCS): the row of
+    its transmitter in the block's fading draws, its slot's position b and its profile id
+    from ``pid_lut[first, count, mcs]`` (-1: not yet known); the number of fading rows and of
+    unknown profiles. The TBs of one radio in a slot share its channel, so each slot draws
+    one row per distinct transmitter, in the order the TBs come when they all differ, else
+    in ascending radio order."""
+    tx = f[0]
     n = tx.size
     rows = np.empty(n, dtype=np.int64)
     si = np.empty(n, dtype=np.int64)
+    pid = np.empty(n, dtype=np.int64)
+    unknown = 0
+    for i in range(n):
+        pid[i] = pid_lut[f[1, i], f[2, i], f[3, i]]
+        unknown += pid[i] < 0
     n_draw = 0
     for b in range(tb0.size - 1):
         a, z = tb0[b], tb0[b + 1]
@@ -170,7 +178,7 @@ def block_rows(tb0, tx):
         for i in range(a, z):
             rows[i] = n_draw + np.searchsorted(u, tx[i])
         n_draw += u.size
-    return rows, n_draw, si
+    return rows, si, pid, n_draw, unknown
 
 
 @njit(cache=True)
@@ -432,7 +440,8 @@ def warm_up(n_subch: int) -> None:
     i1 = np.zeros(1, dtype=np.int64)
     f1 = np.ones(1)
     g = np.ones((1, 1))
-    block_rows(np.array([0, 1], dtype=np.int64), i1)
+    block_rows(np.array([0, 1], dtype=np.int64), np.zeros((8, 1), dtype=np.int64),
+               np.zeros((1, 1, 1), dtype=np.int64))
     for parallel in (False, True):
         resolve_block(np.array([0, 1], dtype=np.int64), i1, i1, i1, np.ones((1, 1, n_subch)),
                       True, g, g, i1, i1, np.ones(1, dtype=np.bool_), np.full(1, DST_BROADCAST),
