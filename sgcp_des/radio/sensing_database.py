@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from operator import attrgetter
 
 import numpy as np
 
@@ -19,8 +20,8 @@ from ..config import Scenario, t_proc_slots
 from ..units import dbm_to_mw, ms_to_slots, slots_per_ms
 from . import sensing_kernels
 from .channel import noise_dbm
-from .sensing_kernels import (DEAD, busy_cells, log_tbs, prune_announced, record_rings,
-                              resolve_cells)
+from .sensing_kernels import (DEAD, TB_FIELDS, busy_cells, log_tbs, prune_announced,
+                              record_rings, resolve_cells)
 from .types import TB
 
 N_PRIORITIES = 8  # SL priority levels 1 (highest) .. 8 (TS 38.321, ETSI PPPP)
@@ -28,6 +29,7 @@ CBR_WINDOW_MS = 100.0  # TS 38.215 5.1.30: SL CBR measured over [n-100 ms, n-1]
 #: SCI format 1-A indicates at most two further resources of a TB (sl-MaxNumPerReserve 3)
 MAX_ANNOUNCED = 2
 _LOG_MIN = 256  # initial log length, entries
+_TB_FIELDS = attrgetter(*TB_FIELDS)
 
 
 def cr_window_slots(mu: int) -> tuple[int, int]:
@@ -138,13 +140,14 @@ class SensingDatabase:
         # _e_rsrp (rows, E); _n_e entries in use, in slot order unless _unsorted
         self._e_int = np.zeros((_LOG_MIN, 7), dtype=np.int64)
         self._e_rtx = np.full((_LOG_MIN, 2 * MAX_ANNOUNCED), DEAD, dtype=np.int64)
-        self._e_rsrp = np.zeros((_LOG_MIN, 0), dtype=np.float32)
+        self._e_rsrp = np.zeros((0, _LOG_MIN), dtype=np.float32)
         self._n_e = 0
         self._unsorted = False
         self._calls = 0  # recording calls so far (the log's call column)
         self._last_slot = -(2**62)  # latest slot recorded
         #: log entries with an announced resource not yet pruned, ascending
         self._ann = np.zeros(0, dtype=np.int64)
+        self._no_rtx = _no_rtx(64)
         self._alloc(max(1, int(capacity)))
         sensing_kernels.warm_up(self.n_subch)
 
@@ -164,14 +167,14 @@ class SensingDatabase:
         # ``own_any[r, v]`` is True exactly when ``own_subch[v, r, :]`` is non-zero: a
         # contiguous row per radio for the unmonitored-slot scan
         own_any = np.zeros((cap, V), dtype=bool)
-        e_rsrp = np.full((self._e_int.shape[0], cap), -np.inf, dtype=np.float32)
+        e_rsrp = np.full((cap, self._e_int.shape[0]), -np.inf, dtype=np.float32)
         old = self._cap
         if old:
             own[:, :old] = self.own_subch
             rssi[:, :old] = self.rssi_mw
             radio_of_row[:old] = self._radio_of_row
             own_any[:old] = self._own_any
-            e_rsrp[:, :old] = self._e_rsrp
+            e_rsrp[:old] = self._e_rsrp
         self.own_subch, self.rssi_mw = own, rssi
         self._own_any = own_any
         self._e_rsrp = e_rsrp
@@ -191,7 +194,7 @@ class SensingDatabase:
         self._sort()
         n = self._n_e
         s = self._e_int[:n, 0]
-        return self._e_rsrp[:n][self.tags[s % self.tags.size] == s].T
+        return self._e_rsrp[:, :n][:, self.tags[s % self.tags.size] == s]
 
     def grow(self, capacity: int) -> None:
         """Make room for at least ``capacity`` radios (doubling)."""
@@ -212,7 +215,7 @@ class SensingDatabase:
         self.own_subch[:, row] = 0
         self.rssi_mw[:, row] = 0.0
         self._own_any[row] = False
-        self._e_rsrp[:, row] = -np.inf
+        self._e_rsrp[row] = -np.inf
         self._radio_of_row[row] = radio
         self._row_of[radio] = row
         if radio >= self._row_arr.size:
@@ -227,7 +230,7 @@ class SensingDatabase:
         """Forget radio ``radio`` (its decoded SCIs and announced resources); its row is
         reused by a later radio."""
         row = self._row_of.pop(int(radio))
-        self._e_rsrp[:, row] = -np.inf
+        self._e_rsrp[row] = -np.inf
         self._radio_of_row[row] = -1
         self._row_arr[int(radio)] = -1
         self._free.append(row)
@@ -264,10 +267,10 @@ class SensingDatabase:
         new_of[keep] = np.arange(keep.size)
         e_int = np.zeros((size, 7), dtype=np.int64)
         e_rtx = np.full((size, 2 * MAX_ANNOUNCED), DEAD, dtype=np.int64)
-        e_rsrp = np.full((size, self._cap), -np.inf, dtype=np.float32)
+        e_rsrp = np.full((self._cap, size), -np.inf, dtype=np.float32)
         e_int[:keep.size] = self._e_int[keep]
         e_rtx[:keep.size] = self._e_rtx[keep]
-        e_rsrp[:keep.size] = self._e_rsrp[keep]
+        e_rsrp[:, :keep.size] = self._e_rsrp[:, keep]
         self._e_int, self._e_rtx, self._e_rsrp = e_int, e_rtx, e_rsrp
         self._ann = np.sort(new_of[self._ann])
         self._n_e = int(keep.size)
@@ -356,34 +359,34 @@ class SensingDatabase:
             self._unsorted = True
         self._last_slot = max(self._last_slot, int(slots[-1]))
         n = len(tbs)
-        if n:
-            tx, first, cnt, prio, tslot, rri_tb = np.array(
-                [(t.tx, t.subch_first, t.subch_count, t.packet.priority, t.slot,
-                  t.rri_slots if (t.reserved_next and t.rri_slots > 0) else 0) for t in tbs],
-                dtype=np.int64).T.copy()  # one contiguous row per field (the kernel's types)
-        else:
-            tx = first = cnt = prio = tslot = rri_tb = np.zeros(0, dtype=np.int64)
+        # one row per TB (sensing_kernels.TB_FIELDS), read attribute by attribute in C
+        fields = (np.array(list(map(_TB_FIELDS, tbs)), dtype=np.int64) if n
+                  else np.zeros((0, len(TB_FIELDS)), dtype=np.int64))
         record_rings(slots, self.tags, self.own_tags, self.own_subch, self._own_any,
-                     self.rssi_tags, self.rssi_mw, cv, r, src, tb_slot, tx, tslot, cnt, prio,
-                     self._row_arr)
+                     self.rssi_tags, self.rssi_mw, cv, r, src, tb_slot, fields, self._row_arr)
         if n == 0 or r.size == 0:
             return
-        prio = np.minimum(np.maximum(prio, 1), N_PRIORITIES)
-        self._log(int(slots[0]), slots[tb_slot], tbs, first, cnt, rri_tb, prio, tslot,
-                  np.asarray(rsrp_dbm), np.asarray(sci_ok), cv, r)
+        self._log(int(slots[0]), slots, tb_slot, tbs, fields, np.asarray(rsrp_dbm),
+                  np.asarray(sci_ok), cv, r)
 
-    def _log(self, first_slot: int, slot: np.ndarray, tbs: Sequence[TB], first: np.ndarray,
-             cnt: np.ndarray, rri: np.ndarray, prio: np.ndarray, tslot: np.ndarray,
-             rsrp_dbm: np.ndarray, sci_ok: np.ndarray, cv: np.ndarray,
+    def _log(self, first_slot: int, slots: np.ndarray, tb_slot: np.ndarray, tbs: Sequence[TB],
+             fields: np.ndarray, rsrp_dbm: np.ndarray, sci_ok: np.ndarray, cv: np.ndarray,
              rows: np.ndarray) -> None:
-        """Append ``tbs`` to the reservation log; announced resources reserved before
+        """Append ``tbs`` (sent in ``slots[tb_slot]``, ``fields`` as :func:`record_rings`
+        takes them) to the reservation log; announced resources reserved before
         ``first_slot`` are pruned first."""
         self._prune_announced(first_slot)
         n = len(tbs)
-        rtx_slot = np.full((n, MAX_ANNOUNCED), DEAD, dtype=np.int64)
-        rtx_first = np.zeros((n, MAX_ANNOUNCED), dtype=np.int64)
-        announcing = []
-        for i, tb in enumerate(tbs):
+        announcing = [i for i, tb in enumerate(tbs) if tb.rtx_slots]
+        if announcing:
+            rtx_slot = np.full((n, MAX_ANNOUNCED), DEAD, dtype=np.int64)
+            rtx_first = np.zeros((n, MAX_ANNOUNCED), dtype=np.int64)
+        else:  # read only: shared blocks of "no further resource"
+            if self._no_rtx[0].shape[0] < n:
+                self._no_rtx = _no_rtx(2 * n)
+            rtx_slot, rtx_first = self._no_rtx[0][:n], self._no_rtx[1][:n]
+        for i in announcing:
+            tb = tbs[i]
             if tb.rtx_slots:
                 if len(tb.rtx_slots) > MAX_ANNOUNCED:
                     raise ValueError(f"an SCI announces at most {MAX_ANNOUNCED} further "
@@ -394,8 +397,8 @@ class SensingDatabase:
         if self._n_e + n > self._e_int.shape[0]:
             self._compact(n)
         e0 = self._n_e
-        log_tbs(e0, slot, first, cnt, rri, prio, tslot, self._calls, rtx_slot, rtx_first,
-                rsrp_dbm, sci_ok, cv, rows, self._e_int, self._e_rtx, self._e_rsrp)
+        log_tbs(e0, slots, tb_slot, fields, self._calls, rtx_slot, rtx_first, rsrp_dbm, sci_ok,
+                cv, rows, self._e_int, self._e_rtx, self._e_rsrp)
         self._calls += 1
         self._n_e = e0 + n
         if announcing:
@@ -409,7 +412,7 @@ class SensingDatabase:
         selection kernels read (:func:`~sgcp_des.radio.sensing_kernels.reservation_block`)."""
         self._sort()
         row = self.row_of(radio)
-        return self._e_int, self._e_rtx, self._e_rsrp[:, row], self._n_e, self._ann
+        return self._e_int, self._e_rtx, self._e_rsrp[row], self._n_e, self._ann
 
     def _cells(self, radio: int, n: int, only_reserving: bool) -> tuple:
         e_int, _, rsrp_row, n_e, _ = self.log_view(radio)
@@ -567,6 +570,12 @@ def busy_threshold_mw(threshold_dbm: float) -> np.float32 | None:
     if not np.array_equal(busy(near), near >= hi):
         return None
     return np.array([hi], dtype=np.uint32).view(np.float32)[0]
+
+
+def _no_rtx(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Announced (slot, first subchannel) of ``n`` TBs without further resources."""
+    return (np.full((n, MAX_ANNOUNCED), DEAD, dtype=np.int64),
+            np.zeros((n, MAX_ANNOUNCED), dtype=np.int64))
 
 
 def _noise_mw(scenario: Scenario, phy: object) -> float:

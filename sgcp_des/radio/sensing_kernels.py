@@ -30,33 +30,47 @@ DEAD = -(2**62)
 N_TH = 9
 
 
-@njit(cache=True)
-def log_tbs(e0, slot, first, count, rri, prio, tb_slot, batch, rtx_slot, rtx_first,
-            rsrp_dbm, sci_ok, cv, rows, e_int, e_rtx, e_rsrp):
-    """Append TBs ``i`` at log entries ``e0 + i``.
+#: the TB attributes of one row of ``fields`` (:func:`log_tbs`, :func:`record_rings`)
+TB_FIELDS = ("tx", "subch_first", "subch_count", "packet.priority", "slot", "rri_slots",
+             "reserved_next")
+_TX, _FIRST, _COUNT, _PRIO, _SLOT, _RRI, _RESERVED = range(len(TB_FIELDS))
 
-    ``e_int[e] = (slot sensed, first subchannel, subchannels, P_rsvp_RX slots (0: none),
-    prio_RX, TB slot, recording call)``; ``e_rtx[e] = (slot 1, first 1, slot 2, first 2)`` of
-    the further resources the SCI announces (``DEAD`` where none); ``e_rsrp[e, rows[c]]`` the
-    PSSCH-RSRP (dBm, float32) at database row ``rows[c]`` when ``sci_ok[i, cv[c]]`` and
+
+@njit(cache=True)
+def log_tbs(e0, slots, tb_slot, fields, batch, rtx_slot, rtx_first, rsrp_dbm, sci_ok, cv,
+            rows, e_int, e_rtx, e_rsrp):
+    """Append the TBs ``i`` (``fields[i]``, see :data:`TB_FIELDS`, sent in
+    ``slots[tb_slot[i]]``) at log entries ``e0 + i``.
+
+    ``e_int[e] = (slot sensed, first subchannel, subchannels, P_rsvp_RX slots (0: no further
+    reservation, i.e. ``reserved_next`` False or aperiodic), prio_RX clamped to 1..8, TB
+    slot, recording call)``; ``e_rtx[e] = (slot 1, first 1, slot 2, first 2)`` of the further
+    resources the SCI announces (``DEAD`` where none); ``e_rsrp[rows[c], e]`` the PSSCH-RSRP
+    (dBm, float32) at database row ``rows[c]`` when ``sci_ok[i, cv[c]]`` and
     ``rsrp_dbm[i, cv[c]]`` is finite (the log is pre-filled with ``-inf``). The log is
-    TB-major: the writes of one TB are one row."""
-    for i in range(slot.size):
+    radio-major (a selection reads one contiguous row); the TBs of one call are consecutive
+    entries, so their writes go row by row, one short contiguous run per radio."""
+    n = tb_slot.size
+    for i in range(n):
         e = e0 + i
-        e_int[e, 0] = slot[i]
-        e_int[e, 1] = first[i]
-        e_int[e, 2] = count[i]
-        e_int[e, 3] = rri[i]
-        e_int[e, 4] = prio[i]
-        e_int[e, 5] = tb_slot[i]
+        f = fields[i]
+        rri = f[_RRI]
+        e_int[e, 0] = slots[tb_slot[i]]
+        e_int[e, 1] = f[_FIRST]
+        e_int[e, 2] = f[_COUNT]
+        e_int[e, 3] = rri if (f[_RESERVED] != 0 and rri > 0) else 0
+        e_int[e, 4] = min(max(f[_PRIO], 1), 8)
+        e_int[e, 5] = f[_SLOT]
         e_int[e, 6] = batch
         for j in range(4):
             e_rtx[e, j] = rtx_slot[i, j // 2] if j % 2 == 0 else rtx_first[i, j // 2]
-        out = e_rsrp[e]
-        for c in range(cv.size):
-            v = rsrp_dbm[i, cv[c]]
-            if sci_ok[i, cv[c]] and np.isfinite(v):
-                out[rows[c]] = np.float32(v)
+    for c in range(cv.size):
+        out = e_rsrp[rows[c]]
+        col = cv[c]
+        for i in range(n):
+            v = rsrp_dbm[i, col]
+            if sci_ok[i, col] and np.isfinite(v):
+                out[e0 + i] = np.float32(v)
 
 
 @njit(cache=True)
@@ -71,14 +85,14 @@ def _claim(tags, s):
 
 @njit(cache=True)
 def record_rings(slots, tags, own_tags, own_subch, own_any, rssi_tags, rssi_mw, cv, rows,
-                 rssi_src, tb_slot, tx, tslot, count, prio, row_of_radio):
+                 rssi_src, tb_slot, fields, row_of_radio):
     """The ring part of one recording call (distinct ``slots`` spanning less than each
     ring): every ring row of a slot that held an older slot is cleared (``own_subch`` to 0,
     ``own_any`` False for every radio, ``rssi_mw`` to 0) and tagged with the slot; the
     S-RSSI ``rssi_src[b, cv[c], :]`` (float32 mW) of slot ``b`` goes to radio row
-    ``rows[c]``; each TB ``i`` whose transmitter ``tx[i]`` has a row and whose slot
-    ``tslot[i]`` is the slot it was sent in adds its ``count[i]`` subchannels to its
-    transmitter's own-ring row of priority ``prio[i]`` (clamped to 1..8) and marks the slot
+    ``rows[c]``; each TB ``i`` (``fields[i]``, see :data:`TB_FIELDS`) whose transmitter has
+    a row (``row_of_radio``) and whose slot is the slot it was sent in adds its subchannels
+    to its transmitter's own-ring row of its priority (clamped to 1..8) and marks the slot
     as transmitted (half-duplex: not monitored)."""
     B = slots.size
     v_of = np.empty(B, dtype=np.int64)
@@ -101,16 +115,17 @@ def record_rings(slots, tags, own_tags, own_subch, own_any, rssi_tags, rssi_mw, 
             for k in range(d.size):
                 d[k] = x[k]
     n_p = own_subch.shape[2]
-    for i in range(tx.size):
-        t = tx[i]
+    for i in range(tb_slot.size):
+        f = fields[i]
+        t = f[_TX]
         if t < 0 or t >= row_of_radio.size:
             continue
         r = row_of_radio[t]
-        if r < 0 or tslot[i] != slots[tb_slot[i]]:
+        if r < 0 or f[_SLOT] != slots[tb_slot[i]]:
             continue
-        p = min(max(prio[i], 1), n_p) - 1
+        p = min(max(f[_PRIO], 1), n_p) - 1
         v = v_of[tb_slot[i]]
-        own_subch[v, r, p] += np.uint8(count[i])
+        own_subch[v, r, p] += np.uint8(f[_COUNT])
         own_any[r, v] = True
 
 
@@ -341,46 +356,59 @@ def reservation_block(e_int, e_rtx, e_rsrp_row, n_e, ann, tags, n, lo, hi, K, t1
     ``t1 + y + j P_rsvp_TX`` (``j < n_j``) from the selection slot ``n``, of the SCIs one
     radio decoded in ``[lo, hi)`` with ``prio_RX < prio_below``: their periodic reservations
     (step 6: each to ``m + q P_rsvp_RX - n``, ``q = 1 .. Q``) and the further resources they
-    announced (entries ``ann`` of the log, reserved at or after ``n``)."""
-    horizon = t2 + (n_j - 1) * p_tx + 1
+    announced (entries ``ann`` of the log, reserved at or after ``n``). Each projected
+    reservation goes straight into the candidate rows it hits (``acc[y, subchannel]``, the
+    strongest over the rows' ``n_j`` offsets), not into an array over the whole horizon."""
+    rows = t2 - t1 + 1
     m_s, ci, v_s, p_s, pr_s, cnt = _cells(e_int, e_rsrp_row, n_e, tags, lo, hi, K, True)
-    resv = np.full((horizon, K), -np.inf, dtype=np.float32)
-    busy = np.zeros(horizon, dtype=np.bool_)  # offsets with any reservation
+    acc = np.full((rows, K), -np.inf, dtype=np.float32)
+    hit = np.zeros(rows, dtype=np.bool_)  # rows with any reservation
     for c in range(cnt):
         if pr_s[c] >= prio_below:
             continue
         val = _value(v_s[c], pr_s[c], th_rx, use_margin)
         for q in range(1, _q_count(p_s[c], m_s[c], n, t_scal) + 1):
-            f = m_s[c] + q * p_s[c] - n
-            if 0 <= f < horizon and val > resv[f, ci[c]]:
-                resv[f, ci[c]] = val
-                busy[f] = True
+            _raise(acc, hit, m_s[c] + q * p_s[c] - n, ci[c], ci[c] + 1, val, t1, p_tx, n_j)
     _add_announced(e_int, e_rtx, e_rsrp_row, ann, n, lo, hi, K, th_rx, use_margin,
-                   prio_below, resv, busy)
-    return _strongest_over_resource(resv, busy, t1, t2, p_tx, n_j, L)
+                   prio_below, acc, hit, t1, p_tx, n_j)
+    return _strongest_over_resource(acc, hit, L)
 
 
 @njit(cache=True)
-def _strongest_over_resource(resv, busy, t1, t2, p_tx, n_j, L):
-    """``block[y, s]``: the strongest ``resv[offset, subchannel]`` over the ``L``
-    subchannels from ``s`` of the offsets ``t1 + y + j P_rsvp_TX``, ``j < n_j``
-    (``busy[offset]``: the offset holds a reservation)."""
-    K = resv.shape[1]
-    rows, n_starts = t2 - t1 + 1, K - L + 1
-    per_subch = np.full(K, -np.inf, dtype=np.float32)
+def _raise(acc, hit, f, x_lo, x_hi, val, t1, p_tx, n_j):
+    """Raise ``acc[y, x]`` to ``val`` for the subchannels ``[x_lo, x_hi)`` of every candidate
+    row ``y`` one of whose offsets ``t1 + y + j P_rsvp_TX`` (``j < n_j``) is ``f``, marking
+    the row in ``hit``."""
+    rows = acc.shape[0]
+    d = f - t1
+    if d < 0:
+        return
+    if p_tx > 0:
+        j_hi = min(d // p_tx, n_j - 1)
+        j_lo = max(-((rows - 1 - d) // p_tx), 0)  # ceil((d - rows + 1) / p_tx)
+    else:
+        j_hi = 0
+        j_lo = 0
+    for j in range(j_lo, j_hi + 1):
+        y = d - j * p_tx
+        if y < 0 or y >= rows:
+            continue
+        for x in range(x_lo, x_hi):
+            if val > acc[y, x]:
+                acc[y, x] = val
+                hit[y] = True
+
+
+@njit(cache=True)
+def _strongest_over_resource(acc, hit, L):
+    """``block[y, s]``: the strongest ``acc[y, subchannel]`` over the ``L`` subchannels from
+    ``s`` of the rows with a reservation (``hit``); ``-inf`` elsewhere."""
+    rows, K = acc.shape
+    n_starts = K - L + 1
     block = np.full((rows, n_starts), -np.inf, dtype=np.float32)
     for y in range(rows):
-        hit = False
-        for j in range(n_j):
-            f = t1 + y + j * p_tx
-            if busy[f]:
-                if not hit:
-                    per_subch[:] = -np.inf
-                    hit = True
-                for x in range(K):
-                    if resv[f, x] > per_subch[x]:
-                        per_subch[x] = resv[f, x]
-        if hit:
+        if hit[y]:
+            per_subch = acc[y]
             for s in range(n_starts):
                 b = per_subch[s]
                 for x in range(s + 1, s + L):
@@ -392,10 +420,11 @@ def _strongest_over_resource(resv, busy, t1, t2, p_tx, n_j, L):
 
 @njit(cache=True)
 def _add_announced(e_int, e_rtx, e_rsrp_row, ann, n, lo, hi, K, th_rx, use_margin,
-                   prio_below, resv, busy):
-    """Raise ``resv[offset, subchannel]`` (and mark ``busy[offset]``) by the further resources
-    of a TB (SCI 1-A) that the log entries ``ann`` announce: sensed (TB slot) in ``[lo, hi)``,
-    decoded by the radio, reserved at or after ``n``."""
+                   prio_below, acc, hit, t1, p_tx, n_j):
+    """Raise the candidate rows (:func:`_raise`) by the further resources of a TB (SCI 1-A)
+    that the log entries ``ann`` announce: sensed (TB slot) in ``[lo, hi)``, decoded by the
+    radio, reserved at or after ``n`` and within the horizon of the candidate rows."""
+    horizon = t1 + acc.shape[0] + (n_j - 1) * p_tx
     for e in ann:
         v = e_rsrp_row[e]
         m = e_int[e, 5]
@@ -405,13 +434,10 @@ def _add_announced(e_int, e_rtx, e_rsrp_row, ann, n, lo, hi, K, th_rx, use_margi
         for j in range(2):
             slot_r = e_rtx[e, 2 * j]
             off = slot_r - n
-            if slot_r < n or off >= resv.shape[0]:
+            if slot_r < n or off >= horizon:
                 continue
             f = e_rtx[e, 2 * j + 1]
-            for x in range(max(f, 0), min(f + e_int[e, 2], K)):
-                if val > resv[off, x]:
-                    resv[off, x] = val
-                    busy[off] = True
+            _raise(acc, hit, off, max(f, 0), min(f + e_int[e, 2], K), val, t1, p_tx, n_j)
 
 
 @njit(cache=True)
@@ -516,20 +542,20 @@ def pick_row(per_row, u):
 
 
 def warm_up(n_subch: int) -> None:
-    """Load (or compile) the kernels for the database's argument types (the RSRP of one
-    radio is a column of the TB-major log: a strided view)."""
+    """Load (or compile) the kernels for the database's argument types."""
     i1 = np.zeros(1, dtype=np.int64)
     e_int = np.zeros((1, 7), dtype=np.int64)
     e_rtx = np.full((1, 4), DEAD, dtype=np.int64)
     e_rsrp = np.full((1, 1), -np.inf, dtype=np.float32)
-    col = e_rsrp[:, 0]
-    log_tbs(0, i1, i1, np.ones(1, dtype=np.int64), i1, i1, i1, 0,
-            np.full((1, 2), DEAD, dtype=np.int64), np.zeros((1, 2), dtype=np.int64),
-            np.zeros((1, 1)), np.ones((1, 1), dtype=np.bool_), i1, i1, e_int, e_rtx, e_rsrp)
+    col = e_rsrp[0]
+    fields = np.ones((1, len(TB_FIELDS)), dtype=np.int64)
+    log_tbs(0, i1, i1, fields, 0, np.full((1, 2), DEAD, dtype=np.int64),
+            np.zeros((1, 2), dtype=np.int64), np.zeros((1, 1)), np.ones((1, 1), dtype=np.bool_),
+            i1, i1, e_int, e_rtx, e_rsrp)
     own = np.zeros((1, 1, 8), dtype=np.uint8)
     rssi = np.zeros((1, 1, n_subch), dtype=np.float32)
     record_rings(i1, i1.copy(), i1.copy(), own, np.zeros((1, 1), dtype=np.bool_), i1.copy(),
-                 rssi, i1, i1, rssi.copy(), i1, i1, i1, i1, i1, i1)
+                 rssi, i1, i1, rssi.copy(), i1, fields, i1)
     prune_announced(e_rtx, i1, 0)
     busy_cells(rssi, i1, 0, 0, 1, np.float32(1.0))
     th = np.zeros(N_TH, dtype=np.float32)
