@@ -20,8 +20,15 @@ from ..config import Scenario, t_proc_slots
 from ..units import dbm_to_mw, ms_to_slots, slots_per_ms
 from . import sensing_kernels
 from .channel import noise_dbm
-from .sensing_kernels import (DEAD, TB_FIELDS, busy_cells, log_tbs, prune_announced,
-                              record_rings, resolve_cells)
+from .sensing_kernels import (
+    DEAD,
+    TB_FIELDS,
+    busy_cells,
+    log_tbs,
+    prune_announced,
+    record_rings,
+    resolve_cells,
+)
 from .types import TB
 
 N_PRIORITIES = 8  # SL priority levels 1 (highest) .. 8 (TS 38.321, ETSI PPPP)

@@ -31,6 +31,7 @@ from sgcp_des.radio.mode2 import (
     thresholds_for,
 )
 from sgcp_des.radio.phy import Phy
+from sgcp_des.radio.sensing_database import busy_threshold_mw
 from sgcp_des.radio.types import BROADCAST, TB, Packet
 
 SC_SPEC = Scenario()
@@ -309,6 +310,46 @@ def test_cbr_of_a_known_synthetic_load():
     assert db.cbr(0, n) == pytest.approx(busy / (U * K), abs=1e-15)
     assert db.cbr(1, n) == 0.0
     assert db.cbr(0, n + 10 * U) == 0.0  # old measurements leave the window
+
+
+def _dbm32(mw: np.ndarray) -> np.ndarray:
+    """The reference: float32 dBm of float32 mW, as the S-RSSI is stored."""
+    with np.errstate(divide="ignore"):
+        return np.float32(10.0) * np.log10(np.asarray(mw, dtype=np.float32))
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-130.0, 10.0, allow_nan=False))
+def test_busy_threshold_is_the_float32_boundary_of_the_dbm_comparison(thr):
+    x = busy_threshold_mw(thr)
+    assert x is not None and x.dtype == np.float32
+    below = np.nextafter(x, np.float32(0.0))
+    assert _dbm32(np.array([x]))[0] > thr  # busy
+    assert not _dbm32(np.array([below]))[0] > thr  # the next float32 down is not
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(-110.0, -60.0))
+def test_cbr_counts_as_the_dbm_comparison_would(seed, thr):
+    """S-RSSI values scattered within a few float32 steps of the threshold: the CBR (compared
+    in mW) counts exactly the cells whose float32 dBm exceeds the threshold."""
+    sc = dataclasses.replace(SC, mode2=dataclasses.replace(SC.mode2,
+                                                            cbr_rssi_threshold_dbm=thr))
+    db = make_db(sc=sc)
+    rng = np.random.default_rng(seed)
+    U, n = db.cbr_slots, 10_000
+    edge = np.float32(10.0 ** (thr / 10.0))
+    busy = 0
+    for s in range(n - U - 5, n, 3):
+        steps = rng.integers(-4, 5, size=(N_RADIOS, K))
+        mw = edge + steps.astype(np.float32) * np.spacing(edge)
+        mw[rng.random((N_RADIOS, K)) < 0.3] = np.float32(10.0 ** ((thr - 3.0) / 10.0))
+        db.record_batch(np.array([s]), [], np.zeros(0, np.int64), np.arange(N_RADIOS),
+                        np.zeros((0, N_RADIOS)), np.zeros((0, N_RADIOS), bool),
+                        mw.astype(np.float32)[None], rssi_linear=True)
+        if s >= n - U:
+            busy += int(np.count_nonzero(_dbm32(mw[2]) > thr))
+    assert db.cbr(2, n) == busy / (U * K)
 
 
 def test_cr_limits_table_and_occupancy():
