@@ -137,6 +137,8 @@ class Reassembly:
         has a callback: then no code outside the MAC runs between the TBs and the pass is
         the per-TB path exactly. Returns False, having changed nothing, otherwise."""
         tbs = outcome.tbs
+        if outcome.tb_index.size != outcome.rx.size:  # a medium giving no TB per pair
+            return False
         msgs = self.ctx.msgs
         found = [msgs.get(tb.packet) for tb in tbs]
         for msg in found:
