@@ -196,19 +196,9 @@ def _pack(counts, room0, per_cell, bpp, n_tbs):
     return msg[:n], pos_out[:n], start_out[:n], k_out[:n]
 
 
-def points_that_fit(counts, tb_bytes: int, n_tbs: int, fmt: UploadFormat) -> int:
-    """Points :func:`pack_points` sends."""
-    return fit_counts(counts, tb_bytes, n_tbs, fmt)[1]
-
-
-def cells_that_fit(counts, tb_bytes: int, n_tbs: int, fmt: UploadFormat) -> int:
-    """How many of the cells (in order) get at least one point sent by :func:`pack_points`."""
-    return fit_counts(counts, tb_bytes, n_tbs, fmt)[0]
-
-
 def fit_counts(counts, tb_bytes: int, n_tbs: int, fmt: UploadFormat) -> tuple[int, int]:
-    """``(cells, points)``: :func:`cells_that_fit` and :func:`points_that_fit` from one
-    packing."""
+    """``(cells, points)`` :func:`pack_points` sends: how many of the cells (in order) get at
+    least one point sent, and how many points."""
     _, pos, _, k = pack_pieces(counts, tb_bytes, n_tbs, fmt)
     if len(pos) == 0:
         return 0, 0
@@ -236,14 +226,7 @@ class LinkBudget:
         w = int(width)
         return GrantPlan(int(self.mcs[n, w]), w, int(self.tb_bytes[n, w]), int(self.n_tbs))
 
-    def fit(self, n: int, width: int, counts) -> int:
-        """Points of ``counts`` (cells in priority order) vehicle ``n`` can send at ``width``."""
-        return points_that_fit(counts, int(self.tb_bytes[n, int(width)]), self.n_tbs, self.fmt)
-
-    def cells_fit(self, n: int, width: int, counts) -> int:
-        """Cells (in order) vehicle ``n`` sends at least one point of at ``width``."""
-        return cells_that_fit(counts, int(self.tb_bytes[n, int(width)]), self.n_tbs, self.fmt)
-
-    def fit_both(self, n: int, width: int, counts) -> tuple[int, int]:
-        """``(cells, points)``: :meth:`cells_fit` and :meth:`fit` from one packing."""
+    def fit(self, n: int, width: int, counts) -> tuple[int, int]:
+        """``(cells, points)`` of ``counts`` (cells in priority order) vehicle ``n`` sends at
+        ``width`` (:func:`fit_counts`)."""
         return fit_counts(counts, int(self.tb_bytes[n, int(width)]), self.n_tbs, self.fmt)

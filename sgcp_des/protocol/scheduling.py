@@ -308,14 +308,14 @@ def _fit_member(m: int, mask: np.ndarray, ranked: tuple[np.ndarray, np.ndarray],
                 links: LinkBudget | None, delay: DelayModel, room_bytes: float
                 ) -> tuple[np.ndarray | None, float]:
     """Member m's cells (``ranked``: :func:`_ranked` of ``mask``) cut to what a grant of
-    ``width`` subchannels carries (:meth:`LinkBudget.cells_fit`: the last cell may be sent
+    ``width`` subchannels carries (:meth:`LinkBudget.fit`: the last cell may be sent
     in part) and to the payload room left by T^cp; returns (mask or None, payload bytes
     planned)."""
     idx, pts = ranked
     if links is not None:
         if width > links.max_width or links.tb_bytes[m, width] <= 0:
             return None, 0.0
-        k, sent = links.fit_both(m, width, pts)
+        k, sent = links.fit(m, width, pts)
     else:
         k, sent = len(idx), int(pts.sum())
     # T^cp: largest prefix whose points fit the payload room

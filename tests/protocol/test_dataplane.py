@@ -38,8 +38,7 @@ def test_pack_points_by_hand():
     # cell 1: 4 + 3 x 16 = 52 B; its last 2 points go to the next message
     msgs = dp.pack_points([5, 5], 200, 2, FMT)
     assert msgs == [[(0, 0, 5), (1, 0, 3)], [(1, 3, 2)]]
-    assert dp.points_that_fit([5, 5], 200, 1, FMT) == 8
-    assert dp.cells_that_fit([5, 5], 200, 1, FMT) == 2
+    assert dp.fit_counts([5, 5], 200, 1, FMT) == (2, 8)
     # a TB too small for one point carries nothing
     assert dp.pack_points([5], 40 + 14 + 4 + 15, 3, FMT) == []
 
@@ -83,8 +82,8 @@ def test_low_mcs_link_sends_the_points_that_fit():
         plan = dp.grant_plan(phy, mcs, 1, 60, 12)
         k = max(0, (plan.tb_bytes - FMT.header_bytes - FMT.fixed_bytes
                     - FMT.per_cell_bytes) // 16)
-        assert dp.points_that_fit([100_000], plan.tb_bytes, plan.n_tbs, FMT) == k * 48
-        assert dp.points_that_fit([3], plan.tb_bytes, plan.n_tbs, FMT) == min(3, k * 48)
+        assert dp.fit_counts([100_000], plan.tb_bytes, plan.n_tbs, FMT)[1] == k * 48
+        assert dp.fit_counts([3], plan.tb_bytes, plan.n_tbs, FMT)[1] == min(3, k * 48)
         fitting += k > 0
     assert 0 < fitting < phy.max_mcs + 1  # the lowest MCSs cannot carry one point on 10 PRBs
     assert dp.min_useful_mcs(phy, 1, FMT) == phy.max_mcs + 1 - fitting
@@ -304,5 +303,3 @@ def test_pack_pieces_match_the_loop_definition(counts, tb, n_tbs):
     sent = sum(p[2] for m in ref for p in m)
     cells = ref[-1][-1][0] + 1 if ref else 0
     assert dp.fit_counts(counts, tb, n_tbs, FMT) == (cells, sent)
-    assert dp.points_that_fit(counts, tb, n_tbs, FMT) == sent
-    assert dp.cells_that_fit(counts, tb, n_tbs, FMT) == cells
