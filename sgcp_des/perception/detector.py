@@ -142,6 +142,8 @@ class Detections:
         parts = [p for p in parts if len(p)]
         if not parts:
             return Detections.empty()
+        if len(parts) == 1:
+            return parts[0]     # immutable rows: the one non-empty part is the union
         return Detections(*(np.concatenate([getattr(p, k) for p in parts])
                             for k in Detections._FIELDS))
 
@@ -225,7 +227,13 @@ def geometry_probability(n_points: np.ndarray, coverage: np.ndarray, spread: np.
     """``p = p_max sigmoid(logit)`` (:func:`geometry_logit`) for ``n >= det_min_points``,
     else 0; :func:`detection_probability` with ``det_geo_n50`` / ``det_geo_slope`` when the
     gains are 0."""
-    z = geometry_logit(n_points, coverage, spread, cfg, range_m)
+    return _probability_of_logit(geometry_logit(n_points, coverage, spread, cfg, range_m),
+                                 n_points, cfg)
+
+
+def _probability_of_logit(z: np.ndarray, n_points: np.ndarray,
+                          cfg: PerceptionConfig) -> np.ndarray:
+    """:func:`geometry_probability` from its logit ``z``."""
     p = cfg.det_pmax / (1.0 + np.exp(-z))
     return np.where(np.asarray(n_points) >= cfg.det_min_points, p, 0.0)
 
@@ -335,16 +343,20 @@ def detect_geometry(geo: ObjectGeometry, truth: Boxes, rng: np.random.Generator,
     Same draw order contract as :func:`detect`."""
     row = truth.index_of(geo.ids)
     ok = row >= 0
-    ids, row = geo.ids[ok], row[ok]
-    cnt = geo.n[ok].astype(float)
-    cov_u, cov_v, spread = geo.cov_u[ok], geo.cov_v[ok], geo.spread[ok]
-    rng_m = geo.range_m[ok]
+    if ok.all():            # features of this truth's vehicles (object_geometry's output)
+        ids, cnt = geo.ids, geo.n.astype(float)
+        cov_u, cov_v, spread, rng_m = geo.cov_u, geo.cov_v, geo.spread, geo.range_m
+    else:
+        ids, row = geo.ids[ok], row[ok]
+        cnt = geo.n[ok].astype(float)
+        cov_u, cov_v, spread = geo.cov_u[ok], geo.cov_v[ok], geo.spread[ok]
+        rng_m = geo.range_m[ok]
     m = len(ids)
     u = rng.random(m)
     z = rng.standard_normal((m, 6))
     cov = 0.5 * (cov_u + cov_v)
     logit = geometry_logit(cnt, cov, spread, cfg, rng_m)
-    keep = u < geometry_probability(cnt, cov, spread, cfg, rng_m)
+    keep = u < _probability_of_logit(logit, cnt, cfg)
     tl, tw, hd = truth.length[row], truth.width[row], truth.heading[row]
     sg = box_sigmas(cnt, cov_u, cov_v, tl, tw, cfg, rng_m)
     du, dv = sg["u"] * z[:, 0], sg["v"] * z[:, 1]

@@ -12,8 +12,8 @@ the 2-D ray ``o + t (cos phi, sin phi)``, ``t >= 0`` the horizontal distance. Th
 channel ``c`` is at height ``z(t) = h + t tan(theta_c)``. Along the 2-D ray:
 
 * a vehicle box (rotated rectangle, height interval ``[0, h_k]``) is crossed on
-  ``[t_in, t_out]`` (slab intersection in the box frame, vectorized over rays x boxes; this
-  equals the first/last crossing of the 4 edges). The beam meets the box's solid at the
+  ``[t_in, t_out]`` (slab intersection in the box frame; this equals the first/last crossing
+  of the 4 edges). The beam meets the box's solid at the
   smallest ``t`` in ``[t_in, t_out]`` with ``0 <= z(t) <= h_k``: the side face at ``t_in`` if
   ``z(t_in)`` is within ``[0, h_k]``; else, for a downward beam passing above the box at
   ``t_in``, the roof at ``t_roof = (h_k - h) / tan(theta)`` if ``t_roof <= t_out``; else it
@@ -28,6 +28,14 @@ distance ``t / cos(theta)`` is within range, else the ray produces nothing. An o
 than the ground hit is never seen (the beam has ended on the road), and every candidate is a
 first contact with a solid, so the nearest one is what a 3-D ray-cast against boxes with
 vertical faces and flat roofs would return. Points per frame <= C x A = 5 600.
+
+Computation: one compiled pass per frame (:func:`_cast`). Boxes farther than the range plus
+their half-diagonal are culled, and each remaining box is intersected only with the rays of
+its angular span as seen from the sensor (its circumscribed circle's, widened by a margin far
+above rounding: every other ray misses the box), so the work is about (boxes x rays they
+cover) rather than (boxes x rays); walls are culled by point-segment distance. The
+trigonometry comes from numpy and the rest is the arithmetic of the array formulation, so a
+frame equals that formulation's to the bit (tested).
 
 Outputs per CAV and frame (:class:`LidarFrame`): point positions (global xyz), the id of what
 each point hit (vehicle id, ``GROUND = -1``, ``BUILDING = -2``), the cell of each point, and
@@ -83,37 +91,6 @@ class LidarGeometry:
         return float(abs(e[0] - e[-1]) / (len(e) - 1)) if len(e) > 1 else 0.0
 
 
-#: placeholder sensor positions of a cloud without them (:meth:`PointCloud.take`)
-_NO_SRC = np.zeros((0, 2))
-
-
-@njit(cache=True)
-def _gather(points, hit, cell, src, has_src, idx):
-    """Rows ``idx`` of a cloud's per-point arrays (``src`` only when ``has_src``); negative
-    indices count from the end, out-of-range ones raise as numpy's."""
-    n = hit.size
-    m = idx.size
-    p = np.empty((m, 3))
-    h = np.empty(m, dtype=np.int64)
-    c = np.empty(m, dtype=np.int64)
-    s = np.empty((m if has_src else 0, 2))
-    for k in range(m):
-        i = idx[k]
-        if i < -n or i >= n:
-            raise IndexError("take: index out of range")
-        if i < 0:
-            i += n
-        p[k, 0] = points[i, 0]
-        p[k, 1] = points[i, 1]
-        p[k, 2] = points[i, 2]
-        h[k] = hit[i]
-        c[k] = cell[i]
-        if has_src:
-            s[k, 0] = src[i, 0]
-            s[k, 1] = src[i, 1]
-    return p, h, c, s
-
-
 @dataclass(frozen=True)
 class PointCloud:
     """A set of LiDAR points (one sensor's frame, or a fused union of several).
@@ -140,21 +117,9 @@ class PointCloud:
         return self.src_xy
 
     def take(self, idx: np.ndarray) -> PointCloud:
-        """The points ``idx`` (index array or boolean mask) as a plain :class:`PointCloud`
-        (one compiled gather of every per-point array)."""
-        sel = np.asarray(idx)
-        if sel.dtype == np.bool_:
-            if sel.shape != self.hit.shape:
-                raise IndexError("take: the mask does not match the points")
-            sel = np.flatnonzero(sel)
-        has_src = self.src_xy is not None
-        pts, hit, cell, src = _gather(
-            np.ascontiguousarray(self.points, dtype=np.float64).reshape(-1, 3),
-            np.ascontiguousarray(self.hit, dtype=np.int64),
-            np.ascontiguousarray(self.cell, dtype=np.int64),
-            (np.ascontiguousarray(self.src_xy, dtype=np.float64).reshape(-1, 2) if has_src
-             else _NO_SRC), has_src, np.ascontiguousarray(sel, dtype=np.int64).ravel())
-        return PointCloud(pts, hit, cell, self.grid_m, src if has_src else None)
+        """The points ``idx`` (index array or boolean mask) as a plain :class:`PointCloud`."""
+        src = None if self.src_xy is None else self.src_xy[idx]
+        return PointCloud(self.points[idx], self.hit[idx], self.cell[idx], self.grid_m, src)
 
     def density(self) -> tuple[np.ndarray, np.ndarray]:
         """``(cells, rho)``: sorted cells holding points and their density, points/m^2."""
@@ -359,7 +324,8 @@ def _scan(sensor_index: int, boxes: Boxes, edges: BuildingEdges,
     else:
         kept = np.ones((1, 1), dtype=np.bool_)      # broadcast: nothing dropped
     pts, lab, cell = _cast(
-        phase, float(geo.dphi), np.cos(phi), np.sin(phi), np.tan(elev), np.cos(elev), h, float(geo.range_m),
+        phase, float(geo.dphi), np.cos(phi), np.sin(phi), np.tan(elev), np.cos(elev), h,
+        float(geo.range_m),
         _f64(boxes.x), _f64(boxes.y), np.cos(boxes.heading), np.sin(boxes.heading),
         _f64(boxes.length), _f64(boxes.width), _f64(boxes.height),
         np.ascontiguousarray(boxes.ids, dtype=np.int64), int(sensor_index),

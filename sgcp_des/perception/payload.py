@@ -76,6 +76,26 @@ def _intensity(p, src_xy, height_m, a):
     return out
 
 
+@njit(cache=True)
+def _raw_records(p, src_xy, has_src, height_m, a):
+    """The ``raw`` records (n, 4) float32 ``x, y, z, I`` of points ``p`` with CARLA's
+    intensity (:func:`_intensity`; 1 without sensor positions), clipped to [0, 1]."""
+    out = np.empty((p.shape[0], 4), dtype=np.float32)
+    for k in range(p.shape[0]):
+        inten = 1.0
+        if has_src:
+            dx = p[k, 0] - src_xy[k, 0]
+            dy = p[k, 1] - src_xy[k, 1]
+            dz = p[k, 2] - height_m
+            d = np.sqrt(dx * dx + dy * dy + dz * dz)
+            inten = np.exp(-a * d) if np.isfinite(d) else 1.0
+        out[k, 0] = p[k, 0]
+        out[k, 1] = p[k, 1]
+        out[k, 2] = p[k, 2]
+        out[k, 3] = min(max(inten, 0.0), 1.0)
+    return out
+
+
 def encode(points: np.ndarray, inten: np.ndarray, encoding: str,
            precision_m: float = 0.01) -> bytes:
     """The encoded bytes of ``points`` (n, 3) m and ``inten`` (n,) in [0, 1]."""
@@ -161,9 +181,18 @@ class EncodedCloud:
 
 
 def encode_cloud(cloud: PointCloud, cfg: PerceptionConfig) -> EncodedCloud:
-    """``cloud`` encoded with ``cfg.payload_encoding`` at ``cfg.payload_precision_m``."""
-    inten = intensity(cloud.points, cloud.src_xy, cfg.lidar_height_m)
-    data = encode(cloud.points, inten, cfg.payload_encoding, cfg.payload_precision_m)
+    """``cloud`` encoded with ``cfg.payload_encoding`` at ``cfg.payload_precision_m`` (the
+    ``raw`` format in one compiled pass: intensity and float32 record per point, the bytes of
+    :func:`encode`)."""
+    if cfg.payload_encoding == "raw":
+        p = np.ascontiguousarray(np.asarray(cloud.points, dtype=float).reshape(-1, 3))
+        has_src = cloud.src_xy is not None
+        src = np.ascontiguousarray(cloud.src_xy, dtype=float) if has_src else np.zeros((0, 2))
+        data = _raw_records(p, src, has_src, float(cfg.lidar_height_m),
+                            ATTENUATION_PER_M).tobytes()
+    else:
+        inten = intensity(cloud.points, cloud.src_xy, cfg.lidar_height_m)
+        data = encode(cloud.points, inten, cfg.payload_encoding, cfg.payload_precision_m)
     return EncodedCloud(data, cfg.payload_encoding, cfg.payload_precision_m, cloud.hit,
                         cloud.cell, cloud.src_xy, cloud.grid_m)
 

@@ -29,7 +29,7 @@ import numpy as np
 from numba import njit
 
 from .grid import Boxes
-from .lidar import PointCloud
+from .lidar import PointCloud, _f64
 
 #: distance within which a return counts as lying on a face of the box, m
 FACE_TOL_M = 0.05
@@ -269,11 +269,6 @@ def _view_features(pobj: np.ndarray, sx: np.ndarray, sy: np.ndarray, cx: np.ndar
     dmin = np.full(k, np.inf)
     np.minimum.at(dmin, pobj, dist)
     return spread, n_views, np.where(np.isfinite(dmin), dmin, np.nan)
-
-
-def _f64(a: np.ndarray) -> np.ndarray:
-    """``a`` as a contiguous float64 array (no copy when it already is one)."""
-    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 def warm_up() -> None:

@@ -23,7 +23,6 @@ from sgcp_des.perception.lidar import (
     BUILDING,
     GROUND,
     LidarGeometry,
-    PointCloud,
     building_edges,
     corner_buildings,
     random_urban_boxes,
@@ -215,25 +214,6 @@ def test_count_cells_equals_unique(ij, spread):
 # ------------------------------------------------------------------------ point clouds
 
 
-def test_take_equals_numpy_indexing():
-    rng = np.random.default_rng(4)
-    n = 50
-    c = PointCloud(rng.normal(size=(n, 3)), rng.integers(-2, 9, n), rng.integers(0, 99, n),
-                   10.0, rng.normal(size=(n, 2)))
-    for idx in (np.array([3, 3, 0, -1, 49]), rng.random(n) < 0.4, np.zeros(0, dtype=int)):
-        t = c.take(idx)
-        np.testing.assert_array_equal(t.points, c.points[idx])
-        np.testing.assert_array_equal(t.hit, c.hit[idx])
-        np.testing.assert_array_equal(t.cell, c.cell[idx])
-        np.testing.assert_array_equal(t.src_xy, c.src_xy[idx])
-    bare = dataclasses.replace(c, src_xy=None)
-    assert bare.take(np.array([1, 2])).src_xy is None
-    with pytest.raises(IndexError):
-        c.take(np.array([n]))
-    with pytest.raises(IndexError):
-        c.take(np.ones(n - 1, dtype=bool))
-
-
 def test_lazy_anchors_equal_eager_ones():
     from sgcp_des.perception.detector import detect_geometry
     from sgcp_des.perception.shape import object_geometry
@@ -316,3 +296,15 @@ def test_greedy_matching_equals_loop(n_det, n_gt, seed, thr):
     got = greedy_true_positives(order, first, last, i_gt, iou, n_gt, thr)
     np.testing.assert_array_equal(got, greedy_reference(order, first, last, i_gt, iou, n_gt,
                                                          thr))
+
+
+def test_raw_upload_bytes_equal_encode():
+    from sgcp_des.perception.payload import encode, encode_cloud, intensity
+
+    rng = np.random.default_rng(12)
+    f = scan(0, random_urban_boxes(40, rng), None, CFG, rng)
+    for cloud in (f, dataclasses.replace(f, src_xy=None), f.take(np.zeros(0, dtype=int))):
+        got = encode_cloud(cloud, CFG)
+        ref = encode(cloud.points, intensity(cloud.points, cloud.src_xy, CFG.lidar_height_m),
+                     "raw")
+        assert got.data == ref and got.size_bytes == 16 * len(cloud)
