@@ -270,7 +270,7 @@ class Medium:
         self._col_of = np.full(self._cap, -1, dtype=np.int64)
         self._col_of[self._alive_idx] = np.arange(self._alive_idx.size)
         self._no_fading = np.zeros((0, self._alive_idx.size, self.phy.n_subch))
-        self._fad_buf = np.zeros((8, self._alive_idx.size, self.phy.n_subch))
+        self._fad_buf = np.zeros((0, self._alive_idx.size, self.phy.n_subch))
         self._listen_cols = self._listening[self._alive_idx]
 
     def update_positions(self, idx_array: np.ndarray, xy_array: np.ndarray) -> None:
@@ -578,7 +578,8 @@ class Medium:
         ff = bool(self.ch.fast_fading)
         if ff:
             if self._fad_buf.shape[0] < blk.n_draw:
-                self._fad_buf = np.zeros((max(blk.n_draw, 2 * self._fad_buf.shape[0]), m, K))
+                rows = max(blk.n_draw, 2 * self._fad_buf.shape[0], 8)
+                self._fad_buf = np.zeros((rows, m, K))
             fading = self._fad_buf[:blk.n_draw]
             self._fading.standard_exponential(out=fading)
         else:
