@@ -394,13 +394,11 @@ class SensingDatabase:
             rtx_slot, rtx_first = self._no_rtx[0][:n], self._no_rtx[1][:n]
         for i in announcing:
             tb = tbs[i]
-            if tb.rtx_slots:
-                if len(tb.rtx_slots) > MAX_ANNOUNCED:
-                    raise ValueError(f"an SCI announces at most {MAX_ANNOUNCED} further "
-                                     f"resources, got {len(tb.rtx_slots)}")
-                rtx_slot[i, :len(tb.rtx_slots)] = tb.rtx_slots
-                rtx_first[i, :len(tb.rtx_first)] = tb.rtx_first
-                announcing.append(i)
+            if len(tb.rtx_slots) > MAX_ANNOUNCED:
+                raise ValueError(f"an SCI announces at most {MAX_ANNOUNCED} further "
+                                 f"resources, got {len(tb.rtx_slots)}")
+            rtx_slot[i, :len(tb.rtx_slots)] = tb.rtx_slots
+            rtx_first[i, :len(tb.rtx_first)] = tb.rtx_first
         if self._n_e + n > self._e_int.shape[0]:
             self._compact(n)
         e0 = self._n_e
