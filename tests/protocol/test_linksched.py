@@ -301,3 +301,100 @@ def test_candidate_links_equal_the_pair_loop_bit_for_bit(seed, n, n_cells):
     assert w.tolist() == [r[2] for r in ref]
     for lk, r in zip(links, ref, strict=True):
         np.testing.assert_array_equal(lk.cells, r[3])
+
+
+def _reference_greedy(links, rho, f, g, p_mw, n_mw, sinr_min_db, n_phases, n_subch, emission):
+    """MUG as written: every marginal utility recomputed in every round."""
+    pl = ls.Placement.empty(n_phases, n_subch)
+    fused = np.array(rho, dtype=float)
+    alive = set(range(len(links)))
+    out = {}
+    while alive:
+        gains = []
+        for a in alive:
+            lk = links[a]
+            w = float(np.sum(f(fused[lk.rx, lk.cells] + rho[lk.tx, lk.cells])
+                             - f(fused[lk.rx, lk.cells])))
+            if w > 0.0:
+                gains.append((-w, a))
+        if not gains:
+            break
+        gains.sort()
+        placed = None
+        for _, a in gains:
+            r = ls.try_place(pl, a, links, g, p_mw, n_mw, sinr_min_db, emission=emission)
+            if r is not None:
+                placed = a
+                out[a] = r
+                break
+            alive.discard(a)
+        if placed is None:
+            break
+        alive.discard(placed)
+        fused[links[placed].rx, links[placed].cells] += rho[links[placed].tx,
+                                                             links[placed].cells]
+    return out
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(2, 8), st.booleans())
+def test_greedy_with_cached_utilities_equals_the_full_recomputation(seed, n, leaky):
+    rng = np.random.default_rng(seed)
+    n_cells, n_subch = 12, 3
+    x = rng.uniform(0.0, 80.0, (n, 2))
+    rho = np.where(rng.random((n, n_cells)) < 0.5, rng.exponential(1.0, (n, n_cells)), 0.0)
+    need = rng.random((n, n_cells)) < 0.6
+    links, _ = ls.candidate_links(x, rho, need, f, 100.0)
+    g = lin(rng.uniform(-100.0, -60.0, (n, n)))
+    prof = [10.0 ** rng.uniform(-4.0, -1.0, n_subch) for _ in range(n_subch)]
+    for k in range(n_subch):
+        prof[k][k] = 1.0
+
+    def emission(k, sinr_db):
+        return prof[k]
+
+    em = emission if leaky else None
+    args = (links, rho, f, g, lin(23.0), lin(-95.0), 5.0, 2, n_subch, em)
+    assert ls.place_greedy(*args) == _reference_greedy(*args)
+
+
+def _reference_try_place(pl, a, links, g, p_mw, n_mw, sinr_min_db, emission):
+    """First fitting (phase, subchannel) with leakage: the whole phase plus the candidate
+    through the SINR of every link (no commit)."""
+    la = links[a]
+    for ph in range(pl.n_phases):
+        if not ls.half_duplex_ok(pl, ph, la):
+            continue
+        for k in range(pl.n_subch):
+            if any(links[b].rx == la.rx for b in pl.on.get((ph, k), [])):
+                continue
+            members, subch = ls._phase_view(pl, ph)
+            members, subch = members + [a], subch + [k]
+            profiles = [emission(kk, -np.inf) for kk in subch]
+            if np.all(ls._sinr_db(members, subch, profiles, links, g, p_mw, n_mw)
+                      >= sinr_min_db):
+                return ph, k
+    return None
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(3, 10), st.floats(-5.0, 25.0))
+def test_leaky_placement_equals_the_whole_phase_check(seed, n, sinr_min):
+    rng = np.random.default_rng(seed)
+    n_subch = 4
+    links = [ls.Link(int(t), int(r), np.ones(2, bool))
+             for t, r in (rng.choice(n, 2, replace=False) for _ in range(3 * n))]
+    g = lin(rng.uniform(-110.0, -55.0, (n, n)))
+    prof = [10.0 ** rng.uniform(-5.0, -1.0, n_subch) for _ in range(n_subch)]
+    for k in range(n_subch):
+        prof[k][k] = 1.0
+
+    def emission(k, sinr_db):
+        return prof[k]
+
+    pl = ls.Placement.empty(2, n_subch)
+    for a in rng.permutation(len(links)).tolist():
+        want = _reference_try_place(pl, a, links, g, lin(23.0), lin(-95.0), sinr_min, emission)
+        assert ls.try_place(pl, a, links, g, lin(23.0), lin(-95.0), sinr_min, commit=False,
+                            emission=emission) == want
+        ls.try_place(pl, a, links, g, lin(23.0), lin(-95.0), sinr_min, emission=emission)

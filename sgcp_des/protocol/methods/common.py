@@ -188,8 +188,8 @@ class CooperativeMethod(Method):
 
     def region_radii(self) -> tuple[float, ...]:
         """Radii (m) of the regions asked around every CAV's position in a cycle (computed
-        for all CAVs at once at the cycle start): the sensing region."""
-        return (float(self.pcfg.r_sens_m),)
+        for all CAVs at once at the cycle start): the sensing and the requirement region."""
+        return (float(self.pcfg.r_sens_m), float(self.pcfg.r_req_m))
 
     def _prime_regions(self, xy: np.ndarray) -> None:
         """:meth:`region` of every position ``xy`` (n, 2) m for each of :meth:`region_radii`,

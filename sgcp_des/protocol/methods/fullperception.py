@@ -91,7 +91,7 @@ class FullPerceptionMethod(CooperativeMethod):
         fr = ctx.frames[vid]
         rho = fr.rho_of(fr.sens_cells)
         keep = rho > 0
-        req_cells = self.grid.requirement_region(fr.xy, self.pcfg.r_req_m)
+        req_cells = self.region(fr.xy, self.pcfg.r_req_m)
         blind = req_cells[fr.rho_of(req_cells) < self.pcfg.rho_th]
         msg = BlindSpotRequest(src=vid, dst=RSU_ID, cycle=ctx.cycle, t_created_us=ctx.t0,
                                x_m=float(fr.xy[0]), y_m=float(fr.xy[1]),

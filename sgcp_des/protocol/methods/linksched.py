@@ -155,25 +155,59 @@ def try_place(pl: Placement, a: int, links: list[Link], g: np.ndarray, p_mw: flo
     for ph in range(pl.n_phases):
         if not half_duplex_ok(pl, ph, la):
             continue
+        leaky = None if emission is None else _LeakyPhase(pl, ph, links, g, p_mw, emission)
         for k in range(pl.n_subch):
             group = pl.on.get((ph, k), [])
             if any(links[b].rx == la.rx for b in group):
                 continue
-            if emission is None:
-                members, subch = group + [a], [k] * (len(group) + 1)
-                profiles: list[np.ndarray | None] = [None] * len(members)
+            if leaky is not None:
+                fits = leaky.fits(la, k, n_mw, sinr_min_db)
             else:
-                members, subch = _phase_view(pl, ph)
-                members, subch = members + [a], subch + [k]
-                profiles = [emission(kk, -np.inf) for kk in subch]
-            if np.all(_sinr_db(members, subch, profiles, links, g, p_mw, n_mw)
-                      >= sinr_min_db):
+                members = group + [a]
+                fits = bool(np.all(_sinr_db(members, [k] * len(members),
+                                            [None] * len(members), links, g, p_mw, n_mw)
+                                   >= sinr_min_db))
+            if fits:
                 if commit:
                     pl.on.setdefault((ph, k), []).append(a)
                     pl.tx[ph].add(la.tx)
                     pl.rx[ph].add(la.rx)
                 return ph, k
     return None
+
+
+class _LeakyPhase:
+    """The links placed in one phase, for testing candidates with in-band leakage: every
+    link of the phase is a victim of every other (:func:`_sinr_db` on the phase view plus
+    the candidate). The interference among the placed links does not depend on the
+    candidate, so it is summed once; the candidate's term comes last in each victim's sum,
+    as it does in :func:`_sinr_db`'s running sum, so the SINRs are the same bit for bit."""
+
+    def __init__(self, pl: Placement, ph: int, links: list[Link], g: np.ndarray, p_mw: float,
+                 emission: Emission) -> None:
+        members, subch = _phase_view(pl, ph)
+        self.emission, self.g, self.p_mw = emission, g, p_mw
+        self.tx = np.array([links[c].tx for c in members], dtype=np.int64)
+        self.rx = np.array([links[c].rx for c in members], dtype=np.int64)
+        self.k = np.asarray(subch, dtype=np.int64)
+        m = len(members)
+        self.prof = (np.array([emission(kk, -np.inf) for kk in subch]) if m
+                     else np.zeros((0, pl.n_subch)))
+        ids = np.asarray(members, dtype=np.int64)
+        terms = p_mw * g[self.tx[:, None], self.rx[None, :]] * self.prof[:, self.k]
+        terms = np.where(ids[:, None] != ids[None, :], terms, 0.0)
+        self.interf = np.cumsum(terms, axis=0)[-1] if m else np.zeros(0)
+        self.signal = p_mw * g[self.tx, self.rx]
+
+    def fits(self, la: Link, k: int, n_mw: float, sinr_min_db: float) -> bool:
+        """Whether every placed link and ``la`` on subchannel ``k`` keep ``sinr_min_db``."""
+        g, p_mw = self.g, self.p_mw
+        pa = self.emission(k, -np.inf)
+        own = np.cumsum(p_mw * g[self.tx, la.rx] * self.prof[:, k])[-1] if len(self.tx) else 0.0
+        if not 10.0 * np.log10(p_mw * g[la.tx, la.rx] / (n_mw + own)) >= sinr_min_db:
+            return False
+        ratio = self.signal / (n_mw + (self.interf + p_mw * g[la.tx, self.rx] * pa[self.k]))
+        return all(10.0 * np.log10(v) >= sinr_min_db for v in ratio)
 
 
 def place_random(links: list[Link], rng: np.random.Generator, g: np.ndarray, p_mw: float,
@@ -199,14 +233,24 @@ def place_greedy(links: list[Link], rho: np.ndarray, f: Utility, g: np.ndarray, 
     fused = np.array(rho, dtype=float)
     alive = set(range(len(links)))
     out: dict[int, tuple[int, int]] = {}
+    # a link's marginal utility changes only when a link to the same receiver is placed
+    # (that updates the receiver's fused row only): the others keep their value
+    weight: dict[int, float] = {}
+    by_rx: dict[int, list[int]] = {}
+    for a, lk in enumerate(links):
+        by_rx.setdefault(lk.rx, []).append(a)
+    stale = set(by_rx)
     while alive:
-        gains = []
-        for a in alive:
-            lk = links[a]
-            m = lk.cells
-            w = float(np.sum(f(fused[lk.rx, m] + rho[lk.tx, m]) - f(fused[lk.rx, m])))
-            if w > 0.0:
-                gains.append((-w, a))
+        for rx in stale:
+            # f is elementwise: every provider's cell gains at this receiver at once; each
+            # link sums its own cells in cell order, as the per-link expression does
+            base = fused[rx]
+            gain = f(base[None, :] + rho) - f(base)[None, :]
+            for a in by_rx[rx]:
+                if a in alive:
+                    weight[a] = float(np.sum(gain[links[a].tx, links[a].cells]))
+        stale = set()
+        gains = [(-weight[a], a) for a in alive if weight[a] > 0.0]
         if not gains:
             break
         gains.sort()
@@ -223,6 +267,7 @@ def place_greedy(links: list[Link], rho: np.ndarray, f: Utility, g: np.ndarray, 
         alive.discard(placed)
         lk = links[placed]
         fused[lk.rx, lk.cells] += rho[lk.tx, lk.cells]
+        stale = {lk.rx}
     return out
 
 

@@ -64,7 +64,7 @@ class OracleMethod(CooperativeMethod):
             return []
         frames = [ctx.frames[v] for v in vids]
         x = np.array([fr.xy for fr in frames])
-        req = [self.grid.requirement_region(p, self.pcfg.r_req_m) for p in x]
+        req = [self.region(p, self.pcfg.r_req_m) for p in x]
         cells = np.unique(np.concatenate(req + [fr.cells for fr in frames]))
         rho = np.array([fr.rho_of(cells) for fr in frames])
         need = np.zeros_like(rho, dtype=bool)

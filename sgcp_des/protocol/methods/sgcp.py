@@ -165,10 +165,6 @@ class SgcpMethod(CooperativeMethod):
 
     # ------------------------------------------------------------------ agents
 
-    def region_radii(self) -> tuple[float, ...]:
-        """Sensing and requirement regions: every leader asks for its members' G^req."""
-        return (float(self.pcfg.r_sens_m), float(self.params.r_req_m))
-
     def make_agent(self, vid: int) -> CavAgent:
         flow = self.sidelink.open_sps(vid, 300, self.sc.traffic.beacon_period_ms)
         self.flows[vid] = flow
