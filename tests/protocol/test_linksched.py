@@ -303,6 +303,19 @@ def test_candidate_links_equal_the_pair_loop_bit_for_bit(seed, n, n_cells):
         np.testing.assert_array_equal(lk.cells, r[3])
 
 
+def _random_emission(rng, n_subch, lo_exp):
+    """An emission function: per subchannel a fixed random leakage profile (1 in band,
+    10^lo_exp .. 0.1 elsewhere), whatever the planned SINR."""
+    prof = [10.0 ** rng.uniform(lo_exp, -1.0, n_subch) for _ in range(n_subch)]
+    for k in range(n_subch):
+        prof[k][k] = 1.0
+
+    def emission(k, sinr_db):
+        return prof[k]
+
+    return emission
+
+
 def _reference_greedy(links, rho, f, g, p_mw, n_mw, sinr_min_db, n_phases, n_subch, emission):
     """MUG as written: every marginal utility recomputed in every round."""
     pl = ls.Placement.empty(n_phases, n_subch)
@@ -346,14 +359,7 @@ def test_greedy_with_cached_utilities_equals_the_full_recomputation(seed, n, lea
     need = rng.random((n, n_cells)) < 0.6
     links, _ = ls.candidate_links(x, rho, need, f, 100.0)
     g = lin(rng.uniform(-100.0, -60.0, (n, n)))
-    prof = [10.0 ** rng.uniform(-4.0, -1.0, n_subch) for _ in range(n_subch)]
-    for k in range(n_subch):
-        prof[k][k] = 1.0
-
-    def emission(k, sinr_db):
-        return prof[k]
-
-    em = emission if leaky else None
+    em = _random_emission(rng, n_subch, -4.0) if leaky else None
     args = (links, rho, f, g, lin(23.0), lin(-95.0), 5.0, 2, n_subch, em)
     assert ls.place_greedy(*args) == _reference_greedy(*args)
 
@@ -385,13 +391,7 @@ def test_leaky_placement_equals_the_whole_phase_check(seed, n, sinr_min):
     links = [ls.Link(int(t), int(r), np.ones(2, bool))
              for t, r in (rng.choice(n, 2, replace=False) for _ in range(3 * n))]
     g = lin(rng.uniform(-110.0, -55.0, (n, n)))
-    prof = [10.0 ** rng.uniform(-5.0, -1.0, n_subch) for _ in range(n_subch)]
-    for k in range(n_subch):
-        prof[k][k] = 1.0
-
-    def emission(k, sinr_db):
-        return prof[k]
-
+    emission = _random_emission(rng, n_subch, -5.0)
     pl = ls.Placement.empty(2, n_subch)
     for a in rng.permutation(len(links)).tolist():
         want = _reference_try_place(pl, a, links, g, lin(23.0), lin(-95.0), sinr_min, emission)
