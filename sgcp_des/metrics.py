@@ -182,30 +182,46 @@ class MessageTally:
             t_created_us: np.ndarray | None = None) -> None:
         """One chunk: message-type codes (>= 0), delivery times (us, NaN: lost), the ``late``
         flags and, for latencies, the creation times (us)."""
-        codes = np.asarray(codes, dtype=np.int64)
+        codes = np.asarray(codes)
         if codes.size == 0:
             return
-        k = max(int(codes.max()) + 1, self.rows.size)
+        lo, hi = int(codes.min()), int(codes.max())
+        k = max(hi + 1, self.rows.size)
         lost = np.isnan(t_delivered_us)
         late_ok = np.asarray(late, dtype=bool) & ~lost
         for name in ("rows", "lost", "late"):
             cur = getattr(self, name)
             if cur.size < k:
                 cur = np.concatenate([cur, np.zeros(k - cur.size, dtype=np.int64)])
-            w = {"rows": None, "lost": lost, "late": late_ok}[name]
-            setattr(self, name, cur + np.bincount(codes, weights=w, minlength=k).astype(
-                np.int64))
+            setattr(self, name, cur)
+        if lo == hi:  # one message type in the chunk (a highway's beacons): plain counts
+            self.rows[lo] += codes.size
+            self.lost[lo] += int(np.count_nonzero(lost))
+            self.late[lo] += int(np.count_nonzero(late_ok))
+        else:
+            codes = codes.astype(np.int64, copy=False)
+            self.rows += np.bincount(codes, minlength=k)
+            self.lost += np.bincount(codes[lost], minlength=k)
+            self.late += np.bincount(codes[late_ok], minlength=k)
         if t_created_us is None:
             return
         ok = ~lost
-        lat = t_delivered_us[ok] - t_created_us[ok]
+        lat = (t_delivered_us - t_created_us)[ok]
+        if lo == hi:
+            self._add_latencies(lo, lat)
+            return
         oc = codes[ok]
-        present = np.flatnonzero(np.bincount(oc)) if oc.size else oc
-        for c in present.tolist():
-            parts = self._lat.setdefault(int(c), [])
-            parts.append(distinct_counts(lat if present.size == 1 else lat[oc == c]))
-            if len(parts) > _MAX_PARTS:  # memory bounded by the distinct latencies
-                parts[:] = [_merge_counts(parts)]
+        for c in np.flatnonzero(np.bincount(oc)).tolist():
+            self._add_latencies(c, lat[oc == c])
+
+    def _add_latencies(self, code: int, lat: np.ndarray) -> None:
+        """Latencies (us) of delivered rows of type ``code``, as distinct values and counts."""
+        if not lat.size:
+            return
+        parts = self._lat.setdefault(int(code), [])
+        parts.append(distinct_counts(lat))
+        if len(parts) > _MAX_PARTS:  # memory bounded by the distinct latencies
+            parts[:] = [_merge_counts(parts)]
 
     def _latency(self, members: list[int]) -> tuple[np.ndarray, np.ndarray]:
         """Distinct latencies (ms, ascending) and their counts over the types ``members``."""
