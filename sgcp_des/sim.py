@@ -61,7 +61,8 @@ class Simulation:
         self.cbr_samples: list[float] = []
         self.method = make_method(scenario.sim.method, self)
         self._closed = False
-        # every vehicle a snapshot reported: id -> [first_us, last_us, vtype, is_cav]
+        # every vehicle a snapshot reported: id -> [first_us, last_us, vtype, is_cav]; last_us
+        # of the vehicles in the current snapshot is set when read (_seen_rows)
         self._seen: dict[int, list] = {}
         self.warnings: list[str] = []
 
