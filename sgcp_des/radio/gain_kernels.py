@@ -14,19 +14,9 @@ def evolve_shadowing(alive, move, shadow, normals, sigma, decorr_m):
     every pair ``i < j`` of ``alive`` (radio indices, ascending) whose endpoints moved
     ``d = move[i] + move[j] > 0`` m in total, in row-major pair order, ``z`` the next of
     ``normals`` (one draw per such pair); ``shadow`` (dB) stays symmetric."""
-    na = alive.size
-    q = 0
-    for i in range(na):
-        gi = alive[i]
-        for j in range(i + 1, na):
-            dm = move[i] + move[j]
-            if dm > 0.0:
-                gj = alive[j]
-                a = np.exp(-dm / decorr_m)
-                s = a * shadow[gi, gj] + np.sqrt(1.0 - a * a) * sigma * normals[q]
-                shadow[gi, gj] = s
-                shadow[gj, gi] = s
-                q += 1
+    none = np.zeros((0, 0))  # no refresh: the geometry and gain arrays are not read
+    _moved_pairs(alive, move, shadow, normals, sigma, decorr_m, True, False, none,
+                 np.zeros(0), 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, none, none, none)
 
 
 @njit(cache=True, inline="always")
@@ -54,6 +44,14 @@ def refresh_moved_pairs(alive, move, pos, h, shadow, normals, sigma, decorr_m, e
     values (recomputing them would give the same bits). Positions ``pos`` (cap, 2) and
     heights ``h`` in m; ``wrap_m`` the ring length (0: none). The operations are those of the
     numpy formulation, in its order, so the results are bit-identical to it."""
+    _moved_pairs(alive, move, shadow, normals, sigma, decorr_m, evolve, True, pos, h, wrap_m,
+                 pl_slope, pl_fc_db, d_min_m, g_tx_db, g_rx_db, dist, gain, gain_lin)
+
+
+@njit(cache=True)
+def _moved_pairs(alive, move, shadow, normals, sigma, decorr_m, evolve, refresh, pos, h,
+                 wrap_m, pl_slope, pl_fc_db, d_min_m, g_tx_db, g_rx_db, dist, gain, gain_lin):
+    """The pair loop of :func:`evolve_shadowing` and :func:`refresh_moved_pairs`."""
     na = alive.size
     q = 0
     for i in range(na):
@@ -70,6 +68,8 @@ def refresh_moved_pairs(alive, move, pos, h, shadow, normals, sigma, decorr_m, e
                 shadow[gi, gj] = s
                 shadow[gj, gi] = s
                 q += 1
+            if not refresh:
+                continue
             d2 = _horizontal_distance_m(pos[gi, 0] - pos[gj, 0], pos[gi, 1] - pos[gj, 1],
                                         wrap_m)
             dh = h[gi] - h[gj]
