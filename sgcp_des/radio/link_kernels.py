@@ -39,10 +39,3 @@ def update_links(pair_tb, pair_col, tx, cols, sinr_db, inn_mw, cause, skip_cause
         last_sinr[li] = sinr_db[q]
         link_inn[li] = ewma_mw(link_inn[li], inn_mw[q], weight)
 
-
-def warm_up() -> None:
-    """Load (or compile) :func:`update_links` for the medium's argument types."""
-    i1 = np.zeros(1, dtype=np.int64)
-    f1 = np.full(1, np.nan)
-    update_links(i1, i1, i1, i1, np.zeros(1), np.ones(1), np.zeros(1, dtype=np.int8), 1, 1,
-                 f1, f1.copy(), 0.5)

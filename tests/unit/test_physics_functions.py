@@ -4,6 +4,7 @@ the equations, on small random cases (hypothesis)."""
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 from hypothesis import given, settings
@@ -44,9 +45,13 @@ def test_sinr_per_subchannel_against_a_loop_over_interferers(data) -> None:
     i = data.draw(st.integers(0, len(powers) - 1))
     noise = data.draw(st.floats(1e-13, 1e-10))
     total = physics.slot_power_mw(np.array(powers), len(powers))
-    want = powers[i] / (math.fsum(p for j, p in enumerate(powers) if j != i) + noise)
+    den = math.fsum(p for j, p in enumerate(powers) if j != i) + noise
+    want = powers[i] / den
     got = physics.sinr_subchannel(powers[i], total, noise)
-    assert math.isclose(got, want, rel_tol=1e-9, abs_tol=1e-12 * want)
+    # the summed total carries up to ~n eps of itself; subtracting the TB's own power leaves
+    # that error on a denominator that may be far smaller (a weak interferer beside it)
+    tol = 1e-12 + 8 * sys.float_info.epsilon * total / den
+    assert math.isclose(got, want, rel_tol=tol)
 
 
 @settings(max_examples=60, deadline=None)
