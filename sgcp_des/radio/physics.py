@@ -13,12 +13,13 @@ One named function per equation of :mod:`~sgcp_des.radio.medium` (symbols there)
 
 :func:`resolve_block` fuses them over every (TB, radio, subchannel) of a block of slots in one
 compiled pass (numba, ``cache=True``); a slot of a few TBs costs microseconds instead of the
-hundred numpy calls of an array formulation. The pass is split into named steps (the
-transmitters of each slot, the per-column powers and outcomes of :func:`_columns`, the
-evaluated pairs); a large block can run its columns on numba's threads, one contiguous range
-per thread, with results that do not depend on the thread count (nothing is summed across
-columns). With ``NUMBA_DISABLE_JIT=1`` the same code runs as plain Python (slow, for
-debugging).
+hundred numpy calls of an array formulation. It writes into arrays the caller allocates
+(:func:`block_outputs`), so a call returns no new arrays. The pass is split into named steps
+(the transmitters of each slot, the position of every evaluated pair from prefix counts, the
+per-column powers, outcomes and pairs of :func:`_columns`, the link estimates); a large block
+can run its columns on numba's threads, one contiguous range per thread, with results that do
+not depend on the thread count (nothing is summed across columns, no pair counter is shared).
+With ``NUMBA_DISABLE_JIT=1`` the same code runs as plain Python (slow, for debugging).
 
 The floating-point operations are done in the order the earlier numpy formulation did them
 (products ``(F (p G)) E``; slot totals ``x_0 + (x_1 + ... + x_n)``; sums over a TB's
