@@ -777,3 +777,28 @@ def test_message_rows_filled_ahead_of_commits_survive_a_write(monkeypatch):
     a, b = buf_t.frame(), ref_t.frame()
     assert len(a) == len(b) > 0
     assert a.astype(str).equals(b.astype(str))
+
+
+@settings(max_examples=200, deadline=None)
+@given(size=st.integers(-2, 2000),
+       caps=st.lists(st.sampled_from([0, 0, 5, 17, 100, 300]), max_size=8))
+def test_grant_segments_match_the_resource_by_resource_fill(size, caps):
+    """Segment sizes by bisection over the running capacities = filling the granted
+    resources one by one in order (resources that carry nothing skipped; what does not fit
+    goes in one more segment; a packet of no bytes still takes one segment of 1 byte)."""
+    from itertools import accumulate
+
+    from sgcp_des.radio.ue_mac_grants import GrantScheduler
+
+    remaining, ref = size, []
+    for c in caps:  # the reference: one resource at a time
+        if remaining <= 0:
+            break
+        b = min(remaining, c)
+        if b > 0:
+            ref.append(b)
+            remaining -= b
+    if remaining > 0 or not ref:
+        ref.append(max(remaining, 1))
+    kept = [c for c in caps if c > 0]
+    assert GrantScheduler._segments(size, kept, list(accumulate(kept))) == ref
