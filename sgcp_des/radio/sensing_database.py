@@ -277,7 +277,11 @@ class SensingDatabase:
         e_rsrp = np.full((self._cap, size), -np.inf, dtype=np.float32)
         e_int[:keep.size] = self._e_int[keep]
         e_rtx[:keep.size] = self._e_rtx[keep]
-        e_rsrp[:, :keep.size] = self._e_rsrp[:, keep]
+        # row by row: a fancy-indexed copy of the whole kept block would be a third
+        # (cap x kept) array alive beside the old and the new log at the peak
+        k = keep.size
+        for r in range(e_rsrp.shape[0]):
+            np.take(self._e_rsrp[r], keep, out=e_rsrp[r, :k])
         self._e_int, self._e_rtx, self._e_rsrp = e_int, e_rtx, e_rsrp
         self._ann = np.sort(new_of[self._ann])
         self._n_e = int(keep.size)
