@@ -196,11 +196,15 @@ def _spilled_groups(path: Path, cols: list[str] | None = None) -> Iterator[pa.Ta
     """The row groups (record batches) of a closed spill segment, as tables (``cols``: only
     these columns)."""
     with pa.OSFile(str(path), "rb") as src:
-        reader = pa.ipc.open_file(src)
+        opts = None
+        if cols is not None:  # decompress only these columns (the footer is read twice)
+            names = pa.ipc.open_file(src).schema.names
+            opts = pa.ipc.IpcReadOptions(included_fields=sorted(names.index(c) for c in cols))
+        reader = pa.ipc.open_file(src, options=opts)
         for g in range(reader.num_record_batches):
             batch = reader.get_batch(g)
             if cols is not None:
-                batch = batch.select(cols)
+                batch = batch.select(cols)  # in the order asked for
             yield pa.Table.from_batches([batch])
 
 

@@ -343,14 +343,10 @@ def detect_geometry(geo: ObjectGeometry, truth: Boxes, rng: np.random.Generator,
     Same draw order contract as :func:`detect`."""
     row = truth.index_of(geo.ids)
     ok = row >= 0
-    if ok.all():            # features of this truth's vehicles (object_geometry's output)
-        ids, cnt = geo.ids, geo.n.astype(float)
-        cov_u, cov_v, spread, rng_m = geo.cov_u, geo.cov_v, geo.spread, geo.range_m
-    else:
-        ids, row = geo.ids[ok], row[ok]
-        cnt = geo.n[ok].astype(float)
-        cov_u, cov_v, spread = geo.cov_u[ok], geo.cov_v[ok], geo.spread[ok]
-        rng_m = geo.range_m[ok]
+    # features of this truth's vehicles; usually all of them (no copies then)
+    sel: slice | np.ndarray = slice(None) if ok.all() else ok
+    ids, row, cnt = geo.ids[sel], row[sel], geo.n[sel].astype(float)
+    cov_u, cov_v, spread, rng_m = geo.cov_u[sel], geo.cov_v[sel], geo.spread[sel], geo.range_m[sel]
     m = len(ids)
     u = rng.random(m)
     z = rng.standard_normal((m, 6))

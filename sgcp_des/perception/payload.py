@@ -76,26 +76,6 @@ def _intensity(p, src_xy, height_m, a):
     return out
 
 
-@njit(cache=True)
-def _raw_records(p, src_xy, has_src, height_m, a):
-    """The ``raw`` records (n, 4) float32 ``x, y, z, I`` of points ``p`` with CARLA's
-    intensity (:func:`_intensity`; 1 without sensor positions), clipped to [0, 1]."""
-    out = np.empty((p.shape[0], 4), dtype=np.float32)
-    for k in range(p.shape[0]):
-        inten = 1.0
-        if has_src:
-            dx = p[k, 0] - src_xy[k, 0]
-            dy = p[k, 1] - src_xy[k, 1]
-            dz = p[k, 2] - height_m
-            d = np.sqrt(dx * dx + dy * dy + dz * dz)
-            inten = np.exp(-a * d) if np.isfinite(d) else 1.0
-        out[k, 0] = p[k, 0]
-        out[k, 1] = p[k, 1]
-        out[k, 2] = p[k, 2]
-        out[k, 3] = min(max(inten, 0.0), 1.0)
-    return out
-
-
 def encode(points: np.ndarray, inten: np.ndarray, encoding: str,
            precision_m: float = 0.01) -> bytes:
     """The encoded bytes of ``points`` (n, 3) m and ``inten`` (n,) in [0, 1]."""
@@ -181,20 +161,31 @@ class EncodedCloud:
 
 
 def encode_cloud(cloud: PointCloud, cfg: PerceptionConfig) -> EncodedCloud:
-    """``cloud`` encoded with ``cfg.payload_encoding`` at ``cfg.payload_precision_m`` (the
-    ``raw`` format in one compiled pass: intensity and float32 record per point, the bytes of
-    :func:`encode`)."""
-    if cfg.payload_encoding == "raw":
-        p = np.ascontiguousarray(np.asarray(cloud.points, dtype=float).reshape(-1, 3))
-        has_src = cloud.src_xy is not None
-        src = np.ascontiguousarray(cloud.src_xy, dtype=float) if has_src else np.zeros((0, 2))
-        data = _raw_records(p, src, has_src, float(cfg.lidar_height_m),
-                            ATTENUATION_PER_M).tobytes()
-    else:
-        inten = intensity(cloud.points, cloud.src_xy, cfg.lidar_height_m)
-        data = encode(cloud.points, inten, cfg.payload_encoding, cfg.payload_precision_m)
-    return EncodedCloud(data, cfg.payload_encoding, cfg.payload_precision_m, cloud.hit,
-                        cloud.cell, cloud.src_xy, cloud.grid_m)
+    """``cloud`` encoded with ``cfg.payload_encoding`` at ``cfg.payload_precision_m``."""
+    return encode_segments(cloud, np.array([0, len(cloud)]), cfg)[0]
+
+
+def encode_segments(cloud: PointCloud, bounds: np.ndarray,
+                    cfg: PerceptionConfig) -> list[EncodedCloud]:
+    """:func:`encode_cloud` of each run ``bounds[j] .. bounds[j + 1]`` of ``cloud``'s points
+    (the segments of one upload, in order). The intensity is a function of each point alone,
+    so it is computed once for the whole upload; so are the ``raw`` bytes (a fixed record per
+    point, cut at the segment boundaries). Other encodings code each segment on its own
+    (their headers and quantisation depend on the segment's extent)."""
+    inten = intensity(cloud.points, cloud.src_xy, cfg.lidar_height_m)
+    enc, prec = cfg.payload_encoding, cfg.payload_precision_m
+    b = [int(v) for v in np.asarray(bounds).tolist()]
+    whole = encode(cloud.points, inten, enc, prec) if enc == "raw" else b""
+    out = []
+    for a, z in zip(b[:-1], b[1:], strict=True):
+        if enc == "raw":
+            data = whole[a * RAW_BYTES_PER_POINT:z * RAW_BYTES_PER_POINT]
+        else:
+            data = encode(cloud.points[a:z], inten[a:z], enc, prec)
+        src = None if cloud.src_xy is None else cloud.src_xy[a:z]
+        out.append(EncodedCloud(data, enc, prec, cloud.hit[a:z], cloud.cell[a:z], src,
+                                cloud.grid_m))
+    return out
 
 
 def fit_ground_plane(points: np.ndarray, threshold_m: float) -> np.ndarray:

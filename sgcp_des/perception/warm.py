@@ -1,6 +1,6 @@
 """Load the compiled perception kernels before a run (numba, ``cache=True``): the LiDAR ray
 casting, the per-object geometry, the payload intensity, the rotated-box intersection, NMS and
-the AP matching, the cell regions and counts and the raw payload records. A
+the AP matching, the cell regions and counts. A
 run's CPU time then holds no compilation or cache load, and the first cycle costs what the
 others do."""
 
@@ -20,7 +20,6 @@ def warm_up(cfg: PerceptionConfig) -> None:
     shape.warm_up()
     grid.warm_up()
     payload.intensity(np.zeros((1, 3)), np.zeros((1, 2)), cfg.lidar_height_m)
-    payload._raw_records(np.zeros((1, 3)), np.zeros((1, 2)), True, 1.0, 0.0)
     rng = np.random.default_rng(0)
     frame = scan(0, random_urban_boxes(3, rng), None, cfg, rng)
     frame.density()

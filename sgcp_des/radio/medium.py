@@ -189,8 +189,8 @@ class Medium:
         self._listen_cols = np.zeros(0, dtype=bool)  # listening of the kernel's columns
         self._no_fading = np.zeros((0, 0, scenario.phy.subchannels))
         self._fad_buf = np.zeros((0, 0, scenario.phy.subchannels))  # fading draws, reused
-        # TB profiles by (first, count, mcs, power): own mask, emission, power per subchannel
-        self._prof_of: dict[tuple[int, int, int, float], int] = {}
+        # TB profiles by id (:meth:`_profile_id`): emission, power per subchannel, own subchannels
+        self._n_prof = 0  # TB profiles made
         self._p_emis = np.zeros((16, K))
         self._p_sub = np.zeros(16)
         self._p_count = np.zeros(16, dtype=np.int64)  # own subchannels of the profile
@@ -471,30 +471,25 @@ class Medium:
         outs = self._resolve_block([(int(slot), tbs)])
         return outs[0]
 
-    def _profile(self, first: int, count: int, mcs: int, power_dbm: float) -> int:
-        """Index of the cached TB profile (own subchannels, emission mask, power per
-        subchannel in mW)."""
-        key = (first, count, mcs, power_dbm)
-        pid = self._prof_of.get(key)
-        if pid is not None:
+    def _profile_id(self, first: int, count: int, mcs: int) -> int:
+        """Id of the TB profile (own subchannels, emission mask, power per subchannel in mW,
+        EESM beta, decoding threshold) of a TB on subchannels ``first .. first+count-1`` at
+        ``mcs`` with the power :meth:`submit` gives it; made once and remembered in the
+        (first, count, MCS) table the block gather reads."""
+        pid = int(self._pid_lut[first, count, mcs])
+        if pid >= 0:
             return pid
-        pid = len(self._prof_of)
+        pid = self._n_prof
+        self._n_prof += 1
         if pid >= self._p_sub.size:
-            n = 2 * self._p_sub.size
-            emis = np.zeros((n, self.phy.n_subch))
-            psub = np.zeros(n)
-            pcount = np.zeros(n, dtype=np.int64)
-            pfirst = np.zeros(n, dtype=np.int64)
-            pbeta = np.ones(n)
-            pbeta[:pid] = self._p_beta
-            self._p_beta = pbeta
-            pthr = np.zeros(n)
-            pthr[:pid] = self._p_thr
-            self._p_thr = pthr
-            emis[:pid], psub[:pid] = self._p_emis, self._p_sub
-            pcount[:pid], pfirst[:pid] = self._p_count, self._p_first
-            self._p_emis, self._p_sub = emis, psub
-            self._p_count, self._p_first = pcount, pfirst
+            def grown(a: np.ndarray, fill: float) -> np.ndarray:
+                b = np.full((2 * a.shape[0],) + a.shape[1:], fill, dtype=a.dtype)
+                b[:pid] = a
+                return b
+            self._p_emis, self._p_sub = grown(self._p_emis, 0.0), grown(self._p_sub, 0.0)
+            self._p_count, self._p_first = grown(self._p_count, 0), grown(self._p_first, 0)
+            self._p_beta, self._p_thr = grown(self._p_beta, 1.0), grown(self._p_thr, 0.0)
+        power_dbm = self.tb_power_dbm(count)
         o, e = self.phy.tb_profile(first, count, int(self.phy.qm_table[mcs]), power_dbm,
                                    bool(self.ch.inband_emission))
         self._p_emis[pid] = e
@@ -503,7 +498,7 @@ class Medium:
         self._p_first[pid] = int(np.argmax(o))
         self._p_beta[pid] = float(self.phy.esm_beta(mcs)) if self.phy.cfg.esm == "eesm" else 1.0
         self._p_thr[pid] = self.phy.threshold_table_lin[mcs, self._p_count[pid]]
-        self._prof_of[key] = pid
+        self._pid_lut[first, count, mcs] = pid
         return pid
 
     def _resolve_block(self, block: list[tuple[int, list[TB]]]) -> list[SlotOutcome]:
@@ -534,13 +529,6 @@ class Medium:
             for out in outs:
                 self.listener.on_slot(out)
         return outs
-
-    def _profile_id(self, first: int, count: int, mcs: int) -> int:
-        """:meth:`_profile` of a TB as :meth:`submit` set its power (from its subchannel
-        count), remembered in the (first, count, MCS) table the block gather reads."""
-        pid = self._profile(first, count, mcs, self.tb_power_dbm(count))
-        self._pid_lut[first, count, mcs] = pid
-        return pid
 
     def _gather(self, block: list[tuple[int, list[TB]]]) -> _Block:
         """One Python pass over the TBs of ``block`` into per-TB arrays (one comprehension,

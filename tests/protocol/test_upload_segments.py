@@ -1,4 +1,4 @@
-"""The segments of one upload (``common.encode_segments``) are exactly what encoding each
+"""The segments of one upload (``payload.encode_segments``) are exactly what encoding each
 segment's points on its own gives (:func:`payload.encode_cloud`), for every encoding."""
 
 from __future__ import annotations
@@ -9,7 +9,6 @@ import pytest
 from sgcp_des.config import PerceptionConfig
 from sgcp_des.perception import payload
 from sgcp_des.perception.lidar import corner_buildings, random_urban_boxes, scan
-from sgcp_des.protocol.methods.common import encode_segments
 
 
 @pytest.mark.parametrize("enc", payload.ENCODINGS)
@@ -22,7 +21,7 @@ def test_segments_equal_per_segment_encoding(enc, with_src):
         cloud = type(cloud)(cloud.points, cloud.hit, cloud.cell, cloud.grid_m, None)
     cloud = cloud.take(rng.permutation(len(cloud))[:900])
     bounds = np.array([0, 1, 250, 250, 600, 900])  # an empty and a one-point segment too
-    segs = encode_segments(cloud, bounds, cfg)
+    segs = payload.encode_segments(cloud, bounds, cfg)
     assert len(segs) == len(bounds) - 1
     for seg, a, z in zip(segs, bounds[:-1], bounds[1:], strict=True):
         ref = payload.encode_cloud(cloud.take(np.arange(a, z)), cfg)

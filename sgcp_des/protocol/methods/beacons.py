@@ -26,8 +26,6 @@ class BeaconsMethod(Method):
         super().__init__(sim)
         self.period_us = ms_to_us(self.sc.traffic.beacon_period_ms)
         self.procs: dict[int, Any] = {}
-        #: per vehicle: the timeout of its next beacon and the callback it holds
-        self._ticks: dict[int, tuple[Any, Any]] = {}
         self.generated = 0
 
     def _has_radio(self, snap: Snapshot, i: int) -> bool:
@@ -48,9 +46,6 @@ class BeaconsMethod(Method):
             if proc is not None:
                 if proc.is_alive:
                     proc.interrupt("left")
-                tick = self._ticks.pop(vid, None)
-                if tick is not None:  # the next beacon's timeout fires without effect
-                    tick[0].callbacks.remove(tick[1])
                 self.sidelink.remove_node(vid)
 
     def positions_updated(self, snap: Snapshot) -> None:
@@ -76,17 +71,17 @@ class BeaconsMethod(Method):
         self._tick(vid, flow)
 
     def _tick(self, vid: int, flow: Any, _event: Any = None) -> None:
-        """Beacon of ``vid`` now on ``flow``; the next one a period later."""
+        """Beacon of ``vid`` now on ``flow``; the next one a period later. A vehicle that
+        left has its flow closed (``Sidelink.remove_node``): its pending tick does nothing."""
+        if flow.closed:
+            return
         now = int(self.env.now)
         pkt = Packet(msg_id=self.sidelink.new_msg_id(), msg_type="beacon", src=vid,
                      dst=BROADCAST, size_bytes=self.sc.traffic.beacon_bytes, t_created_us=now,
                      deadline_us=now + self.period_us, cycle=now // self.sim.cycle_us)
         flow.submit(pkt)
         self.generated += 1
-        ev = self.env.timeout(self.period_us)
-        cb = partial(self._tick, vid, flow)
-        ev.callbacks.append(cb)
-        self._ticks[vid] = (ev, cb)
+        self.env.timeout(self.period_us).callbacks.append(partial(self._tick, vid, flow))
 
     def finalize(self) -> dict[str, Any]:
         return {"beacons_generated": self.generated}

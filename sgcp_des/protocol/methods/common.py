@@ -491,7 +491,8 @@ class CooperativeMethod(Method):
         flat = np.repeat(lo[pos] + start - (ends - k), k) + np.arange(int(ends[-1]))
         piece_bounds = np.searchsorted(msg_of, np.arange(n_msgs + 1))
         point_bounds = np.concatenate([[0], ends])[piece_bounds]
-        segments = encode_segments(cloud.take(order[flat]), point_bounds, self.pcfg)
+        segments = payload.encode_segments(cloud.take(order[flat]), point_bounds,
+                                           self.pcfg)
         now = int(self.env.now)
         packets = []
         for seg, sub in enumerate(segments):
@@ -624,28 +625,6 @@ def _region_key(xy: np.ndarray, radius_m: float) -> tuple[float, float, float]:
     """Memo key of a region: the position to the millimetre (two vehicles are never that
     close) and the radius."""
     return (round(float(xy[0]), 3), round(float(xy[1]), 3), float(radius_m))
-
-
-def encode_segments(cloud: PointCloud, bounds: np.ndarray, cfg) -> list[payload.EncodedCloud]:
-    """:func:`payload.encode_cloud` of each run ``bounds[j] .. bounds[j + 1]`` of ``cloud``'s
-    points (the segments of one upload, in order). The intensity is a function of each point
-    alone, so it is computed once for the whole upload; so are the ``raw`` bytes (a fixed
-    record per point, cut at the segment boundaries). Other encodings code each segment on
-    its own (their headers and quantisation depend on the segment's extent)."""
-    inten = payload.intensity(cloud.points, cloud.src_xy, cfg.lidar_height_m)
-    enc, prec = cfg.payload_encoding, cfg.payload_precision_m
-    b = [int(v) for v in np.asarray(bounds).tolist()]
-    whole = payload.encode(cloud.points, inten, enc, prec) if enc == "raw" else b""
-    out = []
-    for a, z in zip(b[:-1], b[1:], strict=True):
-        if enc == "raw":
-            data = whole[a * payload.RAW_BYTES_PER_POINT:z * payload.RAW_BYTES_PER_POINT]
-        else:
-            data = payload.encode(cloud.points[a:z], inten[a:z], enc, prec)
-        src = None if cloud.src_xy is None else cloud.src_xy[a:z]
-        out.append(payload.EncodedCloud(data, enc, prec, cloud.hit[a:z], cloud.cell[a:z], src,
-                                        cloud.grid_m))
-    return out
 
 
 def snapshot_rows(snap: Snapshot, ids: np.ndarray) -> np.ndarray:
