@@ -180,9 +180,7 @@ class Reassembly:
         rows.fill(k)
         counts = self._counts_s
         for i, msg in finals:
-            msg.finalized = True
-            self.ctx.msgs.pop(msg.packet, None)
-            msg.node.msgs.discard(msg.packet)
+            self._forget(msg)
             self._free.append(msg.row)
             if counts[i]:
                 rows.commit(msg.packet, msg.drop, int(counts[i]))
@@ -260,10 +258,7 @@ class Reassembly:
         forget the message (its pool row serves the next one)."""
         if msg.finalized:
             return
-        msg.finalized = True
-        msg.more = False
-        self.ctx.msgs.pop(msg.packet, None)
-        msg.node.msgs.discard(msg.packet)
+        self._forget(msg)
         if not msg.traced:
             if msg.row >= 0:
                 self._pool_t[msg.row] = np.nan  # untraced: no loss causes were kept
@@ -282,6 +277,13 @@ class Reassembly:
         if k:
             rows.fill(k)
             rows.commit(msg.packet, msg.drop, k)
+
+    def _forget(self, msg: MacMessage) -> None:
+        """The message is final: no longer pending at the MAC or its node."""
+        msg.finalized = True
+        msg.more = False
+        self.ctx.msgs.pop(msg.packet, None)
+        msg.node.msgs.discard(msg.packet)
 
     def finalize_all(self, drop: str) -> int:
         """Finalize every message still pending, ``drop`` as the cause of those without one

@@ -78,9 +78,9 @@ def slot_broadcasts(tb_index, rx, ok, cause, t_end, rows, flags, t_pool, f_pool,
     """One slot whose TBs are all single-segment broadcasts, in one pass: the pairs
     ``(tb_index[j], rx[j], ok[j], cause[j])`` applied to the pool rows ``rows[i]`` of the
     TBs' messages (-1: a TB to ignore) as :func:`broadcast_tb` does, then the rows of every
-    message final after its TB (``flags[i] & FINAL``; written when ``flags[i] & TRACED``)
-    appended in TB order at ``pos`` as :func:`take_rows` does, ``counts[i]`` rows each, and
-    their pool rows reset. Returns the rows appended."""
+    message final after its TB (``flags[i] & FINAL``; only traced messages have destinations,
+    so only they get rows) appended in TB order at ``pos`` by :func:`take_rows`, ``counts[i]``
+    rows each, and their pool rows reset. Returns the rows appended."""
     for j in range(rx.size):
         i = tb_index[j]
         row = rows[i]
@@ -95,22 +95,11 @@ def slot_broadcasts(tb_index, rx, ok, cause, t_end, rows, flags, t_pool, f_pool,
     k = pos
     for i in range(rows.size):
         counts[i] = 0
-        if not flags[i] & FINAL:
-            continue
-        row = rows[i]
-        c0 = k
-        for r in range(d_pool.shape[1]):
-            if d_pool[row, r]:
-                if flags[i] & TRACED:
-                    out_dst[k] = node_of[r]
-                    out_t[k] = t_pool[row, r]
-                    out_fail[k] = f_pool[row, r]
-                    k += 1
-                d_pool[row, r] = False
-        for r in range(t_pool.shape[1]):
-            t_pool[row, r] = np.nan
-            f_pool[row, r] = -1
-        counts[i] = k - c0
+        if flags[i] & FINAL:  # an untraced message has no destinations: no rows
+            row = rows[i]
+            counts[i] = take_rows(t_pool[row], f_pool[row], d_pool[row], node_of, out_dst,
+                                  out_t, out_fail, k)
+            k += counts[i]
     return k - pos
 
 
