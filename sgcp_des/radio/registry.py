@@ -45,10 +45,10 @@ class RadioRegistry:
 
     def __init__(self, hold_us: int = RADIO_REUSE_HOLD_US) -> None:
         self.hold_us = int(hold_us)
-        #: node id per radio index ever issued (the last node that held it)
-        self.nodes: list[int] = []
-        #: node id per radio index as an array (-1: never issued); grown by doubling
+        #: node id per radio index (the last node that held it; -1: never issued); grown by
+        #: doubling
         self.node_arr = np.full(64, -1, dtype=np.int64)
+        self._issued = 0
         #: radio index of every node present
         self.radio_of_node: dict[int, int] = {}
         self._free: collections.deque[tuple[int, int, int]] = collections.deque()
@@ -61,7 +61,7 @@ class RadioRegistry:
     @property
     def issued(self) -> int:
         """Number of radio indices ever issued (every index is below it)."""
-        return len(self.nodes)
+        return self._issued
 
     def _reusable(self, now_us: int) -> bool:
         if not self._free:
@@ -82,10 +82,9 @@ class RadioRegistry:
             raise ValueError(f"node {node_id} already has radio {self.radio_of_node[node_id]}")
         if self._reusable(int(now_us)):
             idx = self._free.popleft()[1]
-            self.nodes[idx] = node_id
         else:
-            idx = len(self.nodes)
-            self.nodes.append(node_id)
+            idx = self._issued
+            self._issued += 1
         if idx >= self.node_arr.size:
             grown = np.full(max(2 * self.node_arr.size, idx + 1), -1, dtype=np.int64)
             grown[: self.node_arr.size] = self.node_arr
@@ -97,13 +96,16 @@ class RadioRegistry:
     def release(self, idx: int, now_us: int) -> None:
         """Radio ``idx`` left at ``now_us`` (us): its index joins the free list."""
         idx = int(idx)
-        del self.radio_of_node[self.nodes[idx]]
+        del self.radio_of_node[self.node_of(idx)]
         serial = self._watch.issued_serial() if self._watch is not None else 0
         self._free.append((int(now_us), idx, serial))
 
     def node_of(self, idx: int) -> int:
         """Node id of radio ``idx`` (the last node that held it)."""
-        return self.nodes[int(idx)]
+        idx = int(idx)
+        if not 0 <= idx < self._issued:
+            raise IndexError(f"radio index {idx} was never issued")
+        return int(self.node_arr[idx])
 
     def radio_of(self, node_id: int) -> int | None:
         """Radio index of node ``node_id`` if present, else None."""
