@@ -65,9 +65,16 @@ def _num(v: Any) -> float | None:
     return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else None
 
 
+def _fixed(x: float, digits: int) -> str:
+    """``x`` with ``digits`` decimals; a value that rounds to zero prints without a sign
+    (``-0.0001`` as ``0.000``, not ``-0.000``)."""
+    text = f"{x:.{digits}f}"
+    return text[1:] if text.startswith("-") and float(text) == 0.0 else text
+
+
 def _fmt(v: Any, digits: int = 3) -> str:
     x = _num(v)
-    return "-" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+    return "-" if x is None or not math.isfinite(x) else _fixed(x, digits)
 
 
 def _pm(mean: float, ci: float, digits: int = 3) -> str:
@@ -75,8 +82,8 @@ def _pm(mean: float, ci: float, digits: int = 3) -> str:
     if mean is None or not math.isfinite(mean):
         return "-"
     if ci is None or not math.isfinite(ci):
-        return f"{mean:.{digits}f}"
-    return f"{mean:.{digits}f} ± {ci:.{digits}f}"
+        return _fixed(mean, digits)
+    return f"{_fixed(mean, digits)} ± {ci:.{digits}f}"
 
 
 def _frame_text(df: pd.DataFrame, indent: str = "  ") -> str:

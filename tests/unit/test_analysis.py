@@ -516,3 +516,16 @@ def test_overhead_split_by_hand() -> None:
     assert out["point_cloud"] == pytest.approx(0.004) and out["detections"] == 0.002
     assert out["v2v_data"] == pytest.approx(0.006)
     assert out["control"] == pytest.approx(0.001) and out["v2i"] == pytest.approx(0.001)
+
+
+def test_report_numbers_that_round_to_zero_print_unsigned():
+    """A value that rounds to zero at the printed precision has no minus sign (a paired
+    difference of -0.0001 reads 0.000, not -0.000); other negatives keep theirs."""
+    from analysis.report import _fmt, _pm
+
+    assert _fmt(-0.0001) == "0.000"
+    assert _fmt(-0.0) == "0.000"
+    assert _fmt(-0.0006) == "-0.001"
+    assert _fmt(0.25, 2) == "0.25"
+    assert _pm(-0.0004, 0.01) == "0.000 ± 0.010"
+    assert _pm(-0.02, float("nan")) == "-0.020"
