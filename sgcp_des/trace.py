@@ -234,6 +234,7 @@ class Table:
         self.record = record
         self.enabled = enabled
         self.columns = [f.name for f in dataclasses.fields(record)]
+        self._colset = frozenset(self.columns)
         self._rows: list[tuple] = []
         self._chunks: list[dict[str, np.ndarray | _Const]] = []
         self._vocab: dict[str, dict[str, int]] = {
@@ -274,7 +275,11 @@ class Table:
     def category_lut(self, col: str, names) -> np.ndarray:
         """Codes (int16) of ``names`` in column ``col``: index it with an array of positions
         into ``names`` to get codes without touching strings per row."""
-        return np.array([self.code_of(col, v) for v in names], dtype=np.int16)
+        vocab = self._vocab[col]
+        try:  # every name known (the usual case): plain lookups, nothing added
+            return np.array([vocab[v] for v in names], dtype=np.int16)
+        except (KeyError, TypeError):  # new names (or not strings): added in order
+            return np.array([self.code_of(col, v) for v in names], dtype=np.int16)
 
     def _codes(self, col: str, value: Any, n: int) -> np.ndarray | _Const:
         """Category codes (int16) of a scalar string, an array of strings, or an integer
@@ -309,11 +314,12 @@ class Table:
                 break
         if n is None or n == 0:
             return
-        missing = set(self.columns) - set(columns)
-        if missing:
+        if not columns.keys() >= self._colset:
+            missing = self._colset - set(columns)
             raise KeyError(f"{self.name}: missing columns {sorted(missing)}")
         self._flush_rows()
-        self._chunks.append({c: self._store(c, columns[c], n) for c in self.columns})
+        store = self._store
+        self._chunks.append({c: store(c, columns[c], n) for c in self.columns})
         self.count += n
         self._mem_rows += n
         if self.chunk_rows is not None and self._mem_rows >= self.chunk_rows:

@@ -19,7 +19,7 @@ import numpy as np
 from ..units import ms_to_slots
 from .mode2 import SpsState, draw_reselection_counter
 from .reservations import PlannedTB
-from .types import Packet
+from .types import BROADCAST, Packet
 from .ue_mac import MacContext, MacMessage, PacketIntake, TxPath, UeMac
 from .ue_mac_selection import Reevaluation, Selector
 
@@ -77,6 +77,8 @@ class SpsScheduler:
         self.sel = selector
         self.reeval = reeval
         self.tx = tx
+        self._bmcs = int(ctx.scenario.phy.broadcast_mcs)  # mcs_for of a broadcast
+        self._cc = bool(ctx.scenario.mode2.congestion_control)
 
     def open(self, node: UeMac, size_bytes: int, period_ms: float, priority: int) -> SpsFlow:
         """A new flow of ``node`` (expected packet size, period = RRI)."""
@@ -87,14 +89,17 @@ class SpsScheduler:
     def submit(self, flow: SpsFlow, packet: Packet) -> None:
         """``packet`` of ``flow`` on the flow's next occasion (module doc)."""
         ctx = self.ctx
-        node = ctx.nodes.get(flow.node_id)
-        if node is None or node is not flow.node:  # the node left: drop, count
+        node = flow._node
+        if ctx.nodes.get(node.node_id) is not node:  # the node left: drop, count
             ctx.stats["dropped_on_leave"] += 1
             return
         if flow.closed:
             raise ValueError(f"SPS flow of node {flow.node_id} is closed")
-        ctx.stats["packets"] += 1
-        ctx.stats["packets_sps"] += 1
+        stats = ctx.stats
+        stats["packets"] += 1
+        stats["packets_sps"] += 1
+        if packet.dst == BROADCAST and self._on_occasion(flow, node, packet):
+            return
         m2 = ctx.scenario.mode2
         mcs, unicast, dst_idx = self.intake.mcs_for(node, packet)
         L_need, seg_bytes = self.intake.segments(mcs, packet.size_bytes)
@@ -132,6 +137,36 @@ class SpsScheduler:
                               rri_slots=st.rri_slots, reserved_next=reserved_next)
         if len(seg_bytes) > 1:
             self._extra_segments(msg, n, last, occ)
+
+    def _on_occasion(self, flow: SpsFlow, node: UeMac, packet: Packet) -> bool:
+        """The common case of :meth:`submit` in one pass: a single-TB broadcast on the next
+        occasion of an active reservation without copies, that occasion free of the node's
+        other TBs, in time and put on the air at once (no check at ``m - T3`` pending, no
+        congestion control). Returns False, having changed nothing, in any other case (the
+        general path then decides); the steps and their order are the general path's."""
+        st = flow.state
+        if not st.active or st.rtx or self._cc:
+            return False
+        ctx = self.ctx
+        L_need, seg_bytes = self.intake.segments(self._bmcs, packet.size_bytes)
+        if L_need > st.subch_count or len(seg_bytes) != 1:
+            return False
+        slot_us = ctx.slot_us
+        n = int(ctx.env.now) // slot_us
+        occ = st.next_occasion(n)
+        if occ > int(packet.deadline_us) // slot_us - 1 or occ in node.planned:
+            return False
+        signalled = st.signalled(occ)
+        if (ctx.preempt if signalled else ctx.reeval) and occ - ctx.t3 > n:
+            return False
+        msg = self.intake.new_msg(node, packet, self._bmcs, False, -1, seg_bytes)
+        msg.harq_max = 0
+        m2 = ctx.scenario.mode2
+        reserved_next = st.on_transmission(occ, node.rng, m2.p_keep, m2.reselection_min,
+                                           m2.reselection_max)
+        self.tx.submit_first(msg, occ, st.subch_first, st.subch_count, st.rri_slots,
+                             reserved_next)
+        return True
 
     def _occasion(self, flow: SpsFlow, msg: MacMessage, L_need: int, n: int,
                   last: int) -> int:

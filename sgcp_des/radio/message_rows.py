@@ -161,10 +161,11 @@ class MessageRows:
                               cycle=int(p.cycle), late=np.isfinite(t) & (t > p.deadline_us),
                               deadline_us=int(p.deadline_us), drop_cause=codes)
             return
-        sizes = np.array(n, dtype=np.int64)
+        # the message of each row (one repeat; each per-message column is then one take)
+        of_row = np.repeat(np.arange(len(pk)), np.array(n, dtype=np.int64))
 
         def rep(values: list[int]) -> np.ndarray:
-            return np.repeat(np.asarray(values, dtype=np.int64), sizes)
+            return np.asarray(values, dtype=np.int64)[of_row]
 
         delivered = np.isfinite(t)
         # drop_cause_index of every message at once: its reason, else the radio cause

@@ -47,10 +47,9 @@ class Reassembly:
         self._pool_t = np.zeros((0, 0))
         self._pool_f = np.zeros((0, 0), dtype=np.int16)
         self._pool_d = np.zeros((0, 0), dtype=bool)  # traced destination (radio index)
-        # per-TB scratch of the one-pass slots (:meth:`_all_broadcast`)
-        self._rows_s = np.zeros(0, dtype=np.int64)
-        self._flags_s = np.zeros(0, dtype=np.int8)
-        self._counts_s = np.zeros(0, dtype=np.int64)
+        #: per-TB scratch of the one-pass slots (:meth:`_all_broadcast`): pool row, flags,
+        #: rows written
+        self._per_tb = np.zeros((3, 0), dtype=np.int64)
         self._free: list[int] = []  # free rows of the pool
         self._scratch = np.zeros(64, dtype=np.int64)  # radios completing a packet, per TB
         reassembly_kernels.warm_up()
@@ -145,11 +144,10 @@ class Reassembly:
             if msg is not None and not msg.finalized and (msg.unicast or msg.got is not None):
                 return False
         n = len(tbs)
-        if self._rows_s.size < n:
-            self._rows_s = np.empty(2 * n, dtype=np.int64)
-            self._flags_s = np.empty(2 * n, dtype=np.int8)
-            self._counts_s = np.empty(2 * n, dtype=np.int64)
-        rows_s, flags_s = self._rows_s, self._flags_s
+        per_tb = self._per_tb
+        if per_tb.shape[1] < n:
+            per_tb = self._per_tb = np.empty((3, 2 * n), dtype=np.int64)
+        rows_s, flags_s = per_tb[0], per_tb[1]
         node_of = self.ctx.node_of_idx
         finals: list[tuple[int, MacMessage]] = []
         for i, tb in enumerate(tbs):
@@ -168,22 +166,27 @@ class Reassembly:
                 flag |= FINAL
                 finals.append((i, msg))
             flags_s[i] = flag
+        pool_t = self._pool_t
         cap = self.gains.capacity
-        if self._pool_t.shape[1] < cap:
+        if pool_t.shape[1] < cap:
             self._grow_pool(cap, 0)
+            pool_t = self._pool_t
         rows = self.rows
-        pos = rows.reserve(len(finals) * self._pool_t.shape[1])
+        pos = rows.reserve(len(finals) * pool_t.shape[1])
         k = slot_broadcasts(outcome.tb_index, outcome.rx, outcome.delivered, outcome.cause,
-                            float(t_end), rows_s[:n], flags_s[:n], self._pool_t, self._pool_f,
-                            self._pool_d, self.ctx.registry.node_arr, rows.dst, rows.t,
-                            rows.fail, pos, self._counts_s)
+                            float(t_end), per_tb, n, pool_t, self._pool_f, self._pool_d,
+                            self.ctx.registry.node_arr, rows.dst, rows.t, rows.fail, pos)
+        if not finals:
+            return True
         rows.fill(k)
-        counts = self._counts_s
+        counts = per_tb[2]
+        free = self._free
         for i, msg in finals:
             self._forget(msg)
-            self._free.append(msg.row)
-            if counts[i]:
-                rows.commit(msg.packet, msg.drop, int(counts[i]))
+            free.append(msg.row)
+            c = int(counts[i])
+            if c:
+                rows.commit(msg.packet, msg.drop, c)
         return True
 
     @staticmethod

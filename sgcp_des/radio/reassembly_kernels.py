@@ -73,14 +73,17 @@ TRACED, FINAL = 1, 2
 
 
 @njit(cache=True)
-def slot_broadcasts(tb_index, rx, ok, cause, t_end, rows, flags, t_pool, f_pool, d_pool,
-                    node_of, out_dst, out_t, out_fail, pos, counts):
-    """One slot whose TBs are all single-segment broadcasts, in one pass: the pairs
-    ``(tb_index[j], rx[j], ok[j], cause[j])`` applied to the pool rows ``rows[i]`` of the
-    TBs' messages (-1: a TB to ignore) as :func:`broadcast_tb` does, then the rows of every
-    message final after its TB (``flags[i] & FINAL``; only traced messages have destinations,
-    so only they get rows) appended in TB order at ``pos`` by :func:`take_rows`, ``counts[i]``
-    rows each, and their pool rows reset. Returns the rows appended."""
+def slot_broadcasts(tb_index, rx, ok, cause, t_end, per_tb, n_tb, t_pool, f_pool, d_pool,
+                    node_of, out_dst, out_t, out_fail, pos):
+    """One slot whose ``n_tb`` TBs are all single-segment broadcasts, in one pass: the pairs
+    ``(tb_index[j], rx[j], ok[j], cause[j])`` applied to the pool rows ``per_tb[0, i]`` of
+    the TBs' messages (-1: a TB to ignore) as :func:`broadcast_tb` does, then the rows of
+    every message final after its TB (``per_tb[1, i] & FINAL``; only traced messages have
+    destinations, so only they get rows) appended in TB order at ``pos`` by
+    :func:`take_rows`, ``per_tb[2, i]`` rows each, and their pool rows reset. Returns the
+    rows appended."""
+    rows = per_tb[0]
+    flags = per_tb[1]
     for j in range(rx.size):
         i = tb_index[j]
         row = rows[i]
@@ -93,13 +96,14 @@ def slot_broadcasts(tb_index, rx, ok, cause, t_end, rows, flags, t_pool, f_pool,
         elif flags[i] & TRACED:
             f_pool[row, r] = cause[j]
     k = pos
-    for i in range(rows.size):
-        counts[i] = 0
+    for i in range(n_tb):
+        per_tb[2, i] = 0
         if flags[i] & FINAL:  # an untraced message has no destinations: no rows
             row = rows[i]
-            counts[i] = take_rows(t_pool[row], f_pool[row], d_pool[row], node_of, out_dst,
-                                  out_t, out_fail, k)
-            k += counts[i]
+            c = take_rows(t_pool[row], f_pool[row], d_pool[row], node_of, out_dst, out_t,
+                          out_fail, k)
+            per_tb[2, i] = c
+            k += c
     return k - pos
 
 
@@ -125,5 +129,5 @@ def warm_up() -> None:
             broadcast_tb(t_pool[0], g, 0, f_pool[0], True, rx, ok, cause, 1.0,
                          np.zeros(1, dtype=np.int64))
     take_rows(t_pool[0], f_pool[0], d_pool[0], one, out_d, out_t, out_f, 0)
-    slot_broadcasts(one, rx, ok, cause, 1.0, one, np.zeros(1, dtype=np.int8), t_pool, f_pool,
-                    d_pool, one, out_d, out_t, out_f, 0, np.zeros(1, dtype=np.int64))
+    slot_broadcasts(one, rx, ok, cause, 1.0, np.zeros((3, 1), dtype=np.int64), 1, t_pool,
+                    f_pool, d_pool, one, out_d, out_t, out_f, 0)

@@ -3,10 +3,13 @@ SB-SPS (the usual Mode 2 PRR study: ``traffic.beacon_bytes`` every ``beacon_peri
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import partial
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import simpy
+from simpy.events import NORMAL
 
 from ...radio.types import BROADCAST, Packet
 from ...units import ms_to_us
@@ -15,6 +18,23 @@ from .common import snapshot_rows
 
 if TYPE_CHECKING:
     from ...mobility import Snapshot
+
+
+class _Rearmed(simpy.Event):
+    """An event that calls ``fn`` and is scheduled again by :meth:`arm` once processed
+    (SimPy's :meth:`~simpy.core.Environment.schedule`, one event id per arming as a new
+    timeout takes): a periodic callback without a new event object per period."""
+
+    def __init__(self, env: simpy.Environment) -> None:
+        super().__init__(env)
+        self._ok = True  # triggered, as a timeout is
+        self._value = None
+        self.fn: Callable[[Any], None] | None = None
+
+    def arm(self, delay: int) -> None:
+        """Call ``fn`` ``delay`` us from now (the event must have been processed)."""
+        self.callbacks = [self.fn]
+        self.env.schedule(self, NORMAL, delay)
 
 
 class BeaconsMethod(Method):
@@ -27,6 +47,8 @@ class BeaconsMethod(Method):
         self.period_us = ms_to_us(self.sc.traffic.beacon_period_ms)
         self.procs: dict[int, Any] = {}
         self.generated = 0
+        self._bytes = int(self.sc.traffic.beacon_bytes)
+        self._cycle_us = self.sim.cycle_us
 
     def _has_radio(self, snap: Snapshot, i: int) -> bool:
         return self.sc.traffic.beacon_senders == "all" or bool(snap.is_cav[i])
@@ -56,10 +78,9 @@ class BeaconsMethod(Method):
 
     def _beacon(self, vid: int):
         """Start of a vehicle's beacons: the jitter, the SB-SPS flow, the first beacon; the
-        later ones follow from :meth:`_tick` (a timeout callback per beacon, no process
-        wake-up: the events are the same, in the same order)."""
-        import simpy
-
+        later ones follow from :meth:`_tick`, called back by one event per vehicle that is
+        scheduled again every period (no process wake-up, no new event per beacon: the
+        schedule is the same, in the same order, as with one timeout per beacon)."""
         tr = self.sc.traffic
         rng = self.sim.rng.get(f"traffic/{vid}")
         try:
@@ -68,20 +89,22 @@ class BeaconsMethod(Method):
             flow = self.sidelink.open_sps(vid, tr.beacon_bytes, tr.beacon_period_ms)
         except simpy.Interrupt:
             return
-        self._tick(vid, flow)
+        timer = _Rearmed(self.env)
+        timer.fn = partial(self._tick, vid, flow, timer)
+        self._tick(vid, flow, timer)
 
-    def _tick(self, vid: int, flow: Any, _event: Any = None) -> None:
+    def _tick(self, vid: int, flow: Any, timer: _Rearmed, _event: Any = None) -> None:
         """Beacon of ``vid`` now on ``flow``; the next one a period later. A vehicle that
         left has its flow closed (``Sidelink.remove_node``): its pending tick does nothing."""
         if flow.closed:
             return
         now = int(self.env.now)
-        pkt = Packet(msg_id=self.sidelink.new_msg_id(), msg_type="beacon", src=vid,
-                     dst=BROADCAST, size_bytes=self.sc.traffic.beacon_bytes, t_created_us=now,
-                     deadline_us=now + self.period_us, cycle=now // self.sim.cycle_us)
+        period = self.period_us
+        pkt = Packet(self.sidelink.new_msg_id(), "beacon", vid, BROADCAST, self._bytes, now,
+                     now + period, None, now // self._cycle_us)
         flow.submit(pkt)
         self.generated += 1
-        self.env.timeout(self.period_us).callbacks.append(partial(self._tick, vid, flow))
+        timer.arm(period)
 
     def finalize(self) -> dict[str, Any]:
         return {"beacons_generated": self.generated}
