@@ -61,7 +61,7 @@ class Harq:
         (taken off the NACK list, its count raised); ``(None, -1, 0)`` if none."""
         gap = self.ctx.grant_gap
         for m in msgs:
-            if m.finalized or m.lost:
+            if not m.nacks or m.finalized or m.lost:
                 continue
             for k, (s_nack, t_nack) in enumerate(m.nacks):
                 if t_nack + gap <= slot and m.seg_bytes[s_nack] <= cap:

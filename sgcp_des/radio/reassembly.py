@@ -115,15 +115,11 @@ class Reassembly:
                 continue
             msg.outstanding -= 1
             a, b = bounds[i], bounds[i + 1]
-            rx = rx_all[a:b]
-            ok = ok_all[a:b]
             if not msg.unicast:
-                self.rx_broadcast(msg, tb, rx, ok, cause_all[a:b], t_end)
-            else:
-                if msg.traced:
-                    self.note_losses(msg, rx, ok, cause_all[a:b])
-                if self.rx_unicast(msg, tb, rx, ok, t_end):
-                    self.on_nack(msg, tb)
+                self.rx_broadcast(msg, tb, rx_all[a:b], ok_all[a:b], cause_all[a:b], t_end)
+            elif self.rx_unicast(msg, tb, self._at_dst(msg, rx_all, ok_all, cause_all, a, b),
+                                 t_end):
+                self.on_nack(msg, tb)
             if msg.outstanding == 0 and not msg.more:
                 finals.append(msg)
         for msg in finals:
@@ -190,16 +186,24 @@ class Reassembly:
         return True
 
     @staticmethod
-    def note_losses(msg: MacMessage, rx: np.ndarray, ok: np.ndarray,
-                    cause: np.ndarray) -> None:
-        """Remember the radio cause of the last failed pair at the destination of a traced
-        unicast message, for the ``drop_cause`` of its row."""
-        bad = ~ok
-        if not bad.any():
-            return
-        at_dst = bad & (rx == msg.dst_idx)
-        if at_dst.any():
-            msg.fail_dst = int(cause[at_dst][-1])
+    def _at_dst(msg: MacMessage, rx: np.ndarray, ok: np.ndarray, cause: np.ndarray, a: int,
+                b: int) -> bool:
+        """Whether the pairs ``a .. b - 1`` of a unicast TB of ``msg`` delivered it at its
+        destination; for a traced message, the radio cause of the last failed pair there is
+        kept (``fail_dst``) for the ``drop_cause`` of its row. A unicast TB is evaluated at
+        its destination only, so there are at most a few pairs: plain Python on them."""
+        dst = msg.dst_idx
+        got = False
+        last_bad = -1
+        for j, r in enumerate(rx[a:b].tolist()):
+            if r == dst:
+                if ok[a + j]:
+                    got = True
+                else:
+                    last_bad = a + j
+        if last_bad >= 0 and msg.traced:
+            msg.fail_dst = int(cause[last_bad])
+        return got
 
     def deliver(self, idx: int, packet: Packet, t_us: int) -> None:
         """Call the receive callback of radio ``idx``, if any."""
@@ -207,14 +211,14 @@ class Reassembly:
         if cb is not None:
             cb(packet, t_us)
 
-    def rx_unicast(self, msg: MacMessage, tb: TB, rx: np.ndarray, ok: np.ndarray,
-                   t_end: int) -> bool:
-        """A unicast TB was resolved: ACK (segment received; the packet delivered once all
-        are) or NACK; returns True on a NACK the HARQ entity has to answer."""
+    def rx_unicast(self, msg: MacMessage, tb: TB, at_dst: bool, t_end: int) -> bool:
+        """A unicast TB was resolved (``at_dst``: received at the destination): ACK (segment
+        received; the packet delivered once all are) or NACK; returns True on a NACK the
+        HARQ entity has to answer."""
         seg = int(tb.seg)
         if msg.acked[seg] or msg.lost:
             return False
-        if msg.dst_idx >= 0 and bool(ok[rx == msg.dst_idx].any()):  # ACK
+        if msg.dst_idx >= 0 and at_dst:  # ACK
             msg.acked[seg] = True
             if all(msg.acked):
                 msg.t_done = float(t_end)

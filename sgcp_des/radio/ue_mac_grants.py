@@ -107,13 +107,17 @@ class GrantScheduler:
         node = msgs[0].node
         queue = [(m, j) for m in msgs for j in range(m.n_seg)]
         qi = 0
+        live = 0  # msgs[:live] are final or lost (for good: neither state is ever undone)
+        n_msgs = len(msgs)
         for slot, first, count in res:
             if slot > last:
                 break
             t_dec = slot * ctx.slot_us - half
             if t_dec > env.now:
                 yield env.timeout(t_dec - int(env.now))
-            if all(m.finalized or m.lost for m in msgs):
+            while live < n_msgs and (msgs[live].finalized or msgs[live].lost):
+                live += 1
+            if live == n_msgs:
                 break
             if slot < ctx.now_slot() or slot in node.planned:
                 continue
