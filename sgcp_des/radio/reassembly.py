@@ -47,12 +47,16 @@ class Reassembly:
         self._pool_t = np.zeros((0, 0))
         self._pool_f = np.zeros((0, 0), dtype=np.int16)
         self._pool_d = np.zeros((0, 0), dtype=bool)  # traced destination (radio index)
-        #: per-TB scratch of the one-pass slots (:meth:`_all_broadcast`): pool row, flags,
-        #: rows written
-        self._per_tb = np.zeros((3, 0), dtype=np.int64)
+        self._scratch_per_tb(16)
         self._free: list[int] = []  # free rows of the pool
         self._scratch = np.zeros(64, dtype=np.int64)  # radios completing a packet, per TB
         reassembly_kernels.warm_up()
+
+    def _scratch_per_tb(self, n: int) -> None:
+        """Per-TB scratch of the one-pass slots (:meth:`_all_broadcast`) for ``n`` TBs: pool
+        row, flags and rows written, one array (one kernel argument) and a view of each."""
+        self._per_tb = np.zeros((3, n), dtype=np.int64)
+        self._rows_s, self._flags_s, self._counts_s = self._per_tb
 
     # ------------------------------------------------------------------ radios
     def add_radio(self, idx: int) -> None:
@@ -140,10 +144,9 @@ class Reassembly:
             if msg is not None and not msg.finalized and (msg.unicast or msg.got is not None):
                 return False
         n = len(tbs)
-        per_tb = self._per_tb
-        if per_tb.shape[1] < n:
-            per_tb = self._per_tb = np.empty((3, 2 * n), dtype=np.int64)
-        rows_s, flags_s = per_tb[0], per_tb[1]
+        if self._per_tb.shape[1] < n:
+            self._scratch_per_tb(2 * n)
+        per_tb, rows_s, flags_s = self._per_tb, self._rows_s, self._flags_s
         node_of = self.ctx.node_of_idx
         finals: list[tuple[int, MacMessage]] = []
         for i, tb in enumerate(tbs):
@@ -175,7 +178,7 @@ class Reassembly:
         if not finals:
             return True
         rows.fill(k)
-        counts = per_tb[2]
+        counts = self._counts_s
         free = self._free
         for i, msg in finals:
             self._forget(msg)
@@ -317,7 +320,9 @@ class Reassembly:
         if msg.n_seg > 1:
             msg.got = np.zeros((msg.n_seg, cap), dtype=bool)
         if msg.traced:  # no message rows: no destinations needed
-            mat = self._dest_matrix()
+            mat = self._dests
+            if mat is None:
+                mat = self._dest_matrix()
             self._pool_d[msg.row, :mat.shape[1]] = mat[msg.node.idx]
 
     def _dest_matrix(self) -> np.ndarray:

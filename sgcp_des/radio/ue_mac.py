@@ -69,6 +69,13 @@ class MacMessage:
     harq_max: int
     traced: bool  # its rows are written (created after the warm-up, messages table on)
     serial: int  # creation order (the registry's pending watch)
+    #: unicast: segments acknowledged
+    acked: list[bool]
+    #: unicast: HARQ retransmissions used per segment
+    retx: list[int]
+    #: first transmission committed, per segment
+    sent: list[bool]
+    nacks: list[tuple[int, int]]  # grant HARQ: (seg, tx slot)
     outstanding: int = 0  # TBs submitted, not yet resolved
     more: bool = False  # a grant process is alive and may still add TBs
     granted: bool = False  # sent on granted resources
@@ -80,14 +87,7 @@ class MacMessage:
     row: int = -1
     #: multi-segment broadcast: (n_seg, cap) segments received per radio index
     got: np.ndarray | None = None
-    #: unicast: segments acknowledged
-    acked: list[bool] = field(default_factory=list)
-    #: unicast: HARQ retransmissions used per segment
-    retx: list[int] = field(default_factory=list)
-    #: first transmission committed, per segment
-    sent: list[bool] = field(default_factory=list)
     t_done: float = math.nan  # unicast delivery time
-    nacks: list[tuple[int, int]] = field(default_factory=list)  # grant HARQ: (seg, tx slot)
     drop: str = ""  # why the MAC gave the packet up (a DROP_CAUSES name; "" while it tries)
     fail_dst: int = -1  # unicast: last radio loss cause at the destination (index in CAUSES)
 
@@ -339,11 +339,11 @@ class PacketIntake:
         ctx = self.ctx
         n_seg = len(seg_bytes)
         self._serial += 1
-        # every list given: no default factory runs per message
+        # all positional (acked, retx, sent, nacks last): the cheapest construction
         msg = MacMessage(packet, node, unicast, dst_idx, mcs, seg_bytes, self._harq_max,
                          int(packet.t_created_us) >= ctx.warmup_us and self.traced,
-                         self._serial, acked=[False] * n_seg if unicast else [],
-                         retx=[0] * n_seg if unicast else [], sent=[False] * n_seg, nacks=[])
+                         self._serial, [False] * n_seg if unicast else [],
+                         [0] * n_seg if unicast else [], [False] * n_seg, [])
         ctx.msgs[packet] = msg
         node.msgs.add(packet)
         return msg
