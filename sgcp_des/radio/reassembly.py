@@ -101,13 +101,16 @@ class Reassembly:
             ok_all = np.asarray(outcome.delivered, dtype=bool)
             cause_all = np.asarray(outcome.cause)
             bounds = [0, rx_all.size]
-        else:
+        else:  # the pairs of each TB together, in pair order (the medium's order is so)
             ti = np.asarray(outcome.tb_index, dtype=np.int64)
-            order = np.argsort(ti, kind="stable")
-            bounds = np.searchsorted(ti[order], np.arange(len(tbs) + 1)).tolist()
-            rx_all = np.asarray(outcome.rx, dtype=np.int64)[order]
-            ok_all = np.asarray(outcome.delivered, dtype=bool)[order]
-            cause_all = np.asarray(outcome.cause)[order]
+            rx_all = np.asarray(outcome.rx, dtype=np.int64)
+            ok_all = np.asarray(outcome.delivered, dtype=bool)
+            cause_all = np.asarray(outcome.cause)
+            if ti.size > 1 and not (ti[1:] >= ti[:-1]).all():
+                order = np.argsort(ti, kind="stable")
+                ti, rx_all, ok_all, cause_all = (ti[order], rx_all[order], ok_all[order],
+                                                 cause_all[order])
+            bounds = np.searchsorted(ti, np.arange(len(tbs) + 1)).tolist()
         finals: list[MacMessage] = []
         node_of, msgs = self.ctx.node_of_idx, self.ctx.msgs
         for i, tb in enumerate(tbs):

@@ -21,15 +21,15 @@ if TYPE_CHECKING:
 
 
 class _Rearmed(simpy.Event):
-    """An event that calls ``fn`` and is scheduled again by :meth:`arm` once processed
-    (SimPy's :meth:`~simpy.core.Environment.schedule`, one event id per arming as a new
-    timeout takes): a periodic callback without a new event object per period."""
+    """An event that calls ``fn(event)`` and is scheduled again by :meth:`arm` once
+    processed (SimPy's :meth:`~simpy.core.Environment.schedule`, one event id per arming as
+    a new timeout takes): a periodic callback without a new event object per period."""
 
-    def __init__(self, env: simpy.Environment) -> None:
+    def __init__(self, env: simpy.Environment, fn: Callable[[Any], None]) -> None:
         super().__init__(env)
         self._ok = True  # triggered, as a timeout is
         self._value = None
-        self.fn: Callable[[Any], None] | None = None
+        self.fn = fn
 
     def arm(self, delay: int) -> None:
         """Call ``fn`` ``delay`` us from now (the event must have been processed)."""
@@ -89,13 +89,13 @@ class BeaconsMethod(Method):
             flow = self.sidelink.open_sps(vid, tr.beacon_bytes, tr.beacon_period_ms)
         except simpy.Interrupt:
             return
-        timer = _Rearmed(self.env)
-        timer.fn = partial(self._tick, vid, flow, timer)
+        timer = _Rearmed(self.env, partial(self._tick, vid, flow))
         self._tick(vid, flow, timer)
 
-    def _tick(self, vid: int, flow: Any, timer: _Rearmed, _event: Any = None) -> None:
-        """Beacon of ``vid`` now on ``flow``; the next one a period later. A vehicle that
-        left has its flow closed (``Sidelink.remove_node``): its pending tick does nothing."""
+    def _tick(self, vid: int, flow: Any, timer: _Rearmed) -> None:
+        """Beacon of ``vid`` now on ``flow``; the next one a period later (``timer``, the
+        event calling back). A vehicle that left has its flow closed
+        (``Sidelink.remove_node``): its pending tick does nothing."""
         if flow.closed:
             return
         now = int(self.env.now)
