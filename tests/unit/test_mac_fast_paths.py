@@ -124,7 +124,7 @@ def test_unicast_destination_test_matches_the_numpy_steps(seed, n, dst, traced):
 
     Msg.traced = traced
     msg = Msg()
-    got = Reassembly._at_dst(msg, rx, ok, cause, a, b)  # type: ignore[arg-type]
+    got = Reassembly._at_dst(msg, rx, ok, cause, a, b)
     r, o, c = rx[a:b], ok[a:b], cause[a:b]
     assert got == (dst >= 0 and bool(o[r == dst].any()))
     at_dst = ~o & (r == dst)
