@@ -47,7 +47,7 @@ class BeaconsMethod(Method):
         self.period_us = ms_to_us(self.sc.traffic.beacon_period_ms)
         self.procs: dict[int, Any] = {}
         self.generated = 0
-        self._bytes = int(self.sc.traffic.beacon_bytes)
+        self._bytes = self.sc.traffic.beacon_bytes
         self._cycle_us = self.sim.cycle_us
 
     def _has_radio(self, snap: Snapshot, i: int) -> bool:
