@@ -47,13 +47,16 @@ class Reassembly:
         self._pool_t = np.zeros((0, 0))
         self._pool_f = np.zeros((0, 0), dtype=np.int16)
         self._pool_d = np.zeros((0, 0), dtype=bool)  # traced destination (radio index)
-        # per-TB scratch of the one-pass slots (:meth:`_all_broadcast`)
-        self._rows_s = np.zeros(0, dtype=np.int64)
-        self._flags_s = np.zeros(0, dtype=np.int8)
-        self._counts_s = np.zeros(0, dtype=np.int64)
+        self._scratch_per_tb(16)
         self._free: list[int] = []  # free rows of the pool
         self._scratch = np.zeros(64, dtype=np.int64)  # radios completing a packet, per TB
         reassembly_kernels.warm_up()
+
+    def _scratch_per_tb(self, n: int) -> None:
+        """Per-TB scratch of the one-pass slots (:meth:`_all_broadcast`) for ``n`` TBs: pool
+        row, flags and rows written, one array (one kernel argument) and a view of each."""
+        self._per_tb = np.zeros((3, n), dtype=np.int64)
+        self._rows_s, self._flags_s, self._counts_s = self._per_tb
 
     # ------------------------------------------------------------------ radios
     def add_radio(self, idx: int) -> None:
@@ -98,13 +101,16 @@ class Reassembly:
             ok_all = np.asarray(outcome.delivered, dtype=bool)
             cause_all = np.asarray(outcome.cause)
             bounds = [0, rx_all.size]
-        else:
+        else:  # the pairs of each TB together, in pair order (the medium's order is so)
             ti = np.asarray(outcome.tb_index, dtype=np.int64)
-            order = np.argsort(ti, kind="stable")
-            bounds = np.searchsorted(ti[order], np.arange(len(tbs) + 1)).tolist()
-            rx_all = np.asarray(outcome.rx, dtype=np.int64)[order]
-            ok_all = np.asarray(outcome.delivered, dtype=bool)[order]
-            cause_all = np.asarray(outcome.cause)[order]
+            rx_all = np.asarray(outcome.rx, dtype=np.int64)
+            ok_all = np.asarray(outcome.delivered, dtype=bool)
+            cause_all = np.asarray(outcome.cause)
+            if ti.size > 1 and not (ti[1:] >= ti[:-1]).all():
+                order = np.argsort(ti, kind="stable")
+                ti, rx_all, ok_all, cause_all = (ti[order], rx_all[order], ok_all[order],
+                                                 cause_all[order])
+            bounds = np.searchsorted(ti, np.arange(len(tbs) + 1)).tolist()
         finals: list[MacMessage] = []
         node_of, msgs = self.ctx.node_of_idx, self.ctx.msgs
         for i, tb in enumerate(tbs):
@@ -116,15 +122,11 @@ class Reassembly:
                 continue
             msg.outstanding -= 1
             a, b = bounds[i], bounds[i + 1]
-            rx = rx_all[a:b]
-            ok = ok_all[a:b]
             if not msg.unicast:
-                self.rx_broadcast(msg, tb, rx, ok, cause_all[a:b], t_end)
-            else:
-                if msg.traced:
-                    self.note_losses(msg, rx, ok, cause_all[a:b])
-                if self.rx_unicast(msg, tb, rx, ok, t_end):
-                    self.on_nack(msg, tb)
+                self.rx_broadcast(msg, tb, rx_all[a:b], ok_all[a:b], cause_all[a:b], t_end)
+            elif self.rx_unicast(msg, tb, self._at_dst(msg, rx_all, ok_all, cause_all, a, b),
+                                 t_end):
+                self.on_nack(msg, tb)
             if msg.outstanding == 0 and not msg.more:
                 finals.append(msg)
         for msg in finals:
@@ -145,11 +147,9 @@ class Reassembly:
             if msg is not None and not msg.finalized and (msg.unicast or msg.got is not None):
                 return False
         n = len(tbs)
-        if self._rows_s.size < n:
-            self._rows_s = np.empty(2 * n, dtype=np.int64)
-            self._flags_s = np.empty(2 * n, dtype=np.int8)
-            self._counts_s = np.empty(2 * n, dtype=np.int64)
-        rows_s, flags_s = self._rows_s, self._flags_s
+        if self._per_tb.shape[1] < n:
+            self._scratch_per_tb(2 * n)
+        per_tb, rows_s, flags_s = self._per_tb, self._rows_s, self._flags_s
         node_of = self.ctx.node_of_idx
         finals: list[tuple[int, MacMessage]] = []
         for i, tb in enumerate(tbs):
@@ -168,35 +168,48 @@ class Reassembly:
                 flag |= FINAL
                 finals.append((i, msg))
             flags_s[i] = flag
+        pool_t = self._pool_t
         cap = self.gains.capacity
-        if self._pool_t.shape[1] < cap:
+        if pool_t.shape[1] < cap:
             self._grow_pool(cap, 0)
+            pool_t = self._pool_t
         rows = self.rows
-        pos = rows.reserve(len(finals) * self._pool_t.shape[1])
+        pos = rows.reserve(len(finals) * pool_t.shape[1])
         k = slot_broadcasts(outcome.tb_index, outcome.rx, outcome.delivered, outcome.cause,
-                            float(t_end), rows_s[:n], flags_s[:n], self._pool_t, self._pool_f,
-                            self._pool_d, self.ctx.registry.node_arr, rows.dst, rows.t,
-                            rows.fail, pos, self._counts_s)
+                            float(t_end), per_tb, n, pool_t, self._pool_f, self._pool_d,
+                            self.ctx.registry.node_arr, rows.dst, rows.t, rows.fail, pos)
+        if not finals:
+            return True
         rows.fill(k)
         counts = self._counts_s
+        free = self._free
         for i, msg in finals:
             self._forget(msg)
-            self._free.append(msg.row)
-            if counts[i]:
-                rows.commit(msg.packet, msg.drop, int(counts[i]))
+            free.append(msg.row)
+            c = int(counts[i])
+            if c:
+                rows.commit(msg.packet, msg.drop, c)
         return True
 
     @staticmethod
-    def note_losses(msg: MacMessage, rx: np.ndarray, ok: np.ndarray,
-                    cause: np.ndarray) -> None:
-        """Remember the radio cause of the last failed pair at the destination of a traced
-        unicast message, for the ``drop_cause`` of its row."""
-        bad = ~ok
-        if not bad.any():
-            return
-        at_dst = bad & (rx == msg.dst_idx)
-        if at_dst.any():
-            msg.fail_dst = int(cause[at_dst][-1])
+    def _at_dst(msg: MacMessage, rx: np.ndarray, ok: np.ndarray, cause: np.ndarray, a: int,
+                b: int) -> bool:
+        """Whether the pairs ``a .. b - 1`` of a unicast TB of ``msg`` delivered it at its
+        destination; for a traced message, the radio cause of the last failed pair there is
+        kept (``fail_dst``) for the ``drop_cause`` of its row. A unicast TB is evaluated at
+        its destination only, so there are at most a few pairs: plain Python on them."""
+        dst = msg.dst_idx
+        got = False
+        last_bad = -1
+        for j, r in enumerate(rx[a:b].tolist()):
+            if r == dst:
+                if ok[a + j]:
+                    got = True
+                else:
+                    last_bad = a + j
+        if last_bad >= 0 and msg.traced:
+            msg.fail_dst = int(cause[last_bad])
+        return got
 
     def deliver(self, idx: int, packet: Packet, t_us: int) -> None:
         """Call the receive callback of radio ``idx``, if any."""
@@ -204,14 +217,14 @@ class Reassembly:
         if cb is not None:
             cb(packet, t_us)
 
-    def rx_unicast(self, msg: MacMessage, tb: TB, rx: np.ndarray, ok: np.ndarray,
-                   t_end: int) -> bool:
-        """A unicast TB was resolved: ACK (segment received; the packet delivered once all
-        are) or NACK; returns True on a NACK the HARQ entity has to answer."""
+    def rx_unicast(self, msg: MacMessage, tb: TB, at_dst: bool, t_end: int) -> bool:
+        """A unicast TB was resolved (``at_dst``: received at the destination): ACK (segment
+        received; the packet delivered once all are) or NACK; returns True on a NACK the
+        HARQ entity has to answer."""
         seg = int(tb.seg)
         if msg.acked[seg] or msg.lost:
             return False
-        if msg.dst_idx >= 0 and bool(ok[rx == msg.dst_idx].any()):  # ACK
+        if msg.dst_idx >= 0 and at_dst:  # ACK
             msg.acked[seg] = True
             if all(msg.acked):
                 msg.t_done = float(t_end)
@@ -310,7 +323,9 @@ class Reassembly:
         if msg.n_seg > 1:
             msg.got = np.zeros((msg.n_seg, cap), dtype=bool)
         if msg.traced:  # no message rows: no destinations needed
-            mat = self._dest_matrix()
+            mat = self._dests
+            if mat is None:
+                mat = self._dest_matrix()
             self._pool_d[msg.row, :mat.shape[1]] = mat[msg.node.idx]
 
     def _dest_matrix(self) -> np.ndarray:

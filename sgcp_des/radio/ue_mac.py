@@ -69,6 +69,13 @@ class MacMessage:
     harq_max: int
     traced: bool  # its rows are written (created after the warm-up, messages table on)
     serial: int  # creation order (the registry's pending watch)
+    #: unicast: segments acknowledged
+    acked: list[bool]
+    #: unicast: HARQ retransmissions used per segment
+    retx: list[int]
+    #: first transmission committed, per segment
+    sent: list[bool]
+    nacks: list[tuple[int, int]]  # grant HARQ: (seg, tx slot)
     outstanding: int = 0  # TBs submitted, not yet resolved
     more: bool = False  # a grant process is alive and may still add TBs
     granted: bool = False  # sent on granted resources
@@ -80,14 +87,7 @@ class MacMessage:
     row: int = -1
     #: multi-segment broadcast: (n_seg, cap) segments received per radio index
     got: np.ndarray | None = None
-    #: unicast: segments acknowledged
-    acked: list[bool] = field(default_factory=list)
-    #: unicast: HARQ retransmissions used per segment
-    retx: list[int] = field(default_factory=list)
-    #: first transmission committed, per segment
-    sent: list[bool] = field(default_factory=list)
     t_done: float = math.nan  # unicast delivery time
-    nacks: list[tuple[int, int]] = field(default_factory=list)  # grant HARQ: (seg, tx slot)
     drop: str = ""  # why the MAC gave the packet up (a DROP_CAUSES name; "" while it tries)
     fail_dst: int = -1  # unicast: last radio loss cause at the destination (index in CAUSES)
 
@@ -190,6 +190,26 @@ class TxPath:
         self._account(msg, slot, count, seg, retx)
         self._send(msg, slot, int(first), count, seg, retx, int(rri_slots), bool(reserved_next),
                    (), ())
+
+    def submit_first(self, msg: MacMessage, slot: int, first: int, count: int, rri_slots: int,
+                     reserved_next: bool) -> None:
+        """:meth:`submit_tb` of the first transmission of a single-TB broadcast (segment 0,
+        the arguments already ints): the same steps, inlined (the SB-SPS common case)."""
+        if not msg.first_tx_done:
+            self.rx.ensure_dests(msg)
+        packet = msg.packet
+        node = msg.node
+        node.planned[slot] = (count, int(packet.priority))
+        msg.outstanding += 1
+        msg.sent[0] = True
+        ctx = self.ctx
+        ctx.stats["tbs"] += 1
+        tb = TB(node.idx, slot, first, count, msg.mcs, int(msg.seg_bytes[0]), packet, 0, 1, 0,
+                rri_slots, reserved_next, (), ())
+        if ctx.lazy_ok and not (msg.granted or self.rx.receivers):
+            ctx.medium.submit(tb, urgent=False)
+        else:
+            ctx.medium.submit(tb)
 
     def book(self, p: PlannedTB) -> None:
         """Account a TB whose resource is selected: the node's planned slots, the message's
@@ -319,11 +339,11 @@ class PacketIntake:
         ctx = self.ctx
         n_seg = len(seg_bytes)
         self._serial += 1
-        # every list given: no default factory runs per message
+        # all positional (acked, retx, sent, nacks last): the cheapest construction
         msg = MacMessage(packet, node, unicast, dst_idx, mcs, seg_bytes, self._harq_max,
                          int(packet.t_created_us) >= ctx.warmup_us and self.traced,
-                         self._serial, acked=[False] * n_seg if unicast else [],
-                         retx=[0] * n_seg if unicast else [], sent=[False] * n_seg, nacks=[])
+                         self._serial, [False] * n_seg if unicast else [],
+                         [0] * n_seg if unicast else [], [False] * n_seg, [])
         ctx.msgs[packet] = msg
         node.msgs.add(packet)
         return msg
