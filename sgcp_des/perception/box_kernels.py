@@ -210,30 +210,32 @@ def _apart2(ca, cb, i, j, ax, ay):
 def nms_suppress(b, c, cos_b, sin_b, iou_threshold):
     """Greedy NMS over boxes ``b`` (n, 5) already in decreasing score, corners ``c``
     (n, 4, 2): ``keep`` (n,) bool. Box ``j`` is suppressed by a kept ``i < j`` whose
-    circumscribed circle overlaps its own and whose IoU with it exceeds ``iou_threshold``;
-    the IoU is computed only for such pairs while ``j`` is still alive. Pairs apart by the
-    sum of the radii along x or y (with a margin far above rounding) are skipped before the
-    exact circle test, and (for a threshold >= 0) pairs with a separating axis before the
-    IoU."""
+    circumscribed circle overlaps its own (:func:`_circles_meet`) and whose IoU with it
+    exceeds ``iou_threshold``; the IoU is computed only for such pairs while ``j`` is still
+    alive, and (for a threshold >= 0) not for pairs with a separating axis. Whether ``i``
+    suppresses ``j`` depends on that pair alone, so each kept ``i`` visits only the boxes
+    within reach along x (a sweep over the boxes sorted by x: those farther than the largest
+    sum of half-diagonals cannot meet it)."""
     n = b.shape[0]
     vx, vy, ok, ang, idx, sx, sy, term = _scratch()
     half = np.empty(n)
+    h_max = 0.0
     for i in range(n):
         half[i] = 0.5 * np.hypot(b[i, 3], b[i, 4])
+        h_max = max(h_max, half[i])
+    by_x = np.argsort(b[:, 0], kind="mergesort")
+    xs = b[by_x, 0]
     alive = np.ones(n, dtype=np.bool_)
     for i in range(n):
         if not alive[i]:
             continue
-        for j in range(i + 1, n):
-            if not alive[j]:
-                continue
-            reach = half[i] + half[j]
-            dx = b[i, 0] - b[j, 0]
-            dy = b[i, 1] - b[j, 1]
-            far = reach * (1.0 + 1e-9)
-            if abs(dx) >= far or abs(dy) >= far:
-                continue
-            if not np.hypot(dx, dy) < reach:
+        # a superset of the boxes _circles_meet can accept (margin far above its own)
+        reach = (half[i] + h_max) * (1.0 + 1e-6) + 1e-6
+        lo = np.searchsorted(xs, b[i, 0] - reach, side="left")
+        hi = np.searchsorted(xs, b[i, 0] + reach, side="right")
+        for t in range(lo, hi):
+            j = by_x[t]
+            if j <= i or not alive[j] or not _circles_meet(b, b, i, j):
                 continue
             if iou_threshold >= 0.0 and (_apart(c, i, j, cos_b[i], sin_b[i])
                                          or _apart(c, i, j, cos_b[j], sin_b[j])):
@@ -242,6 +244,27 @@ def nms_suppress(b, c, cos_b, sin_b, iou_threshold):
                          sx, sy, term) > iou_threshold:
                 alive[j] = False
     return alive
+
+
+@njit(cache=True)
+def nms_packed(fl, cos_y, sin_y, iou_threshold):
+    """:func:`~sgcp_des.perception.fusion.nms_keep` in one call on packed detections ``fl``
+    (6, n) (rows ``x, y, yaw, length, width, score``) with heading cosines / sines (n,):
+    the rows in decreasing score (stable), their corners, :func:`nms_suppress`; returns the
+    kept indices in that order."""
+    n = fl.shape[1]
+    order = np.argsort(-fl[5], kind="mergesort")
+    b = np.empty((n, 5))
+    cb = np.empty(n)
+    sb = np.empty(n)
+    for q in range(n):
+        i = order[q]
+        for f in range(5):
+            b[q, f] = fl[f, i]
+        cb[q] = cos_y[i]
+        sb[q] = sin_y[i]
+    alive = nms_suppress(b, corners(b, cb, sb), cb, sb, iou_threshold)
+    return order[alive]
 
 
 @njit(cache=True)
@@ -331,6 +354,7 @@ def warm_up() -> None:
     cs, sn = np.cos(b[:, 2]), np.sin(b[:, 2])
     intersection_areas(b, b, c, c, cs, sn, cs, sn)
     nms_suppress(b, corners(b, cs, sn), cs, sn, 0.5)
+    nms_packed(np.ascontiguousarray(np.vstack([b.T, [[0.9, 0.8]]])), cs, sn, 0.5)
     i = np.zeros(2, dtype=np.int64)
     frame_pair_ious(i, i + 2, np.arange(2), b, b, c, c, cs, sn, cs, sn)
     greedy_true_positives(i, i, i + 1, i, np.ones(2), 2, 0.5)

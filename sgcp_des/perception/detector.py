@@ -71,16 +71,17 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TypeAlias
 
 import numpy as np
 import pandas as pd
+from numba import njit
 
 from ..config import PerceptionConfig
 from .grid import Boxes
-from .lidar import PointCloud
-from .shape import ObjectGeometry, object_geometry
+from .lidar import GROUND, PointCloud, _f64
+from .shape import ObjectGeometry, cloud_features
 
 #: columns of a run's held-detection table (``detections.parquet`` plus ``truth_id``)
 DET_COLUMNS = ("cycle", "ego", "x", "y", "yaw", "length", "width", "score", "source",
@@ -104,7 +105,12 @@ class Detections:
     ``x, y`` centre (m), ``yaw`` (rad), ``length, width`` (m), ``score`` in (0, 1),
     ``truth_id`` the vehicle a detection came from (-1 for a false positive; evaluation does
     not use it), ``n_points`` the points it was detected from, ``source`` a label per row
-    (e.g. ``"own"``, ``"early"``, ``"late"``)."""
+    (e.g. ``"own"``, ``"early"``, ``"late"``).
+
+    The rows are also held packed (:meth:`packed`: the six float columns as one (6, n) array,
+    the two integer columns as one (2, n) array), so that merging lists and selecting rows are
+    a few array operations however many lists there are; the detector and the fusion build
+    detections from packed arrays (:meth:`from_packed`), whose rows are then the columns."""
 
     x: np.ndarray
     y: np.ndarray
@@ -115,22 +121,49 @@ class Detections:
     truth_id: np.ndarray
     n_points: np.ndarray
     source: np.ndarray
+    _pack: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False,
+                                                        compare=False)
 
     _FIELDS = ("x", "y", "yaw", "length", "width", "score", "truth_id", "n_points", "source")
 
     @classmethod
     def empty(cls) -> Detections:
         """No detections."""
-        z = np.zeros(0)
-        zi = np.zeros(0, dtype=np.int64)
-        return cls(z, z, z, z, z, z, zi, zi, np.zeros(0, dtype=object))
+        return cls.from_packed(np.zeros((6, 0)), np.zeros((2, 0), dtype=np.int64),
+                               np.zeros(0, dtype=object))
+
+    @classmethod
+    def from_packed(cls, floats: np.ndarray, ints: np.ndarray, source: np.ndarray,
+                    ) -> Detections:
+        """Detections whose columns are the rows of ``floats`` (6, n) C-contiguous float64
+        (``x, y, yaw, length, width, score``) and ``ints`` (2, n) int64 (``truth_id,
+        n_points``), with labels ``source`` (n,) object."""
+        return cls(floats[0], floats[1], floats[2], floats[3], floats[4], floats[5], ints[0],
+                   ints[1], source, (floats, ints))
+
+    def packed(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(floats (6, n), ints (2, n))`` of :meth:`from_packed` (stacked once when the
+        detections were built column by column)."""
+        if self._pack is None:
+            fl = np.stack([np.asarray(getattr(self, k), dtype=np.float64) for k in
+                           self._FIELDS[:6]]).reshape(6, -1)
+            it = np.stack([np.asarray(self.truth_id, dtype=np.int64),
+                           np.asarray(self.n_points, dtype=np.int64)]).reshape(2, -1)
+            object.__setattr__(self, "_pack", (fl, it))
+        assert self._pack is not None
+        return self._pack
 
     def __len__(self) -> int:
         return len(self.x)
 
     def subset(self, idx: np.ndarray) -> Detections:
         """Rows ``idx`` (index array or boolean mask)."""
-        return Detections(*(getattr(self, k)[idx] for k in self._FIELDS))
+        sel = np.asarray(idx)
+        if sel.dtype == np.bool_:
+            sel = np.flatnonzero(sel)
+        fl, it = self.packed()
+        return Detections.from_packed(np.take(fl, sel, axis=1), np.take(it, sel, axis=1),
+                                      np.asarray(self.source)[sel])
 
     def with_source(self, source: str) -> Detections:
         """The same detections relabelled ``source``."""
@@ -144,8 +177,10 @@ class Detections:
             return Detections.empty()
         if len(parts) == 1:
             return parts[0]     # immutable rows: the one non-empty part is the union
-        return Detections(*(np.concatenate([getattr(p, k) for p in parts])
-                            for k in Detections._FIELDS))
+        packs = [p.packed() for p in parts]
+        return Detections.from_packed(np.concatenate([f for f, _ in packs], axis=1),
+                                      np.concatenate([i for _, i in packs], axis=1),
+                                      np.concatenate([p.source for p in parts]))
 
     def bev(self) -> np.ndarray:
         """(n, 5) ``x, y, yaw, length, width`` for the IoU functions."""
@@ -345,39 +380,192 @@ def detect_geometry(geo: ObjectGeometry, truth: Boxes, rng: np.random.Generator,
     ok = row >= 0
     # features of this truth's vehicles; usually all of them (no copies then)
     sel: slice | np.ndarray = slice(None) if ok.all() else ok
-    ids, row, cnt = geo.ids[sel], row[sel], geo.n[sel].astype(float)
-    cov_u, cov_v, spread, rng_m = geo.cov_u[sel], geo.cov_v[sel], geo.spread[sel], geo.range_m[sel]
-    m = len(ids)
-    u = rng.random(m)
-    z = rng.standard_normal((m, 6))
-    cov = 0.5 * (cov_u + cov_v)
-    logit = geometry_logit(cnt, cov, spread, cfg, rng_m)
-    keep = u < _probability_of_logit(logit, cnt, cfg)
-    tl, tw, hd = truth.length[row], truth.width[row], truth.heading[row]
-    sg = box_sigmas(cnt, cov_u, cov_v, tl, tw, cfg, rng_m)
-    du, dv = sg["u"] * z[:, 0], sg["v"] * z[:, 1]
-    c, s = np.cos(hd), np.sin(hd)
-    x = truth.x[row] + c * du - s * dv
-    y = truth.y[row] + s * du + c * dv
-    yaw = hd + sg["yaw"] * z[:, 2]
-    length = tl * np.maximum(1.0 + sg["length"] * z[:, 3], 0.2)
-    width = tw * np.maximum(1.0 + sg["width"] * z[:, 4], 0.2)
-    score = 1.0 / (1.0 + np.exp(-(logit + cfg.det_score_sigma * z[:, 5])))
-    tp = Detections(x[keep], y[keep], yaw[keep], length[keep], width[keep], score[keep],
-                    ids[keep], cnt[keep].astype(np.int64),
-                    np.full(int(keep.sum()), source, dtype=object))
+    tp = _geometry_true_positives(geo.ids[sel], row[sel], geo.n[sel], geo.cov_u[sel],
+                                  geo.cov_v[sel], geo.spread[sel], geo.range_m[sel], truth,
+                                  rng, cfg)
     fp = _false_positives(rng, cfg.det_geo_fp_per_frame, cfg.det_geo_fp_score_max,
                           fp_anchors_xy, source)
-    return Detections.concat([tp, fp])
+    return Detections.concat([Detections.from_packed(*tp, np.full(tp[0].shape[1], source,
+                                                                  dtype=object)), fp])
+
+
+def _geometry_true_positives(ids: np.ndarray, row: np.ndarray, n: np.ndarray,
+                             cov_u: np.ndarray, cov_v: np.ndarray, spread: np.ndarray,
+                             range_m: np.ndarray, truth: Boxes, rng: np.random.Generator,
+                             cfg: PerceptionConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The detected vehicles of the geometry-aware model as packed arrays ``(floats (6, k),
+    ints (2, k))`` (:meth:`Detections.from_packed`), from per-object features (truth rows
+    ``row``): the draws (``rng.random(m)``, ``rng.standard_normal((m, 6))``), then three
+    compiled passes around numpy's logarithms and exponentials, with the arithmetic of
+    :func:`geometry_logit`, :func:`_probability_of_logit` and :func:`box_sigmas` in their
+    order (equal to them to the bit)."""
+    cnt = np.asarray(n).astype(float)
+    m = len(cnt)
+    u = rng.random(m)
+    z = rng.standard_normal((m, 6))
+    rng_m = _f64(range_m)
+    use_range = cfg.det_range_gain != 0.0
+    logs = np.log(_log_args(cnt, rng_m, float(cfg.det_geo_n50), use_range, RANGE_REF_M))
+    ex = np.exp(_exp_args(logs, cnt, _f64(cov_u), _f64(cov_v), _f64(spread), z,
+                          float(cfg.det_geo_slope), float(cfg.det_coverage_gain),
+                          float(cfg.det_view_gain), float(cfg.det_range_gain), use_range,
+                          float(cfg.det_score_sigma)))
+    tc, ts = truth.heading_trig
+    return _geometry_boxes(
+        ex, u, z, cnt, _f64(cov_u), _f64(cov_v), rng_m, np.ascontiguousarray(ids, np.int64),
+        np.ascontiguousarray(row, np.int64), _f64(truth.x), _f64(truth.y),
+        _f64(truth.heading), _f64(tc), _f64(ts), _f64(truth.length), _f64(truth.width),
+        np.array([cfg.det_pmax, cfg.det_min_points, cfg.det_unseen_sigma_rel,
+                  cfg.det_geo_sigma_min_m, cfg.det_geo_sigma0_m, cfg.det_range_sigma_rel,
+                  cfg.det_size_sigma_min_rel, cfg.det_size_sigma_rel,
+                  cfg.det_yaw_sigma_min_deg, cfg.det_yaw_sigma0_deg,
+                  cfg.det_yaw_unseen_gain], dtype=np.float64))
+
+
+@njit(cache=True)
+def _log_args(cnt, rng_m, n50, use_range, ref_m):
+    """Arguments of the logarithms of :func:`geometry_logit` and :func:`range_logit`:
+    ``max(n, 1e-12) / n50`` per object, then (with the range term) ``max(r, ref) / ref``
+    (NaN stays NaN, as np.maximum)."""
+    m = cnt.size
+    out = np.empty(2 * m if use_range else m)
+    for i in range(m):
+        c = cnt[i]
+        out[i] = (c if c >= 1e-12 else 1e-12) / n50
+        if use_range:
+            r = rng_m[i]
+            out[m + i] = (r if (r >= ref_m or np.isnan(r)) else ref_m) / ref_m
+    return out
+
+
+@njit(cache=True)
+def _exp_args(logs, cnt, cov_u, cov_v, spread, z, slope, g_cov, g_view, g_r, use_range,
+              s_score):
+    """Arguments of the exponentials: ``-logit`` (detection probability) then ``-(logit +
+    sigma_s Z_5)`` (score) per object, the logit as :func:`geometry_logit` sums it."""
+    m = cnt.size
+    out = np.empty(2 * m)
+    for i in range(m):
+        lg = slope * logs[i] + g_cov * (0.5 * (cov_u[i] + cov_v[i]) - 0.5) + g_view * spread[i]
+        if use_range:
+            term = g_r * logs[m + i]
+            lg = lg + (term if np.isfinite(term) else 0.0)
+        out[i] = -lg
+        out[m + i] = -(lg + s_score * z[i, 5])
+    return out
+
+
+@njit(cache=True)
+def _geometry_boxes(ex, u, z, cnt, cov_u, cov_v, rng_m, ids, row, tx, ty, hd, tc, ts, tl,
+                    tw, par):
+    """The kept detections (``u < p``) as packed arrays (:func:`_geometry_true_positives`;
+    ``par`` the config numbers in its order)."""
+    pmax, min_pts, kap, s_min, s0, s_rng = par[0], par[1], par[2], par[3], par[4], par[5]
+    z_min, z0, y_min, y0, g_yaw = par[6], par[7], par[8], par[9], par[10]
+    m = cnt.size
+    keep = np.zeros(m, dtype=np.bool_)
+    nk = 0
+    for i in range(m):
+        p = pmax / (1.0 + ex[i]) if cnt[i] >= min_pts else 0.0
+        if u[i] < p:
+            keep[i] = True
+            nk += 1
+    fl = np.empty((6, nk))
+    it = np.empty((2, nk), dtype=np.int64)
+    q = 0
+    for i in range(m):
+        if not keep[i]:
+            continue
+        b = row[i]
+        rs = np.sqrt(cnt[i] if cnt[i] >= 1.0 else 1.0)
+        a = s0 / rs
+        pt = s_min if s_min >= a else a
+        if s_rng > 0.0:
+            r = rng_m[i]
+            pt = np.hypot(pt, s_rng * (0.0 if np.isnan(r) else r))
+        a = z0 / rs
+        size = z_min if z_min >= a else a
+        a = y0 / rs
+        yaw = (y_min if y_min >= a else a) * (np.pi / 180.0)
+        cu, cv = cov_u[i], cov_v[i]
+        su = np.hypot(pt, kap * (1.0 - cu) * tl[b])
+        sv = np.hypot(pt, kap * (1.0 - cv) * tw[b])
+        sl = np.hypot(size, kap * (1.0 - cu))
+        sw = np.hypot(size, kap * (1.0 - cv))
+        sy = yaw * (1.0 + g_yaw * (1.0 - (cu if cu >= cv else cv)))
+        du = su * z[i, 0]
+        dv = sv * z[i, 1]
+        c, s = tc[b], ts[b]
+        fl[0, q] = tx[b] + c * du - s * dv
+        fl[1, q] = ty[b] + s * du + c * dv
+        fl[2, q] = hd[b] + sy * z[i, 2]
+        a = 1.0 + sl * z[i, 3]
+        fl[3, q] = tl[b] * (a if a >= 0.2 else 0.2)
+        a = 1.0 + sw * z[i, 4]
+        fl[4, q] = tw[b] * (a if a >= 0.2 else 0.2)
+        fl[5, q] = 1.0 / (1.0 + ex[m + i])
+        it[0, q] = ids[i]
+        it[1, q] = np.int64(cnt[i])
+        q += 1
+    return fl, it
 
 
 def detect_cloud(cloud: PointCloud, truth: Boxes, rng: np.random.Generator,
                  cfg: PerceptionConfig, source: str = "own") -> Detections:
     """The configured detector (``perception.detector``) on a point cloud (own frame or an
     early-fusion union): per-object points (``count``) or geometry (``geometry``) from
-    ``cloud.hit`` and the points themselves, false-positive anchors on its ground returns."""
+    ``cloud.hit`` and the points themselves, false-positive anchors on its ground returns.
+    The geometry path is :func:`detect_geometry` of
+    :func:`~sgcp_des.perception.shape.object_geometry`, fused: one compiled pass for the
+    features, three for the detections, the false positives placed by index on the ground
+    returns (no per-object Python, no table of the features)."""
     if cfg.detector == "count":
         ids, counts = cloud.object_counts()
         return detect(ids, counts, truth, rng, cfg, cloud.ground_xy, source)
-    return detect_geometry(object_geometry(cloud, truth), truth, rng, cfg, cloud.ground_xy,
-                           source)
+    ids, row, n, cov_u, cov_v, _, spread, rng_m, _ = cloud_features(cloud, truth)
+    fl, it = _geometry_true_positives(ids, row, n, cov_u, cov_v, spread, rng_m, truth, rng,
+                                      cfg)
+    rate = cfg.det_geo_fp_per_frame
+    n_fp = int(rng.poisson(rate)) if rate > 0 else 0
+    if n_fp:
+        ground = np.flatnonzero(np.asarray(cloud.hit) == GROUND)
+        if len(ground):
+            pick = ground[rng.integers(0, len(ground), n_fp)]
+            jit = rng.normal(0.0, FP_JITTER_M, (n_fp, 2))
+            fyaw = rng.uniform(-np.pi, np.pi, n_fp)
+            fsc = rng.uniform(0.05, cfg.det_geo_fp_score_max, n_fp)
+            ffl, fit = _ghost_rows(_f64(cloud.points).reshape(-1, 3), pick, jit, fyaw, fsc,
+                                   FP_LENGTH_M, FP_WIDTH_M)
+            fl = np.concatenate([fl, ffl], axis=1)
+            it = np.concatenate([it, fit], axis=1)
+    return Detections.from_packed(fl, it, np.full(fl.shape[1], source, dtype=object))
+
+
+@njit(cache=True)
+def _ghost_rows(points, pick, jit, fyaw, fsc, length, width):
+    """Packed false positives (:func:`_false_positives`' arithmetic) on the points ``pick``."""
+    k = pick.size
+    fl = np.empty((6, k))
+    it = np.empty((2, k), dtype=np.int64)
+    for q in range(k):
+        fl[0, q] = points[pick[q], 0] + jit[q, 0]
+        fl[1, q] = points[pick[q], 1] + jit[q, 1]
+        fl[2, q] = fyaw[q]
+        fl[3, q] = length
+        fl[4, q] = width
+        fl[5, q] = fsc[q]
+        it[0, q] = -1
+        it[1, q] = 0
+    return fl, it
+
+
+def warm_up(cfg: PerceptionConfig) -> None:
+    """Load (or compile, the first time) the detector kernels for their argument types."""
+    truth = Boxes.from_arrays([3, 5], [0.0, 9.0], [0.0, 0.0], [0.0, 0.5], 4.5, 1.8)
+    pts = np.array([[2.25, 0.0, 1.0], [9.0, 0.9, 1.0], [0.0, 3.0, 0.0]])
+    cloud = PointCloud(pts, np.array([3, 5, GROUND]), np.zeros(3, dtype=np.int64), 10.0,
+                       np.array([[0.0, 5.0], [0.0, 5.0], [0.0, 5.0]]))
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        detect_cloud(cloud, truth, rng, dataclasses.replace(cfg, detector="geometry",
+                                                            det_geo_fp_per_frame=2.0))

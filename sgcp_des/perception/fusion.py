@@ -23,7 +23,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .box_kernels import corners, nms_suppress
+from .box_kernels import corners, nms_packed, nms_suppress
 from .detector import Detections
 from .lidar import PointCloud
 
@@ -105,8 +105,15 @@ def nms_keep(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float) -> np.
 def late_fusion(lists: Sequence[Detections], iou_threshold: float,
                 source: str | None = None) -> Detections:
     """Merge of detection lists (own first, then received) by BEV IoU clustering / NMS,
-    keeping the highest-scoring box of each cluster; ``source`` relabels the result."""
+    keeping the highest-scoring box of each cluster; ``source`` relabels the result. The
+    lists are merged packed (:meth:`Detections.packed`: one concatenation for all float and
+    one for all integer columns) and :func:`nms_keep`'s greedy pass runs on them in one
+    compiled call (:func:`~.box_kernels.nms_packed`; the headings' cosines and sines are
+    numpy's)."""
     allx = Detections.concat(list(lists))
-    keep = nms_keep(allx.bev(), allx.score, iou_threshold)
-    out = allx.subset(keep)
-    return out if source is None else out.with_source(source)
+    if len(allx) == 0:
+        return allx if source is None else allx.with_source(source)
+    fl, it = allx.packed()
+    keep = nms_packed(fl, np.cos(fl[2]), np.sin(fl[2]), float(iou_threshold))
+    src = allx.source[keep] if source is None else np.full(len(keep), source, dtype=object)
+    return Detections.from_packed(np.take(fl, keep, axis=1), np.take(it, keep, axis=1), src)

@@ -25,7 +25,7 @@ mobility module.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import reduce
+from functools import cached_property, reduce
 
 import numpy as np
 from numba import njit
@@ -321,10 +321,22 @@ class Boxes:
         """(n, 5) array ``x, y, yaw, length, width`` for the BEV IoU functions."""
         return np.stack([self.x, self.y, self.heading, self.length, self.width], axis=-1)
 
+    @cached_property
+    def id_order(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(order, sorted_ids)``: the rows in increasing id (stable) and the ids so sorted
+        (int64, contiguous). Computed once per instance: a cycle's truth boxes are asked by
+        every CAV's detector and scan (the arrays are treated as immutable)."""
+        order = np.argsort(self.ids, kind="stable")
+        return order, np.ascontiguousarray(self.ids[order], dtype=np.int64)
+
+    @cached_property
+    def heading_trig(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(cos, sin)`` of the headings (numpy's, once per instance)."""
+        return np.cos(self.heading), np.sin(self.heading)
+
     def index_of(self, ids: np.ndarray) -> np.ndarray:
         """Row index of each vehicle id in ``ids`` (-1 where unknown)."""
-        order = np.argsort(self.ids, kind="stable")
-        sid = self.ids[order]
+        order, sid = self.id_order
         q = np.asarray(ids, dtype=np.int64)
         if len(sid) == 0:
             return np.full(q.shape, -1, dtype=np.int64)

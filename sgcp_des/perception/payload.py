@@ -32,7 +32,6 @@ filter of LiDAR pipelines). Vehicle returns below the threshold go with it.
 from __future__ import annotations
 
 import struct
-from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
@@ -136,27 +135,95 @@ def decode(data: bytes, encoding: str, precision_m: float = 0.01,
     raise ValueError(f"payload encoding: {encoding!r} is not one of {ENCODINGS}")
 
 
-@dataclass(frozen=True)
-class EncodedCloud:
-    """An encoded upload: the bytes on the air and the bookkeeping that travels beside them
-    (hit labels, cells, sensor origins of the points, in order)."""
+class _Upload:
+    """What the segments of one upload share: the points in segment order, their
+    bookkeeping, the encoded bytes of the ``raw`` format (one fixed record per point, so a
+    segment's bytes are a slice of them) and, once a segment is decoded, the decode of those
+    bytes (a segment's decode is then a slice of it: the same values to the bit)."""
 
-    data: bytes
-    encoding: str
-    precision_m: float
-    hit: np.ndarray
-    cell: np.ndarray
-    src_xy: np.ndarray | None
-    grid_m: float
+    __slots__ = ("cloud", "encoding", "precision_m", "raw", "decoded")
+
+    def __init__(self, cloud: PointCloud, encoding: str, precision_m: float, raw: bytes):
+        self.cloud = cloud
+        self.encoding = encoding
+        self.precision_m = precision_m
+        self.raw = raw
+        self.decoded: np.ndarray | None = None
+
+    def raw_points(self) -> np.ndarray:
+        """The decoded positions (n, 3) of the ``raw`` bytes of the whole upload."""
+        if self.decoded is None:
+            self.decoded = decode(self.raw, "raw", self.precision_m)[0]
+        return self.decoded
+
+
+class EncodedCloud:
+    """An encoded upload segment: the bytes on the air and the bookkeeping that travels
+    beside them (hit labels, cells, sensor origins of the points, in order).
+
+    A segment is its upload's points ``a .. z`` (:func:`encode_segments`); its fields are
+    views of the upload's arrays, made when asked for, so that cutting an upload into
+    segments costs no array work per segment."""
+
+    __slots__ = ("_up", "_a", "_z", "_data")
+
+    def __init__(self, up: _Upload, a: int, z: int, data: bytes | None = None):
+        self._up = up
+        self._a = a
+        self._z = z
+        self._data = data      # the encoded bytes of a format coded per segment
+
+    @property
+    def data(self) -> bytes:
+        """The encoded bytes."""
+        if self._data is not None:
+            return self._data
+        return self._up.raw[self._a * RAW_BYTES_PER_POINT:self._z * RAW_BYTES_PER_POINT]
+
+    @property
+    def encoding(self) -> str:
+        """``perception.payload_encoding`` of the bytes."""
+        return self._up.encoding
+
+    @property
+    def precision_m(self) -> float:
+        """Quantisation step of the fixed-point formats, m."""
+        return self._up.precision_m
+
+    @property
+    def hit(self) -> np.ndarray:
+        """What each point hit (:class:`~sgcp_des.perception.lidar.PointCloud`)."""
+        return self._up.cloud.hit[self._a:self._z]
+
+    @property
+    def cell(self) -> np.ndarray:
+        """Packed grid cell of each point."""
+        return self._up.cloud.cell[self._a:self._z]
+
+    @property
+    def src_xy(self) -> np.ndarray | None:
+        """Sensor x-y of each point, m (None: unknown)."""
+        src = self._up.cloud.src_xy
+        return None if src is None else src[self._a:self._z]
+
+    @property
+    def grid_m(self) -> float:
+        """Grid side of the cells, m."""
+        return self._up.cloud.grid_m
 
     @property
     def size_bytes(self) -> int:
         """Encoded size, bytes."""
-        return len(self.data)
+        if self._data is not None:
+            return len(self._data)
+        return (self._z - self._a) * RAW_BYTES_PER_POINT
 
     def decode(self) -> PointCloud:
         """The point cloud the receiver fuses: decoded positions, original labels."""
-        pts, _ = decode(self.data, self.encoding, self.precision_m)
+        if self._data is None:
+            pts = self._up.raw_points()[self._a:self._z]
+        else:
+            pts, _ = decode(self._data, self.encoding, self.precision_m)
         return PointCloud(pts, self.hit, self.cell, self.grid_m, self.src_xy)
 
 
@@ -170,22 +237,18 @@ def encode_segments(cloud: PointCloud, bounds: np.ndarray,
     """:func:`encode_cloud` of each run ``bounds[j] .. bounds[j + 1]`` of ``cloud``'s points
     (the segments of one upload, in order). The intensity is a function of each point alone,
     so it is computed once for the whole upload; so are the ``raw`` bytes (a fixed record per
-    point, cut at the segment boundaries). Other encodings code each segment on its own
-    (their headers and quantisation depend on the segment's extent)."""
+    point, cut at the segment boundaries) and their decode at the receiver. Other encodings
+    code each segment on its own (their headers and quantisation depend on the segment's
+    extent)."""
     inten = intensity(cloud.points, cloud.src_xy, cfg.lidar_height_m)
     enc, prec = cfg.payload_encoding, cfg.payload_precision_m
-    b = [int(v) for v in np.asarray(bounds).tolist()]
-    whole = encode(cloud.points, inten, enc, prec) if enc == "raw" else b""
-    out = []
-    for a, z in zip(b[:-1], b[1:], strict=True):
-        if enc == "raw":
-            data = whole[a * RAW_BYTES_PER_POINT:z * RAW_BYTES_PER_POINT]
-        else:
-            data = encode(cloud.points[a:z], inten[a:z], enc, prec)
-        src = None if cloud.src_xy is None else cloud.src_xy[a:z]
-        out.append(EncodedCloud(data, enc, prec, cloud.hit[a:z], cloud.cell[a:z], src,
-                                cloud.grid_m))
-    return out
+    b = np.asarray(bounds).tolist()
+    if enc == "raw":
+        up = _Upload(cloud, enc, prec, encode(cloud.points, inten, enc, prec))
+        return list(map(EncodedCloud, [up] * (len(b) - 1), b[:-1], b[1:]))
+    up = _Upload(cloud, enc, prec, b"")
+    return [EncodedCloud(up, a, z, encode(cloud.points[a:z], inten[a:z], enc, prec))
+            for a, z in zip(b[:-1], b[1:], strict=True)]
 
 
 def fit_ground_plane(points: np.ndarray, threshold_m: float) -> np.ndarray:

@@ -81,23 +81,6 @@ def viewpoint_spread(obj: np.ndarray, bearing_xy: np.ndarray, n_obj: int) -> np.
 
 
 @njit(cache=True)
-def _point_objects(hit, sid):
-    """Per point, its rank in the sorted truth ids ``sid`` (-1: ground, building or an id
-    absent from the truth), and per rank whether any point is on it."""
-    rank = np.full(hit.size, -1, dtype=np.int64)
-    present = np.zeros(sid.size, dtype=np.bool_)
-    for p in range(hit.size):
-        h = hit[p]
-        if h < 0:
-            continue
-        r = np.searchsorted(sid, h)
-        if r < sid.size and sid[r] == h:
-            rank[p] = r
-            present[r] = True
-    return rank, present
-
-
-@njit(cache=True)
 def _group_extents(points, obj, row, tx, ty, tc, ts, tl, tw, k, tol_m):
     """Per object ``g`` of the points ``obj == g`` (truth row ``row[g]``, centre ``tx, ty``,
     heading cosine / sine ``tc, ts``, length ``tl``, width ``tw``): count, span of ``u`` and
@@ -183,92 +166,171 @@ def _object_sensor_pairs(obj, run, run_sensor, k, n_src):
     return po, ps
 
 
-def _object_rows(hit: np.ndarray, truth: Boxes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For the points' hit labels: ``(obj, ids, row)`` with ``obj`` each point's object index
-    (-1 for points on no vehicle of ``truth``), ``ids`` the sorted distinct vehicle ids with
-    points and ``row`` the truth row of each (through the sorted truth ids: a count over the
-    ~100 vehicles instead of a sort of every point)."""
-    order = np.argsort(truth.ids, kind="stable")
-    sid = np.ascontiguousarray(truth.ids[order], dtype=np.int64)
-    if len(sid) == 0:
-        z = np.zeros(0, dtype=np.int64)
-        return np.full(len(hit), -1, dtype=np.int64), z, z
-    rank, present = _point_objects(np.ascontiguousarray(hit, dtype=np.int64), sid)
-    slot = np.cumsum(present) - 1
-    ranks = np.flatnonzero(present)
-    obj = np.where(rank >= 0, slot[rank], -1)
-    return obj, sid[ranks], order[ranks]
+@njit(cache=True)
+def _object_index(hit, sid, order):
+    """Per point its object index (-1: ground, building or an id absent from the sorted
+    truth ids ``sid``), objects numbered in id order, with their ids and truth rows
+    (``order`` the truth row of each sorted id): a binary search per point and a mark per
+    truth vehicle instead of a sort of every point."""
+    rank = np.full(hit.size, -1, dtype=np.int64)
+    slot = np.zeros(sid.size, dtype=np.int64)
+    for p in range(hit.size):
+        h = hit[p]
+        if h < 0:
+            continue
+        r = np.searchsorted(sid, h)
+        if r < sid.size and sid[r] == h:
+            rank[p] = r
+            slot[r] = 1
+    k = 0
+    for r in range(sid.size):
+        if slot[r]:
+            slot[r] = k
+            k += 1
+        else:
+            slot[r] = -1
+    ids = np.empty(k, dtype=np.int64)
+    row = np.empty(k, dtype=np.int64)
+    for r in range(sid.size):
+        if slot[r] >= 0:
+            ids[slot[r]] = sid[r]
+            row[slot[r]] = order[r]
+    obj = np.full(hit.size, -1, dtype=np.int64)
+    for p in range(hit.size):
+        if rank[p] >= 0:
+            obj[p] = slot[rank[p]]
+    return obj, ids, row
 
 
-def _unique_rows(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``np.unique(xy, axis=0, return_inverse=True)`` of finite (n, 2) rows, by a lexsort
-    (rows sorted by x, then y)."""
-    order = np.lexsort((xy[:, 1], xy[:, 0]))
-    srt = xy[order]
-    new = np.ones(len(srt), dtype=bool)
-    new[1:] = (srt[1:, 0] != srt[:-1, 0]) | (srt[1:, 1] != srt[:-1, 1])
-    inv = np.empty(len(xy), dtype=np.int64)
-    inv[order] = np.cumsum(new) - 1
-    return srt[new], inv
+@njit(cache=True)
+def _unique_sensors(src, heads):
+    """Distinct sensor x-y (rounded to 1 mm, as ``np.round(.., 3)``) of the run heads, sorted
+    by x then y (stable; the first of equal rows kept, as a lexsort and unique would), and
+    the sensor rank of each run."""
+    n = heads.size
+    xy = np.empty((n, 2))
+    for q in range(n):
+        xy[q, 0] = np.round(src[heads[q], 0], 3)
+        xy[q, 1] = np.round(src[heads[q], 1], 3)
+    order = np.arange(n)
+    for q in range(1, n):          # insertion sort: a frame holds a few sensors' runs
+        v = order[q]
+        z = q - 1
+        while z >= 0 and (xy[order[z], 0] > xy[v, 0] or (xy[order[z], 0] == xy[v, 0]
+                                                         and xy[order[z], 1] > xy[v, 1])):
+            order[z + 1] = order[z]
+            z -= 1
+        order[z + 1] = v
+    run_sensor = np.empty(n, dtype=np.int64)
+    sensors = np.empty((n, 2))
+    m = -1
+    for q in range(n):
+        a = order[q]
+        if m < 0 or xy[a, 0] != sensors[m, 0] or xy[a, 1] != sensors[m, 1]:
+            m += 1
+            sensors[m, 0] = xy[a, 0]
+            sensors[m, 1] = xy[a, 1]
+        run_sensor[a] = m
+    return sensors[:m + 1], run_sensor
 
 
-def _view_pairs(obj: np.ndarray, src: np.ndarray, k: int,
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Distinct (object, sensor x-y rounded to 1 mm) pairs of the points on an object with a
-    known sensor, sorted by object then sensor x, y: ``(obj, sensor_x, sensor_y)``. A cloud
-    holds each sensor's points as runs, so the sensors are found among the run heads."""
+@njit(cache=True)
+def _view_features(obj, src, cx, cy, k):
+    """Viewpoint spread, distinct sensors and range (m) per object (module docstring) from
+    the points' sensors ``src`` (n, 2) (NaN: unknown), objects centred ``cx, cy``: one pass
+    over the distinct (object, sensor) pairs in object, then sensor order, with the
+    arithmetic of the array form (unit vectors ``b / |b|``, 0 where not finite; sums in pair
+    order; ``1 - hypot(sum) / count`` clipped to [0, 1])."""
     heads, run = _sensor_runs(obj, src)
-    sensors, run_sensor = _unique_rows(np.round(src[heads], 3))
-    po, ps = _object_sensor_pairs(obj, run, run_sensor, k, len(sensors))
-    return po, sensors[ps, 0], sensors[ps, 1]
+    spread = np.zeros(k)
+    rng_m = np.full(k, np.nan)
+    n_views = np.zeros(k, dtype=np.int64)
+    if heads.size == 0:
+        return spread, n_views, rng_m
+    sensors, run_sensor = _unique_sensors(src, heads)
+    po, ps = _object_sensor_pairs(obj, run, run_sensor, k, sensors.shape[0])
+    sum_x = np.zeros(k)
+    sum_y = np.zeros(k)
+    dmin = np.full(k, np.inf)
+    for q in range(po.size):
+        g = po[q]
+        bx = sensors[ps[q], 0] - cx[g]
+        by = sensors[ps[q], 1] - cy[g]
+        dist = np.hypot(bx, by)
+        ex = bx / dist
+        ey = by / dist
+        sum_x[g] += ex if np.isfinite(ex) else 0.0
+        sum_y[g] += ey if np.isfinite(ey) else 0.0
+        n_views[g] += 1
+        if dist < dmin[g] or np.isnan(dist):
+            dmin[g] = dist
+    for g in range(k):
+        if n_views[g] > 0:
+            r = np.hypot(sum_x[g], sum_y[g]) / n_views[g]
+            spread[g] = min(max(1.0 - r, 0.0), 1.0)
+        if np.isfinite(dmin[g]):
+            rng_m[g] = dmin[g]
+    return spread, n_views, rng_m
+
+
+@njit(cache=True)
+def _cloud_features(points, hit, src, has_src, sid, order, tx, ty, tc, ts, tl, tw, tol_m):
+    """All per-object features of a point set in one compiled call (:func:`object_geometry`):
+    ``(ids, row, n, cov_u, cov_v, faces, spread, range_m, n_views)``."""
+    obj, ids, row = _object_index(hit, sid, order)
+    k = ids.size
+    n, span_u, span_v, faces = _group_extents(points, obj, row, tx, ty, tc, ts, tl, tw, k,
+                                              tol_m)
+    cov_u = np.empty(k)
+    cov_v = np.empty(k)
+    cx = np.empty(k)
+    cy = np.empty(k)
+    for g in range(k):
+        b = row[g]
+        cov_u[g] = min(max(span_u[g] / tl[b], 0.0), 1.0)
+        cov_v[g] = min(max(span_v[g] / tw[b], 0.0), 1.0)
+        cx[g] = tx[b]
+        cy[g] = ty[b]
+    if has_src:
+        spread, n_views, rng_m = _view_features(obj, src, cx, cy, k)
+    else:
+        spread = np.zeros(k)
+        rng_m = np.full(k, np.nan)
+        n_views = np.zeros(k, dtype=np.int64)
+    return ids, row, n, cov_u, cov_v, faces, spread, rng_m, n_views
+
+
+#: stand-in for the sensor positions of a point set without them (never read)
+_NO_SRC = np.zeros((0, 2))
+
+
+def cloud_features(cloud: PointCloud, truth: Boxes, tol_m: float = FACE_TOL_M,
+                   ) -> tuple[np.ndarray, ...]:
+    """:func:`object_geometry`'s columns ``(ids, row, n, cov_u, cov_v, faces, spread,
+    range_m, n_views)`` with ``row`` the truth row of each object, in one compiled call (the
+    headings' cosines and sines are numpy's, once per truth)."""
+    order, sid = truth.id_order
+    tc, ts = truth.heading_trig
+    src = cloud.src_xy
+    return _cloud_features(
+        _f64(cloud.points).reshape(-1, 3), np.ascontiguousarray(cloud.hit, dtype=np.int64),
+        _NO_SRC if src is None else _f64(src).reshape(-1, 2), src is not None, sid,
+        np.ascontiguousarray(order, dtype=np.int64), _f64(truth.x), _f64(truth.y),
+        _f64(tc), _f64(ts), _f64(truth.length), _f64(truth.width), float(tol_m))
 
 
 def object_geometry(cloud: PointCloud, truth: Boxes, tol_m: float = FACE_TOL_M,
                     ) -> ObjectGeometry:
     """:class:`ObjectGeometry` of every vehicle of ``truth`` with points in ``cloud``
     (definitions in the module docstring; hits on ids absent from ``truth`` are ignored).
-    The per-point passes run compiled; the box frame uses numpy's cosines and sines of the
-    headings, so the features equal the array formulation's to the bit."""
-    obj, ids, row = _object_rows(cloud.hit, truth)
-    k = len(ids)
-    if k == 0:
+    The per-point passes run compiled (:func:`cloud_features`); the box frame uses numpy's
+    cosines and sines of the headings, so the features equal the array formulation's to the
+    bit."""
+    ids, _, n, cov_u, cov_v, faces, spread, rng_m, n_views = cloud_features(cloud, truth,
+                                                                            tol_m)
+    if len(ids) == 0:
         return _empty()
-    pts = np.ascontiguousarray(cloud.points, dtype=np.float64)
-    n, span_u, span_v, faces = _group_extents(
-        pts, obj, row, _f64(truth.x), _f64(truth.y), np.cos(truth.heading),
-        np.sin(truth.heading), _f64(truth.length), _f64(truth.width), k, float(tol_m))
-    length, width = truth.length[row], truth.width[row]
-    cov_u = np.clip(span_u / length, 0.0, 1.0)
-    cov_v = np.clip(span_v / width, 0.0, 1.0)
-
-    spread = np.zeros(k)
-    rng_m = np.full(k, np.nan)
-    n_views = np.zeros(k, dtype=np.int64)
-    if cloud.src_xy is not None:
-        # distinct (object, sensor position) pairs: one viewing direction per sensor
-        pobj, sx, sy = _view_pairs(obj, np.ascontiguousarray(cloud.src_xy, dtype=np.float64),
-                                   k)
-        if len(pobj):
-            spread, n_views, rng_m = _view_features(pobj, sx, sy, truth.x[row],
-                                                    truth.y[row], k)
     return ObjectGeometry(ids, n, cov_u, cov_v, faces, spread, rng_m, n_views)
-
-
-def _view_features(pobj: np.ndarray, sx: np.ndarray, sy: np.ndarray, cx: np.ndarray,
-                   cy: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Viewpoint spread, distinct sensors and range (m) per object from its (object, sensor
-    x-y) pairs; objects centred ``cx, cy``."""
-    bx = sx - cx[pobj]
-    by = sy - cy[pobj]
-    dist = np.hypot(bx, by)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        e = np.column_stack([bx, by]) / dist[:, None]
-    e = np.where(np.isfinite(e), e, 0.0)
-    spread = viewpoint_spread(pobj, e, k)
-    n_views = np.bincount(pobj, minlength=k)
-    dmin = np.full(k, np.inf)
-    np.minimum.at(dmin, pobj, dist)
-    return spread, n_views, np.where(np.isfinite(dmin), dmin, np.nan)
 
 
 def warm_up() -> None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..config import PerceptionConfig
-from . import box_kernels, grid, payload, shape
+from . import box_kernels, detector, grid, payload, shape
 from .lidar import random_urban_boxes, scan
 
 
@@ -18,6 +18,7 @@ def warm_up(cfg: PerceptionConfig) -> None:
     vehicles, two boxes)."""
     box_kernels.warm_up()
     shape.warm_up()
+    detector.warm_up(cfg)
     grid.warm_up()
     payload.intensity(np.zeros((1, 3)), np.zeros((1, 2)), cfg.lidar_height_m)
     rng = np.random.default_rng(0)
