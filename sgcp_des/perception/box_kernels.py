@@ -212,10 +212,11 @@ def nms_suppress(b, c, cos_b, sin_b, iou_threshold):
     (n, 4, 2): ``keep`` (n,) bool. Box ``j`` is suppressed by a kept ``i < j`` whose
     circumscribed circle overlaps its own (:func:`_circles_meet`) and whose IoU with it
     exceeds ``iou_threshold``; the IoU is computed only for such pairs while ``j`` is still
-    alive, and (for a threshold >= 0) not for pairs with a separating axis. Whether ``i``
-    suppresses ``j`` depends on that pair alone, so each kept ``i`` visits only the boxes
-    within reach along x (a sweep over the boxes sorted by x: those farther than the largest
-    sum of half-diagonals cannot meet it)."""
+    alive, not for pairs with a separating axis (for a threshold >= 0), and not where the
+    overlap of the inscribed discs alone decides it (:func:`_iou_lower_bound`). Whether
+    ``i`` suppresses ``j`` depends on that pair alone, so each kept ``i`` visits only the
+    boxes of its own and the eight neighbouring cells of a square grid whose side is the
+    largest sum of half-diagonals (no box farther can meet it)."""
     n = b.shape[0]
     vx, vy, ok, ang, idx, sx, sy, term = _scratch()
     half = np.empty(n)
@@ -223,27 +224,95 @@ def nms_suppress(b, c, cos_b, sin_b, iou_threshold):
     for i in range(n):
         half[i] = 0.5 * np.hypot(b[i, 3], b[i, 4])
         h_max = max(h_max, half[i])
-    by_x = np.argsort(b[:, 0], kind="mergesort")
-    xs = b[by_x, 0]
+    side = 2.0 * h_max * (1.0 + 1e-6) + 1e-6       # far above _circles_meet's own margin
+    start, by_cell, gx, gy, nx, ny = _grid_cells(b, side)
     alive = np.ones(n, dtype=np.bool_)
     for i in range(n):
         if not alive[i]:
             continue
-        # a superset of the boxes _circles_meet can accept (margin far above its own)
-        reach = (half[i] + h_max) * (1.0 + 1e-6) + 1e-6
-        lo = np.searchsorted(xs, b[i, 0] - reach, side="left")
-        hi = np.searchsorted(xs, b[i, 0] + reach, side="right")
-        for t in range(lo, hi):
-            j = by_x[t]
-            if j <= i or not alive[j] or not _circles_meet(b, b, i, j):
-                continue
-            if iou_threshold >= 0.0 and (_apart(c, i, j, cos_b[i], sin_b[i])
-                                         or _apart(c, i, j, cos_b[j], sin_b[j])):
-                continue            # disjoint: IoU 0, never above the threshold
-            if _pair_iou(b, b, c, c, cos_b, sin_b, cos_b, sin_b, i, j, vx, vy, ok, ang, idx,
-                         sx, sy, term) > iou_threshold:
-                alive[j] = False
+        for cx in range(max(gx[i] - 1, 0), min(gx[i] + 2, nx)):
+            for cy in range(max(gy[i] - 1, 0), min(gy[i] + 2, ny)):
+                q = cx * ny + cy
+                for t in range(start[q], start[q + 1]):
+                    j = by_cell[t]
+                    if (j > i and alive[j] and _meets(b, i, j, half[i] + half[j])
+                            and _suppresses(b, c, cos_b, sin_b, i, j, iou_threshold, vx, vy,
+                                            ok, ang, idx, sx, sy, term)):
+                        alive[j] = False
     return alive
+
+
+@njit(cache=True)
+def _grid_cells(b, side):
+    """The box centres binned on a square grid of side ``side`` m over their bounding box
+    (one cell when that grid would be large against the number of boxes): ``(start,
+    boxes, gx, gy, nx, ny)`` with the boxes of cell ``q = gx ny + gy`` at ``boxes[start[q]:
+    start[q + 1]]`` (counting sort)."""
+    n = b.shape[0]
+    gx = np.zeros(n, dtype=np.int64)
+    gy = np.zeros(n, dtype=np.int64)
+    nx = ny = 1
+    if n > 0:
+        x0, y0 = b[:, 0].min(), b[:, 1].min()
+        wx = np.floor((b[:, 0].max() - x0) / side) + 1.0
+        wy = np.floor((b[:, 1].max() - y0) / side) + 1.0
+        if np.isfinite(wx) and np.isfinite(wy) and wx * wy <= 16.0 * n + 1024.0:
+            nx, ny = int(wx), int(wy)
+            for i in range(n):
+                gx[i] = min(int(np.floor((b[i, 0] - x0) / side)), nx - 1)
+                gy[i] = min(int(np.floor((b[i, 1] - y0) / side)), ny - 1)
+    start = np.zeros(nx * ny + 1, dtype=np.int64)
+    for i in range(n):
+        start[gx[i] * ny + gy[i] + 1] += 1
+    for q in range(nx * ny):
+        start[q + 1] += start[q]
+    fill = start[:-1].copy()
+    boxes = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        q = gx[i] * ny + gy[i]
+        boxes[fill[q]] = i
+        fill[q] += 1
+    return start, boxes, gx, gy, nx, ny
+
+
+@njit(cache=True)
+def _suppresses(b, c, cos_b, sin_b, i, j, iou_threshold, vx, vy, ok, ang, idx, sx, sy, term):
+    """Whether kept box ``i`` suppresses ``j`` (their circles meet): IoU above the
+    threshold, decided without the polygon clipping where a separating axis (IoU 0) or the
+    inscribed discs' overlap (IoU clearly above) settle it."""
+    if iou_threshold >= 0.0 and (_apart(c, i, j, cos_b[i], sin_b[i])
+                                 or _apart(c, i, j, cos_b[j], sin_b[j])):
+        return False            # disjoint: IoU 0, never above the threshold
+    if _iou_lower_bound(b, i, j) > iou_threshold + 1e-7:
+        return True
+    return _pair_iou(b, b, c, c, cos_b, sin_b, cos_b, sin_b, i, j, vx, vy, ok, ang, idx, sx,
+                     sy, term) > iou_threshold
+
+
+@njit(cache=True)
+def _iou_lower_bound(b, i, j):
+    """A lower bound of the IoU of boxes ``b[i]`` and ``b[j]``: the overlap of their
+    inscribed discs (radius half the width, at the centre; a lens) over the largest union
+    that overlap allows. Far below the exact IoU for a partial overlap, but above a low
+    threshold for two detections of one vehicle, which then need no polygon clipping (the
+    decision, hence the kept boxes, are the same: the caller asks it to exceed the
+    threshold by a margin far above the rounding of either computation)."""
+    r1 = 0.5 * min(b[i, 3], b[i, 4])
+    r2 = 0.5 * min(b[j, 3], b[j, 4])
+    d = np.hypot(b[i, 0] - b[j, 0], b[i, 1] - b[j, 1])
+    if d >= r1 + r2:
+        return 0.0
+    if d <= abs(r1 - r2):
+        lens = np.pi * min(r1, r2) ** 2
+    else:
+        c1 = min(max((d * d + r1 * r1 - r2 * r2) / (2.0 * d * r1), -1.0), 1.0)
+        c2 = min(max((d * d + r2 * r2 - r1 * r1) / (2.0 * d * r2), -1.0), 1.0)
+        k = (-d + r1 + r2) * (d + r1 - r2) * (d - r1 + r2) * (d + r1 + r2)
+        lens = r1 * r1 * np.arccos(c1) + r2 * r2 * np.arccos(c2) - 0.5 * np.sqrt(max(k, 0.0))
+    union = b[i, 3] * b[i, 4] + b[j, 3] * b[j, 4] - lens
+    if not union > 0.0:
+        return 0.0
+    return max(lens, 0.0) / union
 
 
 @njit(cache=True)
@@ -283,14 +352,25 @@ def _pair_iou(a, b, ca, cb, cos_a, sin_a, cos_b, sin_b, i, j, vx, vy, ok, ang, i
 @njit(cache=True)
 def _circles_meet(a, b, i, j):
     """Whether the circumscribed circles of ``a[i]`` and ``b[j]`` overlap (centre distance
-    below the sum of the half-diagonals, as ``0.5 (diag_a + diag_b)``); pairs apart along x
-    or y by more than that (with a margin far above rounding) are decided first."""
+    below the sum of the half-diagonals, as ``0.5 (diag_a + diag_b)``; :func:`_within`)."""
     reach = 0.5 * (np.hypot(a[i, 3], a[i, 4]) + np.hypot(b[j, 3], b[j, 4]))
-    dx = a[i, 0] - b[j, 0]
-    dy = a[i, 1] - b[j, 1]
+    return _within(a[i, 0] - b[j, 0], a[i, 1] - b[j, 1], reach)
+
+
+@njit(cache=True)
+def _meets(b, i, j, reach):
+    """:func:`_circles_meet` of two boxes of ``b`` with the sum of their half-diagonals
+    ``reach`` known (``0.5 d_i + 0.5 d_j``, equal to ``0.5 (d_i + d_j)`` to the bit)."""
+    return _within(b[i, 0] - b[j, 0], b[i, 1] - b[j, 1], reach)
+
+
+@njit(cache=True)
+def _within(dx, dy, reach):
+    """``hypot(dx, dy) < reach``; offsets beyond ``reach`` along x or y (with a margin far
+    above rounding) are decided first, without the hypot (which is >= max(|dx|, |dy|))."""
     far = reach * (1.0 + 1e-9)
     if abs(dx) >= far or abs(dy) >= far:
-        return False        # hypot >= max(|dx|, |dy|): decided without it
+        return False
     return np.hypot(dx, dy) < reach
 
 

@@ -47,13 +47,14 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from numba import njit
 
 from ..config import PerceptionConfig
-from .grid import _IX_MUL, _IY_OFF, Boxes, count_cells
+from .grid import _IX_MUL, _IY_OFF, Boxes, _table_counts, _window_bounds, count_cells
 
 #: hit label of a ground return
 GROUND = -1
@@ -83,6 +84,11 @@ class LidarGeometry:
     def dphi(self) -> float:
         """Azimuth step, rad."""
         return 2.0 * np.pi / self.n_azimuth
+
+    @cached_property
+    def channel_trig(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(tan, cos)`` of the channel elevations (numpy's, once per geometry)."""
+        return np.tan(self.elevations_rad), np.cos(self.elevations_rad)
 
     @property
     def dtheta(self) -> float:
@@ -123,7 +129,7 @@ class PointCloud:
 
     def density(self) -> tuple[np.ndarray, np.ndarray]:
         """``(cells, rho)``: sorted cells holding points and their density, points/m^2."""
-        cells, counts = count_cells(self.cell)
+        cells, counts = self.cell_counts()
         return cells, counts / float(self.grid_m) ** 2
 
     def cell_counts(self) -> tuple[np.ndarray, np.ndarray]:
@@ -160,10 +166,17 @@ class PointCloud:
 @dataclass(frozen=True)
 class LidarFrame(PointCloud):
     """One CAV's LiDAR frame: a :class:`PointCloud` plus the sensor's id and position
-    ``origin`` (3,) (x, y, mount height) in m."""
+    ``origin`` (3,) (x, y, mount height) in m. A frame of :func:`scan_many` also holds its
+    points per cell, counted with the scan."""
 
     sensor_id: int = -1
     origin: np.ndarray | None = None
+    counts: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False,
+                                                         compare=False)
+
+    def cell_counts(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(cells, counts)``: points per cell (counted with the scan when it was)."""
+        return count_cells(self.cell) if self.counts is None else self.counts
 
 
 @dataclass(frozen=True)
@@ -190,9 +203,43 @@ class BuildingEdges:
 
 def visible_ids(clouds: Iterable[PointCloud]) -> np.ndarray:
     """Sorted ids of the vehicles with at least one point in any of ``clouds`` (OPV2V's
-    labelling rule for ground truth)."""
-    parts = [c.hit[c.hit >= 0] for c in clouds]
-    return np.unique(np.concatenate(parts)) if parts else np.zeros(0, dtype=np.int64)
+    labelling rule for ground truth): each cloud's vehicle ids marked in a table over the
+    id range (compiled), or sorted when the ids are spread wider than the points."""
+    parts = [np.ascontiguousarray(c.hit, dtype=np.int64) for c in clouds]
+    ranges = [_id_range(p) for p in parts]
+    ranges = [r for r in ranges if r[2] > 0]
+    if not ranges:
+        return np.zeros(0, dtype=np.int64)
+    lo = min(r[0] for r in ranges)
+    hi = max(r[1] for r in ranges)
+    if hi - lo > 4 * sum(r[2] for r in ranges) + 1024:
+        return np.unique(np.concatenate([p[p >= 0] for p in parts]))
+    seen = np.zeros(int(hi - lo) + 1, dtype=np.bool_)
+    for p in parts:
+        _mark_ids(p, lo, seen)
+    return np.flatnonzero(seen).astype(np.int64) + lo
+
+
+@njit(cache=True)
+def _id_range(hit):
+    """Smallest and largest non-negative label of ``hit`` and how many there are."""
+    lo = np.int64(9223372036854775807)
+    hi = -1
+    n = 0
+    for h in hit:
+        if h >= 0:
+            lo = min(lo, h)
+            hi = max(hi, h)
+            n += 1
+    return lo, hi, n
+
+
+@njit(cache=True)
+def _mark_ids(hit, lo, seen):
+    """``seen[h - lo] = True`` for every non-negative label ``h``."""
+    for h in hit:
+        if h >= 0:
+            seen[h - lo] = True
 
 
 def building_edges(buildings: Sequence[np.ndarray] | BuildingEdges | None) -> BuildingEdges:
@@ -317,16 +364,17 @@ def _scan(sensor_index: int, boxes: Boxes, edges: BuildingEdges,
     if rng is not None and cfg.lidar_random_phase:
         phase = float(rng.uniform(0.0, geo.dphi))
     phi = phase + geo.dphi * np.arange(geo.n_azimuth)
-    elev = geo.elevations_rad
-    shape = (len(elev), geo.n_azimuth)
+    shape = (len(geo.elevations_rad), geo.n_azimuth)
     if rng is not None and cfg.lidar_dropoff_rate > 0.0:
         kept = rng.random(shape) >= cfg.lidar_dropoff_rate
     else:
         kept = np.ones((1, 1), dtype=np.bool_)      # broadcast: nothing dropped
+    tan_t, cos_t = geo.channel_trig
+    c_hd, s_hd = boxes.heading_trig
     pts, lab, cell = _cast(
-        phase, float(geo.dphi), np.cos(phi), np.sin(phi), np.tan(elev), np.cos(elev), h,
+        phase, float(geo.dphi), np.cos(phi), np.sin(phi), tan_t, cos_t, h,
         float(geo.range_m),
-        _f64(boxes.x), _f64(boxes.y), np.cos(boxes.heading), np.sin(boxes.heading),
+        _f64(boxes.x), _f64(boxes.y), _f64(c_hd), _f64(s_hd),
         _f64(boxes.length), _f64(boxes.width), _f64(boxes.height),
         np.ascontiguousarray(boxes.ids, dtype=np.int64), int(sensor_index),
         _f64(edges.a).reshape(-1, 2), _f64(edges.d).reshape(-1, 2),
@@ -556,9 +604,102 @@ def scan_all(cav_indices: Sequence[int] | np.ndarray, boxes: Boxes,
              buildings: Sequence[np.ndarray] | BuildingEdges | None, cfg: PerceptionConfig,
              rng: np.random.Generator | None = None) -> list[LidarFrame]:
     """Frames of every CAV in ``cav_indices`` (rows of ``boxes``), in that order."""
-    geo = LidarGeometry.from_config(cfg)
+    return scan_many(cav_indices, boxes, buildings, cfg, rng)
+
+
+def scan_many(cav_indices: Sequence[int] | np.ndarray, boxes: Boxes,
+              buildings: Sequence[np.ndarray] | BuildingEdges | None, cfg: PerceptionConfig,
+              rng: np.random.Generator | None = None,
+              geometry: LidarGeometry | None = None) -> list[LidarFrame]:
+    """:func:`scan` of every CAV in ``cav_indices`` (rows of ``boxes``) at once, frames in
+    that order and equal to :func:`scan`'s to the bit: the draws per CAV in its order (phase,
+    then drop-off), the azimuth trigonometry for all CAVs in one numpy call, then one
+    compiled call casting every frame and counting its points per cell (the frames' arrays
+    are views of that call's buffers)."""
+    geo = geometry or LidarGeometry.from_config(cfg)
     edges = building_edges(buildings)
-    return [_scan(int(i), boxes, edges, cfg, rng, geo) for i in cav_indices]
+    rows = np.asarray(cav_indices, dtype=np.int64).reshape(-1)
+    k, n_az, n_ch = len(rows), geo.n_azimuth, len(geo.elevations_rad)
+    phase = np.zeros(k)
+    per_beam = rng is not None and cfg.lidar_dropoff_rate > 0.0
+    kept = np.ones((k, n_ch, n_az) if per_beam else (k, 1, 1), dtype=np.bool_)
+    for q in range(k):
+        if rng is not None and cfg.lidar_random_phase:
+            phase[q] = float(rng.uniform(0.0, geo.dphi))
+        if per_beam:
+            assert rng is not None
+            kept[q] = rng.random((n_ch, n_az)) >= cfg.lidar_dropoff_rate
+    phi = phase[:, None] + (geo.dphi * np.arange(n_az))[None, :]
+    tan_t, cos_t = geo.channel_trig
+    c_hd, s_hd = boxes.heading_trig
+    h = float(geo.height_m)
+    pts, lab, cell, off, cells, counts, c_off = _cast_many(
+        rows, phase, float(geo.dphi), np.cos(phi), np.sin(phi), tan_t, cos_t, h,
+        float(geo.range_m), _f64(boxes.x), _f64(boxes.y), _f64(c_hd), _f64(s_hd),
+        _f64(boxes.length), _f64(boxes.width), _f64(boxes.height),
+        np.ascontiguousarray(boxes.ids, dtype=np.int64), _f64(edges.a).reshape(-1, 2),
+        _f64(edges.d).reshape(-1, 2), float(cfg.building_height_m), kept,
+        float(cfg.grid_m))
+    src = np.empty((len(lab), 2))
+    bounds = off.tolist()
+    c_bounds = c_off.tolist()
+    frames = []
+    for q, r in enumerate(rows.tolist()):
+        a, z = bounds[q], bounds[q + 1]
+        sx, sy = float(boxes.x[r]), float(boxes.y[r])
+        src[a:z, 0] = sx
+        src[a:z, 1] = sy
+        ca, cz = c_bounds[q], c_bounds[q + 1]
+        tally = (cells[ca:cz], counts[ca:cz]) if cz >= ca else None
+        frames.append(LidarFrame(pts[a:z], lab[a:z], cell[a:z], cfg.grid_m, src[a:z],
+                                 sensor_id=int(boxes.ids[r]), origin=np.array([sx, sy, h]),
+                                 counts=tally))
+    return frames
+
+
+@njit(cache=True)
+def _cast_many(rows, phase, dphi, cos_p, sin_p, tan_t, cos_t, h, range_m, bx, by, c, s,
+               length, width, heights, ids, seg_a, seg_d, bld_h, kept, cell_m):
+    """:func:`_cast` of the sensors in box rows ``rows`` (azimuth cosines / sines (K, A),
+    ``kept`` (K, C, A) or (K, 1, 1)), the frames one after another in flat buffers with
+    their offsets (K + 1,), and each frame's points per cell (:func:`~.grid.count_cells`'
+    table, in id order) likewise; a frame whose cells spread too wide for the table gets
+    the offsets ``(-1, -1)`` (its cells are counted when asked for)."""
+    k = rows.size
+    n_beam = tan_t.size * cos_p.shape[1]
+    pts = np.empty((k * n_beam, 3))
+    lab = np.empty(k * n_beam, dtype=np.int64)
+    cell = np.empty(k * n_beam, dtype=np.int64)
+    off = np.zeros(k + 1, dtype=np.int64)
+    cells = np.empty(k * n_beam, dtype=np.int64)
+    counts = np.empty(k * n_beam, dtype=np.int64)
+    c_off = np.zeros(k + 1, dtype=np.int64)
+    n = 0
+    m = 0
+    for q in range(k):
+        b = rows[q]
+        p, lb, cl = _cast(phase[q], dphi, cos_p[q], sin_p[q], tan_t, cos_t, h, range_m, bx,
+                          by, c, s, length, width, heights, ids, b, seg_a, seg_d, bld_h,
+                          kept[q], bx[b], by[b], cell_m)
+        z = lb.size
+        pts[n:n + z] = p
+        lab[n:n + z] = lb
+        cell[n:n + z] = cl
+        n += z
+        off[q + 1] = n
+        c_off[q] = m
+        if z > 0:
+            ix0, ix1, iy0, iy1 = _window_bounds(cl)
+            nx, ny = ix1 - ix0 + 1, iy1 - iy0 + 1
+            if nx * ny <= 4 * z + 1024:
+                u, cnt = _table_counts(cl, ix0, iy0, nx, ny)
+                cells[m:m + u.size] = u
+                counts[m:m + u.size] = cnt
+                m += u.size
+            else:
+                c_off[q] = m + 1        # marks "not counted" (cz < ca below)
+        c_off[q + 1] = m
+    return pts[:n], lab[:n], cell[:n], off, cells[:m], counts[:m], c_off
 
 
 def _place_on_segment(length: np.ndarray, start: float, span: float,

@@ -10,7 +10,7 @@ import numpy as np
 
 from ..config import PerceptionConfig
 from . import box_kernels, detector, grid, payload, shape
-from .lidar import random_urban_boxes, scan
+from .lidar import random_urban_boxes, scan, scan_many, visible_ids
 
 
 def warm_up(cfg: PerceptionConfig) -> None:
@@ -22,5 +22,7 @@ def warm_up(cfg: PerceptionConfig) -> None:
     grid.warm_up()
     payload.intensity(np.zeros((1, 3)), np.zeros((1, 2)), cfg.lidar_height_m)
     rng = np.random.default_rng(0)
-    frame = scan(0, random_urban_boxes(3, rng), None, cfg, rng)
+    boxes = random_urban_boxes(3, rng)
+    frame = scan(0, boxes, None, cfg, rng)
     frame.density()
+    visible_ids(scan_many([0, 1], boxes, None, cfg, rng))

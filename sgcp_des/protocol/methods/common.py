@@ -229,8 +229,9 @@ class CooperativeMethod(Method):
         vel = snap.velocity_xy()
         xys = np.column_stack([snap.x[rows], snap.y[rows]]).astype(float)
         self._prime_regions(xys)
-        for vid, r, xy in zip(vids.tolist(), rows.tolist(), xys, strict=True):
-            cloud = lidar.scan(r, boxes, self._building_edges, self.pcfg, rng, self.geometry)
+        clouds = lidar.scan_many(rows, boxes, self._building_edges, self.pcfg, rng,
+                                 self.geometry)
+        for vid, r, xy, cloud in zip(vids.tolist(), rows.tolist(), xys, clouds, strict=True):
             cells, rho = cloud.density()
             frames[vid] = CavFrame(vid, cloud, xy.copy(), vel[r].copy(), cells, rho,
                                    self.region(xy, self.pcfg.r_sens_m))
