@@ -159,8 +159,7 @@ class Detections:
     def subset(self, idx: np.ndarray) -> Detections:
         """Rows ``idx`` (index array or boolean mask)."""
         sel = np.asarray(idx)
-        if sel.dtype == np.bool_:
-            sel = np.flatnonzero(sel)
+        sel = np.flatnonzero(sel) if sel.dtype == np.bool_ else sel.astype(np.intp, copy=False)
         fl, it = self.packed()
         return Detections.from_packed(np.take(fl, sel, axis=1), np.take(it, sel, axis=1),
                                       np.asarray(self.source)[sel])
@@ -415,11 +414,11 @@ def _geometry_true_positives(ids: np.ndarray, row: np.ndarray, n: np.ndarray,
         ex, u, z, cnt, _f64(cov_u), _f64(cov_v), rng_m, np.ascontiguousarray(ids, np.int64),
         np.ascontiguousarray(row, np.int64), _f64(truth.x), _f64(truth.y),
         _f64(truth.heading), _f64(tc), _f64(ts), _f64(truth.length), _f64(truth.width),
-        np.array([cfg.det_pmax, cfg.det_min_points, cfg.det_unseen_sigma_rel,
-                  cfg.det_geo_sigma_min_m, cfg.det_geo_sigma0_m, cfg.det_range_sigma_rel,
-                  cfg.det_size_sigma_min_rel, cfg.det_size_sigma_rel,
-                  cfg.det_yaw_sigma_min_deg, cfg.det_yaw_sigma0_deg,
-                  cfg.det_yaw_unseen_gain], dtype=np.float64))
+        (float(cfg.det_pmax), float(cfg.det_min_points), float(cfg.det_unseen_sigma_rel),
+         float(cfg.det_geo_sigma_min_m), float(cfg.det_geo_sigma0_m),
+         float(cfg.det_range_sigma_rel), float(cfg.det_size_sigma_min_rel),
+         float(cfg.det_size_sigma_rel), float(cfg.det_yaw_sigma_min_deg),
+         float(cfg.det_yaw_sigma0_deg), float(cfg.det_yaw_unseen_gain)))
 
 
 @njit(cache=True)
@@ -522,34 +521,41 @@ def detect_cloud(cloud: PointCloud, truth: Boxes, rng: np.random.Generator,
     if cfg.detector == "count":
         ids, counts = cloud.object_counts()
         return detect(ids, counts, truth, rng, cfg, cloud.ground_xy, source)
-    ids, row, n, cov_u, cov_v, _, spread, rng_m, _ = cloud_features(cloud, truth)
+    ids, row, n, cov_u, cov_v, _, spread, rng_m, _, n_ground = cloud_features(cloud, truth)
     fl, it = _geometry_true_positives(ids, row, n, cov_u, cov_v, spread, rng_m, truth, rng,
                                       cfg)
     rate = cfg.det_geo_fp_per_frame
     n_fp = int(rng.poisson(rate)) if rate > 0 else 0
-    if n_fp:
-        ground = np.flatnonzero(np.asarray(cloud.hit) == GROUND)
-        if len(ground):
-            pick = ground[rng.integers(0, len(ground), n_fp)]
-            jit = rng.normal(0.0, FP_JITTER_M, (n_fp, 2))
-            fyaw = rng.uniform(-np.pi, np.pi, n_fp)
-            fsc = rng.uniform(0.05, cfg.det_geo_fp_score_max, n_fp)
-            ffl, fit = _ghost_rows(_f64(cloud.points).reshape(-1, 3), pick, jit, fyaw, fsc,
-                                   FP_LENGTH_M, FP_WIDTH_M)
-            fl = np.concatenate([fl, ffl], axis=1)
-            it = np.concatenate([it, fit], axis=1)
+    if n_fp and n_ground:
+        pick = rng.integers(0, n_ground, n_fp)
+        jit = rng.normal(0.0, FP_JITTER_M, (n_fp, 2))
+        fyaw = rng.uniform(-np.pi, np.pi, n_fp)
+        fsc = rng.uniform(0.05, cfg.det_geo_fp_score_max, n_fp)
+        ffl, fit = _ghost_rows(_f64(cloud.points).reshape(-1, 3),
+                               np.ascontiguousarray(cloud.hit, dtype=np.int64), n_ground,
+                               pick, jit, fyaw, fsc, FP_LENGTH_M, FP_WIDTH_M)
+        fl = np.concatenate([fl, ffl], axis=1)
+        it = np.concatenate([it, fit], axis=1)
     return Detections.from_packed(fl, it, np.full(fl.shape[1], source, dtype=object))
 
 
 @njit(cache=True)
-def _ghost_rows(points, pick, jit, fyaw, fsc, length, width):
-    """Packed false positives (:func:`_false_positives`' arithmetic) on the points ``pick``."""
+def _ghost_rows(points, hit, n_ground, pick, jit, fyaw, fsc, length, width):
+    """Packed false positives (:func:`_false_positives`' arithmetic) on the ground returns
+    ``pick`` (indices among the ``n_ground`` ground returns, in point order)."""
+    ground = np.empty(n_ground, dtype=np.int64)
+    g = 0
+    for p in range(hit.size):
+        if hit[p] == GROUND:
+            ground[g] = p
+            g += 1
     k = pick.size
     fl = np.empty((6, k))
     it = np.empty((2, k), dtype=np.int64)
     for q in range(k):
-        fl[0, q] = points[pick[q], 0] + jit[q, 0]
-        fl[1, q] = points[pick[q], 1] + jit[q, 1]
+        p = ground[pick[q]]
+        fl[0, q] = points[p, 0] + jit[q, 0]
+        fl[1, q] = points[p, 1] + jit[q, 1]
         fl[2, q] = fyaw[q]
         fl[3, q] = length
         fl[4, q] = width

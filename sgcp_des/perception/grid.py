@@ -30,6 +30,8 @@ from functools import cached_property, reduce
 import numpy as np
 from numba import njit
 
+from .box_kernels import corners
+
 #: multiplier of ``ix`` in a packed cell id
 _IX_MUL = np.int64(2**31)
 #: offset added to ``iy`` so that it is non-negative in a packed cell id
@@ -261,15 +263,13 @@ def _stencil_cells(ix, iy, pts, st, cell_m, r2):
 def box_corners(x: np.ndarray, y: np.ndarray, yaw: np.ndarray, length: np.ndarray,
                 width: np.ndarray) -> np.ndarray:
     """Corners (n, 4, 2) in m of rotated rectangles, counter-clockwise: front-left
-    (+L/2, +W/2), rear-left, rear-right, front-right in the box frame, rotated by ``yaw``."""
-    x, y, yaw, length, width = (np.atleast_1d(np.asarray(a, dtype=float))
-                                for a in (x, y, yaw, length, width))
-    sx = np.array([0.5, -0.5, -0.5, 0.5])
-    sy = np.array([0.5, 0.5, -0.5, -0.5])
-    lx = length[:, None] * sx[None, :]
-    ly = width[:, None] * sy[None, :]
-    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-    return np.stack([x[:, None] + c * lx - s * ly, y[:, None] + s * lx + c * ly], axis=-1)
+    (+L/2, +W/2), rear-left, rear-right, front-right in the box frame, rotated by ``yaw``
+    (:func:`~sgcp_des.perception.box_kernels.corners`, the headings' cosines and sines
+    numpy's)."""
+    cols = np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, dtype=float))
+                                 for a in (x, y, yaw, length, width)))
+    b = np.ascontiguousarray(np.stack(cols, axis=-1).reshape(-1, 5))
+    return corners(b, np.cos(b[:, 2]), np.sin(b[:, 2]))
 
 
 @dataclass(frozen=True)

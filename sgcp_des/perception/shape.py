@@ -29,7 +29,7 @@ import numpy as np
 from numba import njit
 
 from .grid import Boxes
-from .lidar import PointCloud, _f64
+from .lidar import GROUND, PointCloud, _f64
 
 #: distance within which a return counts as lying on a face of the box, m
 FACE_TOL_M = 0.05
@@ -170,13 +170,15 @@ def _object_sensor_pairs(obj, run, run_sensor, k, n_src):
 def _object_index(hit, sid, order):
     """Per point its object index (-1: ground, building or an id absent from the sorted
     truth ids ``sid``), objects numbered in id order, with their ids and truth rows
-    (``order`` the truth row of each sorted id): a binary search per point and a mark per
-    truth vehicle instead of a sort of every point."""
+    (``order`` the truth row of each sorted id), and the number of ground returns: a binary
+    search per point and a mark per truth vehicle instead of a sort of every point."""
     rank = np.full(hit.size, -1, dtype=np.int64)
     slot = np.zeros(sid.size, dtype=np.int64)
+    n_ground = 0
     for p in range(hit.size):
         h = hit[p]
         if h < 0:
+            n_ground += h == GROUND
             continue
         r = np.searchsorted(sid, h)
         if r < sid.size and sid[r] == h:
@@ -199,7 +201,7 @@ def _object_index(hit, sid, order):
     for p in range(hit.size):
         if rank[p] >= 0:
             obj[p] = slot[rank[p]]
-    return obj, ids, row
+    return obj, ids, row, n_ground
 
 
 @njit(cache=True)
@@ -276,8 +278,8 @@ def _view_features(obj, src, cx, cy, k):
 @njit(cache=True)
 def _cloud_features(points, hit, src, has_src, sid, order, tx, ty, tc, ts, tl, tw, tol_m):
     """All per-object features of a point set in one compiled call (:func:`object_geometry`):
-    ``(ids, row, n, cov_u, cov_v, faces, spread, range_m, n_views)``."""
-    obj, ids, row = _object_index(hit, sid, order)
+    ``(ids, row, n, cov_u, cov_v, faces, spread, range_m, n_views, n_ground)``."""
+    obj, ids, row, n_ground = _object_index(hit, sid, order)
     k = ids.size
     n, span_u, span_v, faces = _group_extents(points, obj, row, tx, ty, tc, ts, tl, tw, k,
                                               tol_m)
@@ -297,7 +299,7 @@ def _cloud_features(points, hit, src, has_src, sid, order, tx, ty, tc, ts, tl, t
         spread = np.zeros(k)
         rng_m = np.full(k, np.nan)
         n_views = np.zeros(k, dtype=np.int64)
-    return ids, row, n, cov_u, cov_v, faces, spread, rng_m, n_views
+    return ids, row, n, cov_u, cov_v, faces, spread, rng_m, n_views, n_ground
 
 
 #: stand-in for the sensor positions of a point set without them (never read)
@@ -307,8 +309,9 @@ _NO_SRC = np.zeros((0, 2))
 def cloud_features(cloud: PointCloud, truth: Boxes, tol_m: float = FACE_TOL_M,
                    ) -> tuple[np.ndarray, ...]:
     """:func:`object_geometry`'s columns ``(ids, row, n, cov_u, cov_v, faces, spread,
-    range_m, n_views)`` with ``row`` the truth row of each object, in one compiled call (the
-    headings' cosines and sines are numpy's, once per truth)."""
+    range_m, n_views)`` with ``row`` the truth row of each object, and the number of ground
+    returns, in one compiled call (the headings' cosines and sines are numpy's, once per
+    truth)."""
     order, sid = truth.id_order
     tc, ts = truth.heading_trig
     src = cloud.src_xy
@@ -326,8 +329,8 @@ def object_geometry(cloud: PointCloud, truth: Boxes, tol_m: float = FACE_TOL_M,
     The per-point passes run compiled (:func:`cloud_features`); the box frame uses numpy's
     cosines and sines of the headings, so the features equal the array formulation's to the
     bit."""
-    ids, _, n, cov_u, cov_v, faces, spread, rng_m, n_views = cloud_features(cloud, truth,
-                                                                            tol_m)
+    ids, _, n, cov_u, cov_v, faces, spread, rng_m, n_views, _ = cloud_features(cloud, truth,
+                                                                               tol_m)
     if len(ids) == 0:
         return _empty()
     return ObjectGeometry(ids, n, cov_u, cov_v, faces, spread, rng_m, n_views)

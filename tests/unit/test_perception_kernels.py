@@ -232,12 +232,25 @@ def test_lazy_anchors_equal_eager_ones():
 # ------------------------------------------------------------------ boxes, NMS and AP
 
 
+def box_corners_reference(x, y, yaw, length, width):
+    """The array formulation of the corners (front-left, rear-left, rear-right,
+    front-right: ``x + c lx - s ly``, ``y + s lx + c ly``)."""
+    sx = np.array([0.5, -0.5, -0.5, 0.5])
+    sy = np.array([0.5, 0.5, -0.5, -0.5])
+    lx = length[:, None] * sx[None, :]
+    ly = width[:, None] * sy[None, :]
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    return np.stack([x[:, None] + c * lx - s * ly, y[:, None] + s * lx + c * ly], axis=-1)
+
+
 def test_corners_equal_box_corners():
     rng = np.random.default_rng(9)
     b = np.column_stack([rng.uniform(-50, 50, (40, 2)), rng.uniform(-4, 4, 40),
                          rng.uniform(1, 9, (40, 2))])
     got = corners(b, np.cos(b[:, 2]), np.sin(b[:, 2]))
-    assert got.tobytes() == box_corners(*b.T).tobytes()
+    assert got.tobytes() == box_corners_reference(*b.T).tobytes()
+    assert box_corners(*b.T).tobytes() == got.tobytes()
+    assert box_corners(1.0, 2.0, 0.5, 4.0, 2.0).shape == (1, 4, 2)   # scalars broadcast
 
 
 def nms_reference(boxes, scores, thr):
