@@ -152,8 +152,8 @@ class _Upload:
 
     def raw_points(self) -> np.ndarray:
         """The decoded positions (n, 3) of the ``raw`` bytes of the whole upload."""
-        if self.decoded is None:
-            self.decoded = decode(self.raw, "raw", self.precision_m)[0]
+        if self.decoded is None:    # contiguous: the fusion concatenates the segments' rows
+            self.decoded = np.ascontiguousarray(decode(self.raw, "raw", self.precision_m)[0])
         return self.decoded
 
 
