@@ -28,6 +28,7 @@ from sgcp_des.perception.lidar import (
     visible_ids,
 )
 from sgcp_des.perception.shape import object_geometry
+from tests.unit.test_perception_kernels import nms_reference
 
 CFG = PerceptionConfig()
 FRAME_FIELDS = ("points", "hit", "cell", "src_xy", "origin")
@@ -118,19 +119,6 @@ def test_packed_concat_and_subset_equal_the_columns():
         for k in Detections._FIELDS:
             np.testing.assert_array_equal(getattr(sub, k), getattr(got, k)[sel])
     assert len(Detections.concat([])) == 0 and len(Detections.empty().subset([])) == 0
-
-
-def nms_reference(b, s, thr):
-    order = np.argsort(-s, kind="stable")
-    alive = np.ones(len(order), dtype=bool)
-    for a in range(len(order)):
-        if alive[a]:
-            rest = np.arange(a + 1, len(order))
-            rest = rest[alive[rest]]
-            if len(rest):
-                iou = iou_pairs(np.repeat(b[order[a]][None], len(rest), 0), b[order[rest]])
-                alive[rest[iou > thr]] = False
-    return order[alive]
 
 
 @pytest.mark.parametrize("thr", [0.1, 0.5])
