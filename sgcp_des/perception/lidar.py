@@ -493,9 +493,11 @@ def _box_contacts(a, k, ti, to, tan_t, h, heights, ids, rows, t_in, t_obj, id_ob
     ``t_obj`` / ``id_obj`` (C, A) (module doc: the side face at ``t_in`` when ``0 <= z(t_in)
     <= h_k``, else the roof at ``t_roof = (h_k - h) / tan(theta)`` for a downward beam, when
     ``t_roof <= t_out``). Among equal distances the box entered first wins (``t_in`` (A, n)
-    the entries of the boxes before ``k``)."""
+    the entries of the boxes before ``k``). Only the channels :func:`_channel_span` leaves
+    can meet the box; the others are not visited."""
     hk = heights[rows[k]]
-    for ch in range(tan_t.size):
+    c0, c1 = _channel_span(tan_t, ti, to, h, hk)
+    for ch in range(c0, c1):
         tt = tan_t[ch]
         z_in = h + tt * ti
         if z_in >= 0.0 and z_in <= hk:
@@ -509,6 +511,42 @@ def _box_contacts(a, k, ti, to, tan_t, h, heights, ids, rows, t_in, t_obj, id_ob
                                                                rows)):
             t_obj[ch, a] = cand
             id_obj[ch, a] = ids[rows[k]]
+
+
+@njit(cache=True)
+def _channel_span(tan_t, ti, to, h, hk):
+    """Channels ``c0 .. c1 - 1`` of the descending tangents ``tan_t`` that can meet a box of
+    height ``hk`` entered at ``ti > 0`` and left at ``to`` (m): a side hit needs ``-h / ti
+    <= tan <= (hk - h) / ti``, a roof hit (``hk < h``) ``tan <= (hk - h) / to``; the bounds
+    are widened by a margin far above rounding, so every channel outside them fails
+    :func:`_box_contacts`' exact tests. All channels when the entry is at the sensor or the
+    tangents are not descending."""
+    n = tan_t.size
+    if not ti > 1e-6 or n < 2 or tan_t[0] < tan_t[n - 1]:
+        return 0, n
+    lo = -h / ti
+    hi = (hk - h) / to if hk < h else (hk - h) / ti
+    lo -= 1e-6 * (1.0 + abs(lo))
+    hi += 1e-6 * (1.0 + abs(hi))
+    c0 = 0                      # first channel with tan <= hi
+    c1 = n                      # one past the last channel with tan >= lo
+    a, b = 0, n
+    while a < b:
+        m = (a + b) // 2
+        if tan_t[m] <= hi:
+            b = m
+        else:
+            a = m + 1
+    c0 = a
+    a, b = c0, n
+    while a < b:
+        m = (a + b) // 2
+        if tan_t[m] >= lo:
+            a = m + 1
+        else:
+            b = m
+    c1 = a
+    return c0, c1
 
 
 @njit(cache=True)
@@ -529,15 +567,34 @@ def _cast(phase, dphi, cos_p, sin_p, tan_t, cos_t, h, range_m, bx, by, c, s, len
     tangents / cosines (C,); ``kept`` (C, A) or (1, 1) the returns not dropped. Returns the
     points (n, 3), hit labels (n,) and packed cells (n,) of the valid returns in
     (channel, azimuth) order. Azimuth ``a`` is ``phase + a dphi`` (rad)."""
-    n_ch = tan_t.size
+    n_beam = tan_t.size * cos_p.size
+    pts = np.empty((n_beam, 3))
+    lab = np.empty(n_beam, dtype=np.int64)
+    cell = np.empty(n_beam, dtype=np.int64)
+    t_obj = np.empty((tan_t.size, cos_p.size))
+    id_obj = np.empty((tan_t.size, cos_p.size), dtype=np.int64)
+    n = _cast_into(phase, dphi, cos_p, sin_p, tan_t, cos_t, h, range_m, bx, by, c, s, length,
+                   width, heights, ids, sensor, seg_a, seg_d, bld_h, kept, sx, sy, cell_m,
+                   pts, lab, cell, 0, t_obj, id_obj, np.empty(cos_p.size * bx.size))
+    return pts[:n], lab[:n], cell[:n]
+
+
+@njit(cache=True)
+def _cast_into(phase, dphi, cos_p, sin_p, tan_t, cos_t, h, range_m, bx, by, c, s, length,
+               width, heights, ids, sensor, seg_a, seg_d, bld_h, kept, sx, sy, cell_m, pts,
+               lab, cell, n0, t_obj, id_obj, t_in_buf):
+    """:func:`_cast` writing the returns into ``pts, lab, cell`` from row ``n0`` on
+    (returns the row after the last), with scratch ``t_obj``, ``id_obj`` (C, A) and
+    ``t_in_buf`` (A x boxes) supplied (a cycle's frames reuse them)."""
     n_az = cos_p.size
     rows = _near_boxes(sx, sy, bx, by, length, width, sensor, range_m)
     near = _near_edges(sx, sy, seg_a, seg_d, range_m)
-    t_obj = np.full((n_ch, n_az), np.inf)
-    id_obj = np.full((n_ch, n_az), GROUND, dtype=np.int64)
+    t_obj[:] = np.inf
+    id_obj[:] = GROUND
     # box-major: each box meets only the rays of its angular span; for a given beam the boxes
     # still come in row order, as the tie-break needs
-    t_in = np.full((n_az, rows.size), np.inf)
+    t_in = t_in_buf[:n_az * rows.size].reshape(n_az, rows.size)
+    t_in[:] = np.inf
     for k in range(rows.size):
         b = rows[k]
         half_diag = 0.5 * np.hypot(length[b], width[b])
@@ -553,22 +610,20 @@ def _cast(phase, dphi, cos_p, sin_p, tan_t, cos_t, h, range_m, bx, by, c, s, len
     if near.size:
         for a in range(n_az):
             t_wall[a] = _wall_distance(sx, sy, cos_p[a], sin_p[a], seg_a, seg_d, near)
-    return _returns(t_obj, id_obj, t_wall, cos_p, sin_p, tan_t, cos_t, h, range_m, bld_h,
-                    kept, sx, sy, cell_m)
+    return _returns_into(t_obj, id_obj, t_wall, cos_p, sin_p, tan_t, cos_t, h, range_m,
+                         bld_h, kept, sx, sy, cell_m, pts, lab, cell, n0)
 
 
 @njit(cache=True)
-def _returns(t_obj, id_obj, t_wall, cos_p, sin_p, tan_t, cos_t, h, range_m, bld_h, kept,
-             sx, sy, cell_m):
+def _returns_into(t_obj, id_obj, t_wall, cos_p, sin_p, tan_t, cos_t, h, range_m, bld_h,
+                  kept, sx, sy, cell_m, pts, lab, cell, n0):
     """The nearest of box, wall and ground contact per beam, the valid returns (in range,
-    not dropped) as points, labels and packed cells (:mod:`.grid`'s packing), in one pass
-    over the beams (outputs sliced from beam-sized buffers)."""
+    not dropped) as points, labels and packed cells (:mod:`.grid`'s packing) into rows
+    ``n0, n0 + 1, ...`` of ``pts, lab, cell``, in one pass over the beams; returns the row
+    after the last."""
     n_ch, n_az = t_obj.shape
-    pts = np.empty((n_ch * n_az, 3))
-    lab = np.empty(n_ch * n_az, dtype=np.int64)
-    cell = np.empty(n_ch * n_az, dtype=np.int64)
     per_beam = kept.shape[0] > 1
-    n = 0
+    n = n0
     for ch in range(n_ch):
         tt = tan_t[ch]
         t_gnd = -h / tt if tt < 0.0 else np.inf
@@ -597,7 +652,7 @@ def _returns(t_obj, id_obj, t_wall, cos_p, sin_p, tan_t, cos_t, h, range_m, bld_
             cell[n] = (np.int64(np.floor(px / cell_m)) * _IX_MUL
                        + (np.int64(np.floor(py / cell_m)) + _IY_OFF))
             n += 1
-    return pts[:n], lab[:n], cell[:n]
+    return n
 
 
 def scan_all(cav_indices: Sequence[int] | np.ndarray, boxes: Boxes,
@@ -674,18 +729,19 @@ def _cast_many(rows, phase, dphi, cos_p, sin_p, tan_t, cos_t, h, range_m, bx, by
     cells = np.empty(k * n_beam, dtype=np.int64)
     counts = np.empty(k * n_beam, dtype=np.int64)
     c_off = np.zeros(k + 1, dtype=np.int64)
+    t_obj = np.empty((tan_t.size, cos_p.shape[1]))
+    id_obj = np.empty((tan_t.size, cos_p.shape[1]), dtype=np.int64)
+    t_in_buf = np.empty(cos_p.shape[1] * bx.size)
     n = 0
     m = 0
     for q in range(k):
         b = rows[q]
-        p, lb, cl = _cast(phase[q], dphi, cos_p[q], sin_p[q], tan_t, cos_t, h, range_m, bx,
-                          by, c, s, length, width, heights, ids, b, seg_a, seg_d, bld_h,
-                          kept[q], bx[b], by[b], cell_m)
-        z = lb.size
-        pts[n:n + z] = p
-        lab[n:n + z] = lb
-        cell[n:n + z] = cl
-        n += z
+        n0 = n
+        n = _cast_into(phase[q], dphi, cos_p[q], sin_p[q], tan_t, cos_t, h, range_m, bx, by,
+                       c, s, length, width, heights, ids, b, seg_a, seg_d, bld_h, kept[q],
+                       bx[b], by[b], cell_m, pts, lab, cell, n, t_obj, id_obj, t_in_buf)
+        z = n - n0
+        cl = cell[n0:n]
         off[q + 1] = n
         c_off[q] = m
         if z > 0:
