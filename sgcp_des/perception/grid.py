@@ -25,10 +25,12 @@ mobility module.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import reduce
+from functools import cached_property, reduce
 
 import numpy as np
 from numba import njit
+
+from .box_kernels import corners
 
 #: multiplier of ``ix`` in a packed cell id
 _IX_MUL = np.int64(2**31)
@@ -261,15 +263,13 @@ def _stencil_cells(ix, iy, pts, st, cell_m, r2):
 def box_corners(x: np.ndarray, y: np.ndarray, yaw: np.ndarray, length: np.ndarray,
                 width: np.ndarray) -> np.ndarray:
     """Corners (n, 4, 2) in m of rotated rectangles, counter-clockwise: front-left
-    (+L/2, +W/2), rear-left, rear-right, front-right in the box frame, rotated by ``yaw``."""
-    x, y, yaw, length, width = (np.atleast_1d(np.asarray(a, dtype=float))
-                                for a in (x, y, yaw, length, width))
-    sx = np.array([0.5, -0.5, -0.5, 0.5])
-    sy = np.array([0.5, 0.5, -0.5, -0.5])
-    lx = length[:, None] * sx[None, :]
-    ly = width[:, None] * sy[None, :]
-    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-    return np.stack([x[:, None] + c * lx - s * ly, y[:, None] + s * lx + c * ly], axis=-1)
+    (+L/2, +W/2), rear-left, rear-right, front-right in the box frame, rotated by ``yaw``
+    (:func:`~sgcp_des.perception.box_kernels.corners`, the headings' cosines and sines
+    numpy's)."""
+    cols = np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, dtype=float))
+                                 for a in (x, y, yaw, length, width)))
+    b = np.ascontiguousarray(np.stack(cols, axis=-1).reshape(-1, 5))
+    return corners(b, np.cos(b[:, 2]), np.sin(b[:, 2]))
 
 
 @dataclass(frozen=True)
@@ -321,10 +321,22 @@ class Boxes:
         """(n, 5) array ``x, y, yaw, length, width`` for the BEV IoU functions."""
         return np.stack([self.x, self.y, self.heading, self.length, self.width], axis=-1)
 
+    @cached_property
+    def id_order(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(order, sorted_ids)``: the rows in increasing id (stable) and the ids so sorted
+        (int64, contiguous). Computed once per instance: a cycle's truth boxes are asked by
+        every CAV's detector and scan (the arrays are treated as immutable)."""
+        order = np.argsort(self.ids, kind="stable")
+        return order, np.ascontiguousarray(self.ids[order], dtype=np.int64)
+
+    @cached_property
+    def heading_trig(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(cos, sin)`` of the headings (numpy's, once per instance)."""
+        return np.cos(self.heading), np.sin(self.heading)
+
     def index_of(self, ids: np.ndarray) -> np.ndarray:
         """Row index of each vehicle id in ``ids`` (-1 where unknown)."""
-        order = np.argsort(self.ids, kind="stable")
-        sid = self.ids[order]
+        order, sid = self.id_order
         q = np.asarray(ids, dtype=np.int64)
         if len(sid) == 0:
             return np.full(q.shape, -1, dtype=np.int64)
