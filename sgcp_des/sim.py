@@ -10,7 +10,10 @@ remembered (:meth:`Simulation.vehicles_frame`, ``vehicles.parquet``).
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,6 +28,36 @@ from .radio.mac import Sidelink
 from .rng import RngStreams
 from .trace import TraceSinks
 from .units import ms_to_us, s_to_us
+
+
+#: generation-0 threshold of Python's cyclic garbage collector during a run (CPython's
+#: default is 700 allocations)
+RUN_GC_GEN0 = 50_000
+
+
+@contextlib.contextmanager
+def collector_for_run() -> Iterator[None]:
+    """Python's cyclic garbage collector tuned for the event loop, restored afterwards.
+
+    A run allocates millions of short-lived objects (events, packets, TBs) that reference
+    counting frees; at CPython's default the collector still walks the young generation every
+    700 allocations and every live object (the world built at setup, compiled kernels' caches)
+    at each full collection, ~3 % of an SGCP run. Inside the block the objects alive at its
+    start are frozen out of collection (``gc.freeze``) and the young generation is collected
+    every :data:`RUN_GC_GEN0` allocations. Garbage cycles are still collected, later; nothing
+    the run computes depends on when. A caller that froze objects itself keeps its freeze
+    (then nothing is frozen or unfrozen here)."""
+    old = gc.get_threshold()
+    own_freeze = gc.get_freeze_count() == 0
+    if own_freeze:
+        gc.freeze()
+    gc.set_threshold(RUN_GC_GEN0, old[1], old[2])
+    try:
+        yield
+    finally:
+        gc.set_threshold(*old)
+        if own_freeze:
+            gc.unfreeze()
 
 
 @dataclass
@@ -177,7 +210,8 @@ class Simulation:
         from .metrics import compute_metrics
 
         self.env.process(self._driver())
-        self.env.run(until=self.end_us)
+        with collector_for_run():
+            self.env.run(until=self.end_us)
         self.sidelink.flush_messages()
         metrics = compute_metrics(self)
         metrics.update(self.method.finalize())

@@ -1,0 +1,54 @@
+"""The run's garbage-collector settings are confined to the run."""
+
+import gc
+
+import pytest
+
+from sgcp_des.sim import RUN_GC_GEN0, collector_for_run
+
+
+def test_collector_settings_apply_inside_and_are_restored():
+    before = gc.get_threshold()
+    frozen = gc.get_freeze_count()
+    with collector_for_run():
+        assert gc.get_threshold()[0] == RUN_GC_GEN0
+        assert gc.get_threshold()[1:] == before[1:]
+        assert gc.get_freeze_count() >= frozen
+    assert gc.get_threshold() == before
+    assert gc.get_freeze_count() == frozen
+
+
+def test_a_callers_own_freeze_is_kept():
+    keep = [object() for _ in range(10)]
+    gc.freeze()
+    try:
+        frozen = gc.get_freeze_count()
+        with collector_for_run():
+            assert gc.get_freeze_count() == frozen
+        assert gc.get_freeze_count() == frozen
+    finally:
+        gc.unfreeze()
+    del keep
+
+
+def test_collector_settings_are_restored_when_the_run_raises():
+    before = gc.get_threshold()
+    with pytest.raises(RuntimeError), collector_for_run():
+        raise RuntimeError("boom")
+    assert gc.get_threshold() == before
+    assert gc.get_freeze_count() == 0
+
+
+def test_cycles_made_inside_are_still_collected():
+    import weakref
+
+    class Node:
+        pass
+
+    with collector_for_run():
+        a, b = Node(), Node()
+        a.other, b.other = b, a
+        ref = weakref.ref(a)
+        del a, b
+        gc.collect()
+        assert ref() is None
