@@ -326,10 +326,10 @@ class CavAgent:
         self.io.send_beacon(msg, cs.t0 + self.p.t_beacon_us)
 
     def _on_beacon(self, msg: StatusBeacon) -> None:
+        got = msg.received(self.p.quant)
         self.state.neighbours[msg.src] = Neighbour(
-            msg.src, msg.cycle, np.array([msg.x_m, msg.y_m]), np.array([msg.vx_mps, msg.vy_mps]),
-            msg.role, msg.cluster, msg.cells, msg.densities(self.p.quant),
-            msg.cluster_size, frozenset(msg.members.tolist()))
+            msg.src, msg.cycle, got.xy, got.v, msg.role, msg.cluster, msg.cells, got.rho,
+            msg.cluster_size, got.members)
 
     # ------------------------------------------------------------------ cluster view
 
@@ -449,17 +449,15 @@ class CavAgent:
         own_cells = fr.sens_cells
         cell_lists = [own_cells] + [nb.cells for nb in nbs]
         req_lists = [self.region(q, p.r_req_m) for q in xy]
+        sens_lists = [self.region(q, p.r_sens_m) for q in xy]
         cells = np.unique(np.concatenate(cell_lists + req_lists))
         n, c = len(ids), len(cells)
         rho = np.zeros((n, c))
-        sens = np.zeros((n, c), dtype=bool)
-        req = np.zeros((n, c), dtype=bool)
-        rho[0, np.searchsorted(cells, own_cells)] = fr.rho_of(own_cells)
-        for k, nb in enumerate(nbs, start=1):
-            rho[k, np.searchsorted(cells, nb.cells)] = nb.rho
-        for k in range(n):
-            sens[k, np.searchsorted(cells, self.region(xy[k], p.r_sens_m))] = True
-            req[k, np.searchsorted(cells, req_lists[k])] = True
+        # every row's cells placed at once: (row, position in the universe) pairs
+        rho[_rows_of(cell_lists), np.searchsorted(cells, np.concatenate(cell_lists))] = (
+            np.concatenate([fr.rho_of(own_cells)] + [nb.rho for nb in nbs]))
+        sens = _mask_of(cells, sens_lists)
+        req = _mask_of(cells, req_lists)
         labels = np.array([st.cluster] + [nb.cluster for nb in nbs], dtype=np.int64)
         sizes = {int(nb.vid): nb.cluster_size for nb in nbs if nb.role == "leader"}
         return LocalGame(ids, xy, vel, cells, rho, sens, req, labels, sizes)
@@ -689,18 +687,19 @@ class CavAgent:
         cells = np.unique(np.concatenate([self.region(q, p.r_req_m) for q in xy]))
         n = len(ids)
         rho = np.zeros((n, len(cells)))
-        sens = np.zeros((n, len(cells)), dtype=bool)
         rho[0] = fr.rho_of(cells)
-        for k, m in enumerate(mem, start=1):
-            nb = st.neighbours[m]
-            rho[k] = _on_cells(cells, nb.cells, nb.rho)
-        for k in range(n):
-            s = self.region(xy[k], p.r_sens_m)
-            sens[k] = _on_cells(cells, s, np.ones(len(s))) > 0
+        nbs = [st.neighbours[m] for m in mem]
+        rows, pos, vals = _placed(cells, [nb.cells for nb in nbs], [nb.rho for nb in nbs])
+        rho[rows + 1, pos] = vals
+        sens_lists = [self.region(q, p.r_sens_m) for q in xy]
+        rows, pos, _ = _placed(cells, sens_lists, None)
+        sens = np.zeros((n, len(cells)), dtype=bool)
+        sens[rows, pos] = True
+        out = [nb for v, nb in st.neighbours.items()
+               if v not in members and v != self.vid and nb.cycle == cs.cycle]
+        _, pos, vals = _placed(cells, [nb.cells for nb in out], [nb.rho for nb in out])
         others = np.zeros(len(cells))
-        for v, nb in st.neighbours.items():
-            if v not in members and v != self.vid and nb.cycle == cs.cycle:
-                others = np.maximum(others, _on_cells(cells, nb.cells, nb.rho))
+        np.maximum.at(others, pos, vals)
         cs.inputs = ClusterInputs(ids, xy, cells, rho, sens, others)
         return cs.inputs
 
@@ -708,18 +707,20 @@ class CavAgent:
         inp = self._cluster_inputs(cs)
         # Alg. 2: observe the other leaders' latest rho_hat (their DensityClaims)
         others = inp.others.copy()
+        claims = list(cs.claims.values())
+        _, pos, vals = _placed(inp.cells, [c.cells for c in claims],
+                               [c.densities(self.p.quant) for c in claims])
+        np.maximum.at(others, pos, vals)
         claimed: set[int] = set()
         for ld, claim in cs.claims.items():
-            others = np.maximum(others, _on_cells(inp.cells, claim.cells,
-                                                  claim.densities(self.p.quant)))
             # subchannels claimed by conflicting leaders of higher priority (lower id)
             nb = self.state.neighbours.get(ld)
             if (ld < self.vid and nb is not None
                     and np.linalg.norm(nb.xy - inp.xy[0]) <= 2 * self.p.comm_range_m):
                 claimed.update(int(k) for k in claim.subchannels)
         cur_local = None
-        if (current is not None and np.array_equal(current.ids, inp.ids)
-                and np.array_equal(current.cells, inp.cells)):
+        if (current is not None and scheduling.same_array(current.ids, inp.ids)
+                and scheduling.same_array(current.cells, inp.cells)):
             cur_local = current.schedule
         links = self._planning_links(inp.ids)
         game = ClusterGame(members=np.arange(1, len(inp.ids)), rho=inp.rho, sens=inp.sens,
@@ -817,7 +818,8 @@ class _LocalSchedule:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, _LocalSchedule):
             return NotImplemented
-        return (np.array_equal(self.ids, other.ids) and np.array_equal(self.cells, other.cells)
+        return (scheduling.same_array(self.ids, other.ids)
+                and scheduling.same_array(self.cells, other.cells)
                 and self.schedule == other.schedule)
 
     __hash__ = None  # type: ignore[assignment]
@@ -825,16 +827,35 @@ class _LocalSchedule:
 
 def _same_claim(a: DensityClaim, b: DensityClaim) -> bool:
     """Whether two claims of a leader announce the same rho_hat and subchannels."""
-    return (np.array_equal(a.cells, b.cells) and np.array_equal(a.density_code, b.density_code)
-            and np.array_equal(a.subchannels, b.subchannels))
+    same = scheduling.same_array
+    return (same(a.cells, b.cells) and same(a.density_code, b.density_code)
+            and same(a.subchannels, b.subchannels))
 
 
-def _on_cells(universe: np.ndarray, cells: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """``values`` of ``cells`` placed on the sorted cell ``universe`` (0 elsewhere)."""
-    out = np.zeros(len(universe))
-    if len(cells) == 0 or len(universe) == 0:
-        return out
-    pos = np.minimum(np.searchsorted(universe, cells), len(universe) - 1)
-    ok = universe[pos] == cells
-    out[pos[ok]] = np.asarray(values, dtype=float)[ok]
+def _rows_of(lists: list[np.ndarray]) -> np.ndarray:
+    """Row index of every entry of ``np.concatenate(lists)`` (row k: ``lists[k]``)."""
+    return np.repeat(np.arange(len(lists)), [len(a) for a in lists])
+
+
+def _mask_of(universe: np.ndarray, lists: list[np.ndarray]) -> np.ndarray:
+    """(len(lists), len(universe)) bool: row k marks the cells of ``lists[k]`` (all of them
+    in the sorted ``universe``)."""
+    out = np.zeros((len(lists), len(universe)), dtype=bool)
+    out[_rows_of(lists), np.searchsorted(universe, np.concatenate(lists))] = True
     return out
+
+
+def _placed(universe: np.ndarray, lists: list[np.ndarray], values: list[np.ndarray] | None
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where the entries of ``lists`` (row k: ``lists[k]``, cells) fall on the sorted cell
+    ``universe``: (row, position, value) of each entry that is in it (``values[k]``: the
+    values of ``lists[k]``; None: no values, an empty array is returned)."""
+    if not lists or len(universe) == 0:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty, np.zeros(0)
+    flat = np.concatenate(lists)
+    pos = np.minimum(np.searchsorted(universe, flat), len(universe) - 1)
+    ok = universe[pos] == flat
+    vals = (np.concatenate(values).astype(float, copy=False)[ok] if values is not None
+            else np.zeros(0))
+    return _rows_of(lists)[ok], pos[ok], vals

@@ -105,7 +105,12 @@ def v_early(i: int, members, rho: np.ndarray, req: np.ndarray, f: Utility,
     from it if present, so the call on i's own coalition gives V_i^early(S_i minus i).
     ``sens`` (G_i^sens mask) defaults to rho_i,g > 0, which gives the same sum because the
     term vanishes where rho_i,g = 0. Empty S gives 0."""
-    s = _without(members, i)
+    return _v_early(i, _without(members, i), rho, req, f, sens)
+
+
+def _v_early(i: int, s: np.ndarray, rho: np.ndarray, req: np.ndarray, f: Utility,
+             sens: np.ndarray | None) -> float:
+    """:func:`v_early` over ``s`` (sorted unique local indices, i not among them)."""
     if s.size == 0:
         return 0.0
     mask = req[s].any(axis=0)
@@ -123,7 +128,12 @@ def predicted_position(i: int, members, x: np.ndarray, v: np.ndarray,
     v_bar_S is the mean velocity of the coalition S that i evaluates, *without* i: the paper
     defines the deviation relative to "the average ... of its [S's] members", and i is not yet
     a member (for i's own coalition, S_i minus i). With S empty, p_i = x_i."""
-    s = _without(members, i)
+    return _predicted(i, _without(members, i), x, v, t_stab_s)
+
+
+def _predicted(i: int, s: np.ndarray, x: np.ndarray, v: np.ndarray,
+               t_stab_s: float) -> np.ndarray:
+    """:func:`predicted_position` over ``s`` (sorted unique, without i)."""
     if s.size == 0:
         return np.asarray(x[i], dtype=float).copy()
     return np.asarray(x[i], dtype=float) + (v[i] - v[s].mean(axis=0)) * float(t_stab_s)
@@ -137,10 +147,16 @@ def beta(i: int, members, x: np.ndarray, v: np.ndarray, t_stab_s: float, r_sens:
     (:func:`predicted_position`); ``cells_within`` returns global ids, so |G_i^pred| also
     counts predicted cells outside the local universe ``cells`` (they are never in G_S^req,
     which is built from ``req`` over ``cells``). Empty S or empty G_i^pred give 0."""
-    s = _without(members, i)
+    return _beta(i, _without(members, i), x, v, t_stab_s, r_sens, cells_within, cells, req)
+
+
+def _beta(i: int, s: np.ndarray, x: np.ndarray, v: np.ndarray, t_stab_s: float,
+          r_sens: float, cells_within: CellsWithin, cells: np.ndarray,
+          req: np.ndarray) -> float:
+    """:func:`beta` over ``s`` (sorted unique, without i)."""
     if s.size == 0:
         return 0.0
-    pred = np.unique(np.asarray(cells_within(predicted_position(i, s, x, v, t_stab_s),
+    pred = np.unique(np.asarray(cells_within(_predicted(i, s, x, v, t_stab_s),
                                              float(r_sens)), dtype=np.int64))
     if pred.size == 0:
         return 0.0
@@ -301,13 +317,33 @@ class _Game:
     cells_within: CellsWithin | None
     cells: np.ndarray
     neighbour_dist: float
+    #: f(rho) of every vehicle and cell (f is elementwise: the same values as f of any rows)
+    f_rho: np.ndarray
+
+    @classmethod
+    def of(cls, x, v, rho, sens, req, f: Utility, n_max, t_stab_s, r_sens,
+           cells_within: CellsWithin | None, cells, neighbour_dist) -> _Game:
+        r = np.asarray(rho, float)
+        return cls(np.asarray(x, float), np.asarray(v, float), r, np.asarray(sens, bool),
+                   np.asarray(req, bool), f, int(n_max), float(t_stab_s), float(r_sens),
+                   cells_within, np.asarray(cells, np.int64), float(neighbour_dist), f(r))
 
     def dv(self, i: int, members: np.ndarray) -> float:
-        return delta_v(i, members, self.rho, self.req, self.f, self.x, self.v, self.t_stab_s,
-                       self.r_sens, self.cells_within, self.cells, self.sens)
+        """:func:`delta_v` of i joining ``members`` (sorted unique local indices)."""
+        s = members[members != i]
+        ve = _v_early(i, s, self.rho, self.req, self.f, self.sens)
+        if ve == 0.0 or self.cells_within is None:
+            return ve
+        return _beta(i, s, self.x, self.v, self.t_stab_s, self.r_sens, self.cells_within,
+                     self.cells, self.req) * ve
 
     def value(self, members: np.ndarray) -> float:
-        return coalition_value(members, self.rho, self.f)
+        """:func:`coalition_value` of ``members`` (sorted unique local indices) with
+        f(rho_i,g) read from ``f_rho``."""
+        m = members
+        if m.size == 0:
+            return 0.0
+        return float(np.sum(self.f(self.rho[m].sum(axis=0)) - self.f_rho[m].max(axis=0)))
 
 
 def _candidates(g: _Game, i: int, labels: np.ndarray, acceptance: str, min_gain: float,
@@ -331,7 +367,7 @@ def _candidates(g: _Game, i: int, labels: np.ndarray, acceptance: str, min_gain:
         dv = g.dv(i, s)
         if not dv > stay:
             continue
-        dphi = g.value(np.append(s, i)) - g.value(s) - loss
+        dphi = g.value(_as_members(np.append(s, i))) - g.value(s) - loss
         if acceptance == "potential" and not dphi > min_gain:
             continue
         out.append((dv, int(c), dphi))
@@ -357,9 +393,8 @@ def best_move(i: int, cluster_of: np.ndarray, x: np.ndarray, v: np.ndarray, rho:
     true coalition sizes announced by leaders when not every member is in view (the room
     test uses the larger of it and the members seen)."""
     _check(acceptance, n_max)
-    g = _Game(np.asarray(x, float), np.asarray(v, float), np.asarray(rho, float),
-              np.asarray(sens, bool), np.asarray(req, bool), f, int(n_max), float(t_stab_s),
-              float(r_sens), cells_within, np.asarray(cells, np.int64), float(neighbour_dist))
+    g = _Game.of(x, v, rho, sens, req, f, n_max, t_stab_s, r_sens, cells_within, cells,
+                 neighbour_dist)
     cands = _candidates(g, int(i), np.asarray(cluster_of, dtype=np.int64), acceptance,
                         min_gain, sizes)
     if not cands:
@@ -401,9 +436,8 @@ def form_coalitions(x: np.ndarray, v: np.ndarray, rho: np.ndarray, sens: np.ndar
     labels = (np.arange(n, dtype=np.int64) if initial is None
               else np.asarray(initial, dtype=np.int64).copy())
     seq = np.arange(n) if order is None else np.asarray(order, dtype=np.int64)
-    g = _Game(np.asarray(x, float), np.asarray(v, float), np.asarray(rho, float),
-              np.asarray(sens, bool), np.asarray(req, bool), f, int(n_max), float(t_stab_s),
-              float(r_sens), cells_within, np.asarray(cells, np.int64), float(neighbour_dist))
+    g = _Game.of(x, v, rho, sens, req, f, n_max, t_stab_s, r_sens, cells_within, cells,
+                 neighbour_dist)
     phi = potential(labels, g.rho, f)
     trace, moves = [phi], []
     iterations, converged = 0, n == 0
@@ -435,9 +469,8 @@ def profitable_moves(cluster_of: np.ndarray, x: np.ndarray, v: np.ndarray, rho: 
     ``acceptance`` would accept in partition ``cluster_of`` (empty list = Nash-stable)."""
     _check(acceptance, n_max)
     labels = np.asarray(cluster_of, dtype=np.int64)
-    g = _Game(np.asarray(x, float), np.asarray(v, float), np.asarray(rho, float),
-              np.asarray(sens, bool), np.asarray(req, bool), f, int(n_max), float(t_stab_s),
-              float(r_sens), cells_within, np.asarray(cells, np.int64), float(neighbour_dist))
+    g = _Game.of(x, v, rho, sens, req, f, n_max, t_stab_s, r_sens, cells_within, cells,
+                 neighbour_dist)
     return [(i, c, dv, dphi) for i in range(labels.size)
             for dv, c, dphi in _candidates(g, i, labels, acceptance, min_gain)]
 

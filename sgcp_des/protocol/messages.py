@@ -242,7 +242,8 @@ class Message:
 
     def field_dict(self) -> dict:
         """Fields as a dict (arrays included), for traces and debugging."""
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        return {f.name: getattr(self, f.name) for f in fields(self)
+                if not f.name.startswith("_")}
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -273,6 +274,9 @@ class StatusBeacon(Message):
     fused_cells: np.ndarray = _array_field()
     fused_code: np.ndarray = _array_field()
     members: np.ndarray = _array_field()
+    #: :meth:`received` memoised (a pure function of this immutable message)
+    _received: tuple[DensityQuantizer, BeaconContent] | None = field(
+        default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         Message.__post_init__(self)
@@ -298,6 +302,35 @@ class StatusBeacon(Message):
     def fused_densities(self, q: DensityQuantizer = DEFAULT_QUANTIZER) -> np.ndarray:
         """Decoded rho_hat of ``fused_cells`` (points/m^2)."""
         return q.decode(self.fused_code)
+
+    def received(self, q: DensityQuantizer = DEFAULT_QUANTIZER) -> BeaconContent:
+        """What a receiver reads of this beacon (read-only arrays). Every receiver of a
+        broadcast gets the same object, so it is decoded once, not once per receiver."""
+        memo = self._received
+        if memo is not None and memo[0] == q:
+            return memo[1]
+        out = BeaconContent(_frozen_array([self.x_m, self.y_m], _F64),
+                            _frozen_array([self.vx_mps, self.vy_mps], _F64),
+                            _read_only(self.densities(q)),
+                            frozenset(self.members.tolist()))
+        object.__setattr__(self, "_received", (q, out))
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class BeaconContent:
+    """A status beacon as its receivers read it: position (2,) m, velocity (2,) m/s, the
+    decoded densities of its ``cells`` (points/m^2) and the member set."""
+
+    xy: np.ndarray
+    v: np.ndarray
+    rho: np.ndarray
+    members: frozenset[int]
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)

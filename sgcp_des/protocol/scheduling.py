@@ -140,7 +140,7 @@ class Schedule:
     def same_cells(self, other: Schedule) -> bool:
         """Same members uploading the same cells (subchannels ignored)."""
         return (self.leader == other.leader and set(self.member_cells) == set(other.member_cells)
-                and all(np.array_equal(self.member_cells[m], other.member_cells[m])
+                and all(same_array(self.member_cells[m], other.member_cells[m])
                         for m in self.member_cells))
 
     def __eq__(self, other: object) -> bool:
@@ -151,6 +151,14 @@ class Schedule:
                 == {m: other.width(m) for m in other.member_subch})
 
     __hash__ = None  # type: ignore[assignment]  # mutable-array content: not hashable
+
+
+def same_array(a: np.ndarray, b: np.ndarray) -> bool:
+    """``np.array_equal(a, b)``; for boolean and integer arrays of the same shape and dtype
+    by their bytes (the protocol compares its masks and id lists many times per cycle)."""
+    if a.shape == b.shape and a.dtype == b.dtype and a.dtype.kind in "biu":
+        return a.tobytes() == b.tobytes()
+    return bool(np.array_equal(a, b))
 
 
 def fused_density(leader: int, schedule: Schedule, rho: np.ndarray) -> np.ndarray:
