@@ -700,7 +700,8 @@ class CavAgent:
         _, pos, vals = _placed(cells, [nb.cells for nb in out], [nb.rho for nb in out])
         others = np.zeros(len(cells))
         np.maximum.at(others, pos, vals)
-        cs.inputs = ClusterInputs(ids, xy, cells, rho, sens, others)
+        cs.inputs = ClusterInputs(ids, xy, cells, rho, sens, others,
+                                  scheduling.upload_gains(0, rho, self.f))
         return cs.inputs
 
     def _best_response(self, cs: CycleState, current: _LocalSchedule | None) -> _LocalSchedule:
@@ -725,7 +726,7 @@ class CavAgent:
         links = self._planning_links(inp.ids)
         game = ClusterGame(members=np.arange(1, len(inp.ids)), rho=inp.rho, sens=inp.sens,
                            others=others, claimed=claimed, current=cur_local, links=links,
-                           ids=inp.ids)
+                           ids=inp.ids, gains=inp.gains)
         local = self.strategies.scheduling.plan(game, self.scheduling_rule)
         # keep the mapping local index -> vehicle id and the cell universe with the schedule
         return _LocalSchedule(local, inp.ids, inp.cells, inp.rho, links.mcs)

@@ -170,6 +170,8 @@ class ClusterInputs:
     rho: np.ndarray
     sens: np.ndarray
     others: np.ndarray
+    #: :func:`~sgcp_des.protocol.scheduling.upload_gains` of ``rho`` (every round's PPS)
+    gains: np.ndarray | None = None
 
 
 @dataclass

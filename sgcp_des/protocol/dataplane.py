@@ -199,10 +199,19 @@ def _pack(counts, room0, per_cell, bpp, n_tbs):
 def fit_counts(counts, tb_bytes: int, n_tbs: int, fmt: UploadFormat) -> tuple[int, int]:
     """``(cells, points)`` :func:`pack_points` sends: how many of the cells (in order) get at
     least one point sent, and how many points."""
-    _, pos, _, k = pack_pieces(counts, tb_bytes, n_tbs, fmt)
-    if len(pos) == 0:
+    c = np.ascontiguousarray(np.asarray(counts, dtype=np.int64).reshape(-1))
+    cells, points = _fit(c, int(tb_bytes) - fmt.header_bytes - fmt.fixed_bytes,
+                         int(fmt.per_cell_bytes), int(fmt.bytes_per_point), max(0, int(n_tbs)))
+    return int(cells), int(points)
+
+
+@njit(cache=True)
+def _fit(counts, room0, per_cell, bpp, n_tbs):
+    """:func:`fit_counts` of the arguments of :func:`_pack`."""
+    _, pos, _, k = _pack(counts, room0, per_cell, bpp, n_tbs)
+    if pos.shape[0] == 0:
         return 0, 0
-    return int(pos[-1]) + 1, int(k.sum())
+    return pos[-1] + 1, k.sum()
 
 
 @dataclass(frozen=True, slots=True)

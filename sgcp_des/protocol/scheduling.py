@@ -74,6 +74,7 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from .dataplane import LinkBudget
 
@@ -326,15 +327,29 @@ def _fit_member(m: int, mask: np.ndarray, ranked: tuple[np.ndarray, np.ndarray],
         k, sent = links.fit(m, width, pts)
     else:
         k, sent = len(idx), int(pts.sum())
-    # T^cp: largest prefix whose points fit the payload room
-    cum = np.cumsum(pts[:k]) * delay.bytes_per_point
-    cum = np.minimum(cum, sent * delay.bytes_per_point)
-    k = int(np.searchsorted(cum, room_bytes, side="right"))
+    k, payload = _room_prefix(pts, k, sent, delay.bytes_per_point, float(room_bytes))
     if k == 0:
         return None, 0.0
     out = np.zeros_like(mask)
     out[idx[:k]] = True
-    return out, float(cum[k - 1])
+    return out, float(payload)
+
+
+@njit(cache=True)
+def _room_prefix(pts, k, sent, bytes_per_point, room_bytes):
+    """T^cp: the longest prefix of the first ``k`` cells (``pts`` points each, of which
+    ``sent`` in all are carried) whose point bytes fit ``room_bytes``, and those bytes."""
+    n = 0
+    payload = 0
+    cum = 0
+    for j in range(k):
+        cum += pts[j] * bytes_per_point
+        c = min(cum, sent * bytes_per_point)
+        if not c <= room_bytes:
+            break
+        n = j + 1
+        payload = c
+    return n, payload
 
 
 # --------------------------------------------------------------------------- subchannels
@@ -439,14 +454,28 @@ def candidate_cells(leader: int, rho: np.ndarray, rho_hat_others: np.ndarray,
     return np.asarray(req_cluster, bool) & (level < rho_th)
 
 
-def perception_scores(leader: int, members: np.ndarray, rho: np.ndarray, sens: np.ndarray,
-                      cand: np.ndarray, f: Utility) -> tuple[np.ndarray, np.ndarray]:
-    """S_m (n_members,) and the per-cell gains (n_members, n_cells) of Alg. 3:
-    gain_m,g = f(rho_m,g + rho_h,g) - f(rho_h,g) on G_m = G_m^sens cap G_cand, 0 elsewhere."""
-    m = np.asarray(members, dtype=np.int64)
+def upload_gains(leader: int, rho: np.ndarray, f: Utility) -> np.ndarray:
+    """gain_k,g = f(rho_k,g + rho_h,g) - f(rho_h,g) of every vehicle k (n, n_cells): what
+    uploading cell g of k adds to leader h on its own (fixed within a cycle: PDPG rounds
+    change only which cells are candidates)."""
     base = np.asarray(rho[leader], dtype=float)
+    out: np.ndarray = f(np.asarray(rho, dtype=float) + base[None, :]) - f(base)[None, :]
+    return out
+
+
+def perception_scores(leader: int, members: np.ndarray, rho: np.ndarray, sens: np.ndarray,
+                      cand: np.ndarray, f: Utility, gains_all: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """S_m (n_members,) and the per-cell gains (n_members, n_cells) of Alg. 3:
+    gain_m,g = f(rho_m,g + rho_h,g) - f(rho_h,g) on G_m = G_m^sens cap G_cand, 0 elsewhere
+    (``gains_all``: :func:`upload_gains` of ``rho``, when already computed)."""
+    m = np.asarray(members, dtype=np.int64)
     g_m = np.asarray(sens, bool)[m] & cand[None, :] & (rho[m] > 0)
-    gains = np.where(g_m, f(rho[m] + base[None, :]) - f(base)[None, :], 0.0)
+    if gains_all is None:
+        base = np.asarray(rho[leader], dtype=float)
+        gains = np.where(g_m, f(rho[m] + base[None, :]) - f(base)[None, :], 0.0)
+    else:
+        gains = np.where(g_m, gains_all[m], 0.0)
     return gains.sum(axis=1), gains
 
 
@@ -454,7 +483,7 @@ def pps(leader: int, members, rho: np.ndarray, rho_hat_others: np.ndarray,
         req_cluster: np.ndarray, sens: np.ndarray, f: Utility, *, rho_th: float, budget: int,
         subchannels: np.ndarray, links: LinkBudget | None = None,
         delay: DelayModel | None = None, previous: Mapping[int, int] | None = None,
-        priority: np.ndarray | None = None) -> Schedule:
+        priority: np.ndarray | None = None, gains_all: np.ndarray | None = None) -> Schedule:
     """Perception-Priority Scheduling, Alg. 3: the approximate best response of leader h.
 
     ``members``: S_h (the leader is ignored if listed); ``rho_hat_others`` (n_cells,): max
@@ -465,7 +494,7 @@ def pps(leader: int, members, rho: np.ndarray, rho_hat_others: np.ndarray,
     LinkBudget`) and ``delay``: the constraints (skipped when ``delay`` is None; with
     ``delay`` but no ``links`` only T^cp counts); ``previous``: last first subchannel per
     member (kept when possible); ``priority[n]``: tie-break key (vehicle ids, default
-    index).
+    index); ``gains_all``: :func:`upload_gains` of ``rho`` when the caller keeps it.
 
     Alg. 3: members are taken by descending S_m while S_m > 0, one subchannel each, until
     min(B_h, len(subchannels)) are used; each uploads G_m (cells with rho_m,g > 0) best
@@ -480,7 +509,7 @@ def pps(leader: int, members, rho: np.ndarray, rho_hat_others: np.ndarray,
     cand = candidate_cells(leader, rho, rho_hat_others, req_cluster, rho_th)
     if ms.size == 0 or not cand.any():
         return Schedule.empty(leader)
-    scores, gains = perception_scores(leader, ms, rho, sens, cand, f)
+    scores, gains = perception_scores(leader, ms, rho, sens, cand, f, gains_all)
     key = ms if priority is None else np.asarray(priority)[ms]
     order = np.lexsort((key, -scores))
     return _schedule_members(leader, [(int(ms[j]), gains[j] > 0.0, gains[j]) for j in order
@@ -587,7 +616,7 @@ def best_response(leader: int, members, rho: np.ndarray, rho_hat_others: np.ndar
                   unavailable: Iterable[int] = (), current: Schedule | None = None,
                   links: LinkBudget | None = None, delay: DelayModel | None = None,
                   priority: np.ndarray | None = None, inertia: bool = True,
-                  min_gain: float = 1e-9) -> Schedule:
+                  min_gain: float = 1e-9, gains_all: np.ndarray | None = None) -> Schedule:
     """One PDPG update of leader h (Alg. 2 line 7 with PPS as the best-response solver).
 
     PPS against the observed max density of the others (``rho_hat_others``), with the
@@ -595,13 +624,14 @@ def best_response(leader: int, members, rho: np.ndarray, rho_hat_others: np.ndar
     ``current``'s cells are kept unless PPS's answer raises U_h by more than ``min_gain``, or
     gives at least the same U_h with fewer uploaded points (:func:`uploaded_mass`); so U_h,
     hence Phi, never decreases. Without ``inertia`` PPS's answer is taken as is (Alg. 2/3 as
-    written). The result's subchannels are what h announces in its next DensityClaim."""
+    written). The result's subchannels are what h announces in its next DensityClaim.
+    ``gains_all``: :func:`upload_gains` of ``rho`` (for PPS) when the caller keeps it."""
     own_prev = current.subchannels if current is not None else ()
     pref = subchannel_preference(n_subchannels, claimed_higher, own_prev, unavailable)
     previous = current.member_subch if current is not None else None
     new = pps(leader, members, rho, rho_hat_others, req_cluster, sens, f, rho_th=rho_th,
               budget=budget, subchannels=pref, links=links, delay=delay,
-              previous=previous, priority=priority)
+              previous=previous, priority=priority, gains_all=gains_all)
     if not inertia or current is None or not current.member_cells or new.same_cells(current):
         return new
     keep_ok = (sum(current.width(m) for m in current.member_cells) <= min(int(budget),

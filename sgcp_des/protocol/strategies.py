@@ -116,8 +116,8 @@ class ClusterGame:
     raw densities rho and sensing masks (n x cells), the others' observed max rho_hat, the
     subchannels claimed by conflicting leaders of higher priority, its current schedule (or
     None), the grant capacity of each member's uplink per grant width
-    (:class:`~sgcp_des.protocol.dataplane.LinkBudget`, None: unlimited) and the vehicle ids
-    (tie-break priority)."""
+    (:class:`~sgcp_des.protocol.dataplane.LinkBudget`, None: unlimited), the vehicle ids
+    (tie-break priority) and, optionally, the per-cell upload gains of the cycle."""
 
     members: np.ndarray
     rho: np.ndarray
@@ -127,6 +127,8 @@ class ClusterGame:
     current: scheduling.Schedule | None
     links: LinkBudget | None
     ids: np.ndarray
+    #: :func:`~sgcp_des.protocol.scheduling.upload_gains` of ``rho`` (None: computed by PPS)
+    gains: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -156,7 +158,7 @@ class PpsScheduling:
             0, game.members, game.rho, game.others, req_cluster, game.sens, rule.f,
             rho_th=rule.rho_th, budget=rule.budget, n_subchannels=rule.n_subchannels,
             claimed_higher=game.claimed, current=game.current, links=game.links,
-            delay=rule.delay, priority=game.ids, inertia=False)
+            delay=rule.delay, priority=game.ids, inertia=False, gains_all=game.gains)
 
 
 @dataclass(frozen=True)

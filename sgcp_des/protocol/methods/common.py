@@ -437,18 +437,24 @@ class CooperativeMethod(Method):
         that link and width (SINR estimate minus the BLER-target margin,
         :meth:`Sidelink.link_mcs`); a link never measured (or ``ids[k] == rx``) has no
         capacity, so PPS does not schedule it."""
-        sl = self.sidelink
-        W = max(1, min(int(max_width), sl.phy.n_subch))
+        sl, phy = self.sidelink, self.sidelink.phy
+        W = max(1, min(int(max_width), phy.n_subch))
         mcs = np.full((len(ids), W + 1), int(self.sc.phy.la_default_mcs), dtype=np.int64)
         tb = np.zeros((len(ids), W + 1), dtype=np.int64)
+        if not sl.has_node(rx):
+            return self.link_budget(mcs, tb)
+        # Sidelink.link_mcs at a fixed width: link adaptation on this same SINR estimate
+        ray, top = bool(self.sc.channel.fast_fading), int(self.sc.phy.unicast_mcs_max)
+        margins = [0.0] + [phy.la_margin_db(w, ray) for w in range(1, W + 1)]
         for k, m in enumerate(np.asarray(ids).tolist()):
-            if m == rx or not sl.has_node(m) or not sl.has_node(rx):
+            if m == rx or not sl.has_node(m):
                 continue
             for w in range(1, W + 1):
-                if not np.isfinite(sl.link_sinr_db(m, rx, w)):
+                sinr = sl.link_sinr_db(m, rx, w)
+                if not np.isfinite(sinr):
                     break
-                mcs[k, w] = sl.link_mcs(m, rx, n_subch=w)
-                tb[k, w] = sl.phy.tb_bytes(int(mcs[k, w]), w)
+                mcs[k, w] = int(phy.la_mcs(sinr, margins[w], top, w))
+                tb[k, w] = phy.tb_bytes(int(mcs[k, w]), w)
         return self.link_budget(mcs, tb)
 
     def link_budget(self, mcs: np.ndarray, tb_bytes: np.ndarray) -> dataplane.LinkBudget:
