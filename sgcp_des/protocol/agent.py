@@ -242,7 +242,10 @@ class CavAgent:
         """A message (any type) from ``src`` of cycle ``cycle`` arrived: ``src`` is alive and
         in range."""
         if src != self.vid:
-            self.state.heard[int(src)] = max(self.state.heard.get(int(src), -1), int(cycle))
+            heard, src, cycle = self.state.heard, int(src), int(cycle)
+            last = heard.get(src)
+            if last is None or last < cycle:
+                heard[src] = max(-1, cycle)
 
     def receive(self, msg: Message, t_us: int, deadline_us: int) -> None:
         """A control message arrived at ``t_us`` (its sender's deadline ``deadline_us``)."""

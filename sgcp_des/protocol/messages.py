@@ -184,9 +184,10 @@ class Encoding:
 
 DEFAULT_ENCODING = Encoding()
 
-_I64 = np.int64
-_U8 = np.uint8
-_F64 = np.float64
+# dtype objects, not scalar types: ``a.dtype == _I64`` is then an identity test
+_I64 = np.dtype(np.int64)
+_U8 = np.dtype(np.uint8)
+_F64 = np.dtype(np.float64)
 
 
 def _array_field() -> Any:
@@ -195,7 +196,7 @@ def _array_field() -> Any:
     return field(default_factory=lambda: np.zeros(0))
 
 
-def _frozen_array(value: Any, dtype: type) -> np.ndarray:
+def _frozen_array(value: Any, dtype: np.dtype) -> np.ndarray:
     # a copy: the flattened array aliases nothing the caller holds
     a: np.ndarray
     if type(value) is np.ndarray and value.ndim == 1 and value.dtype == dtype:
@@ -216,16 +217,30 @@ class Message:
 
     MSG_TYPE: ClassVar[str] = "message"
     #: array fields and their dtypes (copied read-only on construction)
-    ARRAYS: ClassVar[dict[str, type]] = {}
+    ARRAYS: ClassVar[dict[str, np.dtype]] = {}
 
     src: int
     dst: int = BROADCAST
     cycle: int = -1
     t_created_us: int = 0
+    #: what receivers decode of the message, memoised (:meth:`_memoised`)
+    _memo: dict[Any, Any] | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         for name, dtype in self.ARRAYS.items():
             object.__setattr__(self, name, _frozen_array(getattr(self, name), dtype))
+
+    def _memoised(self, key: Any, compute: Any) -> Any:
+        """``compute()`` once per ``key``: a message is immutable and one object reaches all
+        its receivers, so what they decode of it is computed once (read-only results)."""
+        memo = self._memo
+        if memo is None:
+            memo = {}
+            object.__setattr__(self, "_memo", memo)
+        out = memo.get(key)
+        if out is None:
+            out = memo[key] = compute()
+        return out
 
     def payload_bytes(self, enc: Encoding = DEFAULT_ENCODING) -> int:
         """Payload bytes (after the common header)."""
@@ -258,7 +273,7 @@ class StatusBeacon(Message):
     lost ClusterUpdate cannot leave a cluster inconsistent for more than one cycle)."""
 
     MSG_TYPE: ClassVar[str] = "beacon"
-    ARRAYS: ClassVar[dict[str, type]] = {"cells": _I64, "density_code": _U8,
+    ARRAYS: ClassVar[dict[str, np.dtype]] = {"cells": _I64, "density_code": _U8,
                                          "fused_cells": _I64, "fused_code": _U8,
                                          "members": _I64}
 
@@ -274,9 +289,6 @@ class StatusBeacon(Message):
     fused_cells: np.ndarray = _array_field()
     fused_code: np.ndarray = _array_field()
     members: np.ndarray = _array_field()
-    #: :meth:`received` memoised (a pure function of this immutable message)
-    _received: tuple[DensityQuantizer, BeaconContent] | None = field(
-        default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         Message.__post_init__(self)
@@ -304,16 +316,12 @@ class StatusBeacon(Message):
         return q.decode(self.fused_code)
 
     def received(self, q: DensityQuantizer = DEFAULT_QUANTIZER) -> BeaconContent:
-        """What a receiver reads of this beacon (read-only arrays). Every receiver of a
-        broadcast gets the same object, so it is decoded once, not once per receiver."""
-        memo = self._received
-        if memo is not None and memo[0] == q:
-            return memo[1]
-        out = BeaconContent(_frozen_array([self.x_m, self.y_m], _F64),
-                            _frozen_array([self.vx_mps, self.vy_mps], _F64),
-                            _read_only(self.densities(q)),
-                            frozenset(self.members.tolist()))
-        object.__setattr__(self, "_received", (q, out))
+        """What a receiver reads of this beacon (read-only arrays; decoded once for all the
+        receivers of the broadcast)."""
+        out: BeaconContent = self._memoised(("received", q), lambda: BeaconContent(
+            _frozen_array([self.x_m, self.y_m], _F64),
+            _frozen_array([self.vx_mps, self.vy_mps], _F64),
+            _read_only(self.densities(q)), frozenset(self.members.tolist())))
         return out
 
 
@@ -359,7 +367,7 @@ class JoinAccept(Message):
     + leader 4 + member count 1 + 4 B per member."""
 
     MSG_TYPE: ClassVar[str] = "join_accept"
-    ARRAYS: ClassVar[dict[str, type]] = {"members": _I64}
+    ARRAYS: ClassVar[dict[str, np.dtype]] = {"members": _I64}
 
     cluster: int
     epoch: int
@@ -408,7 +416,7 @@ class ClusterUpdate(Message):
     + member count 1 + 4 B per member."""
 
     MSG_TYPE: ClassVar[str] = "cluster_update"
-    ARRAYS: ClassVar[dict[str, type]] = {"members": _I64}
+    ARRAYS: ClassVar[dict[str, np.dtype]] = {"members": _I64}
 
     cluster: int
     leader: int
@@ -427,7 +435,7 @@ class DensityClaim(Message):
     subchannel count 1 + 1 B per subchannel + cell set 6 + 3 B per cell."""
 
     MSG_TYPE: ClassVar[str] = "density_claim"
-    ARRAYS: ClassVar[dict[str, type]] = {"cells": _I64, "density_code": _U8,
+    ARRAYS: ClassVar[dict[str, np.dtype]] = {"cells": _I64, "density_code": _U8,
                                          "subchannels": _I64}
 
     cluster: int
@@ -446,8 +454,11 @@ class DensityClaim(Message):
                 + cellset_bytes(self.cells.size, DENSITY_BYTES))
 
     def densities(self, q: DensityQuantizer = DEFAULT_QUANTIZER) -> np.ndarray:
-        """Decoded rho_hat of ``cells`` (points/m^2)."""
-        return q.decode(self.density_code)
+        """Decoded rho_hat of ``cells`` (points/m^2; read-only, decoded once for all the
+        leaders that receive the claim)."""
+        out: np.ndarray = self._memoised(("densities", q),
+                                         lambda: _read_only(q.decode(self.density_code)))
+        return out
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -459,7 +470,7 @@ class Grant(Message):
     + cell set 6 + 2 B per cell."""
 
     MSG_TYPE: ClassVar[str] = "grant"
-    ARRAYS: ClassVar[dict[str, type]] = {"cells": _I64, "subchannels": _I64}
+    ARRAYS: ClassVar[dict[str, np.dtype]] = {"cells": _I64, "subchannels": _I64}
 
     cluster: int
     slot_start: int
@@ -480,7 +491,7 @@ class PointCloudSegment(Message):
     count) per cell + bytes_per_point (16) per point."""
 
     MSG_TYPE: ClassVar[str] = "point_cloud"
-    ARRAYS: ClassVar[dict[str, type]] = {"cells": _I64, "points_per_cell": _I64}
+    ARRAYS: ClassVar[dict[str, np.dtype]] = {"cells": _I64, "points_per_cell": _I64}
 
     cluster: int
     cells: np.ndarray = _array_field()
@@ -511,7 +522,7 @@ class Detections(Message):
     (m), score. Payload: object count 2 + det_bytes_per_object (35) per object."""
 
     MSG_TYPE: ClassVar[str] = "detections"
-    ARRAYS: ClassVar[dict[str, type]] = {"x": _F64, "y": _F64, "yaw": _F64, "length": _F64,
+    ARRAYS: ClassVar[dict[str, np.dtype]] = {"x": _F64, "y": _F64, "yaw": _F64, "length": _F64,
                                          "width": _F64, "score": _F64}
 
     x: np.ndarray = _array_field()
@@ -544,7 +555,7 @@ class BlindSpotRequest(Message):
     density per cell (6 + 3 B per cell) + blind-cell set (6 + 2 B per cell)."""
 
     MSG_TYPE: ClassVar[str] = "blind_spot_request"
-    ARRAYS: ClassVar[dict[str, type]] = {"cells": _I64, "density_code": _U8,
+    ARRAYS: ClassVar[dict[str, np.dtype]] = {"cells": _I64, "density_code": _U8,
                                          "blind_cells": _I64}
 
     x_m: float
@@ -573,7 +584,7 @@ class UploadAssignment(Message):
     cell."""
 
     MSG_TYPE: ClassVar[str] = "upload_assignment"
-    ARRAYS: ClassVar[dict[str, type]] = {"cells": _I64}
+    ARRAYS: ClassVar[dict[str, np.dtype]] = {"cells": _I64}
 
     receiver: int
     subchannel: int

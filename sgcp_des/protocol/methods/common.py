@@ -16,6 +16,7 @@ fuses exactly what was delivered.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -148,9 +149,8 @@ class CooperativeMethod(Method):
             self.cavs[vid] = self.make_agent(vid)
 
     def _receiver(self, vid: int):
-        def cb(packet: Packet, t_us: int) -> None:
-            self.on_packet(vid, packet, t_us)
-        return cb
+        # a partial, not a closure: one Python frame less on every delivery
+        return functools.partial(self.on_packet, vid)
 
     def vehicles_left(self, ids: np.ndarray) -> None:
         for vid in map(int, ids):
@@ -501,10 +501,12 @@ class CooperativeMethod(Method):
                                            self.pcfg)
         now = int(self.env.now)
         packets = []
+        piece_cells = cells[pos]  # each message copies its slice (read-only)
+        bounds = piece_bounds.tolist()
         for seg, sub in enumerate(segments):
-            p0, p1 = piece_bounds[seg], piece_bounds[seg + 1]
+            p0, p1 = bounds[seg], bounds[seg + 1]
             msg = PointCloudSegment(src=src, dst=dst, cycle=ctx.cycle, t_created_us=now,
-                                    cluster=cluster, cells=cells[pos[p0:p1]],
+                                    cluster=cluster, cells=piece_cells[p0:p1],
                                     points_per_cell=k[p0:p1], seg=seg, n_seg=n_msgs,
                                     point_bytes=sub.size_bytes)
             packets.append(self.packet(msg, deadline_us, payload=(msg, sub)))

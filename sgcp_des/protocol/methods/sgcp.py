@@ -187,7 +187,7 @@ class SgcpMethod(CooperativeMethod):
     def on_heard(self, vid: int, packet: Packet) -> None:
         agent = self.cavs.get(vid)
         if agent is not None:
-            agent.hear(int(packet.src), int(packet.cycle))
+            agent.hear(packet.src, packet.cycle)
 
     def on_control(self, vid: int, packet: Packet, t_us: int, ctx: CycleCtx | None) -> None:
         agent = self.cavs.get(vid)
