@@ -53,6 +53,7 @@ until the correcting beacon gets through.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Generator
 from typing import Any, Protocol
 
@@ -70,6 +71,7 @@ from .agent_state import (
     CycleState,
     Neighbour,
 )
+from .arrays import same_array, sorted_unique
 from .coalition import elect_leader
 from .dataplane import GrantSpec, LinkBudget
 from .messages import (
@@ -444,7 +446,7 @@ class CavAgent:
         age_s = p.cycle_us / 1e6
         reach = p.comm_range_m + 2 * p.r_sens_m
         nbs = [nb for nb in st.neighbours.values() if nb.vid in st.heard
-               and np.linalg.norm(nb.xy - fr.xy) <= reach]
+               and _dist(nb.xy, fr.xy) <= reach]
         ids = np.array([st.vid] + [nb.vid for nb in nbs], dtype=np.int64)
         # positions extrapolated from the last beacon with its velocity
         xy = np.vstack([fr.xy] + [nb.xy + nb.v * (cs.cycle - nb.cycle) * age_s for nb in nbs])
@@ -453,7 +455,7 @@ class CavAgent:
         cell_lists = [own_cells] + [nb.cells for nb in nbs]
         req_lists = [self.region(q, p.r_req_m) for q in xy]
         sens_lists = [self.region(q, p.r_sens_m) for q in xy]
-        cells = np.unique(np.concatenate(cell_lists + req_lists))
+        cells = sorted_unique(np.concatenate(cell_lists + req_lists))
         n, c = len(ids), len(cells)
         rho = np.zeros((n, c))
         # every row's cells placed at once: (row, position in the universe) pairs
@@ -687,7 +689,7 @@ class CavAgent:
                and st.neighbours[m].cycle == cs.cycle]
         ids = np.array([self.vid, *mem], dtype=np.int64)
         xy = np.vstack([fr.xy] + [st.neighbours[m].xy for m in mem])
-        cells = np.unique(np.concatenate([self.region(q, p.r_req_m) for q in xy]))
+        cells = sorted_unique(np.concatenate([self.region(q, p.r_req_m) for q in xy]))
         n = len(ids)
         rho = np.zeros((n, len(cells)))
         rho[0] = fr.rho_of(cells)
@@ -720,11 +722,11 @@ class CavAgent:
             # subchannels claimed by conflicting leaders of higher priority (lower id)
             nb = self.state.neighbours.get(ld)
             if (ld < self.vid and nb is not None
-                    and np.linalg.norm(nb.xy - inp.xy[0]) <= 2 * self.p.comm_range_m):
+                    and _dist(nb.xy, inp.xy[0]) <= 2 * self.p.comm_range_m):
                 claimed.update(int(k) for k in claim.subchannels)
         cur_local = None
-        if (current is not None and scheduling.same_array(current.ids, inp.ids)
-                and scheduling.same_array(current.cells, inp.cells)):
+        if (current is not None and same_array(current.ids, inp.ids)
+                and same_array(current.cells, inp.cells)):
             cur_local = current.schedule
         links = self._planning_links(inp.ids)
         game = ClusterGame(members=np.arange(1, len(inp.ids)), rho=inp.rho, sens=inp.sens,
@@ -822,8 +824,8 @@ class _LocalSchedule:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, _LocalSchedule):
             return NotImplemented
-        return (scheduling.same_array(self.ids, other.ids)
-                and scheduling.same_array(self.cells, other.cells)
+        return (same_array(self.ids, other.ids)
+                and same_array(self.cells, other.cells)
                 and self.schedule == other.schedule)
 
     __hash__ = None  # type: ignore[assignment]
@@ -831,9 +833,16 @@ class _LocalSchedule:
 
 def _same_claim(a: DensityClaim, b: DensityClaim) -> bool:
     """Whether two claims of a leader announce the same rho_hat and subchannels."""
-    same = scheduling.same_array
+    same = same_array
     return (same(a.cells, b.cells) and same(a.density_code, b.density_code)
             and same(a.subchannels, b.subchannels))
+
+
+def _dist(a: np.ndarray, b: np.ndarray) -> float:
+    """|a - b| in m, the same float as ``np.linalg.norm(a - b)`` (which is sqrt(d . d)) without
+    its argument handling."""
+    d = a - b
+    return math.sqrt(d.dot(d))
 
 
 def _rows_of(lists: list[np.ndarray]) -> np.ndarray:

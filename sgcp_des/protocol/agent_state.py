@@ -147,7 +147,10 @@ class CavState:
 
     @property
     def role(self) -> str:
-        return self.view().role
+        """:attr:`ClusterView.role` of :meth:`view` (without building the view)."""
+        if self.leader != self.vid:
+            return "member"
+        return "leader" if self.members else "single"
 
     @property
     def cluster(self) -> int:

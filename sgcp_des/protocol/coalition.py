@@ -54,6 +54,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .arrays import sorted_unique
+
 #: the perception utility f(rho) (vectorised): points/m^2 -> utility
 Utility = Callable[[np.ndarray], np.ndarray]
 #: the grid's region query: cells_within(xy (2,), radius_m) -> int64 global cell ids
@@ -63,7 +65,7 @@ ACCEPTANCE_RULES = ("potential", "paper")
 
 
 def _as_members(members) -> np.ndarray:
-    return np.unique(np.asarray(members, dtype=np.int64).ravel())
+    return sorted_unique(np.asarray(members, dtype=np.int64))
 
 
 def _without(members, i: int) -> np.ndarray:
@@ -91,7 +93,7 @@ def potential(cluster_of: np.ndarray, rho: np.ndarray, f: Utility) -> float:
     """Phi(C) = sum_{S in C} V(S), the potential of coalition formation (paper Sec. V-A)."""
     labels = np.asarray(cluster_of)
     return float(sum(coalition_value(np.flatnonzero(labels == c), rho, f)
-                     for c in np.unique(labels)))
+                     for c in sorted_unique(labels)))
 
 
 def v_early(i: int, members, rho: np.ndarray, req: np.ndarray, f: Utility,
@@ -156,7 +158,7 @@ def _beta(i: int, s: np.ndarray, x: np.ndarray, v: np.ndarray, t_stab_s: float,
     """:func:`beta` over ``s`` (sorted unique, without i)."""
     if s.size == 0:
         return 0.0
-    pred = np.unique(np.asarray(cells_within(_predicted(i, s, x, v, t_stab_s),
+    pred = sorted_unique(np.asarray(cells_within(_predicted(i, s, x, v, t_stab_s),
                                              float(r_sens)), dtype=np.int64))
     if pred.size == 0:
         return 0.0
@@ -216,7 +218,7 @@ def elect_all(cluster_of: np.ndarray, x: np.ndarray, v: np.ndarray, alpha: float
     """Leader of every coalition: {label: leader index}."""
     labels = np.asarray(cluster_of)
     return {int(c): elect_leader(np.flatnonzero(labels == c), x, v, alpha, ids)
-            for c in np.unique(labels)}
+            for c in sorted_unique(labels)}
 
 
 def neighbouring_clusters(i: int, cluster_of: np.ndarray, x: np.ndarray,
@@ -226,7 +228,7 @@ def neighbouring_clusters(i: int, cluster_of: np.ndarray, x: np.ndarray,
     labels = np.asarray(cluster_of)
     d = np.linalg.norm(np.asarray(x, dtype=float) - x[i], axis=1)
     near = (d < dist) & (labels != labels[i])
-    return np.unique(labels[near])
+    return sorted_unique(labels[near])
 
 
 # --------------------------------------------------------------------------- Alg. 1

@@ -1,8 +1,9 @@
 """SGCP messages: typed, immutable, with a documented encoded size in bytes.
 
 Every message is a frozen dataclass (keyword-only fields) whose numpy array fields are
-copied and made read-only on construction: one message object is delivered to many
-receivers and must not be changed by any of them. ``size_bytes(enc)`` is the size on the air
+copied and made read-only on construction (an array nobody can write any more, see
+:func:`seal`, is kept as it is): one message object is delivered to many receivers and must
+not be changed by any of them. ``size_bytes(enc)`` is the size on the air
 at the application layer: the common header plus the payload below. The radio MAC adds its
 own (PDCP/RLC/MAC) overhead when it segments the message into transport blocks.
 
@@ -196,10 +197,30 @@ def _array_field() -> Any:
     return field(default_factory=lambda: np.zeros(0))
 
 
+def seal(a: np.ndarray) -> np.ndarray:
+    """``a`` made read-only, for arrays a sender builds once and shares between messages
+    (a message keeps a sealed array, or a read-only view of one, without copying it). The
+    caller promises never to make it writeable again."""
+    a.setflags(write=False)
+    return a
+
+
+def _sealed(a: np.ndarray) -> bool:
+    """Nobody can write ``a``: read-only, and owning its memory or a view of a read-only
+    owner (:func:`seal`)."""
+    if a.flags.writeable:
+        return False
+    base = a.base
+    return base is None or (type(base) is np.ndarray and base.base is None
+                            and not base.flags.writeable)
+
+
 def _frozen_array(value: Any, dtype: np.dtype) -> np.ndarray:
-    # a copy: the flattened array aliases nothing the caller holds
+    # a copy unless sealed: the array aliases nothing the caller can still write
     a: np.ndarray
     if type(value) is np.ndarray and value.ndim == 1 and value.dtype == dtype:
+        if _sealed(value):
+            return value
         a = value.copy()  # the common case (protocol arrays), without the conversion
     else:
         a = np.array(value, dtype=dtype).reshape(-1)

@@ -76,6 +76,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from .arrays import same_array, sorted_unique
 from .dataplane import LinkBudget
 
 Utility = Callable[[np.ndarray], np.ndarray]
@@ -152,14 +153,6 @@ class Schedule:
                 == {m: other.width(m) for m in other.member_subch})
 
     __hash__ = None  # type: ignore[assignment]  # mutable-array content: not hashable
-
-
-def same_array(a: np.ndarray, b: np.ndarray) -> bool:
-    """``np.array_equal(a, b)``; for boolean and integer arrays of the same shape and dtype
-    by their bytes (the protocol compares its masks and id lists many times per cycle)."""
-    if a.shape == b.shape and a.dtype == b.dtype and a.dtype.kind in "biu":
-        return a.tobytes() == b.tobytes()
-    return bool(np.array_equal(a, b))
 
 
 def fused_density(leader: int, schedule: Schedule, rho: np.ndarray) -> np.ndarray:
@@ -292,7 +285,8 @@ def schedule_feasible(schedule: Schedule, rho: np.ndarray, links: LinkBudget | N
 def _best_first(mask: np.ndarray, gains_m: np.ndarray) -> np.ndarray:
     """Indices of ``mask``'s cells, highest gain first (ties by cell index)."""
     idx = np.flatnonzero(mask)
-    return idx[np.lexsort((idx, -gains_m[idx]))]
+    # a stable sort of the ascending indices by -gain: ties keep the index order
+    return idx[np.argsort(-gains_m[idx], kind="stable")]
 
 
 def cell_priority(leader: int, m: int, mask: np.ndarray, rho: np.ndarray, f: Utility
@@ -412,13 +406,19 @@ def assign_blocks(members_in_order: Iterable[int], widths: Mapping[int, int],
     width: dict[int, int] = {}
     prev = previous or {}
 
+    every = set(pref)
+
+    def free(k: int, w: int, allowed: set[int]) -> bool:
+        return all((k + j) in allowed and (k + j) not in taken for j in range(w))
+
     def free_starts(w: int, allowed: set[int]) -> list[int]:
-        return [k for k in pref if all((k + j) in allowed and (k + j) not in taken
-                                       for j in range(w))]
+        if w == 1:
+            return [k for k in pref if k in allowed and k not in taken]
+        return [k for k in pref if free(k, w, allowed)]
 
     for m in ms:  # members whose previous block is free among the best keep it first
         w, p = max(1, int(widths.get(m, 1))), prev.get(m)
-        if p is not None and p in free_starts(w, best):
+        if p is not None and free(p, w, best):  # (best is a subset of pref)
             first[m], width[m] = int(p), w
             taken.update(range(int(p), int(p) + w))
     for m in ms:
@@ -427,7 +427,7 @@ def assign_blocks(members_in_order: Iterable[int], widths: Mapping[int, int],
         w = max(1, int(widths.get(m, 1)))
         starts: list[int] = []
         while w >= 1:
-            starts = free_starts(w, best) or free_starts(w, set(pref))
+            starts = free_starts(w, best) or free_starts(w, every)
             if starts:
                 break
             w -= 1
@@ -436,6 +436,8 @@ def assign_blocks(members_in_order: Iterable[int], widths: Mapping[int, int],
         p = prev.get(m)
         if p in starts:
             k0 = int(p)
+        elif w == 1:  # the sorted-ranks key of a one-subchannel block is its rank
+            k0 = min(starts, key=lambda k: (rank[k], k))
         else:
             k0 = min(starts, key=lambda k: (sorted(rank[k + j] for j in range(w)), k))
         first[m], width[m] = k0, w
@@ -504,7 +506,7 @@ def pps(leader: int, members, rho: np.ndarray, rho_hat_others: np.ndarray,
     scheduled members than B_h) widens grants: one subchannel at a time to the first member,
     in score order, whose cells were cut by its grant, while that adds points. Blocks are
     contiguous (:func:`assign_blocks`)."""
-    ms = np.array([m for m in np.unique(np.asarray(members, np.int64)) if m != leader],
+    ms = np.array([m for m in sorted_unique(np.asarray(members, np.int64)) if m != leader],
                   dtype=np.int64)
     cand = candidate_cells(leader, rho, rho_hat_others, req_cluster, rho_th)
     if ms.size == 0 or not cand.any():
@@ -579,7 +581,7 @@ def initial_schedule(leader: int, members, x: np.ndarray, rho: np.ndarray, sens:
     """a_h^(0) of Alg. 2 (distance-based heuristic): the B_h members nearest to the leader
     (ties by index) upload all their sensing cells inside G_Sh^req, cut like PPS (best gain
     first) to their grants and to T^cp."""
-    ms = np.array([m for m in np.unique(np.asarray(members, np.int64)) if m != leader],
+    ms = np.array([m for m in sorted_unique(np.asarray(members, np.int64)) if m != leader],
                   dtype=np.int64)
     if ms.size == 0:
         return Schedule.empty(leader)

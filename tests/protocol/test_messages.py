@@ -153,3 +153,41 @@ def test_fullperception_message_sizes():
                              n_slots=60, cells=np.arange(5))
     # header 40 + receiver 4 + subchannel 1 + slot 4 + window 2 + MCS 1 + (6 + 5 x 2)
     assert a.size_bytes() == 40 + 12 + 16
+
+
+def test_arrays_are_copied_unless_nobody_can_write_them():
+    """A message copies every array its sender could still change (writeable, or a read-only
+    view of a writeable one) and keeps sealed arrays (and read-only views of them) as
+    they are; its arrays are read-only either way."""
+    cells = np.arange(6, dtype=np.int64)
+    a = msg.Grant(src=1, dst=2, cycle=0, cluster=1, slot_start=0, n_slots=4, cells=cells)
+    cells[0] = 99
+    assert a.cells[0] == 0 and not a.cells.flags.writeable
+    view = cells[1:4]
+    view.setflags(write=False)  # read-only, but its base is not: still copied
+    b = msg.Grant(src=1, dst=2, cycle=0, cluster=1, slot_start=0, n_slots=4, cells=view)
+    cells[1] = 77
+    assert b.cells.tolist() == [1, 2, 3]
+    sealed = msg.seal(np.arange(10, dtype=np.int64))
+    c = msg.Grant(src=1, dst=2, cycle=0, cluster=1, slot_start=0, n_slots=4,
+                  cells=sealed[2:5], subchannels=sealed)
+    assert c.subchannels is sealed and np.shares_memory(c.cells, sealed)
+    assert c.cells.tolist() == [2, 3, 4] and not c.cells.flags.writeable
+    with pytest.raises(ValueError):
+        c.cells[0] = 5
+
+
+def test_beacon_content_is_decoded_once_for_all_receivers():
+    """Every receiver of a beacon reads the same decoded content (one decode per message),
+    equal to decoding it itself, and cannot change it."""
+    q = msg.DensityQuantizer()
+    rho = np.array([0.5, 2.0, 30.0])
+    b = msg.StatusBeacon(src=3, x_m=1.5, y_m=-2.0, vx_mps=10.0, vy_mps=0.5,
+                         cells=np.array([4, 7, 9]), density_code=q.encode(rho),
+                         role="leader", members=np.array([5, 6]))
+    got = b.received(q)
+    assert b.received(q) is got
+    assert got.xy.tolist() == [1.5, -2.0] and got.v.tolist() == [10.0, 0.5]
+    assert np.array_equal(got.rho, q.decode(q.encode(rho))) and got.members == {5, 6}
+    assert not (got.rho.flags.writeable or got.xy.flags.writeable)
+    assert "_memo" not in b.field_dict()

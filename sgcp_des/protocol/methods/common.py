@@ -40,7 +40,7 @@ from ...radio.types import BROADCAST, Packet
 from ...units import ms_to_us
 from .. import dataplane
 from ..messages import Detections as DetectionsMsg
-from ..messages import Encoding, PointCloudSegment
+from ..messages import Encoding, PointCloudSegment, seal
 from ..ratios import deadline_ratios
 from ..scheduling import compute_delay_s
 from . import Method, linksched
@@ -501,14 +501,15 @@ class CooperativeMethod(Method):
                                            self.pcfg)
         now = int(self.env.now)
         packets = []
-        piece_cells = cells[pos]  # each message copies its slice (read-only)
+        # the messages share read-only slices of two arrays (no copy per message)
+        piece_cells, piece_points = seal(cells[pos]), seal(k.copy())
         bounds = piece_bounds.tolist()
         for seg, sub in enumerate(segments):
             p0, p1 = bounds[seg], bounds[seg + 1]
             msg = PointCloudSegment(src=src, dst=dst, cycle=ctx.cycle, t_created_us=now,
                                     cluster=cluster, cells=piece_cells[p0:p1],
-                                    points_per_cell=k[p0:p1], seg=seg, n_seg=n_msgs,
-                                    point_bytes=sub.size_bytes)
+                                    points_per_cell=piece_points[p0:p1], seg=seg,
+                                    n_seg=n_msgs, point_bytes=sub.size_bytes)
             packets.append(self.packet(msg, deadline_us, payload=(msg, sub)))
             self.stats["upload_bytes_sent"] += packets[-1].size_bytes
         sent = int(ends[-1])

@@ -31,6 +31,7 @@ import numpy as np
 
 from ...radio.types import Packet
 from ...units import ms_to_us
+from ..arrays import sorted_unique
 from ..dataplane import GrantSpec
 from ..messages import BlindSpotRequest, DensityQuantizer, UploadAssignment
 from .common import RSU_ID, CooperativeMethod, CycleCtx
@@ -116,8 +117,8 @@ class FullPerceptionMethod(CooperativeMethod):
         if len(vids) < 2:
             return
         x = np.array([[reqs[v].x_m, reqs[v].y_m] for v in vids])
-        cells = np.unique(np.concatenate([reqs[v].cells for v in vids]
-                                         + [reqs[v].blind_cells for v in vids]))
+        cells = sorted_unique(np.concatenate([reqs[v].cells for v in vids]
+                                             + [reqs[v].blind_cells for v in vids]))
         n = len(vids)
         rho = np.zeros((n, len(cells)))
         need = np.zeros((n, len(cells)), dtype=bool)

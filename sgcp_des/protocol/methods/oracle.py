@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from ...units import ms_to_us
+from ..arrays import sorted_unique
 from .common import CooperativeMethod, CycleCtx
 
 
@@ -65,7 +66,7 @@ class OracleMethod(CooperativeMethod):
         frames = [ctx.frames[v] for v in vids]
         x = np.array([fr.xy for fr in frames])
         req = [self.region(p, self.pcfg.r_req_m) for p in x]
-        cells = np.unique(np.concatenate(req + [fr.cells for fr in frames]))
+        cells = sorted_unique(np.concatenate(req + [fr.cells for fr in frames]))
         rho = np.array([fr.rho_of(cells) for fr in frames])
         need = np.zeros_like(rho, dtype=bool)
         for j, r in enumerate(req):
