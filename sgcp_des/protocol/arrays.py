@@ -9,8 +9,10 @@ import numpy as np
 
 def sorted_unique(a: np.ndarray) -> np.ndarray:
     """``np.unique(a)`` (flattened, sorted, distinct) of an integer array by one sort: on
-    a few thousand cell ids NumPy's hash-based unique costs several times a sort."""
-    s = np.sort(np.asarray(a), axis=None)
+    a few thousand cell ids NumPy's hash-based unique costs several times a sort. The
+    sort is the stable one (a merge of runs): the protocol's unions concatenate sorted
+    region lists, which it merges in a fraction of a quicksort's time."""
+    s = np.sort(np.asarray(a), axis=None, kind="stable")
     if s.size < 2:
         return s
     keep = np.empty(s.size, dtype=bool)

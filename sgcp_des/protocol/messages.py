@@ -251,16 +251,19 @@ class Message:
         for name, dtype in self.ARRAYS.items():
             object.__setattr__(self, name, _frozen_array(getattr(self, name), dtype))
 
-    def _memoised(self, key: Any, compute: Any) -> Any:
-        """``compute()`` once per ``key``: a message is immutable and one object reaches all
-        its receivers, so what they decode of it is computed once (read-only results)."""
+    def _memoised(self, name: str, q: DensityQuantizer, compute: Any) -> Any:
+        """``compute()`` once per ``name`` and quantiser ``q``: a message is immutable and one
+        object reaches all its receivers, so what they decode of it is computed once
+        (read-only results)."""
         memo = self._memo
         if memo is None:
             memo = {}
             object.__setattr__(self, "_memo", memo)
-        out = memo.get(key)
-        if out is None:
-            out = memo[key] = compute()
+        hit = memo.get(name)
+        if hit is not None and (hit[0] is q or hit[0] == q):
+            return hit[1]
+        out = compute()
+        memo[name] = (q, out)
         return out
 
     def payload_bytes(self, enc: Encoding = DEFAULT_ENCODING) -> int:
@@ -339,7 +342,7 @@ class StatusBeacon(Message):
     def received(self, q: DensityQuantizer = DEFAULT_QUANTIZER) -> BeaconContent:
         """What a receiver reads of this beacon (read-only arrays; decoded once for all the
         receivers of the broadcast)."""
-        out: BeaconContent = self._memoised(("received", q), lambda: BeaconContent(
+        out: BeaconContent = self._memoised("received", q, lambda: BeaconContent(
             _frozen_array([self.x_m, self.y_m], _F64),
             _frozen_array([self.vx_mps, self.vy_mps], _F64),
             _read_only(self.densities(q)), frozenset(self.members.tolist())))
@@ -477,7 +480,7 @@ class DensityClaim(Message):
     def densities(self, q: DensityQuantizer = DEFAULT_QUANTIZER) -> np.ndarray:
         """Decoded rho_hat of ``cells`` (points/m^2; read-only, decoded once for all the
         leaders that receive the claim)."""
-        out: np.ndarray = self._memoised(("densities", q),
+        out: np.ndarray = self._memoised("densities", q,
                                          lambda: _read_only(q.decode(self.density_code)))
         return out
 
