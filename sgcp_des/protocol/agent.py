@@ -762,6 +762,8 @@ class CavAgent:
         s0 = (cs.t0 + self.p.t_grant_us) // self.p.slot_us
         s1 = (cs.t0 + self.p.t_upload_us) // self.p.slot_us
         members = list(sched.schedule.member_cells.items())
+        # the upload gains of the cycle's game (the schedule's rho is the inputs' rho)
+        gains = cs.inputs.gains if cs.inputs is not None and cs.inputs.rho is sched.rho else None
         blocks = [sched.schedule.block(m_local) for m_local, _ in members]
         mcs = self.io.concurrent_mcs([(int(sched.ids[m_local]), k, w, int(sched.mcs[m_local, w]))
                                       for (m_local, _), (k, w) in zip(members, blocks,
@@ -769,7 +771,7 @@ class CavAgent:
         for (m_local, mask), (k, w), m_mcs in zip(members, blocks, mcs, strict=True):
             m = int(sched.ids[m_local])
             # PPS's priority order (best gain first): the member cuts what does not fit here
-            order = scheduling.cell_priority(0, m_local, mask, sched.rho, self.f)
+            order = scheduling.cell_priority(0, m_local, mask, sched.rho, self.f, gains)
             msg = Grant(src=self.vid, dst=m, cycle=cs.cycle, t_created_us=int(self.env.now),
                         cluster=self.vid, slot_start=int(s0), n_slots=int(s1 - s0),
                         subchannels=np.arange(k, k + w), cells=sched.cells[order],

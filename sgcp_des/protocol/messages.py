@@ -121,11 +121,19 @@ class DensityQuantizer:
         # min >= 0 and max < inf: every value finite and non-negative (NaN fails both)
         if r.size and not (r.min() >= 0.0 and r.max() < np.inf):
             raise ValueError("DensityQuantizer.encode: densities must be finite and >= 0")
-        # the argument of the log is >= 1 (rho_min > 0), so k >= 1 before the clip
-        k = np.floor(np.log(np.maximum(r, self.rho_min) / self.rho_min)
-                     / np.log(self.ratio)) + 1.0
-        k = np.minimum(np.maximum(k, 1.0), 255.0)
-        return np.where(r > 0, k, 0).astype(np.uint8)
+        # the argument of the log is >= 1 (rho_min > 0), so k >= 1 before the clip; the
+        # arithmetic of floor(log(max(r, min) / min) / log(ratio)) + 1 in one buffer
+        k = np.empty_like(r)
+        np.maximum(r, self.rho_min, out=k)
+        k /= self.rho_min
+        np.log(k, out=k)
+        k /= _log_ratio(self.rho_min, self.rho_max)
+        np.floor(k, out=k)
+        k += 1.0
+        np.maximum(k, 1.0, out=k)
+        np.minimum(k, 255.0, out=k)
+        k[r <= 0] = 0.0  # (r has no NaN here)
+        return k.astype(np.uint8)
 
     def decode(self, code) -> np.ndarray:
         """Densities (points/m^2) of uint8 ``code``: 0 -> 0, k -> rho_min r^(k - 1/2)."""
@@ -140,6 +148,12 @@ class DensityQuantizer:
     def _decode_table(self) -> np.ndarray:
         """:meth:`decode` of the 256 codes (read-only), computed once per quantiser."""
         return _decode_table(self.rho_min, self.rho_max)
+
+
+@functools.lru_cache(maxsize=16)
+def _log_ratio(rho_min: float, rho_max: float) -> float:
+    """ln r of ``DensityQuantizer(rho_min, rho_max)`` (memoised)."""
+    return float(np.log(DensityQuantizer(rho_min, rho_max).ratio))
 
 
 @functools.lru_cache(maxsize=16)

@@ -289,13 +289,16 @@ def _best_first(mask: np.ndarray, gains_m: np.ndarray) -> np.ndarray:
     return idx[np.argsort(-gains_m[idx], kind="stable")]
 
 
-def cell_priority(leader: int, m: int, mask: np.ndarray, rho: np.ndarray, f: Utility
-                  ) -> np.ndarray:
+def cell_priority(leader: int, m: int, mask: np.ndarray, rho: np.ndarray, f: Utility,
+                  gains_all: np.ndarray | None = None) -> np.ndarray:
     """Member m's cells of ``mask`` in PPS's priority order: highest gain f(rho_m,g +
     rho_h,g) - f(rho_h,g) first (ties by cell index), the order the grant lists them and the
-    member cuts them in."""
-    base = np.asarray(rho[leader], dtype=float)
-    gains = np.where(mask, f(rho[m] + base) - f(base), 0.0)
+    member cuts them in (``gains_all``: :func:`upload_gains` of ``rho``, when kept)."""
+    if gains_all is None:
+        base = np.asarray(rho[leader], dtype=float)
+        gains = np.where(mask, f(rho[m] + base) - f(base), 0.0)
+    else:
+        gains = np.where(mask, gains_all[m], 0.0)
     return _best_first(np.asarray(mask, bool), gains)
 
 
