@@ -1,0 +1,151 @@
+"""The protocol's fast array paths against the plain NumPy computations they replace
+(bit-equal results: the simulation's outputs depend on them)."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sgcp_des.protocol import agent, coalition, scheduling
+from sgcp_des.protocol.arrays import same_array, sorted_unique
+
+ints = st.lists(st.integers(-300, 300), max_size=60)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(ints, max_size=6))
+def test_sorted_unique_is_numpy_unique(lists):
+    """Of any int64 values, and of concatenated sorted runs (the protocol's case)."""
+    flat = np.array([v for lst in lists for v in lst], dtype=np.int64)
+    runs = np.concatenate([np.unique(np.array(lst, dtype=np.int64)) for lst in lists]
+                          or [np.zeros(0, np.int64)])
+    for a in (flat, runs, flat.reshape(-1, 1)):
+        got, ref = sorted_unique(a), np.unique(a)
+        assert got.dtype == ref.dtype and np.array_equal(got, ref)
+
+
+@settings(max_examples=100, deadline=None)
+@given(ints, ints)
+def test_same_array_is_array_equal(a, b):
+    for x, y in ((a, b), (a, a), (a, a[:-1])):
+        for dt in (np.int64, np.uint8, bool, float):
+            u = np.array(x).astype(dt)
+            v = np.array(y).astype(dt)
+            assert same_array(u, v) == bool(np.array_equal(u, v))
+    assert same_array(np.array([0.0]), np.array([-0.0]))  # values, not bytes, for floats
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.integers(0, 400), max_size=30), st.integers(0, 30), st.integers(0, 9000),
+       st.floats(-1.0, 1e5) | st.just(float("inf")))
+def test_room_prefix_is_the_cumsum_search(pts, k, sent, room):
+    """The T^cp cut of PPS: the prefix of cells whose capped cumulative bytes fit."""
+    p = np.array(pts, dtype=np.int64)
+    k = min(k, len(p))
+    cum = np.minimum(np.cumsum(p[:k]) * 16, sent * 16)
+    n_ref = int(np.searchsorted(cum, room, side="right"))
+    n, pay = scheduling._room_prefix(p, k, sent, 16, float(room))
+    assert n == n_ref and (pay == (cum[n - 1] if n else 0))
+
+
+def _assign_blocks_reference(ms, widths, pref, previous):
+    """assign_blocks as specified, with nothing special-cased."""
+    pref = [int(k) for k in pref]
+    rank = {k: r for r, k in enumerate(pref)}
+    best = set(pref[:sum(max(1, widths.get(m, 1)) for m in ms)])
+    taken: set[int] = set()
+    first: dict[int, int] = {}
+    width: dict[int, int] = {}
+    prev = previous or {}
+
+    def starts(w, allowed):
+        return [k for k in pref if all(k + j in allowed and k + j not in taken
+                                       for j in range(w))]
+
+    for m in ms:
+        w, p = max(1, widths.get(m, 1)), prev.get(m)
+        if p is not None and p in starts(w, best):
+            first[m], width[m] = p, w
+            taken.update(range(p, p + w))
+    for m in ms:
+        if m in first:
+            continue
+        w = max(1, widths.get(m, 1))
+        while w >= 1 and not (starts(w, best) or starts(w, set(pref))):
+            w -= 1
+        if w < 1:
+            raise ValueError("no free subchannel")
+        s = starts(w, best) or starts(w, set(pref))
+        p = prev.get(m)
+        k0 = p if p in s else min(s, key=lambda k: (sorted(rank[k + j] for j in range(w)), k))
+        first[m], width[m] = k0, w
+        taken.update(range(k0, k0 + w))
+    return first, width
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(1, 10).flatmap(lambda K: st.tuples(
+    st.permutations(list(range(K))).flatmap(lambda p: st.integers(1, K).map(
+        lambda n: p[:n])),
+    st.lists(st.integers(0, 20), unique=True, max_size=5),
+    st.dictionaries(st.integers(0, 20), st.integers(1, 3)),
+    st.none() | st.dictionaries(st.integers(0, 20), st.integers(0, K - 1)))))
+def test_assign_blocks_matches_its_reference(case):
+    pref, ms, widths, previous = case
+    try:
+        ref = _assign_blocks_reference(ms, widths, pref, previous)
+    except ValueError:
+        ref = None
+    try:
+        got = scheduling.assign_blocks(ms, widths, np.array(pref), previous)
+    except ValueError:
+        got = None
+    assert got == ref
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.lists(st.integers(0, 60), unique=True, max_size=15), max_size=6),
+       st.lists(st.integers(0, 60), unique=True, max_size=40))
+def test_cells_placed_on_a_universe_as_row_by_row(lists, universe):
+    """_placed / _mask_of: one pass over all rows = row by row with searchsorted."""
+    uni = np.array(sorted(universe), dtype=np.int64)
+    rows = [np.array(sorted(c), dtype=np.int64) for c in lists]
+    vals = [np.arange(len(c), dtype=float) + 0.5 for c in rows]
+    ref = np.zeros((len(rows), len(uni)))
+    for k, (c, v) in enumerate(zip(rows, vals, strict=True)):
+        for cell, x in zip(c.tolist(), v.tolist(), strict=True):
+            if cell in uni:
+                ref[k, int(np.searchsorted(uni, cell))] = x
+    r, pos, val = agent._placed(uni, rows, vals)
+    got = np.zeros_like(ref)
+    got[r, pos] = val
+    assert np.array_equal(got, ref)
+    inside = [c[np.isin(c, uni)] for c in rows]
+    if inside:
+        assert np.array_equal(agent._mask_of(uni, inside), ref > 0)
+
+
+def test_coalition_values_from_the_f_table_are_the_plain_ones():
+    """_Game.value / dv (f(rho) read from a table, members already sorted) give the same
+    floats as coalition_value / delta_v."""
+    rng = np.random.default_rng(3)
+    n, c = 7, 40
+    rho = rng.exponential(1.0, (n, c)) * (rng.random((n, c)) < 0.5)
+    sens, req = rho > 0, rng.random((n, c)) < 0.7
+    x, v = rng.uniform(0, 100, (n, 2)), rng.normal(0, 3, (n, 2))
+    cells = np.arange(c, dtype=np.int64) * 3
+
+    def f(r):
+        return 1.0 - np.exp(-np.asarray(r, float) / 0.7)
+
+    def within(xy, radius):
+        return np.arange(int(xy[0]) % 7, 60, 2, dtype=np.int64)
+
+    g = coalition._Game.of(x, v, rho, sens, req, f, 4, 2.0, 30.0, within, cells, 60.0)
+    for members in ([0], [1, 3], [0, 2, 5, 6], list(range(n))):
+        m = np.array(members, dtype=np.int64)
+        assert g.value(m) == coalition.coalition_value(m, rho, f)
+        for i in range(n):
+            assert g.dv(i, m) == coalition.delta_v(i, m, rho, req, f, x, v, 2.0, 30.0,
+                                                   within, cells, sens)
