@@ -359,7 +359,7 @@ class StatusBeacon(Message):
         out: BeaconContent = self._memoised("received", q, lambda: BeaconContent(
             _frozen_array([self.x_m, self.y_m], _F64),
             _frozen_array([self.vx_mps, self.vy_mps], _F64),
-            _read_only(self.densities(q)), frozenset(self.members.tolist())))
+            seal(self.densities(q)), frozenset(self.members.tolist())))
         return out
 
 
@@ -372,11 +372,6 @@ class BeaconContent:
     v: np.ndarray
     rho: np.ndarray
     members: frozenset[int]
-
-
-def _read_only(a: np.ndarray) -> np.ndarray:
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -495,7 +490,7 @@ class DensityClaim(Message):
         """Decoded rho_hat of ``cells`` (points/m^2; read-only, decoded once for all the
         leaders that receive the claim)."""
         out: np.ndarray = self._memoised("densities", q,
-                                         lambda: _read_only(q.decode(self.density_code)))
+                                         lambda: seal(q.decode(self.density_code)))
         return out
 
 
