@@ -53,6 +53,7 @@ until the correcting beacon gets through.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Generator
 from typing import Any, Protocol
 
@@ -70,6 +71,7 @@ from .agent_state import (
     CycleState,
     Neighbour,
 )
+from .arrays import same_array, sorted_unique
 from .coalition import elect_leader
 from .dataplane import GrantSpec, LinkBudget
 from .messages import (
@@ -242,7 +244,10 @@ class CavAgent:
         """A message (any type) from ``src`` of cycle ``cycle`` arrived: ``src`` is alive and
         in range."""
         if src != self.vid:
-            self.state.heard[int(src)] = max(self.state.heard.get(int(src), -1), int(cycle))
+            heard, src, cycle = self.state.heard, int(src), int(cycle)
+            last = heard.get(src)
+            if last is None or last < cycle:
+                heard[src] = max(-1, cycle)
 
     def receive(self, msg: Message, t_us: int, deadline_us: int) -> None:
         """A control message arrived at ``t_us`` (its sender's deadline ``deadline_us``)."""
@@ -326,10 +331,10 @@ class CavAgent:
         self.io.send_beacon(msg, cs.t0 + self.p.t_beacon_us)
 
     def _on_beacon(self, msg: StatusBeacon) -> None:
+        got = msg.received(self.p.quant)
         self.state.neighbours[msg.src] = Neighbour(
-            msg.src, msg.cycle, np.array([msg.x_m, msg.y_m]), np.array([msg.vx_mps, msg.vy_mps]),
-            msg.role, msg.cluster, msg.cells, msg.densities(self.p.quant),
-            msg.cluster_size, frozenset(msg.members.tolist()))
+            msg.src, msg.cycle, got.xy, got.v, msg.role, msg.cluster, msg.cells, got.rho,
+            msg.cluster_size, got.members)
 
     # ------------------------------------------------------------------ cluster view
 
@@ -441,7 +446,7 @@ class CavAgent:
         age_s = p.cycle_us / 1e6
         reach = p.comm_range_m + 2 * p.r_sens_m
         nbs = [nb for nb in st.neighbours.values() if nb.vid in st.heard
-               and np.linalg.norm(nb.xy - fr.xy) <= reach]
+               and _dist(nb.xy, fr.xy) <= reach]
         ids = np.array([st.vid] + [nb.vid for nb in nbs], dtype=np.int64)
         # positions extrapolated from the last beacon with its velocity
         xy = np.vstack([fr.xy] + [nb.xy + nb.v * (cs.cycle - nb.cycle) * age_s for nb in nbs])
@@ -449,17 +454,15 @@ class CavAgent:
         own_cells = fr.sens_cells
         cell_lists = [own_cells] + [nb.cells for nb in nbs]
         req_lists = [self.region(q, p.r_req_m) for q in xy]
-        cells = np.unique(np.concatenate(cell_lists + req_lists))
+        sens_lists = [self.region(q, p.r_sens_m) for q in xy]
+        cells = sorted_unique(np.concatenate(cell_lists + req_lists))
         n, c = len(ids), len(cells)
         rho = np.zeros((n, c))
-        sens = np.zeros((n, c), dtype=bool)
-        req = np.zeros((n, c), dtype=bool)
-        rho[0, np.searchsorted(cells, own_cells)] = fr.rho_of(own_cells)
-        for k, nb in enumerate(nbs, start=1):
-            rho[k, np.searchsorted(cells, nb.cells)] = nb.rho
-        for k in range(n):
-            sens[k, np.searchsorted(cells, self.region(xy[k], p.r_sens_m))] = True
-            req[k, np.searchsorted(cells, req_lists[k])] = True
+        # every row's cells placed at once: (row, position in the universe) pairs
+        rho[_rows_of(cell_lists), np.searchsorted(cells, np.concatenate(cell_lists))] = (
+            np.concatenate([fr.rho_of(own_cells)] + [nb.rho for nb in nbs]))
+        sens = _mask_of(cells, sens_lists)
+        req = _mask_of(cells, req_lists)
         labels = np.array([st.cluster] + [nb.cluster for nb in nbs], dtype=np.int64)
         sizes = {int(nb.vid): nb.cluster_size for nb in nbs if nb.role == "leader"}
         return LocalGame(ids, xy, vel, cells, rho, sens, req, labels, sizes)
@@ -686,45 +689,49 @@ class CavAgent:
                and st.neighbours[m].cycle == cs.cycle]
         ids = np.array([self.vid, *mem], dtype=np.int64)
         xy = np.vstack([fr.xy] + [st.neighbours[m].xy for m in mem])
-        cells = np.unique(np.concatenate([self.region(q, p.r_req_m) for q in xy]))
+        cells = sorted_unique(np.concatenate([self.region(q, p.r_req_m) for q in xy]))
         n = len(ids)
         rho = np.zeros((n, len(cells)))
-        sens = np.zeros((n, len(cells)), dtype=bool)
         rho[0] = fr.rho_of(cells)
-        for k, m in enumerate(mem, start=1):
-            nb = st.neighbours[m]
-            rho[k] = _on_cells(cells, nb.cells, nb.rho)
-        for k in range(n):
-            s = self.region(xy[k], p.r_sens_m)
-            sens[k] = _on_cells(cells, s, np.ones(len(s))) > 0
+        nbs = [st.neighbours[m] for m in mem]
+        rows, pos, vals = _placed(cells, [nb.cells for nb in nbs], [nb.rho for nb in nbs])
+        rho[rows + 1, pos] = vals
+        sens_lists = [self.region(q, p.r_sens_m) for q in xy]
+        rows, pos, _ = _placed(cells, sens_lists, None)
+        sens = np.zeros((n, len(cells)), dtype=bool)
+        sens[rows, pos] = True
+        out = [nb for v, nb in st.neighbours.items()
+               if v not in members and v != self.vid and nb.cycle == cs.cycle]
+        _, pos, vals = _placed(cells, [nb.cells for nb in out], [nb.rho for nb in out])
         others = np.zeros(len(cells))
-        for v, nb in st.neighbours.items():
-            if v not in members and v != self.vid and nb.cycle == cs.cycle:
-                others = np.maximum(others, _on_cells(cells, nb.cells, nb.rho))
-        cs.inputs = ClusterInputs(ids, xy, cells, rho, sens, others)
+        np.maximum.at(others, pos, vals)
+        cs.inputs = ClusterInputs(ids, xy, cells, rho, sens, others,
+                                  scheduling.upload_gains(0, rho, self.f))
         return cs.inputs
 
     def _best_response(self, cs: CycleState, current: _LocalSchedule | None) -> _LocalSchedule:
         inp = self._cluster_inputs(cs)
         # Alg. 2: observe the other leaders' latest rho_hat (their DensityClaims)
         others = inp.others.copy()
+        claims = list(cs.claims.values())
+        _, pos, vals = _placed(inp.cells, [c.cells for c in claims],
+                               [c.densities(self.p.quant) for c in claims])
+        np.maximum.at(others, pos, vals)
         claimed: set[int] = set()
         for ld, claim in cs.claims.items():
-            others = np.maximum(others, _on_cells(inp.cells, claim.cells,
-                                                  claim.densities(self.p.quant)))
             # subchannels claimed by conflicting leaders of higher priority (lower id)
             nb = self.state.neighbours.get(ld)
             if (ld < self.vid and nb is not None
-                    and np.linalg.norm(nb.xy - inp.xy[0]) <= 2 * self.p.comm_range_m):
+                    and _dist(nb.xy, inp.xy[0]) <= 2 * self.p.comm_range_m):
                 claimed.update(int(k) for k in claim.subchannels)
         cur_local = None
-        if (current is not None and np.array_equal(current.ids, inp.ids)
-                and np.array_equal(current.cells, inp.cells)):
+        if (current is not None and same_array(current.ids, inp.ids)
+                and same_array(current.cells, inp.cells)):
             cur_local = current.schedule
         links = self._planning_links(inp.ids)
         game = ClusterGame(members=np.arange(1, len(inp.ids)), rho=inp.rho, sens=inp.sens,
                            others=others, claimed=claimed, current=cur_local, links=links,
-                           ids=inp.ids)
+                           ids=inp.ids, gains=inp.gains)
         local = self.strategies.scheduling.plan(game, self.scheduling_rule)
         # keep the mapping local index -> vehicle id and the cell universe with the schedule
         return _LocalSchedule(local, inp.ids, inp.cells, inp.rho, links.mcs)
@@ -755,6 +762,8 @@ class CavAgent:
         s0 = (cs.t0 + self.p.t_grant_us) // self.p.slot_us
         s1 = (cs.t0 + self.p.t_upload_us) // self.p.slot_us
         members = list(sched.schedule.member_cells.items())
+        # the upload gains of the cycle's game (the schedule's rho is the inputs' rho)
+        gains = cs.inputs.gains if cs.inputs is not None and cs.inputs.rho is sched.rho else None
         blocks = [sched.schedule.block(m_local) for m_local, _ in members]
         mcs = self.io.concurrent_mcs([(int(sched.ids[m_local]), k, w, int(sched.mcs[m_local, w]))
                                       for (m_local, _), (k, w) in zip(members, blocks,
@@ -762,7 +771,7 @@ class CavAgent:
         for (m_local, mask), (k, w), m_mcs in zip(members, blocks, mcs, strict=True):
             m = int(sched.ids[m_local])
             # PPS's priority order (best gain first): the member cuts what does not fit here
-            order = scheduling.cell_priority(0, m_local, mask, sched.rho, self.f)
+            order = scheduling.cell_priority(0, m_local, mask, sched.rho, self.f, gains)
             msg = Grant(src=self.vid, dst=m, cycle=cs.cycle, t_created_us=int(self.env.now),
                         cluster=self.vid, slot_start=int(s0), n_slots=int(s1 - s0),
                         subchannels=np.arange(k, k + w), cells=sched.cells[order],
@@ -817,7 +826,8 @@ class _LocalSchedule:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, _LocalSchedule):
             return NotImplemented
-        return (np.array_equal(self.ids, other.ids) and np.array_equal(self.cells, other.cells)
+        return (same_array(self.ids, other.ids)
+                and same_array(self.cells, other.cells)
                 and self.schedule == other.schedule)
 
     __hash__ = None  # type: ignore[assignment]
@@ -825,16 +835,42 @@ class _LocalSchedule:
 
 def _same_claim(a: DensityClaim, b: DensityClaim) -> bool:
     """Whether two claims of a leader announce the same rho_hat and subchannels."""
-    return (np.array_equal(a.cells, b.cells) and np.array_equal(a.density_code, b.density_code)
-            and np.array_equal(a.subchannels, b.subchannels))
+    same = same_array
+    return (same(a.cells, b.cells) and same(a.density_code, b.density_code)
+            and same(a.subchannels, b.subchannels))
 
 
-def _on_cells(universe: np.ndarray, cells: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """``values`` of ``cells`` placed on the sorted cell ``universe`` (0 elsewhere)."""
-    out = np.zeros(len(universe))
-    if len(cells) == 0 or len(universe) == 0:
-        return out
-    pos = np.minimum(np.searchsorted(universe, cells), len(universe) - 1)
-    ok = universe[pos] == cells
-    out[pos[ok]] = np.asarray(values, dtype=float)[ok]
+def _dist(a: np.ndarray, b: np.ndarray) -> float:
+    """|a - b| in m, the same float as ``np.linalg.norm(a - b)`` (which is sqrt(d . d)) without
+    its argument handling."""
+    d = a - b
+    return math.sqrt(d.dot(d))
+
+
+def _rows_of(lists: list[np.ndarray]) -> np.ndarray:
+    """Row index of every entry of ``np.concatenate(lists)`` (row k: ``lists[k]``)."""
+    return np.repeat(np.arange(len(lists)), [len(a) for a in lists])
+
+
+def _mask_of(universe: np.ndarray, lists: list[np.ndarray]) -> np.ndarray:
+    """(len(lists), len(universe)) bool: row k marks the cells of ``lists[k]`` (all of them
+    in the sorted ``universe``)."""
+    out = np.zeros((len(lists), len(universe)), dtype=bool)
+    out[_rows_of(lists), np.searchsorted(universe, np.concatenate(lists))] = True
     return out
+
+
+def _placed(universe: np.ndarray, lists: list[np.ndarray], values: list[np.ndarray] | None
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where the entries of ``lists`` (row k: ``lists[k]``, cells) fall on the sorted cell
+    ``universe``: (row, position, value) of each entry that is in it (``values[k]``: the
+    values of ``lists[k]``; None: no values, an empty array is returned)."""
+    if not lists or len(universe) == 0:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty, np.zeros(0)
+    flat = np.concatenate(lists)
+    pos = np.minimum(np.searchsorted(universe, flat), len(universe) - 1)
+    ok = universe[pos] == flat
+    vals = (np.concatenate(values).astype(float, copy=False)[ok] if values is not None
+            else np.zeros(0))
+    return _rows_of(lists)[ok], pos[ok], vals

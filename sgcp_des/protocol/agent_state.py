@@ -147,7 +147,10 @@ class CavState:
 
     @property
     def role(self) -> str:
-        return self.view().role
+        """:attr:`ClusterView.role` of :meth:`view` (without building the view)."""
+        if self.leader != self.vid:
+            return "member"
+        return "leader" if self.members else "single"
 
     @property
     def cluster(self) -> int:
@@ -170,6 +173,8 @@ class ClusterInputs:
     rho: np.ndarray
     sens: np.ndarray
     others: np.ndarray
+    #: :func:`~sgcp_des.protocol.scheduling.upload_gains` of ``rho`` (every round's PPS)
+    gains: np.ndarray | None = None
 
 
 @dataclass

@@ -1,8 +1,9 @@
 """SGCP messages: typed, immutable, with a documented encoded size in bytes.
 
 Every message is a frozen dataclass (keyword-only fields) whose numpy array fields are
-copied and made read-only on construction: one message object is delivered to many
-receivers and must not be changed by any of them. ``size_bytes(enc)`` is the size on the air
+copied and made read-only on construction (an array nobody can write any more, see
+:func:`seal`, is kept as it is): one message object is delivered to many receivers and must
+not be changed by any of them. ``size_bytes(enc)`` is the size on the air
 at the application layer: the common header plus the payload below. The radio MAC adds its
 own (PDCP/RLC/MAC) overhead when it segments the message into transport blocks.
 
@@ -120,11 +121,19 @@ class DensityQuantizer:
         # min >= 0 and max < inf: every value finite and non-negative (NaN fails both)
         if r.size and not (r.min() >= 0.0 and r.max() < np.inf):
             raise ValueError("DensityQuantizer.encode: densities must be finite and >= 0")
-        # the argument of the log is >= 1 (rho_min > 0), so k >= 1 before the clip
-        k = np.floor(np.log(np.maximum(r, self.rho_min) / self.rho_min)
-                     / np.log(self.ratio)) + 1.0
-        k = np.minimum(np.maximum(k, 1.0), 255.0)
-        return np.where(r > 0, k, 0).astype(np.uint8)
+        # the argument of the log is >= 1 (rho_min > 0), so k >= 1 before the clip; the
+        # arithmetic of floor(log(max(r, min) / min) / log(ratio)) + 1 in one buffer
+        k = np.empty_like(r)
+        np.maximum(r, self.rho_min, out=k)
+        k /= self.rho_min
+        np.log(k, out=k)
+        k /= _log_ratio(self.rho_min, self.rho_max)
+        np.floor(k, out=k)
+        k += 1.0
+        np.maximum(k, 1.0, out=k)
+        np.minimum(k, 255.0, out=k)
+        k[r <= 0] = 0.0  # (r has no NaN here)
+        return k.astype(np.uint8)
 
     def decode(self, code) -> np.ndarray:
         """Densities (points/m^2) of uint8 ``code``: 0 -> 0, k -> rho_min r^(k - 1/2)."""
@@ -139,6 +148,12 @@ class DensityQuantizer:
     def _decode_table(self) -> np.ndarray:
         """:meth:`decode` of the 256 codes (read-only), computed once per quantiser."""
         return _decode_table(self.rho_min, self.rho_max)
+
+
+@functools.lru_cache(maxsize=16)
+def _log_ratio(rho_min: float, rho_max: float) -> float:
+    """ln r of ``DensityQuantizer(rho_min, rho_max)`` (memoised)."""
+    return float(np.log(DensityQuantizer(rho_min, rho_max).ratio))
 
 
 @functools.lru_cache(maxsize=16)
@@ -184,9 +199,10 @@ class Encoding:
 
 DEFAULT_ENCODING = Encoding()
 
-_I64 = np.int64
-_U8 = np.uint8
-_F64 = np.float64
+# dtype objects, not scalar types: ``a.dtype == _I64`` is then an identity test
+_I64 = np.dtype(np.int64)
+_U8 = np.dtype(np.uint8)
+_F64 = np.dtype(np.float64)
 
 
 def _array_field() -> Any:
@@ -195,10 +211,30 @@ def _array_field() -> Any:
     return field(default_factory=lambda: np.zeros(0))
 
 
-def _frozen_array(value: Any, dtype: type) -> np.ndarray:
-    # a copy: the flattened array aliases nothing the caller holds
+def seal(a: np.ndarray) -> np.ndarray:
+    """``a`` made read-only, for arrays a sender builds once and shares between messages
+    (a message keeps a sealed array, or a read-only view of one, without copying it). The
+    caller promises never to make it writeable again."""
+    a.setflags(write=False)
+    return a
+
+
+def _sealed(a: np.ndarray) -> bool:
+    """Nobody can write ``a``: read-only, and owning its memory or a view of a read-only
+    owner (:func:`seal`)."""
+    if a.flags.writeable:
+        return False
+    base = a.base
+    return base is None or (type(base) is np.ndarray and base.base is None
+                            and not base.flags.writeable)
+
+
+def _frozen_array(value: Any, dtype: np.dtype) -> np.ndarray:
+    # a copy unless sealed: the array aliases nothing the caller can still write
     a: np.ndarray
     if type(value) is np.ndarray and value.ndim == 1 and value.dtype == dtype:
+        if _sealed(value):
+            return value
         a = value.copy()  # the common case (protocol arrays), without the conversion
     else:
         a = np.array(value, dtype=dtype).reshape(-1)
@@ -216,16 +252,33 @@ class Message:
 
     MSG_TYPE: ClassVar[str] = "message"
     #: array fields and their dtypes (copied read-only on construction)
-    ARRAYS: ClassVar[dict[str, type]] = {}
+    ARRAYS: ClassVar[dict[str, np.dtype]] = {}
 
     src: int
     dst: int = BROADCAST
     cycle: int = -1
     t_created_us: int = 0
+    #: what receivers decode of the message, memoised (:meth:`_memoised`)
+    _memo: dict[Any, Any] | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         for name, dtype in self.ARRAYS.items():
             object.__setattr__(self, name, _frozen_array(getattr(self, name), dtype))
+
+    def _memoised(self, name: str, q: DensityQuantizer, compute: Any) -> Any:
+        """``compute()`` once per ``name`` and quantiser ``q``: a message is immutable and one
+        object reaches all its receivers, so what they decode of it is computed once
+        (read-only results)."""
+        memo = self._memo
+        if memo is None:
+            memo = {}
+            object.__setattr__(self, "_memo", memo)
+        hit = memo.get(name)
+        if hit is not None and (hit[0] is q or hit[0] == q):
+            return hit[1]
+        out = compute()
+        memo[name] = (q, out)
+        return out
 
     def payload_bytes(self, enc: Encoding = DEFAULT_ENCODING) -> int:
         """Payload bytes (after the common header)."""
@@ -242,7 +295,8 @@ class Message:
 
     def field_dict(self) -> dict:
         """Fields as a dict (arrays included), for traces and debugging."""
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        return {f.name: getattr(self, f.name) for f in fields(self)
+                if not f.name.startswith("_")}
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -257,7 +311,7 @@ class StatusBeacon(Message):
     lost ClusterUpdate cannot leave a cluster inconsistent for more than one cycle)."""
 
     MSG_TYPE: ClassVar[str] = "beacon"
-    ARRAYS: ClassVar[dict[str, type]] = {"cells": _I64, "density_code": _U8,
+    ARRAYS: ClassVar[dict[str, np.dtype]] = {"cells": _I64, "density_code": _U8,
                                          "fused_cells": _I64, "fused_code": _U8,
                                          "members": _I64}
 
@@ -299,6 +353,26 @@ class StatusBeacon(Message):
         """Decoded rho_hat of ``fused_cells`` (points/m^2)."""
         return q.decode(self.fused_code)
 
+    def received(self, q: DensityQuantizer = DEFAULT_QUANTIZER) -> BeaconContent:
+        """What a receiver reads of this beacon (read-only arrays; decoded once for all the
+        receivers of the broadcast)."""
+        out: BeaconContent = self._memoised("received", q, lambda: BeaconContent(
+            _frozen_array([self.x_m, self.y_m], _F64),
+            _frozen_array([self.vx_mps, self.vy_mps], _F64),
+            seal(self.densities(q)), frozenset(self.members.tolist())))
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class BeaconContent:
+    """A status beacon as its receivers read it: position (2,) m, velocity (2,) m/s, the
+    decoded densities of its ``cells`` (points/m^2) and the member set."""
+
+    xy: np.ndarray
+    v: np.ndarray
+    rho: np.ndarray
+    members: frozenset[int]
+
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
 class JoinRequest(Message):
@@ -326,7 +400,7 @@ class JoinAccept(Message):
     + leader 4 + member count 1 + 4 B per member."""
 
     MSG_TYPE: ClassVar[str] = "join_accept"
-    ARRAYS: ClassVar[dict[str, type]] = {"members": _I64}
+    ARRAYS: ClassVar[dict[str, np.dtype]] = {"members": _I64}
 
     cluster: int
     epoch: int
@@ -375,7 +449,7 @@ class ClusterUpdate(Message):
     + member count 1 + 4 B per member."""
 
     MSG_TYPE: ClassVar[str] = "cluster_update"
-    ARRAYS: ClassVar[dict[str, type]] = {"members": _I64}
+    ARRAYS: ClassVar[dict[str, np.dtype]] = {"members": _I64}
 
     cluster: int
     leader: int
@@ -394,7 +468,7 @@ class DensityClaim(Message):
     subchannel count 1 + 1 B per subchannel + cell set 6 + 3 B per cell."""
 
     MSG_TYPE: ClassVar[str] = "density_claim"
-    ARRAYS: ClassVar[dict[str, type]] = {"cells": _I64, "density_code": _U8,
+    ARRAYS: ClassVar[dict[str, np.dtype]] = {"cells": _I64, "density_code": _U8,
                                          "subchannels": _I64}
 
     cluster: int
@@ -413,8 +487,11 @@ class DensityClaim(Message):
                 + cellset_bytes(self.cells.size, DENSITY_BYTES))
 
     def densities(self, q: DensityQuantizer = DEFAULT_QUANTIZER) -> np.ndarray:
-        """Decoded rho_hat of ``cells`` (points/m^2)."""
-        return q.decode(self.density_code)
+        """Decoded rho_hat of ``cells`` (points/m^2; read-only, decoded once for all the
+        leaders that receive the claim)."""
+        out: np.ndarray = self._memoised("densities", q,
+                                         lambda: seal(q.decode(self.density_code)))
+        return out
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -426,7 +503,7 @@ class Grant(Message):
     + cell set 6 + 2 B per cell."""
 
     MSG_TYPE: ClassVar[str] = "grant"
-    ARRAYS: ClassVar[dict[str, type]] = {"cells": _I64, "subchannels": _I64}
+    ARRAYS: ClassVar[dict[str, np.dtype]] = {"cells": _I64, "subchannels": _I64}
 
     cluster: int
     slot_start: int
@@ -447,7 +524,7 @@ class PointCloudSegment(Message):
     count) per cell + bytes_per_point (16) per point."""
 
     MSG_TYPE: ClassVar[str] = "point_cloud"
-    ARRAYS: ClassVar[dict[str, type]] = {"cells": _I64, "points_per_cell": _I64}
+    ARRAYS: ClassVar[dict[str, np.dtype]] = {"cells": _I64, "points_per_cell": _I64}
 
     cluster: int
     cells: np.ndarray = _array_field()
@@ -478,7 +555,7 @@ class Detections(Message):
     (m), score. Payload: object count 2 + det_bytes_per_object (35) per object."""
 
     MSG_TYPE: ClassVar[str] = "detections"
-    ARRAYS: ClassVar[dict[str, type]] = {"x": _F64, "y": _F64, "yaw": _F64, "length": _F64,
+    ARRAYS: ClassVar[dict[str, np.dtype]] = {"x": _F64, "y": _F64, "yaw": _F64, "length": _F64,
                                          "width": _F64, "score": _F64}
 
     x: np.ndarray = _array_field()
@@ -511,7 +588,7 @@ class BlindSpotRequest(Message):
     density per cell (6 + 3 B per cell) + blind-cell set (6 + 2 B per cell)."""
 
     MSG_TYPE: ClassVar[str] = "blind_spot_request"
-    ARRAYS: ClassVar[dict[str, type]] = {"cells": _I64, "density_code": _U8,
+    ARRAYS: ClassVar[dict[str, np.dtype]] = {"cells": _I64, "density_code": _U8,
                                          "blind_cells": _I64}
 
     x_m: float
@@ -540,7 +617,7 @@ class UploadAssignment(Message):
     cell."""
 
     MSG_TYPE: ClassVar[str] = "upload_assignment"
-    ARRAYS: ClassVar[dict[str, type]] = {"cells": _I64}
+    ARRAYS: ClassVar[dict[str, np.dtype]] = {"cells": _I64}
 
     receiver: int
     subchannel: int

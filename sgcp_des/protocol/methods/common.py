@@ -16,6 +16,7 @@ fuses exactly what was delivered.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -39,7 +40,7 @@ from ...radio.types import BROADCAST, Packet
 from ...units import ms_to_us
 from .. import dataplane
 from ..messages import Detections as DetectionsMsg
-from ..messages import Encoding, PointCloudSegment
+from ..messages import Encoding, PointCloudSegment, seal
 from ..ratios import deadline_ratios
 from ..scheduling import compute_delay_s
 from . import Method, linksched
@@ -148,9 +149,8 @@ class CooperativeMethod(Method):
             self.cavs[vid] = self.make_agent(vid)
 
     def _receiver(self, vid: int):
-        def cb(packet: Packet, t_us: int) -> None:
-            self.on_packet(vid, packet, t_us)
-        return cb
+        # a partial, not a closure: one Python frame less on every delivery
+        return functools.partial(self.on_packet, vid)
 
     def vehicles_left(self, ids: np.ndarray) -> None:
         for vid in map(int, ids):
@@ -438,18 +438,24 @@ class CooperativeMethod(Method):
         that link and width (SINR estimate minus the BLER-target margin,
         :meth:`Sidelink.link_mcs`); a link never measured (or ``ids[k] == rx``) has no
         capacity, so PPS does not schedule it."""
-        sl = self.sidelink
-        W = max(1, min(int(max_width), sl.phy.n_subch))
+        sl, phy = self.sidelink, self.sidelink.phy
+        W = max(1, min(int(max_width), phy.n_subch))
         mcs = np.full((len(ids), W + 1), int(self.sc.phy.la_default_mcs), dtype=np.int64)
         tb = np.zeros((len(ids), W + 1), dtype=np.int64)
+        if not sl.has_node(rx):
+            return self.link_budget(mcs, tb)
+        # Sidelink.link_mcs at a fixed width: link adaptation on this same SINR estimate
+        ray, top = bool(self.sc.channel.fast_fading), int(self.sc.phy.unicast_mcs_max)
+        margins = [0.0] + [phy.la_margin_db(w, ray) for w in range(1, W + 1)]
         for k, m in enumerate(np.asarray(ids).tolist()):
-            if m == rx or not sl.has_node(m) or not sl.has_node(rx):
+            if m == rx or not sl.has_node(m):
                 continue
             for w in range(1, W + 1):
-                if not np.isfinite(sl.link_sinr_db(m, rx, w)):
+                sinr = sl.link_sinr_db(m, rx, w)
+                if not np.isfinite(sinr):
                     break
-                mcs[k, w] = sl.link_mcs(m, rx, n_subch=w)
-                tb[k, w] = sl.phy.tb_bytes(int(mcs[k, w]), w)
+                mcs[k, w] = int(phy.la_mcs(sinr, margins[w], top, w))
+                tb[k, w] = phy.tb_bytes(int(mcs[k, w]), w)
         return self.link_budget(mcs, tb)
 
     def link_budget(self, mcs: np.ndarray, tb_bytes: np.ndarray) -> dataplane.LinkBudget:
@@ -496,12 +502,15 @@ class CooperativeMethod(Method):
                                            self.pcfg)
         now = int(self.env.now)
         packets = []
+        # the messages share read-only slices of two arrays (no copy per message)
+        piece_cells, piece_points = seal(cells[pos]), seal(k.copy())
+        bounds = piece_bounds.tolist()
         for seg, sub in enumerate(segments):
-            p0, p1 = piece_bounds[seg], piece_bounds[seg + 1]
+            p0, p1 = bounds[seg], bounds[seg + 1]
             msg = PointCloudSegment(src=src, dst=dst, cycle=ctx.cycle, t_created_us=now,
-                                    cluster=cluster, cells=cells[pos[p0:p1]],
-                                    points_per_cell=k[p0:p1], seg=seg, n_seg=n_msgs,
-                                    point_bytes=sub.size_bytes)
+                                    cluster=cluster, cells=piece_cells[p0:p1],
+                                    points_per_cell=piece_points[p0:p1], seg=seg,
+                                    n_seg=n_msgs, point_bytes=sub.size_bytes)
             packets.append(self.packet(msg, deadline_us, payload=(msg, sub)))
             self.stats["upload_bytes_sent"] += packets[-1].size_bytes
         sent = int(ends[-1])
