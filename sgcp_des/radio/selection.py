@@ -99,7 +99,7 @@ def _block(db: SensingDatabase, radio: int, n: int, t1: int, t2: int, p_tx: int,
     e_int, e_rtx, rsrp_row, n_e, ann = db.log_view(radio)
     return reservation_block(e_int, e_rtx, rsrp_row, n_e, ann, db.tags, n,
                              n - db.window_slots, n - db.t_proc0, db.n_subch, t1, t2, t2,
-                             p_tx, n_j, L, th_rx, use_margin, prio_below)
+                             p_tx, n_j, L, th_rx, use_margin, prio_below, db.rri_max)
 
 
 def select_candidates(db: SensingDatabase, radio: int, n_slot_now: int, n_subch_L: int,
@@ -178,7 +178,8 @@ def select_candidates(db: SensingDatabase, radio: int, n_slot_now: int, n_subch_
     mask, th, steps, reset = select_mask(
         own_any_row, own_tags, np.asarray(periods, dtype=np.int64), e_int, e_rtx, rsrp_row,
         n_e, ann, db.tags, n, n - db.window_slots, n - db.t_proc0, K, t1, t2, p_tx, n_j, L,
-        th_rx, use_margin, th0, float(rsrp_step_db), float(x_needed), in_pool, busy_row)
+        th_rx, use_margin, th0, float(rsrp_step_db), float(x_needed), in_pool, busy_row,
+        db.rri_max)
     return CandidateSet(mask=mask, slot0=n + t1, n_subch=L, threshold_dbm=float(th),
                         steps=int(steps), n_total=total, reset_unmonitored=bool(reset), n_slot=n,
                         pool=pool)

@@ -152,6 +152,9 @@ class SensingDatabase:
         self._unsorted = False
         self._calls = 0  # recording calls so far (the log's call column)
         self._last_slot = -(2**62)  # latest slot recorded
+        #: the longest P_rsvp_RX (slots) any logged SCI announced (0: none); the selection
+        #: skips the entries sensed before ``n - rri_max`` (they cannot reach its window)
+        self.rri_max = 0
         #: log entries with an announced resource not yet pruned, ascending
         self._ann = np.zeros(0, dtype=np.int64)
         self._no_rtx = _no_rtx(64)
@@ -406,8 +409,10 @@ class SensingDatabase:
         if self._n_e + n > self._e_int.shape[0]:
             self._compact(n)
         e0 = self._n_e
-        log_tbs(e0, slots, tb_slot, fields, self._calls, rtx_slot, rtx_first, rsrp_dbm, sci_ok,
-                cv, rows, self._e_int, self._e_rtx, self._e_rsrp)
+        rri = log_tbs(e0, slots, tb_slot, fields, self._calls, rtx_slot, rtx_first, rsrp_dbm,
+                      sci_ok, cv, rows, self._e_int, self._e_rtx, self._e_rsrp)
+        if rri > self.rri_max:
+            self.rri_max = int(rri)
         self._calls += 1
         self._n_e = e0 + n
         if announcing:

@@ -49,8 +49,10 @@ def log_tbs(e0, slots, tb_slot, fields, batch, rtx_slot, rtx_first, rsrp_dbm, sc
     (dBm, float32) at database row ``rows[c]`` when ``sci_ok[i, cv[c]]`` and
     ``rsrp_dbm[i, cv[c]]`` is finite (the log is pre-filled with ``-inf``). The log is
     radio-major (a selection reads one contiguous row); the TBs of one call are consecutive
-    entries, so their writes go row by row, one short contiguous run per radio."""
+    entries, so their writes go row by row, one short contiguous run per radio. Returns the
+    largest ``P_rsvp_RX`` logged (0: none)."""
     n = tb_slot.size
+    rri_max = 0
     for i in range(n):
         e = e0 + i
         f = fields[i]
@@ -59,6 +61,7 @@ def log_tbs(e0, slots, tb_slot, fields, batch, rtx_slot, rtx_first, rsrp_dbm, sc
         e_int[e, 1] = f[_FIRST]
         e_int[e, 2] = f[_COUNT]
         e_int[e, 3] = rri if (f[_RESERVED] != 0 and rri > 0) else 0
+        rri_max = max(rri_max, e_int[e, 3])
         e_int[e, 4] = min(max(f[_PRIO], 1), 8)
         e_int[e, 5] = f[_SLOT]
         e_int[e, 6] = batch
@@ -71,6 +74,7 @@ def log_tbs(e0, slots, tb_slot, fields, batch, rtx_slot, rtx_first, rsrp_dbm, sc
             v = rsrp_dbm[i, col]
             if sci_ok[i, col] and np.isfinite(v):
                 out[e0 + i] = np.float32(v)
+    return rri_max
 
 
 @njit(cache=True)
@@ -316,7 +320,7 @@ def _resolve_slot(e_int, e_rsrp_row, g, h, K, only_reserving, s, m_o, k_o, v_o, 
     return q
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _q_count(p_rx, m, n, t_scal):
     """Q of TS 38.214 8.1.4 step 6 for one sensed slot ``m`` and period ``p_rx`` (slots)."""
     p = max(p_rx, 1)
@@ -339,7 +343,7 @@ def project_unmonitored(um, periods, n, t_scal, horizon):
     return proj
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _value(v, prio, th_rx, use_margin):
     """What step 6 compares with the threshold: the RSRP (dBm), or with per-pair thresholds
     the margin ``RSRP - Th(prio_RX, prio_TX)`` (float32)."""
@@ -350,7 +354,7 @@ def _value(v, prio, th_rx, use_margin):
 
 @njit(cache=True)
 def reservation_block(e_int, e_rtx, e_rsrp_row, n_e, ann, tags, n, lo, hi, K, t1, t2,
-                      t_scal, p_tx, n_j, L, th_rx, use_margin, prio_below):
+                      t_scal, p_tx, n_j, L, th_rx, use_margin, prio_below, rri_max):
     """``block[y, s]`` (float32): the strongest projected reservation (RSRP or per-pair
     margin, see :func:`_value`) over the ``L`` subchannels from ``s`` of the offsets
     ``t1 + y + j P_rsvp_TX`` (``j < n_j``) from the selection slot ``n``, of the SCIs one
@@ -358,23 +362,93 @@ def reservation_block(e_int, e_rtx, e_rsrp_row, n_e, ann, tags, n, lo, hi, K, t1
     (step 6: each to ``m + q P_rsvp_RX - n``, ``q = 1 .. Q``) and the further resources they
     announced (entries ``ann`` of the log, reserved at or after ``n``). Each projected
     reservation goes straight into the candidate rows it hits (``acc[y, subchannel]``, the
-    strongest over the rows' ``n_j`` offsets), not into an array over the whole horizon."""
+    strongest over the rows' ``n_j`` offsets), not into an array over the whole horizon.
+    ``rri_max``: no logged SCI announced a longer period (slots; see :func:`_add_periodic`)."""
     rows = t2 - t1 + 1
-    m_s, ci, v_s, p_s, pr_s, cnt = _cells(e_int, e_rsrp_row, n_e, tags, lo, hi, K, True)
     acc = np.full((rows, K), -np.inf, dtype=np.float32)
     hit = np.zeros(rows, dtype=np.bool_)  # rows with any reservation
-    for c in range(cnt):
-        if pr_s[c] >= prio_below:
-            continue
-        val = _value(v_s[c], pr_s[c], th_rx, use_margin)
-        for q in range(1, _q_count(p_s[c], m_s[c], n, t_scal) + 1):
-            _raise(acc, hit, m_s[c] + q * p_s[c] - n, ci[c], ci[c] + 1, val, t1, p_tx, n_j)
+    _add_periodic(e_int, e_rsrp_row, n_e, tags, lo, hi, K, n, t_scal, th_rx, use_margin,
+                  prio_below, acc, hit, t1, p_tx, n_j, rri_max)
     _add_announced(e_int, e_rtx, e_rsrp_row, ann, n, lo, hi, K, th_rx, use_margin,
                    prio_below, acc, hit, t1, p_tx, n_j)
     return _strongest_over_resource(acc, hit, L)
 
 
+@njit(cache=True, inline="always")
+def _reaches_rows(m, rri, n, t_scal, t1, d_max):
+    """Whether a reservation of period ``rri`` (> 0) sensed in slot ``m`` projects (``m + q
+    rri``, ``q = 1 .. Q``) to an offset ``t1 + d`` from ``n`` with ``0 <= d <= d_max``,
+    i.e. can hit a candidate row (:func:`_raise`)."""
+    base = m - n - t1  # d of q = 0
+    q0 = 1
+    if base + rri < 0:
+        q0 = (rri - 1 - base) // rri  # ceil(-base / rri): the first q with d >= 0
+    return q0 <= _q_count(rri, m, n, t_scal) and base + q0 * rri <= d_max
+
+
 @njit(cache=True)
+def _add_periodic(e_int, e_rsrp_row, n_e, tags, lo, hi, K, n, t_scal, th_rx, use_margin,
+                  prio_below, acc, hit, t1, p_tx, n_j, rri_max):
+    """Raise the candidate rows (:func:`_raise`) by the periodic reservations of the cells
+    :func:`resolve_cells` gives for ``[lo, hi)`` (``only_reserving``) with ``prio_RX <
+    prio_below``, each to ``m + q P_rsvp_RX - n``, ``q = 1 .. Q``. A slot none of whose
+    decoded reserving SCIs can reach a candidate row (:func:`_reaches_rows`) is skipped
+    before its cells are resolved: each cell's period and priority are those of one of its
+    SCIs, so it would raise nothing (the maximum does not depend on the order either). No
+    slot before ``n - rri_max`` (``+ t1`` when ``t1 < 0``) can reach one (there ``n - m >
+    P_rsvp_RX``, so ``Q = 1`` and ``m + P_rsvp_RX - n < min(t1, 0)``), so the scan starts at
+    the first entry sensed from then on: with 100 ms reservations the last 100 ms of the
+    window, not the whole 1100 ms."""
+    d_max = acc.shape[0] - 1 + (n_j - 1) * p_tx
+    W = tags.size
+    a = _lower_bound(e_int, n_e, max(lo, n - rri_max + min(t1, 0)))
+    z = _lower_bound(e_int, n_e, hi)
+    scratch_v = np.empty((2, K), dtype=np.float32)
+    scratch_i = np.empty((4, K), dtype=np.int64)
+    m_o = np.empty(K, dtype=np.int64)
+    k_o = np.empty(K, dtype=np.int64)
+    v_o = np.empty(K, dtype=np.float32)
+    p_o = np.empty(K, dtype=np.int64)
+    pr_o = np.empty(K, dtype=np.int64)
+    g = a
+    while g < z:
+        s = e_int[g, 0]
+        h = g
+        reach = False
+        while h < z and e_int[h, 0] == s:
+            if (not reach and e_rsrp_row[h] > -np.inf and e_int[h, 3] > 0
+                    and e_int[h, 4] < prio_below):
+                reach = _reaches_rows(s, e_int[h, 3], n, t_scal, t1, d_max)
+            h += 1
+        if reach and tags[s % W] == s:
+            if h == g + 1 or _disjoint(e_int, e_rsrp_row, g, h):
+                for i in range(g, h):  # every SCI's cells as they are
+                    v = e_rsrp_row[i]
+                    rri, pr = e_int[i, 3], e_int[i, 4]
+                    if v > -np.inf and rri > 0 and pr < prio_below:
+                        f = e_int[i, 1]
+                        _project(acc, hit, s, rri, n, t_scal, max(f, 0),
+                                 min(f + e_int[i, 2], K), _value(v, pr, th_rx, use_margin),
+                                 t1, p_tx, n_j)
+            else:
+                q = _resolve_slot(e_int, e_rsrp_row, g, h, K, True, s, m_o, k_o, v_o, p_o,
+                                  pr_o, 0, scratch_v, scratch_i)
+                for c in range(q):
+                    if pr_o[c] < prio_below:
+                        _project(acc, hit, s, p_o[c], n, t_scal, k_o[c], k_o[c] + 1,
+                                 _value(v_o[c], pr_o[c], th_rx, use_margin), t1, p_tx, n_j)
+        g = h
+
+
+@njit(cache=True, inline="always")
+def _project(acc, hit, m, rri, n, t_scal, x_lo, x_hi, val, t1, p_tx, n_j):
+    """:func:`_raise` of subchannels ``[x_lo, x_hi)`` by ``val`` at every projection ``m + q
+    rri - n`` (``q = 1 .. Q``) of a reservation sensed in slot ``m``."""
+    for q in range(1, _q_count(rri, m, n, t_scal) + 1):
+        _raise(acc, hit, m + q * rri - n, x_lo, x_hi, val, t1, p_tx, n_j)
+
+
+@njit(cache=True, inline="always")
 def _raise(acc, hit, f, x_lo, x_hi, val, t1, p_tx, n_j):
     """Raise ``acc[y, x]`` to ``val`` for the subchannels ``[x_lo, x_hi)`` of every candidate
     row ``y`` one of whose offsets ``t1 + y + j P_rsvp_TX`` (``j < n_j``) is ``f``, marking
@@ -382,6 +456,13 @@ def _raise(acc, hit, f, x_lo, x_hi, val, t1, p_tx, n_j):
     rows = acc.shape[0]
     d = f - t1
     if d < 0:
+        return
+    if d < p_tx or p_tx <= 0 or n_j == 1:  # only j = 0 (no division: the common case)
+        if d < rows:
+            for x in range(x_lo, x_hi):
+                if val > acc[d, x]:
+                    acc[d, x] = val
+                    hit[d] = True
         return
     if p_tx > 0:
         j_hi = min(d // p_tx, n_j - 1)
@@ -470,7 +551,7 @@ def candidate_mask(block, allowed, th0, step_db, x_needed):
 @njit(cache=True)
 def select_mask(own_any_row, own_tags, periods, e_int, e_rtx, e_rsrp_row, n_e, ann, tags, n,
                 lo, hi, K, t1, t2, p_tx, n_j, L, th_rx, use_margin, th0, step_db, x_needed,
-                in_pool, busy_row):
+                in_pool, busy_row, rri_max):
     """Steps 5-7 of TS 38.214 8.1.4 for one radio in one pass: the rows of the selection
     window ``[n + t1, n + t2]`` hit by projected unmonitored slots (the own transmissions of
     ``[lo, hi)``, ``own_any_row``/``own_tags``, with every period of ``periods``) are
@@ -499,7 +580,7 @@ def select_mask(own_any_row, own_tags, periods, e_int, e_rtx, e_rsrp_row, n_e, a
     for y in range(rows):
         allowed[y] = in_pool[y] and not busy_row[y] and (reset or not excl[y])
     block = reservation_block(e_int, e_rtx, e_rsrp_row, n_e, ann, tags, n, lo, hi, K, t1, t2,
-                              t2, p_tx, n_j, L, th_rx, use_margin, N_TH)
+                              t2, p_tx, n_j, L, th_rx, use_margin, N_TH, rri_max)
     mask, th, steps = candidate_mask(block, allowed, th0, step_db, x_needed)
     return mask, th, steps, reset
 
@@ -562,11 +643,11 @@ def warm_up(n_subch: int) -> None:
     tags = np.full(1, -1, dtype=np.int64)
     resolve_cells(e_int, col, 1, tags, 0, 1, n_subch, False)
     block = reservation_block(e_int, e_rtx, col, 1, i1, tags, 1, 0, 1, n_subch, 0, 0,
-                              0, 0, 1, 1, th, True, 9)
+                              0, 0, 1, 1, th, True, 9, 1)
     candidate_mask(block, np.ones(1, dtype=np.bool_), 0.0, 3.0, 0.0)
     b1 = np.ones(1, dtype=np.bool_)
     select_mask(b1, i1, i1, e_int, e_rtx, col, 1, i1, tags, 1, 0, 1, n_subch, 0, 0, 0,
-                1, 1, th, True, 0.0, 3.0, 0.0, b1, b1)
+                1, 1, th, True, 0.0, 3.0, 0.0, b1, b1, 1)
     unmonitored_rows(i1, i1, 0, 1, 0, 1, 0, 1)
     project_unmonitored(i1, i1, 0, 1, 1)
     pick_row(np.ones(1), 0.5)
