@@ -28,7 +28,8 @@ import numpy as np
 from ..config import ChannelConfig
 from ..rng import RngStreams
 from . import gain_kernels
-from .gain_kernels import evolve_shadowing, refresh_moved_pairs
+from .gain_kernels import PARALLEL_MIN_PAIRS, evolve_shadowing, refresh_moved_pairs, refresh_row
+from .physics import thread_count
 
 #: speed of light, m/s
 C_LIGHT_M_S = 299_792_458.0
@@ -191,6 +192,8 @@ class GainModel:
         self.cfg = cfg
         self._rng = rng.get("shadowing")
         gain_kernels.warm_up()
+        #: numba's threads (NUMBA_NUM_THREADS): the refresh of many pairs spreads over them
+        self._threads = thread_count()
         self.wrap_length_m = wrap_length_m
         self._wall_a = np.zeros((0, 2))
         self._wall_b = np.zeros((0, 2))
@@ -406,7 +409,13 @@ class GainModel:
         self._shadow[idx, others] = s
         self._shadow[others, idx] = s
         self._shadow[idx, idx] = 0.0
-        self._refresh(np.array([idx]), np.append(others, idx))
+        if self._compiled_refresh():
+            c = self.cfg
+            refresh_row(idx, others, self._pos, self._height, self._shadow,
+                        *self._pl_args(), float(c.antenna_gain_tx_db),
+                        float(c.antenna_gain_rx_db), self._dist, self._gain, self._gain_lin)
+        else:
+            self._refresh(np.array([idx]), np.append(others, idx))
 
     def remove(self, idx: int) -> None:
         """Remove radio ``idx``: its gains become ``-inf`` and its distances NaN."""
@@ -478,9 +487,15 @@ class GainModel:
         pass (:func:`~sgcp_des.radio.gain_kernels.refresh_moved_pairs`; the same draws and
         bits as :func:`evolve_shadowing` followed by :meth:`_refresh`)."""
         c = self.cfg
+        na = alive.size
+        threads = self._threads if na * (na - 1) // 2 >= PARALLEL_MIN_PAIRS else 1
         refresh_moved_pairs(alive, move, self._pos, self._height, self._shadow, normals,
-                            sigma, float(c.shadowing_decorr_m), evolve,
-                            float(self.wrap_length_m or 0.0), _PL_SLOPE[c.pathloss],
-                            float(20.0 * np.log10(c.carrier_ghz)), MIN_DISTANCE_M,
+                            sigma, float(c.shadowing_decorr_m), evolve, *self._pl_args(),
                             float(c.antenna_gain_tx_db), float(c.antenna_gain_rx_db),
-                            self._dist, self._gain, self._gain_lin)
+                            self._dist, self._gain, self._gain_lin, threads)
+
+    def _pl_args(self) -> tuple[float, float, float, float]:
+        """``(wrap_m, pl_slope, pl_fc_db, d_min_m)`` of the compiled refresh kernels."""
+        c = self.cfg
+        return (float(self.wrap_length_m or 0.0), _PL_SLOPE[c.pathloss],
+                float(20.0 * np.log10(c.carrier_ghz)), MIN_DISTANCE_M)

@@ -21,7 +21,14 @@ import numpy as np
 
 from ..units import ms_to_slots
 from .sensing_database import N_PRIORITIES, SensingDatabase
-from .sensing_kernels import N_TH, pick_row, reservation_block, select_mask
+from .sensing_kernels import (
+    N_TH,
+    nth_candidate,
+    pick_row,
+    reservation_block,
+    row_counts,
+    select_mask,
+)
 
 
 @dataclass(slots=True)
@@ -84,11 +91,15 @@ def _threshold_vector(db: SensingDatabase, rsrp_threshold_dbm: float, prio_tx: i
     float32 dBm) with the common increment ``th0 = 0`` (every Th moves by the same 3 dB
     steps); otherwise its RSRP with ``th0 = rsrp_threshold_dbm``."""
     th_list = db.rsrp_threshold_list if rsrp_threshold_list is None else rsrp_threshold_list
-    th_rx = np.zeros(N_TH, dtype=np.float32)
     if prio_tx is not None and len(th_list):
-        th_rx[1:] = thresholds_for(th_list, np.arange(1, N_TH), int(prio_tx))
+        key = (None if rsrp_threshold_list is None else tuple(th_list), int(prio_tx))
+        th_rx = db.threshold_vectors.get(key)
+        if th_rx is None:  # first selection with this list and priority
+            th_rx = np.zeros(N_TH, dtype=np.float32)
+            th_rx[1:] = thresholds_for(th_list, np.arange(1, N_TH), int(prio_tx))
+            db.threshold_vectors[key] = th_rx
         return th_rx, True, 0.0
-    return th_rx, False, float(rsrp_threshold_dbm)
+    return np.zeros(N_TH, dtype=np.float32), False, float(rsrp_threshold_dbm)
 
 
 def _block(db: SensingDatabase, radio: int, n: int, t1: int, t2: int, p_tx: int, n_j: int,
@@ -152,19 +163,20 @@ def select_candidates(db: SensingDatabase, radio: int, n_slot_now: int, n_subch_
     n_j = max(int(c_resel), 1) if p_tx > 0 else 1
     n_rows, n_starts = t2 - t1 + 1, K - L + 1
     # M_total counts the pool slots of the window only (sl_bitmap / tdd_pattern)
-    pool = None if db.pool_period is None else db.pool_rows(n + t1, n + t2)
-    in_pool = np.ones(n_rows, dtype=bool) if pool is None else pool
-    total = int(np.count_nonzero(in_pool)) * n_starts
+    if db.pool_period is None:
+        pool = None
+        in_pool = db.all_rows(n_rows)
+        total = n_rows * n_starts
+    else:
+        pool = in_pool = db.pool_rows(n + t1, n + t2)
+        total = int(np.count_nonzero(in_pool)) * n_starts
     x_needed = min_candidate_ratio * total
-    busy_row = np.zeros(n_rows, dtype=bool)
-    if busy_slots is not None and len(busy_slots):
-        b = np.asarray(busy_slots, dtype=np.int64) - (n + t1)
-        busy_row[b[(b >= 0) & (b < n_rows)]] = True
+    busy = _EMPTY if busy_slots is None else np.asarray(busy_slots, dtype=np.int64)
     if not (db.sensing if sensing is None else sensing):
         th_list = db.rsrp_threshold_list if rsrp_threshold_list is None else rsrp_threshold_list
-        return _unsensed_candidates(in_pool & ~busy_row, n_starts, n + t1, L,
-                                    rsrp_threshold_dbm, prio_tx is not None and len(th_list) > 0,
-                                    total, n, pool)
+        return _unsensed_candidates(in_pool & ~busy_rows(busy, n + t1, n_rows), n_starts,
+                                    n + t1, L, rsrp_threshold_dbm,
+                                    prio_tx is not None and len(th_list) > 0, total, n, pool)
     th_rx, use_margin, th0 = _threshold_vector(db, rsrp_threshold_dbm, prio_tx,
                                                rsrp_threshold_list)
 
@@ -178,11 +190,22 @@ def select_candidates(db: SensingDatabase, radio: int, n_slot_now: int, n_subch_
     mask, th, steps, reset = select_mask(
         own_any_row, own_tags, np.asarray(periods, dtype=np.int64), e_int, e_rtx, rsrp_row,
         n_e, ann, db.tags, n, n - db.window_slots, n - db.t_proc0, K, t1, t2, p_tx, n_j, L,
-        th_rx, use_margin, th0, float(rsrp_step_db), float(x_needed), in_pool, busy_row,
+        th_rx, use_margin, th0, float(rsrp_step_db), float(x_needed), in_pool, busy,
         db.rri_max)
     return CandidateSet(mask=mask, slot0=n + t1, n_subch=L, threshold_dbm=float(th),
                         steps=int(steps), n_total=total, reset_unmonitored=bool(reset), n_slot=n,
                         pool=pool)
+
+
+_EMPTY = np.zeros(0, dtype=np.int64)
+
+
+def busy_rows(busy: np.ndarray, slot0: int, n_rows: int) -> np.ndarray:
+    """Which of the ``n_rows`` slots from ``slot0`` are in ``busy`` (absolute slots)."""
+    out = np.zeros(n_rows, dtype=bool)
+    b = busy - slot0
+    out[b[(b >= 0) & (b < n_rows)]] = True
+    return out
 
 
 def thresholds_for(th_list: Sequence[float], prio_rx: np.ndarray, prio_tx: int) -> np.ndarray:
@@ -310,7 +333,7 @@ def choose(mask: np.ndarray, rng: np.random.Generator, n: int = 1,
     from one integer draw. Returns ``(rows, starts)`` sorted by row; fewer than ``n`` when
     the mask runs out.
     """
-    m = np.asarray(mask, dtype=bool)
+    m = np.ascontiguousarray(mask, dtype=bool)
     if not distinct_slots:
         flat = np.flatnonzero(m)
         if flat.size == 0:
@@ -318,17 +341,13 @@ def choose(mask: np.ndarray, rng: np.random.Generator, n: int = 1,
         pick = rng.choice(flat, size=min(n, flat.size), replace=False)
         rows, starts = np.divmod(np.sort(pick), m.shape[1])
         return rows.astype(np.int64), starts.astype(np.int64)
-    weights = m.sum(axis=1).astype(np.float64)
-    left = int(np.count_nonzero(weights))
+    weights, left = row_counts(m)
     picks: list[tuple[int, int]] = []
-    for _ in range(n):
-        if left == 0:
-            break
+    for _ in range(min(n, left)):
         r = int(pick_row(weights, rng.random()))
-        s_choices = np.flatnonzero(m[r])
-        picks.append((r, int(s_choices[rng.integers(s_choices.size)])))
+        # the row's k-th candidate, k uniform among its weights[r] candidates
+        picks.append((r, int(nth_candidate(m, r, rng.integers(int(weights[r]))))))
         weights[r] = 0.0
-        left -= 1
     picks.sort(key=lambda rs: rs[0])  # rows are distinct
     return (np.asarray([r for r, _ in picks], np.int64),
             np.asarray([s for _, s in picks], np.int64))

@@ -134,6 +134,8 @@ class SensingDatabase:
         self._own_any: np.ndarray
         self._row_of: dict[int, int] = {}  # radio index -> row
         self._free: list[int] = []
+        #: rows that have held a radio (the others are as allocated: nothing to clear)
+        self._used_rows: set[int] = set()
         # rows of the medium's radio-index column array, per (that array, mapping version):
         # the medium passes the same array until its radio set changes
         self._map_version = 0
@@ -158,8 +160,19 @@ class SensingDatabase:
         #: log entries with an announced resource not yet pruned, ascending
         self._ann = np.zeros(0, dtype=np.int64)
         self._no_rtx = _no_rtx(64)
+        self._all_rows = np.ones(0, dtype=bool)
+        #: per (sl-Thres-RSRP-List or None for this one, prio_TX): the step 6 thresholds per
+        #: prio_RX the selection compares with (read only)
+        self.threshold_vectors: dict[tuple[tuple[float, ...] | None, int], np.ndarray] = {}
         self._alloc(max(1, int(capacity)))
         sensing_kernels.warm_up(self.n_subch)
+
+    def all_rows(self, n_rows: int) -> np.ndarray:
+        """``n_rows`` True values (every slot in the pool), shared between calls: callers
+        only read it."""
+        if self._all_rows.size < n_rows:
+            self._all_rows = np.ones(2 * n_rows, dtype=bool)
+        return self._all_rows[:n_rows]
 
     def pool_rows(self, first: int, last: int) -> np.ndarray:
         """Whether each slot of ``[first, last]`` (absolute) is in the resource pool."""
@@ -222,10 +235,12 @@ class SensingDatabase:
         if not self._free:
             self.grow(self._cap + 1)
         row = self._free.pop()
-        self.own_subch[:, row] = 0
-        self.rssi_mw[:, row] = 0.0
-        self._own_any[row] = False
-        self._e_rsrp[row] = -np.inf
+        if row in self._used_rows:  # a reused row: forget what its last radio sensed
+            self.own_subch[:, row] = 0
+            self.rssi_mw[:, row] = 0.0
+            self._own_any[row] = False
+            self._e_rsrp[row] = -np.inf
+        self._used_rows.add(row)
         self._radio_of_row[row] = radio
         self._row_of[radio] = row
         if radio >= self._row_arr.size:

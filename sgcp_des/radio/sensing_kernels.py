@@ -551,12 +551,13 @@ def candidate_mask(block, allowed, th0, step_db, x_needed):
 @njit(cache=True)
 def select_mask(own_any_row, own_tags, periods, e_int, e_rtx, e_rsrp_row, n_e, ann, tags, n,
                 lo, hi, K, t1, t2, p_tx, n_j, L, th_rx, use_margin, th0, step_db, x_needed,
-                in_pool, busy_row, rri_max):
+                in_pool, busy, rri_max):
     """Steps 5-7 of TS 38.214 8.1.4 for one radio in one pass: the rows of the selection
     window ``[n + t1, n + t2]`` hit by projected unmonitored slots (the own transmissions of
     ``[lo, hi)``, ``own_any_row``/``own_tags``, with every period of ``periods``) are
     excluded unless fewer than ``x_needed`` candidates of pool rows would remain (step 5a);
-    pool rows (``in_pool``) that are neither excluded nor ``busy_row`` are allowed; then
+    pool rows (``in_pool``) that are neither excluded nor in ``busy`` (absolute slots) are
+    allowed; then
     :func:`reservation_block` and :func:`candidate_mask`. Returns ``(mask, Th, steps,
     reset)``."""
     rows, n_starts = t2 - t1 + 1, K - L + 1
@@ -576,6 +577,10 @@ def select_mask(own_any_row, own_tags, periods, e_int, e_rtx, e_rsrp_row, n_e, a
         if in_pool[y] and not excl[y]:
             kept += n_starts
     reset = kept < x_needed
+    busy_row = np.zeros(rows, dtype=np.bool_)
+    for b in busy:
+        if 0 <= b - (n + t1) < rows:
+            busy_row[b - (n + t1)] = True
     allowed = np.empty(rows, dtype=np.bool_)
     for y in range(rows):
         allowed[y] = in_pool[y] and not busy_row[y] and (reset or not excl[y])
@@ -622,6 +627,33 @@ def pick_row(per_row, u):
     return r
 
 
+@njit(cache=True)
+def row_counts(mask):
+    """``(per_row, rows)``: the candidates of each row of ``mask`` (float64, the weights of
+    :func:`pick_row`) and the number of rows with any."""
+    rows, n_starts = mask.shape
+    per_row = np.zeros(rows)
+    left = 0
+    for y in range(rows):
+        c = 0
+        for x in range(n_starts):
+            c += mask[y, x]
+        per_row[y] = c
+        left += c > 0
+    return per_row, left
+
+
+@njit(cache=True)
+def nth_candidate(mask, r, k):
+    """Column of the ``k``-th (0-based) True of row ``r`` of ``mask`` (-1: fewer)."""
+    for x in range(mask.shape[1]):
+        if mask[r, x]:
+            if k == 0:
+                return x
+            k -= 1
+    return -1
+
+
 def warm_up(n_subch: int) -> None:
     """Load (or compile) the kernels for the database's argument types."""
     i1 = np.zeros(1, dtype=np.int64)
@@ -647,7 +679,9 @@ def warm_up(n_subch: int) -> None:
     candidate_mask(block, np.ones(1, dtype=np.bool_), 0.0, 3.0, 0.0)
     b1 = np.ones(1, dtype=np.bool_)
     select_mask(b1, i1, i1, e_int, e_rtx, col, 1, i1, tags, 1, 0, 1, n_subch, 0, 0, 0,
-                1, 1, th, True, 0.0, 3.0, 0.0, b1, b1, 1)
+                1, 1, th, True, 0.0, 3.0, 0.0, b1, i1, 1)
     unmonitored_rows(i1, i1, 0, 1, 0, 1, 0, 1)
     project_unmonitored(i1, i1, 0, 1, 1)
     pick_row(np.ones(1), 0.5)
+    row_counts(np.ones((1, 1), dtype=np.bool_))
+    nth_candidate(np.ones((1, 1), dtype=np.bool_), 0, 0)

@@ -286,3 +286,38 @@ def test_symmetric_refresh_equals_the_full_block_bit_for_bit(seed, model, wrap, 
     for other in models[1:]:
         for arr in ("mean_gain_db", "mean_gain_lin", "distance_m", "shadowing_db"):
             np.testing.assert_array_equal(getattr(models[0], arr), getattr(other, arr))
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 1000), wrap=st.booleans(), n=st.integers(2, 40),
+       threads=st.integers(2, 5))
+def test_threaded_refresh_equals_one_thread_bit_for_bit(seed, wrap, n, threads) -> None:
+    """The refresh spread over threads by rows (each range from its own draw) gives every
+    entry one thread gives, whatever the thread count (radios entering, leaving, some
+    standing still); with numba's threads the ranges really run in parallel."""
+    import sgcp_des.radio.channel as channel
+
+    models = []
+    for k in (1, threads):
+        g = GainModel(ChannelConfig(pathloss="highway-los"), RngStreams(seed), capacity=4,
+                      wrap_length_m=500.0 if wrap else None)
+        g._threads = k
+        rng = np.random.default_rng(seed)
+        for i in range(n):
+            g.add(i, rng.uniform(0, 500, 2), 1.5)
+        g.remove(n // 3)
+        alive = np.flatnonzero(g.alive)
+        old = channel.PARALLEL_MIN_PAIRS
+        channel.PARALLEL_MIN_PAIRS = 0  # every refresh through the threaded kernel
+        try:
+            for step in range(3):
+                xy = g.positions[alive] + rng.normal(0, 20, (alive.size, 2))
+                if step == 1:
+                    still = rng.random(alive.size) < 0.6
+                    xy[still] = g.positions[alive][still]
+                g.update(alive, xy)
+        finally:
+            channel.PARALLEL_MIN_PAIRS = old
+        models.append(g)
+    for arr in ("mean_gain_db", "mean_gain_lin", "distance_m", "shadowing_db"):
+        np.testing.assert_array_equal(getattr(models[0], arr), getattr(models[1], arr))
