@@ -91,15 +91,16 @@ def _threshold_vector(db: SensingDatabase, rsrp_threshold_dbm: float, prio_tx: i
     float32 dBm) with the common increment ``th0 = 0`` (every Th moves by the same 3 dB
     steps); otherwise its RSRP with ``th0 = rsrp_threshold_dbm``."""
     th_list = db.rsrp_threshold_list if rsrp_threshold_list is None else rsrp_threshold_list
-    if prio_tx is not None and len(th_list):
-        key = (None if rsrp_threshold_list is None else tuple(th_list), int(prio_tx))
-        th_rx = db.threshold_vectors.get(key)
-        if th_rx is None:  # first selection with this list and priority
-            th_rx = np.zeros(N_TH, dtype=np.float32)
-            th_rx[1:] = thresholds_for(th_list, np.arange(1, N_TH), int(prio_tx))
-            db.threshold_vectors[key] = th_rx
-        return th_rx, True, 0.0
-    return np.zeros(N_TH, dtype=np.float32), False, float(rsrp_threshold_dbm)
+    per_pair = prio_tx is not None and len(th_list) > 0
+    key = ((None if rsrp_threshold_list is None else tuple(th_list), int(prio_tx))
+           if per_pair and prio_tx is not None else None)
+    th_rx = db.threshold_vectors.get(key)
+    if th_rx is None:  # the first selection with this list and priority
+        th_rx = np.zeros(N_TH, dtype=np.float32)
+        if key is not None:
+            th_rx[1:] = thresholds_for(th_list, np.arange(1, N_TH), key[1])
+        db.threshold_vectors[key] = th_rx
+    return th_rx, per_pair, 0.0 if per_pair else float(rsrp_threshold_dbm)
 
 
 def _block(db: SensingDatabase, radio: int, n: int, t1: int, t2: int, p_tx: int, n_j: int,

@@ -161,9 +161,11 @@ class SensingDatabase:
         self._ann = np.zeros(0, dtype=np.int64)
         self._no_rtx = _no_rtx(64)
         self._all_rows = np.ones(0, dtype=bool)
-        #: per (sl-Thres-RSRP-List or None for this one, prio_TX): the step 6 thresholds per
-        #: prio_RX the selection compares with (read only)
-        self.threshold_vectors: dict[tuple[tuple[float, ...] | None, int], np.ndarray] = {}
+        #: per (sl-Thres-RSRP-List or None for this one, prio_TX), or None (one threshold
+        #: for every pair): the step 6 thresholds per prio_RX the selection compares with
+        #: (float32, read only)
+        self.threshold_vectors: dict[tuple[tuple[float, ...] | None, int] | None,
+                                     np.ndarray] = {}
         self._alloc(max(1, int(capacity)))
         sensing_kernels.warm_up(self.n_subch)
 

@@ -264,3 +264,30 @@ def test_exact_rsrp_ties_keep_the_earlier_call_and_the_longer_reservation_of_a_c
     # across calls an equal RSRP does not replace the cell: the first call's SCI stays;
     # within one call the longer reservation wins the tie
     assert excluded == [0, 2, 2, 2]
+
+
+@settings(max_examples=100, deadline=None)
+@given(cases())
+def test_the_scan_from_the_longest_logged_period_skips_nothing_that_counts(case):
+    """The selection reads the log from ``n - rri_max`` on (the longest period any logged
+    SCI announced): the same S_A, threshold, steps and pre-emption as reading the whole
+    sensing window."""
+    db, calls, p = case
+    record(db, calls)
+    assert db.rri_max == max((eff(c) for call in calls for c in call), default=0)
+    lst = th_list(p["th"]) if p["per_pair"] else []
+    outcomes = []
+    for rri_max in (db.rri_max, 10**9):
+        db.rri_max = rri_max
+        cs = select_candidates(db, 0, N, p["L"], p["t1"], p["t2"], p["p_tx"], p["th"],
+                               rsrp_step_db=STEP, min_candidate_ratio=p["x"],
+                               c_resel=p["c_resel"], periods_slots=p["periods"],
+                               prio_tx=p["prio_tx"], rsrp_threshold_list=lst)
+        res = [(N + p["t1"] + y, s) for y in range(cs.mask.shape[0])
+               for s in range(cs.mask.shape[1])]
+        pre = preemption(db, 0, N, cs, res, p["prio_tx"], p["th"], rri_slots=p["p_tx"],
+                         c_resel=p["c_resel"], per_pair=p["per_pair"],
+                         rsrp_threshold_list=lst)
+        outcomes.append((cs.mask.tolist(), cs.threshold_dbm, cs.steps, cs.reset_unmonitored,
+                         pre.tolist()))
+    assert outcomes[0] == outcomes[1]
