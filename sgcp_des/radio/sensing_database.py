@@ -283,26 +283,40 @@ class SensingDatabase:
 
     def _compact(self, room: int) -> None:
         """Drop the entries that left the log, restore slot order, and make room for
-        ``room`` more entries (doubling the length while more than half is in use)."""
+        ``room`` more entries (doubling the length while more than half is in use). When the
+        length stays and the kept entries are in order (the usual case) they move down in
+        place: no second log is allocated. Entries beyond the ones in use are not kept
+        initialised (:func:`~sgcp_des.radio.sensing_kernels.log_tbs` writes every column and
+        every row of an entry it appends)."""
         n = self._n_e
         keep = np.flatnonzero(self._visible(n))
-        keep = keep[np.argsort(self._e_int[keep, 0], kind="stable")]
+        order = np.argsort(self._e_int[keep, 0], kind="stable")
+        in_order = bool(np.all(order[1:] > order[:-1]))
+        keep = keep[order]
         size = self._e_int.shape[0]
         while keep.size + room > size // 2:
             size *= 2
         new_of = np.full(n, -1, dtype=np.int64)
         new_of[keep] = np.arange(keep.size)
-        e_int = np.zeros((size, 7), dtype=np.int64)
-        e_rtx = np.full((size, 2 * MAX_ANNOUNCED), DEAD, dtype=np.int64)
-        e_rsrp = np.full((self._cap, size), -np.inf, dtype=np.float32)
-        e_int[:keep.size] = self._e_int[keep]
-        e_rtx[:keep.size] = self._e_rtx[keep]
-        # row by row: a fancy-indexed copy of the whole kept block would be a third
-        # (cap x kept) array alive beside the old and the new log at the peak
         k = keep.size
+        if size == self._e_int.shape[0] and in_order:
+            # keep[i] >= i: every entry moves down (fancy indexing reads before it writes)
+            self._e_int[:k] = self._e_int[keep]
+            self._e_rtx[:k] = self._e_rtx[keep]
+            e_rsrp = self._e_rsrp
+        else:
+            e_int = np.empty((size, 7), dtype=np.int64)
+            e_rtx = np.empty((size, 2 * MAX_ANNOUNCED), dtype=np.int64)
+            e_rsrp = np.empty((self._cap, size), dtype=np.float32)
+            e_int[:k] = self._e_int[keep]
+            e_rtx[:k] = self._e_rtx[keep]
+            self._e_int, self._e_rtx = e_int, e_rtx
+        # row by row: a fancy-indexed copy of the whole kept block would be a third
+        # (cap x kept) array alive at the peak; take's output is buffered (mode "raise"), so
+        # a row may be its own output
         for r in range(e_rsrp.shape[0]):
             np.take(self._e_rsrp[r], keep, out=e_rsrp[r, :k])
-        self._e_int, self._e_rtx, self._e_rsrp = e_int, e_rtx, e_rsrp
+        self._e_rsrp = e_rsrp
         self._ann = np.sort(new_of[self._ann])
         self._n_e = int(keep.size)
         self._unsorted = False

@@ -47,7 +47,8 @@ def log_tbs(e0, slots, tb_slot, fields, batch, rtx_slot, rtx_first, rsrp_dbm, sc
     slot, recording call)``; ``e_rtx[e] = (slot 1, first 1, slot 2, first 2)`` of the further
     resources the SCI announces (``DEAD`` where none); ``e_rsrp[rows[c], e]`` the PSSCH-RSRP
     (dBm, float32) at database row ``rows[c]`` when ``sci_ok[i, cv[c]]`` and
-    ``rsrp_dbm[i, cv[c]]`` is finite (the log is pre-filled with ``-inf``). The log is
+    ``rsrp_dbm[i, cv[c]]`` is finite, ``-inf`` everywhere else in the new entries (every
+    row: the log beyond the entries in use is not kept initialised). The log is
     radio-major (a selection reads one contiguous row); the TBs of one call are consecutive
     entries, so their writes go row by row, one short contiguous run per radio. Returns the
     largest ``P_rsvp_RX`` logged (0: none)."""
@@ -67,6 +68,10 @@ def log_tbs(e0, slots, tb_slot, fields, batch, rtx_slot, rtx_first, rsrp_dbm, sc
         e_int[e, 6] = batch
         for j in range(4):
             e_rtx[e, j] = rtx_slot[i, j // 2] if j % 2 == 0 else rtx_first[i, j // 2]
+    for r in range(e_rsrp.shape[0]):
+        out = e_rsrp[r]
+        for i in range(n):
+            out[e0 + i] = -np.inf
     for c in range(cv.size):
         out = e_rsrp[rows[c]]
         col = cv[c]
