@@ -9,8 +9,11 @@ import numpy as np
 from numba import njit, prange
 
 #: pairs from which :meth:`~sgcp_des.radio.channel.GainModel.update` spreads the refresh over
-#: numba's threads (starting them costs tens of us; 4096 pairs take about 0.4 ms)
-PARALLEL_MIN_PAIRS = 4096
+#: numba's threads: the medium's threshold (``medium.PARALLEL_MIN_PAIRS``), i.e. from 363
+#: radios (65 536 pairs, about 6.5 ms on one thread). Below it the threads' start and their
+#: wait for each other cost more than they save, even more when the other core is busy
+#: (OpenMP threads spin while they wait)
+PARALLEL_MIN_PAIRS = 65536
 
 
 @njit(cache=True)

@@ -172,7 +172,7 @@ def select_candidates(db: SensingDatabase, radio: int, n_slot_now: int, n_subch_
         pool = in_pool = db.pool_rows(n + t1, n + t2)
         total = int(np.count_nonzero(in_pool)) * n_starts
     x_needed = min_candidate_ratio * total
-    busy = _EMPTY if busy_slots is None else np.asarray(busy_slots, dtype=np.int64)
+    busy = _EMPTY if busy_slots is None else np.ascontiguousarray(busy_slots, dtype=np.int64)
     if not (db.sensing if sensing is None else sensing):
         th_list = db.rsrp_threshold_list if rsrp_threshold_list is None else rsrp_threshold_list
         return _unsensed_candidates(in_pool & ~busy_rows(busy, n + t1, n_rows), n_starts,
