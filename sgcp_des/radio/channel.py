@@ -175,7 +175,10 @@ class GainModel:
     wrap-around in x (``min(|dx|, L - |dx|)``) when ``wrap_length_m`` is set (a ring road).
 
     Shadowing is drawn from ``rng.get("shadowing")``. The arrays grow by doubling when an index
-    beyond the capacity is added; refreshes cost O(n_alive^2) numpy work per call.
+    beyond the capacity is added. An update refreshes O(n_alive^2) pairs: with a path loss of
+    the distance alone (highway / UMi LOS, no blockage) in one compiled pass, spread over
+    numba's threads from :data:`~sgcp_des.radio.gain_kernels.PARALLEL_MIN_PAIRS` pairs (the
+    same bits for any thread count), otherwise with numpy; a radio added costs one row.
     """
 
     _pos: np.ndarray
