@@ -134,6 +134,8 @@ class SensingDatabase:
         self._own_any: np.ndarray
         self._row_of: dict[int, int] = {}  # radio index -> row
         self._free: list[int] = []
+        #: rows that have held a radio (the others are as allocated: nothing to clear)
+        self._used_rows: set[int] = set()
         # rows of the medium's radio-index column array, per (that array, mapping version):
         # the medium passes the same array until its radio set changes
         self._map_version = 0
@@ -152,11 +154,27 @@ class SensingDatabase:
         self._unsorted = False
         self._calls = 0  # recording calls so far (the log's call column)
         self._last_slot = -(2**62)  # latest slot recorded
+        #: the longest P_rsvp_RX (slots) any logged SCI announced (0: none); the selection
+        #: skips the entries sensed before ``n - rri_max`` (they cannot reach its window)
+        self.rri_max = 0
         #: log entries with an announced resource not yet pruned, ascending
         self._ann = np.zeros(0, dtype=np.int64)
         self._no_rtx = _no_rtx(64)
+        self._all_rows = np.ones(0, dtype=bool)
+        #: per (sl-Thres-RSRP-List or None for this one, prio_TX), or None (one threshold
+        #: for every pair): the step 6 thresholds per prio_RX the selection compares with
+        #: (float32, read only)
+        self.threshold_vectors: dict[tuple[tuple[float, ...] | None, int] | None,
+                                     np.ndarray] = {}
         self._alloc(max(1, int(capacity)))
         sensing_kernels.warm_up(self.n_subch)
+
+    def all_rows(self, n_rows: int) -> np.ndarray:
+        """``n_rows`` True values (every slot in the pool), shared between calls: callers
+        only read it."""
+        if self._all_rows.size < n_rows:
+            self._all_rows = np.ones(2 * n_rows, dtype=bool)
+        return self._all_rows[:n_rows]
 
     def pool_rows(self, first: int, last: int) -> np.ndarray:
         """Whether each slot of ``[first, last]`` (absolute) is in the resource pool."""
@@ -219,10 +237,12 @@ class SensingDatabase:
         if not self._free:
             self.grow(self._cap + 1)
         row = self._free.pop()
-        self.own_subch[:, row] = 0
-        self.rssi_mw[:, row] = 0.0
-        self._own_any[row] = False
-        self._e_rsrp[row] = -np.inf
+        if row in self._used_rows:  # a reused row: forget what its last radio sensed
+            self.own_subch[:, row] = 0
+            self.rssi_mw[:, row] = 0.0
+            self._own_any[row] = False
+            self._e_rsrp[row] = -np.inf
+        self._used_rows.add(row)
         self._radio_of_row[row] = radio
         self._row_of[radio] = row
         if radio >= self._row_arr.size:
@@ -263,26 +283,40 @@ class SensingDatabase:
 
     def _compact(self, room: int) -> None:
         """Drop the entries that left the log, restore slot order, and make room for
-        ``room`` more entries (doubling the length while more than half is in use)."""
+        ``room`` more entries (doubling the length while more than half is in use). When the
+        length stays and the kept entries are in order (the usual case) they move down in
+        place: no second log is allocated. Entries beyond the ones in use are not kept
+        initialised (:func:`~sgcp_des.radio.sensing_kernels.log_tbs` writes every column and
+        every row of an entry it appends)."""
         n = self._n_e
         keep = np.flatnonzero(self._visible(n))
-        keep = keep[np.argsort(self._e_int[keep, 0], kind="stable")]
+        order = np.argsort(self._e_int[keep, 0], kind="stable")
+        in_order = bool(np.all(order[1:] > order[:-1]))
+        keep = keep[order]
         size = self._e_int.shape[0]
         while keep.size + room > size // 2:
             size *= 2
         new_of = np.full(n, -1, dtype=np.int64)
         new_of[keep] = np.arange(keep.size)
-        e_int = np.zeros((size, 7), dtype=np.int64)
-        e_rtx = np.full((size, 2 * MAX_ANNOUNCED), DEAD, dtype=np.int64)
-        e_rsrp = np.full((self._cap, size), -np.inf, dtype=np.float32)
-        e_int[:keep.size] = self._e_int[keep]
-        e_rtx[:keep.size] = self._e_rtx[keep]
-        # row by row: a fancy-indexed copy of the whole kept block would be a third
-        # (cap x kept) array alive beside the old and the new log at the peak
         k = keep.size
+        if size == self._e_int.shape[0] and in_order:
+            # keep[i] >= i: every entry moves down (fancy indexing reads before it writes)
+            self._e_int[:k] = self._e_int[keep]
+            self._e_rtx[:k] = self._e_rtx[keep]
+            e_rsrp = self._e_rsrp
+        else:
+            e_int = np.empty((size, 7), dtype=np.int64)
+            e_rtx = np.empty((size, 2 * MAX_ANNOUNCED), dtype=np.int64)
+            e_rsrp = np.empty((self._cap, size), dtype=np.float32)
+            e_int[:k] = self._e_int[keep]
+            e_rtx[:k] = self._e_rtx[keep]
+            self._e_int, self._e_rtx = e_int, e_rtx
+        # row by row: a fancy-indexed copy of the whole kept block would be a third
+        # (cap x kept) array alive at the peak; take's output is buffered (mode "raise"), so
+        # a row may be its own output
         for r in range(e_rsrp.shape[0]):
             np.take(self._e_rsrp[r], keep, out=e_rsrp[r, :k])
-        self._e_int, self._e_rtx, self._e_rsrp = e_int, e_rtx, e_rsrp
+        self._e_rsrp = e_rsrp
         self._ann = np.sort(new_of[self._ann])
         self._n_e = int(keep.size)
         self._unsorted = False
@@ -406,8 +440,10 @@ class SensingDatabase:
         if self._n_e + n > self._e_int.shape[0]:
             self._compact(n)
         e0 = self._n_e
-        log_tbs(e0, slots, tb_slot, fields, self._calls, rtx_slot, rtx_first, rsrp_dbm, sci_ok,
-                cv, rows, self._e_int, self._e_rtx, self._e_rsrp)
+        rri = log_tbs(e0, slots, tb_slot, fields, self._calls, rtx_slot, rtx_first, rsrp_dbm,
+                      sci_ok, cv, rows, self._e_int, self._e_rtx, self._e_rsrp)
+        if rri > self.rri_max:
+            self.rri_max = int(rri)
         self._calls += 1
         self._n_e = e0 + n
         if announcing:
