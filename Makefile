@@ -7,7 +7,7 @@ SCEN    ?= scenarios/intersection.toml
 OUT     ?= runs
 SGCP    := $(BIN)/sgcp-des
 
-.PHONY: install run test bench sweep reproduce ablations report validate lint clean
+.PHONY: install run test bench sweep reproduce ablations report validate equivalence lint clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -57,6 +57,16 @@ validate: $(STAMP)
 
 report: $(STAMP)
 	$(SGCP) report $(OUT)/default
+
+# statistical equivalence of two source trees on the validation cases (a change of
+# random-number use or summation order): make equivalence OLD=/path/to/old/checkout
+# [NEW=.] [EQ_OUT=results/equivalence] [EQ_ARGS="--seeds 1-10 --duration 4"]
+OLD     ?= .
+NEW     ?= .
+EQ_OUT  ?= results/equivalence
+EQ_ARGS ?=
+equivalence: $(STAMP)
+	$(BIN)/python -m analysis.equivalence --old $(OLD) --new $(NEW) --out $(EQ_OUT) $(EQ_ARGS)
 
 # style and complexity (ruff, C90 max 15), types (mypy over sgcp_des and analysis, config in
 # pyproject.toml) and the layer order of the imports (import-linter contract in pyproject.toml)
