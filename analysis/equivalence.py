@@ -93,7 +93,7 @@ MANIFEST = "equivalence.json"
 OWN_FILES = ("equivalence.json", "equivalence.csv", "equivalence.md")
 CSV_COLUMNS = ["case", "metric", "bin", "mean_old", "mean_new", "diff", "ci_low", "ci_high",
                "n_seeds", "verdict", "margin", "zero_in_ci", "test", "n_old", "n_new",
-               "sd_old", "sd_new", "bin_lo_m", "bin_hi_m"]
+               "sd_old", "sd_new", "bin_lo_m", "bin_hi_m", "identical"]
 VERDICTS = ("equivalent", "inconclusive", "different")
 
 
@@ -182,14 +182,10 @@ def _bin_label(lo: float, hi: float) -> str:
     return f"{lo:g}-{hi:g}"
 
 
-def _prr_rows(rd: store.RunDir, max_m: float | None) -> list[dict[str, Any]]:
-    rec = rd.table("receptions", columns=["t_us", "rx", "msg_id", "msg_type", "distance_m",
-                                          "delivered"])
-    if rec is None:
-        raise ValueError(f"{rd.path}: no receptions table (runs need sim.trace_level "
-                         f"\"full\")")
-    tx = rd.table("transmissions", columns=["msg_id", "retx"])
-    pairs = tables.broadcast_pairs(rec, None, tx, msg_types=[causes.BEACON_TYPE])
+def _prr_rows(rec: pd.DataFrame, tx: pd.DataFrame | None,
+              max_m: float | None) -> list[dict[str, Any]]:
+    """PRR per 10 m bin of the (beacon) receptions ``rec`` (tables.broadcast_pairs)."""
+    pairs = tables.broadcast_pairs(rec, None, tx, msg_types=None)
     counts = tables.prr_counts(pairs, tables.PRR_BIN_M, max_m)
     return [{"metric": "prr", "bin": _bin_label(r.bin_lo_m, r.bin_hi_m),
              "bin_lo_m": float(r.bin_lo_m), "bin_hi_m": float(r.bin_hi_m),
@@ -197,20 +193,24 @@ def _prr_rows(rd: store.RunDir, max_m: float | None) -> list[dict[str, Any]]:
             for r in counts.itertuples() if r.n >= MIN_PAIRS]
 
 
-def _share_rows(rd: store.RunDir, max_m: float | None) -> list[dict[str, Any]]:
-    rec = rd.table("receptions", columns=["msg_type", "distance_m", "cause"])
-    if rec is None or "cause" not in rec.columns:
+def _share_rows(rec: pd.DataFrame, max_m: float | None) -> list[dict[str, Any]]:
+    """Loss-cause shares of the (beacon) receptions ``rec`` per 50 m bin and over all
+    distances (the bins' counts summed; causes.cause_counts are summable)."""
+    if "cause" not in rec.columns or rec.empty:
         return []
-    top = max_m if max_m is not None else float(rec["distance_m"].max()) + 1.0
+    counts = causes.cause_counts(rec, causes.CAUSE_BIN_M, max_m, msg_types=None)
+    whole = counts.groupby("cause", as_index=False, observed=True)["n"].sum().assign(
+        bin_lo_m=float(counts["bin_lo_m"].min()) if len(counts) else 0.0,
+        bin_hi_m=float(counts["bin_hi_m"].max()) if len(counts) else 0.0)
     rows = []
-    for bin_m, whole in ((causes.CAUSE_BIN_M, False), (top, True)):
-        shares = causes.cause_shares(causes.cause_counts(rec, bin_m, max_m))
+    for shares, label in ((causes.cause_shares(counts), None),
+                          (causes.cause_shares(whole), "all")):
         for r in shares.to_dict("records"):
             if r["n"] < MIN_PAIRS:
                 continue
-            label = "all" if whole else _bin_label(r["bin_lo_m"], r["bin_hi_m"])
             for c in LOSS_CAUSES:
-                rows.append({"metric": f"share.{c}", "bin": label,
+                rows.append({"metric": f"share.{c}",
+                             "bin": label or _bin_label(r["bin_lo_m"], r["bin_hi_m"]),
                              "bin_lo_m": float(r["bin_lo_m"]),
                              "bin_hi_m": float(r["bin_hi_m"]),
                              "value": float(r.get(c, 0.0)), "n": int(r["n"])})
@@ -223,7 +223,14 @@ def run_values(run_dir: str | Path) -> pd.DataFrame:
     rd = store.RunDir(run_dir)
     top = store.nested_get(rd.scenario, "sim.report_range_m")
     max_m = float(top) if isinstance(top, int | float) and top > 0 else None
-    rows = _prr_rows(rd, max_m) + _share_rows(rd, max_m)
+    rec = rd.table("receptions", columns=["t_us", "rx", "msg_id", "msg_type", "distance_m",
+                                          "delivered", "cause"])
+    if rec is None:
+        raise ValueError(f"{rd.path}: no receptions table (runs need sim.trace_level "
+                         f"\"full\")")
+    rec = rec[rec["msg_type"] == causes.BEACON_TYPE]  # the validation traffic
+    tx = rd.table("transmissions", columns=["msg_id", "retx"])
+    rows = _prr_rows(rec, tx, max_m) + _share_rows(rec, max_m)
     cbr = tables.channel_load(rd).get("cbr_mean")
     if cbr is not None and math.isfinite(cbr):
         rows.append({"metric": "cbr", "bin": "all", "bin_lo_m": math.nan,
@@ -253,9 +260,12 @@ def _compare_group(g: pd.DataFrame, test: str, margin: float,
                    confidence: float) -> dict[str, Any]:
     old = g[g["side"] == "old"].set_index("seed")["value"].astype(float)
     new = g[g["side"] == "new"].set_index("seed")["value"].astype(float)
+    identical = False
     if test == "paired":
         iv = paired_interval(old.to_dict(), new.to_dict(), confidence)
-        n_seeds = len(set(old.index) & set(new.index))
+        both = sorted(set(old.index) & set(new.index))
+        n_seeds = len(both)
+        identical = bool(n_seeds) and bool((old.loc[both] == new.loc[both]).all())
     else:
         iv = welch_interval(old.to_numpy(), new.to_numpy(), confidence)
         n_seeds = min(len(old), len(new))
@@ -266,7 +276,8 @@ def _compare_group(g: pd.DataFrame, test: str, margin: float,
             "zero_in_ci": zero_in_ci(iv.lo, iv.hi), "test": test,
             "n_old": len(old), "n_new": len(new),
             "sd_old": float(old.std(ddof=1)) if len(old) > 1 else math.nan,
-            "sd_new": float(new.std(ddof=1)) if len(new) > 1 else math.nan}
+            "sd_new": float(new.std(ddof=1)) if len(new) > 1 else math.nan,
+            "identical": identical}
 
 
 def compare(values: pd.DataFrame, test: str = "welch",
@@ -551,12 +562,19 @@ def execute(specs: Sequence[RunSpec], jobs: int = 2, progress: bool = True) -> i
     return reused
 
 
-def collect(specs: Sequence[RunSpec]) -> pd.DataFrame:
-    """Per-run values of every run (:func:`run_values`) with ``case, side, seed``."""
-    parts = []
-    for s in specs:
-        v = run_values(s.path)
-        parts.append(v.assign(case=s.case, side=s.side, seed=s.seed))
+def collect(specs: Sequence[RunSpec], jobs: int = 1) -> pd.DataFrame:
+    """Per-run values of every run (:func:`run_values`, ``jobs`` processes at a time) with
+    ``case, side, seed``."""
+    paths = [s.path for s in specs]
+    if jobs > 1 and len(paths) > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            frames = list(pool.map(run_values, paths))
+    else:
+        frames = [run_values(p) for p in paths]
+    parts = [v.assign(case=s.case, side=s.side, seed=s.seed)
+             for s, v in zip(specs, frames, strict=True)]
     return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
 
 
@@ -647,6 +665,7 @@ def summary_counts(table: pd.DataFrame) -> pd.DataFrame:
         for v in VERDICTS:
             row[v] = int((g["verdict"] == v).sum())
         row["ci_excludes_0"] = int((z == False).sum())  # noqa: E712 (object column)
+        row["identical"] = int(g["identical"].astype(bool).sum())
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -668,7 +687,8 @@ def render_md(table: pd.DataFrame, meta: Mapping[str, Any]) -> str:
               "it excludes 0 and is not inside; inconclusive = it contains 0 but reaches "
               "beyond the margin. `0 in CI` is the plain difference test: about 5 % of the "
               "metrics exclude 0 by chance when nothing changed (neighbouring bins are "
-              "correlated, so the count varies more than a binomial one).", "",
+              "correlated, so the count varies more than a binomial one). `identical`: rows "
+              "where the paired runs gave the very same value on every seed.", "",
               "## Summary", ""]
     counts = summary_counts(table)
     cols = list(counts.columns)
@@ -876,7 +896,7 @@ def run(argv: Sequence[str]) -> int:
     except BaseException:
         _take_back(out, existed, created)
         raise
-    values = collect(specs)
+    values = collect(specs, a.jobs)
     table = compare(values, test, margins)
     write_outputs(out, table, values, meta)
     if not a.quiet:

@@ -103,6 +103,10 @@ def test_compare_welch_and_paired_rows():
     assert p.loc[0, "verdict"] == "equivalent" and not p.loc[0, "zero_in_ci"]
     assert w.loc[0, "verdict"] == "inconclusive" and bool(w.loc[0, "zero_in_ci"])
     assert w.loc[0, "n_seeds"] == 4 and w.loc[0, "mean_old"] == pytest.approx(0.915)
+    assert not p.loc[0, "identical"] and not w.loc[0, "identical"]
+    same = eq.compare(_values(old, dict(old)), "paired")
+    assert same.loc[0, "identical"] and same.loc[0, "verdict"] == "equivalent"
+    assert same.loc[0, "ci_low"] == 0.0 == same.loc[0, "ci_high"]
 
 
 def test_compare_orders_metrics_and_bins():
