@@ -79,9 +79,10 @@ from sgcp_des.experiments import outdir, store
 
 from . import causes, tables
 
-#: validation cases run by default (see the notes of the README subsection): the four
-#: sensing (SB-SPS) cases with different channel loads and PHYs
-DEFAULT_CASES = ("highway_tr37885", "nr_40mhz", "lte_10mhz", "umh_lte_mode4")
+#: validation cases run by default: the two with fast fading (highway_tr37885, nr_40mhz; CBR
+#: 0.60 and 0.26) and three without it (as their peers run them), the controls that a
+#: change of the fading draw must leave untouched (README "Statistical equivalence")
+DEFAULT_CASES = ("highway_tr37885", "nr_40mhz", "lte_10mhz", "umh_lte_mode4", "lena_highway")
 #: loss causes compared as shares of the receptions (analysis.causes)
 LOSS_CAUSES = ("collision", "half_duplex", "propagation", "sci")
 #: equivalence margins, in the metric's unit (module doc)
@@ -784,22 +785,26 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--cases", default=",".join(DEFAULT_CASES),
                    help="comma list of case names of scenarios/validation/ (each tree's own "
                         "file) or TOML paths (both trees run that file); default %(default)s")
-    p.add_argument("--seeds", default="1-8", help="seeds of both trees (default %(default)s)")
+    p.add_argument("--seeds", default="1-10",
+                   help="seeds of both trees (default %(default)s)")
     p.add_argument("--new-seeds", default=None,
                    help="other seeds for the new tree (e.g. old vs old on disjoint seeds)")
-    p.add_argument("--duration", type=float, default=3.0, metavar="S",
+    p.add_argument("--duration", type=float, default=4.0, metavar="S",
                    help="measured seconds after each case's warm-up (default %(default)s)")
     for side in ("old", "new"):
         p.add_argument(f"--{side}-set", action="append", default=[], metavar="KEY=VALUE",
                        help=f"scenario override for the {side} tree's runs (repeatable)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   dest="both_set", help="scenario override for both trees (repeatable)")
+                   dest="both_set", help="scenario override for both trees (repeatable; "
+                                         "the runs start in their tree: give file paths "
+                                         "absolute)")
     p.add_argument("--test", choices=("auto", "welch", "paired"), default="auto",
                    help="interval of the difference: paired by seed or Welch; auto pairs "
                         "when both trees ran the same seeds (default)")
-    p.add_argument("--margin-prr", type=float, default=DEFAULT_MARGINS["prr"])
-    p.add_argument("--margin-share", type=float, default=DEFAULT_MARGINS["share"])
-    p.add_argument("--margin-cbr", type=float, default=DEFAULT_MARGINS["cbr"])
+    for kind, what in (("prr", "PRR"), ("share", "loss-cause shares"), ("cbr", "CBR")):
+        p.add_argument(f"--margin-{kind}", type=float, default=DEFAULT_MARGINS[kind],
+                       metavar="DELTA", help=f"equivalence margin of the {what} "
+                                             f"(default %(default)s)")
     p.add_argument("--python", default=sys.executable,
                    help="interpreter of the runs (default: this one)")
     p.add_argument("--jobs", type=int, default=2, help="runs at a time (default %(default)s)")
