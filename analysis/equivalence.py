@@ -446,13 +446,14 @@ def case_name(case: str) -> str:
 
 
 def _run_key(side: Side, scenario: Path, duration: float) -> str:
-    """Folder name of one side's runs of one case: what makes them (code version, case file
-    bytes, extra settings, duration) hashed, so runs are reused only when all agree."""
+    """Folder name of a tree's runs of one case: a hash of what makes them (code version,
+    case file bytes, settings, duration), so runs are reused only when all agree, whichever
+    side (old or new) asks for them."""
     h = hashlib.sha256()
     h.update(side.code_version.encode())
     h.update(scenario.read_bytes())
     h.update(json.dumps([list(side.sets), duration]).encode())
-    return f"{side.label}-{h.hexdigest()[:12]}"
+    return h.hexdigest()[:12]
 
 
 def plan_runs(sides: Sequence[Side], cases: Sequence[str], duration: float,

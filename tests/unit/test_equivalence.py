@@ -230,5 +230,5 @@ def test_tool_same_tree_not_refuted_and_model_change_found(tmp_path):
     # seeds are unit of replication: 3 per side in every row
     assert (diff["n_seeds"] == 3).all()
     runs = sorted(p.name for p in (out / "runs" / "highway_tr37885").iterdir())
-    assert len(runs) == 3 and sum(r.startswith("old-") for r in runs) == 1
+    assert len(runs) == 2  # the unchanged model's seeds 1-6 share one folder
     assert np.isfinite(diff["ci_low"]).all()
