@@ -345,7 +345,7 @@ class Side:
 
     def env(self) -> dict[str, str]:
         """The child's environment: this tree first on the path, one numba thread (the
-        runs themselves are the parallelism), no progress bars."""
+        runs themselves are the parallelism)."""
         env = dict(os.environ)
         env["PYTHONPATH"] = str(self.tree)
         env["NUMBA_NUM_THREADS"] = "1"
@@ -535,11 +535,12 @@ class _Procs:
 
 
 def execute(specs: Sequence[RunSpec], jobs: int = 2, progress: bool = True) -> int:
-    """Run every spec not already done, ``jobs`` at a time, with a progress bar; return the
-    number of runs reused. Raises :class:`RunFailed` for the first failed run (the others
-    still running are ended)."""
-    todo = [s for s in specs if not is_done(s)]
-    reused = len(specs) - len(todo)
+    """Run every spec not already done (each run directory once), ``jobs`` at a time, with a
+    progress bar; return the number of runs reused. Raises :class:`RunFailed` for the first
+    failed run (the others still running are ended)."""
+    unique = list({s.path: s for s in specs}.values())  # one tree on both sides: once
+    todo = [s for s in unique if not is_done(s)]
+    reused = len(unique) - len(todo)
     if not todo:
         return reused
     from tqdm import tqdm
@@ -907,7 +908,8 @@ def run(argv: Sequence[str]) -> int:
     write_outputs(out, table, values, meta)
     if not a.quiet:
         print(summary_counts(table).to_string(index=False))
-        print(f"{len(specs) - reused} runs made, {reused} reused; written: "
+        made = len({s.path for s in specs}) - reused
+        print(f"{made} runs made, {reused} reused; written: "
               f"{out / 'equivalence.csv'}, {out / 'equivalence.md'}, "
               f"{out}/prr_<case>.png")
     return 0
