@@ -232,3 +232,17 @@ def test_tool_same_tree_not_refuted_and_model_change_found(tmp_path):
     runs = sorted(p.name for p in (out / "runs" / "highway_tr37885").iterdir())
     assert len(runs) == 2  # the unchanged model's seeds 1-6 share one folder
     assert np.isfinite(diff["ci_low"]).all()
+
+
+def test_one_tree_on_both_sides_runs_each_directory_once(tmp_path, monkeypatch):
+    sides = [eq.Side(label, ROOT, (1, 2), code_version="v") for label in ("old", "new")]
+    specs = eq.plan_runs(sides, ["highway_tr37885"], 1.0, tmp_path)
+    assert len(specs) == 4 and len({s.path for s in specs}) == 2
+    made: list[Path] = []
+    monkeypatch.setattr(eq._Procs, "run", lambda self, spec: made.append(spec.path))
+    assert eq.execute(specs, jobs=2, progress=False) == 0
+    assert sorted(made) == sorted({s.path for s in specs})
+    # another setting is another folder: nothing shared
+    sides[1].sets = ("channel.fast_fading=false",)
+    specs = eq.plan_runs(sides, ["highway_tr37885"], 1.0, tmp_path)
+    assert len({s.path for s in specs}) == 4
