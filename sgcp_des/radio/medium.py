@@ -8,7 +8,9 @@ nothing. Every TB of a slot is resolved at once with numpy arrays of shape
 * received power on subchannel k of TB i at radio r:
   ``P_irk = p_i G_ir F_irk E_ik`` with ``p_i`` the TB's power per subchannel (mW), ``G_ir`` the
   mean gain (path loss, shadowing, antenna gains; :class:`~sgcp_des.radio.channel.GainModel`),
-  ``F_irk ~ Exp(1)`` Rayleigh power fading per (transmitter, receiver, subchannel, slot) and
+  ``F_irk ~ Exp(1)`` Rayleigh power fading per (transmitter, receiver, subchannel, slot) -- a
+  counter-based function of the run's key, the slot and the two node ids
+  (:mod:`~sgcp_des.radio.fading`), not a stream draw -- and
   ``E_ik`` the TB's emission profile (1 on its subchannels, the TS 38.101-1 in-band emission
   leakage elsewhere when ``channel.inband_emission``);
 * SINR of TB i at r on each of its subchannels k:
@@ -31,8 +33,8 @@ every listening radio but its transmitter. Every TB still interferes everywhere,
 senses every TB for Mode 2: PSSCH-RSRP (the TB's received power per RE, fading included),
 whether its SCI was decoded, and the S-RSSI per subchannel (TS 38.215: all power received on
 the subchannel -- every TB incl. in-band leakage, plus thermal noise). Because sensing needs
-them, fading gains are drawn for every (transmitter, present radio, subchannel) of a busy slot,
-not only for the evaluated pairs. (Culling cannot shrink that set in the usual highway cases:
+them, fading gains are computed for every (transmitter, present radio, subchannel) of a busy
+slot, not only for the evaluated pairs. (Culling cannot shrink that set in the usual highway cases:
 at 23 dBm the TR 37.885 LOS loss reaches 20 dB under the noise only beyond ~30 km.)
 
 **When slots are resolved.** A slot holding a TB whose outcome a process awaits (``urgent``:
@@ -42,8 +44,9 @@ event at its end, as before. Other slots (periodic broadcasts nobody reacts to) 
 radio state (sensing, CBR, link SINR, positions, radios, listening), and at the latest
 ``mac.resolve_batch_slots`` slots after the first pending one. A flush at time t resolves every
 pending slot that ended at or before t, in slot order, with the gains and radios of that moment
--- exactly what per-slot resolution gives, since nothing changed them in between; fading is drawn
-as one block that equals the per-slot draws concatenated. A batch is vectorized over all its
+-- exactly what per-slot resolution gives, since nothing changed them in between, and the
+fading gains of a link in a slot are the same however slots are batched (they depend on the
+slot and the two node ids only). A batch is vectorized over all its
 TBs, which removes most of the per-slot Python and numpy-call overhead.
 
 **Link SINR estimates** for unicast link adaptation: the last effective SINR measured on every
@@ -67,7 +70,7 @@ from .. import units
 from ..config import Scenario
 from ..rng import RngStreams
 from ..trace import TraceSinks
-from . import physics
+from . import fading, physics
 from .channel import noise_dbm
 from .phy import Phy
 from .registry import RADIO_REUSE_HOLD_US as RADIO_REUSE_HOLD_US
@@ -99,8 +102,7 @@ class _Block:
     mcs: np.ndarray
     dst: np.ndarray  # destination radio, physics.DST_BROADCAST, or -1 (absent)
     si: np.ndarray  # (n,) slot position b of each TB
-    fad_rows: np.ndarray  # (n,) row of the TB's transmitter in the fading draws
-    n_draw: int  # fading rows drawn
+    fad_rows: np.ndarray  # (n,) row of the TB's transmitter among its slot's transmitters
     first: np.ndarray  # (n,) first own subchannel
     count: np.ndarray  # (n,) own subchannels
     msg_id: np.ndarray  # (n,) the TB's packet
@@ -156,7 +158,9 @@ class Medium:
         self.sinks = sinks
         self.sensing = sensing
         self.listener = listener
-        self._fading = rng.get("fading")
+        #: the run's fading key (:mod:`~sgcp_des.radio.fading`): two 32-bit words as uint64
+        self.fading_key = np.array(fading.run_key(rng.seed_sequence("fading")), dtype=np.uint64)
+        self._fast_fading = bool(self.ch.fast_fading)
         self.slot_us: int = phy.slot_us
         K = phy.n_subch
         #: thermal noise per subchannel, dBm and mW
@@ -187,8 +191,6 @@ class Medium:
         self._alive_idx = np.zeros(0, dtype=np.int64)
         self._col_of = np.zeros(0, dtype=np.int64)
         self._listen_cols = np.zeros(0, dtype=bool)  # listening of the kernel's columns
-        self._no_fading = np.zeros((0, 0, scenario.phy.subchannels))
-        self._fad_buf = np.zeros((0, 0, scenario.phy.subchannels))  # fading draws, reused
         # TB profiles by id (:meth:`_profile_id`): emission, power per subchannel, own subchannels
         self._n_prof = 0  # TB profiles made
         self._p_emis = np.zeros((16, K))
@@ -269,8 +271,6 @@ class Medium:
         self._alive_idx = np.flatnonzero(self._alive)
         self._col_of = np.full(self._cap, -1, dtype=np.int64)
         self._col_of[self._alive_idx] = np.arange(self._alive_idx.size)
-        self._no_fading = np.zeros((0, self._alive_idx.size, self.phy.n_subch))
-        self._fad_buf = np.zeros((0, self._alive_idx.size, self.phy.n_subch))
         self._listen_cols = self._listening[self._alive_idx]
 
     def update_positions(self, idx_array: np.ndarray, xy_array: np.ndarray) -> None:
@@ -545,13 +545,13 @@ class Medium:
                        else rof.get(d, -1), t.packet.msg_id, t.tb_bytes, t.retx)
                       for t in tbs_all], dtype=np.int64).T.copy()
         tx, first, count, mcs = f[0], f[1], f[2], f[3]
-        fad_rows, si, pid, n_draw, unknown = physics.block_rows(tb0, f, self._pid_lut)
+        fad_rows, si, pid, _, unknown = physics.block_rows(tb0, f, self._pid_lut)
         if unknown:
             for i in np.flatnonzero(pid < 0).tolist():
                 pid[i] = self._profile_id(int(first[i]), int(count[i]), int(mcs[i]))
         return _Block(slots=np.array([s for s, _ in block], dtype=np.int64), tbs=tbs_all,
                       tb0=tb0, tx=tx, pid=pid, mcs=mcs, dst=f[4], si=si, fad_rows=fad_rows,
-                      n_draw=int(n_draw), first=first, count=count, msg_id=f[5],
+                      first=first, count=count, msg_id=f[5],
                       tb_bytes=f[6], retx=f[7])
 
     def _physics(self, blk: _Block) -> _Resolved:
@@ -563,20 +563,12 @@ class Medium:
         m = alive.size
         n = blk.tx.size
         K = phy.n_subch
-        ff = bool(self.ch.fast_fading)
-        if ff:
-            if self._fad_buf.shape[0] < blk.n_draw:
-                rows = max(blk.n_draw, 2 * self._fad_buf.shape[0], 8)
-                self._fad_buf = np.zeros((rows, m, K))
-            fading = self._fad_buf[:blk.n_draw]
-            self._fading.standard_exponential(out=fading)
-        else:
-            fading = self._no_fading
         keep_total = isinstance(self.sensing, PerSlotSensing)
         out = physics.block_outputs(blk.slots.size, n, m, K, keep_total)
         total, rssi, rsrp, sci_loc, pint, pflt, pcode, bounds = out
         q, dmax = physics.resolve_block(
-            blk.tb0, blk.tx, blk.pid, blk.fad_rows, fading, ff, self.gains.mean_gain_lin,
+            blk.tb0, blk.tx, blk.pid, blk.fad_rows, self._fast_fading, self.fading_key,
+            blk.slots, self.registry.node_arr, self.gains.mean_gain_lin,
             self.gains.distance_m, alive, self._col_of, self._listen_cols, blk.dst,
             self._p_sub, self._p_emis, self._p_first, self._p_count, self._p_beta, self._p_thr,
             phy.cfg.esm == "eesm", self._sens_mw, self._cull_mw, self._noise_mw,

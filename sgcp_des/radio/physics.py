@@ -21,6 +21,12 @@ can run its columns on numba's threads, one contiguous range per thread, with re
 not depend on the thread count (nothing is summed across columns, no pair counter is shared).
 With ``NUMBA_DISABLE_JIT=1`` the same code runs as plain Python (slow, for debugging).
 
+The Rayleigh fading gains are computed inside the pass, per slot for each of its distinct
+transmitters at the columns of the range (:func:`_slot_fading`), from the counter-based
+generator of :mod:`~sgcp_des.radio.fading`: a pure function of the run's key, the slot and the
+two node ids, so neither the blocks, nor the set of present radios, nor the threads change
+them, and no (rows, radios, subchannels) array of draws goes through memory.
+
 The floating-point operations are done in the order the earlier numpy formulation did them
 (products ``(F (p G)) E``; slot totals ``x_0 + (x_1 + ... + x_n)``; sums over a TB's
 subchannels in ascending order), so results are bit-identical to it; the logarithms (dB) call
@@ -33,6 +39,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from . import fading
 from .link_kernels import update_links
 from .types import CAUSES
 
@@ -147,11 +154,11 @@ def _transmitters(tb0, tx, col_of, m):
 @njit(cache=True)
 def block_rows(tb0, f, pid_lut):
     """Per TB of a block (``f`` rows: transmitter, first subchannel, count, MCS): the row of
-    its transmitter in the block's fading draws, its slot's position b and its profile id
-    from ``pid_lut[first, count, mcs]`` (-1: not yet known); the number of fading rows and of
-    unknown profiles. The TBs of one radio in a slot share its channel, so each slot draws
-    one row per distinct transmitter, in the order the TBs come when they all differ, else
-    in ascending radio order."""
+    its transmitter among the distinct transmitters of its slot (the TBs of one radio in a
+    slot share its channel, so they share a row of fading gains: in the order the TBs come
+    when they all differ, else in ascending radio order), its slot's position b and its
+    profile id from ``pid_lut[first, count, mcs]`` (-1: not yet known); the largest number
+    of rows of a slot and the number of unknown profiles."""
     tx = f[0]
     n = tx.size
     rows = np.empty(n, dtype=np.int64)
@@ -161,7 +168,7 @@ def block_rows(tb0, f, pid_lut):
     for i in range(n):
         pid[i] = pid_lut[f[1, i], f[2, i], f[3, i]]
         unknown += pid[i] < 0
-    n_draw = 0
+    n_rows = 0
     for b in range(tb0.size - 1):
         a, z = tb0[b], tb0[b + 1]
         si[a:z] = b
@@ -172,14 +179,14 @@ def block_rows(tb0, f, pid_lut):
                     distinct = False
         if distinct:
             for i in range(a, z):
-                rows[i] = n_draw + i - a
-            n_draw += z - a
+                rows[i] = i - a
+            n_rows = max(n_rows, z - a)
             continue
         u = np.unique(tx[a:z])
         for i in range(a, z):
-            rows[i] = n_draw + np.searchsorted(u, tx[i])
-        n_draw += u.size
-    return rows, si, pid, n_draw, unknown
+            rows[i] = np.searchsorted(u, tx[i])
+        n_rows = max(n_rows, u.size)
+    return rows, si, pid, n_rows, unknown
 
 
 @njit(cache=True)
@@ -219,15 +226,16 @@ def _pair_slot(i, c, r, tx_i, dst_i, col_of, listening, lcum, off):
 
 
 @njit(cache=True)
-def _columns(c0, c1, tb0, tx, pid, fad_row, fading, fast_fading, gain, dist, alive, col_of,
-             is_tx_b, listening, lcum, off, dst, p_sub, emis, first, count, beta, thr, eesm,
-             sens_mw, cull_mw, noise_mw, sci_on, sci_thr, re_per_subch, keep_total, total,
+def _columns(c0, c1, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain, dist, alive,
+             col_of, is_tx_b, listening, lcum, off, dst, p_sub, emis, first, count, beta, thr,
+             eesm, sens_mw, cull_mw, noise_mw, sci_on, sci_thr, re_per_subch, keep_total, total,
              rssi, rsrp, sci_loc, pint, pflt, pcode):
     """Every slot of the block at columns ``c0 .. c1-1``: received powers, slot totals
     (:func:`slot_power_mw`), S-RSSI, sensing values and the outcome of each evaluated pair.
     Writes only these columns of the outputs (and their pairs), so column ranges can run in
     parallel with the same results. (One loop body, no call per column or TB: a call passing
-    the arrays costs more than the work.)"""
+    the arrays costs more than the work.) The fading gains of each slot's transmitters at these
+    columns are computed first (:func:`_slot_fading`)."""
     K = emis.shape[1]
     nt_max = 1
     for b in range(tb0.size - 1):
@@ -237,9 +245,20 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fading, fast_fading, gain, dist, ali
     tot_c = np.empty(K)
     noise32 = np.float32(noise_mw)
     culling = cull_mw > 0.0
-    for b in range(tb0.size - 1):  # slots outer: the fading draws are read in memory order
+    fad = np.ones((nt_max if fast_fading else 0, c1 - c0, K))
+    rx_nodes = np.empty(c1 - c0, dtype=np.int64)
+    for c in range(c0, c1):
+        rx_nodes[c - c0] = node[alive[c]]
+    C2, C3, O = fading.lane_scratch(c1 - c0, K)
+    hi = -1
+    for b in range(tb0.size - 1):  # slots outer: the fading gains are read in memory order
         a = tb0[b]
         nt = tb0[b + 1] - a
+        if fast_fading:
+            if slots[b] >> 32 != hi:
+                hi = slots[b] >> 32
+                fading.lane_counters(rx_nodes, slots[b], K, C2, C3)
+            _slot_fading(a, nt, tx, fad_row, node, fkey, slots[b], rx_nodes, fad, C2, C3, O)
         for c in range(c0, c1):
             r = alive[c]
             for j in range(nt):
@@ -249,7 +268,7 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fading, fast_fading, gain, dist, ali
                 keep[j] = (pg >= cull_mw) if culling else True
                 fr = fad_row[i]
                 for k in range(K):
-                    f = fading[fr, c, k] if fast_fading else 1.0
+                    f = fad[fr, c - c0, k] if fast_fading else 1.0
                     prx[j, k] = f * pg * emis[p, k]  # received_power_mw
             hd = is_tx_b[b, c]
             for k in range(K):
@@ -298,6 +317,21 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fading, fast_fading, gain, dist, ali
                 pcode[1, q] = cause == OK
 
 
+@njit(cache=True)
+def _slot_fading(a, nt, tx, fad_row, node, fkey, slot, rx_nodes, fad, C2, C3, O):
+    """Fading power gains of the slot's transmitters (TBs ``a .. a+nt-1``, one row per
+    distinct transmitter, ``fad_row``) at the receivers ``rx_nodes`` into ``fad[row]``
+    (:func:`~sgcp_des.radio.fading.exp_gains_to`: a function of the run's key, the slot and
+    the two node ids)."""
+    have = np.zeros(nt, dtype=np.bool_)
+    for j in range(nt):
+        fr = fad_row[a + j]
+        if not have[fr]:
+            have[fr] = True
+            fading.exp_gains_to(fkey[0], fkey[1], slot, node[tx[a + j]], rx_nodes, fad[fr],
+                                C2, C3, O)
+
+
 @njit(cache=True, inline="always")
 def _tb_sums(prx, j, tot_c, kept, f0, L, noise_mw, beta, eesm, sci_on, sci_thr):
     """Sums over a TB's subchannels ``f0 .. f0+L-1`` at one radio: received power,
@@ -330,25 +364,25 @@ def _tb_sums(prx, j, tot_c, kept, f0, L, noise_mw, beta, eesm, sci_on, sci_thr):
 
 
 @njit(cache=True, parallel=True)
-def _columns_parallel(parts, tb0, tx, pid, fad_row, fading, fast_fading, gain, dist, alive,
-                      col_of, is_tx_b, listening, lcum, off, dst, p_sub, emis, first, count,
+def _columns_parallel(parts, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain, dist,
+                      alive, col_of, is_tx_b, listening, lcum, off, dst, p_sub, emis, first, count,
                       beta, thr, eesm, sens_mw, cull_mw, noise_mw, sci_on, sci_thr,
                       re_per_subch, keep_total, total, rssi, rsrp, sci_loc, pint, pflt, pcode):
     """:func:`_columns` over every column in ``parts`` contiguous ranges spread over numba's
     threads (no shared accumulator: the results do not depend on the number of threads)."""
     m = alive.size
     for part in prange(parts):
-        _columns(part * m // parts, (part + 1) * m // parts, tb0, tx, pid, fad_row, fading,
-                 fast_fading, gain, dist, alive, col_of, is_tx_b, listening, lcum, off, dst,
-                 p_sub, emis, first, count, beta, thr, eesm, sens_mw, cull_mw, noise_mw,
-                 sci_on, sci_thr, re_per_subch, keep_total, total, rssi, rsrp, sci_loc, pint,
-                 pflt, pcode)
+        _columns(part * m // parts, (part + 1) * m // parts, tb0, tx, pid, fad_row,
+                 fast_fading, fkey, slots, node, gain, dist, alive, col_of, is_tx_b, listening,
+                 lcum, off, dst, p_sub, emis, first, count, beta, thr, eesm, sens_mw, cull_mw,
+                 noise_mw, sci_on, sci_thr, re_per_subch, keep_total, total, rssi, rsrp, sci_loc,
+                 pint, pflt, pcode)
 
 
 @njit(cache=True)
-def resolve_block(tb0, tx, pid, fad_row, fading, fast_fading, gain, dist, alive, col_of,
-                  listening, dst, p_sub, emis, first, count, beta, thr, eesm, sens_mw, cull_mw,
-                  noise_mw, sci_on, sci_thr, re_per_subch, keep_total, total, rssi, rsrp,
+def resolve_block(tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain, dist, alive,
+                  col_of, listening, dst, p_sub, emis, first, count, beta, thr, eesm, sens_mw,
+                  cull_mw, noise_mw, sci_on, sci_thr, re_per_subch, keep_total, total, rssi, rsrp,
                   sci_loc, pint, pflt, pcode, bounds, link_sinr, link_inn, link_cap,
                   link_weight, parallel=False, threads=1):
     """Resolve a block of slots (all TBs of slot b in rows ``tb0[b] .. tb0[b+1]-1``) into the
@@ -356,11 +390,15 @@ def resolve_block(tb0, tx, pid, fad_row, fading, fast_fading, gain, dist, alive,
 
     Inputs per TB i: transmitter radio ``tx``, profile ``pid`` (a row of the profile tables:
     power per subchannel ``p_sub`` (mW), emission profile ``emis`` (rows, K), own subchannels
-    ``first .. first+count-1``, EESM ``beta``, decoding threshold ``thr`` (linear)), fading
-    row ``fad_row`` into ``fading`` (rows, m, K; Exp(1) draws, unused unless
-    ``fast_fading``), destination radio ``dst`` (``DST_BROADCAST`` for broadcast, -1 for an
+    ``first .. first+count-1``, EESM ``beta``, decoding threshold ``thr`` (linear)), the row
+    of its transmitter among its slot's distinct ones ``fad_row`` (:func:`block_rows`),
+    destination radio ``dst`` (``DST_BROADCAST`` for broadcast, -1 for an
     absent one). Per radio: ``alive`` (m,) radio indices of the columns, ``col_of`` (cap,)
-    their column (-1 absent), ``listening`` (m,). ``gain`` and ``dist`` (cap, cap) the mean
+    their column (-1 absent), ``listening`` (m,), ``node`` (cap,) the node id of each radio
+    index. Per slot b its index ``slots[b]``. With ``fast_fading`` every received power has a
+    Rayleigh fading gain, a function of ``fkey`` (two 32-bit words as uint64: the run's key),
+    the slot and the transmitter's and receiver's node ids
+    (:func:`~sgcp_des.radio.fading.exp_gains`). ``gain`` and ``dist`` (cap, cap) the mean
     gains (linear) and distances (m). Thresholds in mW / linear; ``cull_mw`` 0 disables
     culling; ``re_per_subch`` the REs of one subchannel. ``parallel``: spread the columns in
     ``threads`` ranges over numba's threads (same results; worth it for large blocks only).
@@ -386,14 +424,14 @@ def resolve_block(tb0, tx, pid, fad_row, fading, fast_fading, gain, dist, alive,
         lcum[c + 1] = lcum[c] + (1 if listening[c] else 0)
     off = _pair_offsets(tb0, tx, dst, col_of, listening, lcum, bounds)
     if parallel:
-        _columns_parallel(max(1, min(threads, m)), tb0, tx, pid, fad_row, fading,
-                          fast_fading, gain, dist, alive, col_of, is_tx_b, listening, lcum,
+        _columns_parallel(max(1, min(threads, m)), tb0, tx, pid, fad_row, fast_fading,
+                          fkey, slots, node, gain, dist, alive, col_of, is_tx_b, listening, lcum,
                           off, dst, p_sub, emis, first, count, beta, thr, eesm, sens_mw,
                           cull_mw, noise_mw, sci_on, sci_thr, re_per_subch, keep_total, total,
                           rssi, rsrp, sci_loc, pint, pflt, pcode)
     else:
-        _columns(0, m, tb0, tx, pid, fad_row, fading, fast_fading, gain, dist, alive, col_of,
-                 is_tx_b, listening, lcum, off, dst, p_sub, emis, first, count, beta, thr,
+        _columns(0, m, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain, dist, alive,
+                 col_of, is_tx_b, listening, lcum, off, dst, p_sub, emis, first, count, beta, thr,
                  eesm, sens_mw, cull_mw, noise_mw, sci_on, sci_thr, re_per_subch, keep_total,
                  total, rssi, rsrp, sci_loc, pint, pflt, pcode)
     q = off[tx.size]
@@ -444,8 +482,10 @@ def warm_up(n_subch: int) -> None:
     block_rows(np.array([0, 1], dtype=np.int64), np.zeros((8, 1), dtype=np.int64),
                np.zeros((1, 1, 1), dtype=np.int64))
     for parallel in (False, True):
-        resolve_block(np.array([0, 1], dtype=np.int64), i1, i1, i1, np.ones((1, 1, n_subch)),
-                      True, g, g, i1, i1, np.ones(1, dtype=np.bool_), np.full(1, DST_BROADCAST),
+        resolve_block(np.array([0, 1], dtype=np.int64), i1, i1, i1, True,
+                      np.zeros(2, dtype=np.uint64), i1, i1, g, g, i1, i1,
+                      np.ones(1, dtype=np.bool_), np.full(1, DST_BROADCAST),
                       f1, np.ones((1, n_subch)), i1, np.ones(1, dtype=np.int64), f1, f1, False,
-                      0.0, 0.0, 1.0, True, 1.0, 1, False, *block_outputs(1, 1, 1, n_subch, False),
+                      0.0, 0.0, 1.0, True, 1.0, 1, False,
+                      *block_outputs(1, 1, 1, n_subch, False),
                       np.full(1, np.nan), np.full(1, np.nan), 1, 0.5, parallel, 2)

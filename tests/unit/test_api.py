@@ -119,8 +119,9 @@ def _drop_cause_checks(res: sd.RunResult) -> pd.DataFrame:
 def test_drop_cause_radio_losses_match_the_last_reception():
     # beacons on a tiny scene: no MAC drops, so every lost row is a radio loss whose cause is
     # the one of the last (TB, receiver) pair of that message at that receiver
+    # (seed 6: a realization with several radio losses; they are rare in this scene)
     sc = sd.tiny_scene(POSITIONS + [[10.0, 0.0], [20.0, 0.0], [5.0, 3.0]], method="beacons",
-                       duration_s=1.0, sim__warmup_s=0.2, phy__subchannels=2)
+                       duration_s=1.0, sim__warmup_s=0.2, phy__subchannels=2, seed=6)
     res = sd.run(sc)
     msg = _drop_cause_checks(res)
     rec = res.tables["receptions"].sort_values("t_us", kind="stable")

@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sgcp_des.config import ChannelConfig, PhyConfig, Scenario, SimConfig
+from sgcp_des.radio import fading
 from sgcp_des.radio.channel import GainModel
 from sgcp_des.radio.medium import Medium
 from sgcp_des.radio.phy import Phy
@@ -35,17 +36,16 @@ class Recorder:
         self.sensed.append((slot, list(tbs), rsrp.copy(), sci_ok.copy(), rssi.copy()))
 
 
-class RecordingFading:
-    """Wraps the medium's fading Generator and keeps every array it draws."""
-
-    def __init__(self, gen: np.random.Generator) -> None:
-        self.gen = gen
-        self.draws = []
-
-    def standard_exponential(self, size=None, out=None):
-        a = self.gen.standard_exponential(size=size, out=out)
-        self.draws.append(a.copy())
-        return a
+def fading_of(med: Medium, slot: int, tbs: list[TB]) -> np.ndarray:
+    """(TB, present radio, subchannel) fading gains of ``slot``: the counter-based values of
+    the run's key and the node ids (:func:`fading.exp_gains`), which the kernel must use."""
+    alive = [r for r in range(med.gains.capacity) if med.is_alive(r)]
+    f = np.empty((len(tbs), len(alive), med.phy.n_subch))
+    k0, k1 = med.fading_key
+    for i, t in enumerate(tbs):
+        for ai, r in enumerate(alive):
+            fading.exp_gains(k0, k1, slot, med.node_of(t.tx), med.node_of(r), f[i, ai])
+    return f
 
 
 def build(channel: dict | None = None, phy: dict | None = None, sim: dict | None = None,
@@ -147,7 +147,6 @@ def test_sinr_matches_brute_force_random_slot(esm):
     pos = rng.uniform(0, 300, size=(9, 2))
     env, med, rec, _ = build(channel={"cull_below_noise_db": 0.0}, phy={"esm": esm},
                              positions=pos)
-    med._fading = RecordingFading(med._fading)
     # five TBs from distinct radios: overlapping, adjacent, and one unicast
     tbs = [tb(0, 0, 0, 3), tb(1, 0, 2, 2, mcs=5), tb(2, 0, 5, 1, mcs=20),
            tb(3, 0, 2, 1, dst=100 + 7), tb(4, 0, 6, 4, mcs=0)]
@@ -155,8 +154,7 @@ def test_sinr_matches_brute_force_random_slot(esm):
         med.submit(t)
     env.run()
     out = rec.outcomes[0]
-    fading = med._fading.draws[0]
-    ref, rssi, rsrp = brute_force(med, tbs, fading)
+    ref, rssi, rsrp = brute_force(med, tbs, fading_of(med, 0, tbs))
     # evaluated pairs: broadcasts at all but their transmitter, unicast only at radio 7
     pairs = set(zip(out.tb_index.tolist(), out.rx.tolist(), strict=True))
     want = {(i, r) for i in (0, 1, 2, 4) for r in range(9) if r != tbs[i].tx} | {(3, 7)}
@@ -199,13 +197,20 @@ def test_sinr_matches_brute_force_random_slot(esm):
 
 
 def test_two_tbs_of_one_radio_share_fading():
-    env, med, rec, _ = build(positions=[(0, 0), (50, 0), (400, 0)])
-    med._fading = RecordingFading(med._fading)
-    med.submit(tb(0, 0, 0, 2))
-    med.submit(tb(0, 0, 4, 2))
-    med.submit(tb(1, 0, 7, 1))
+    """A radio's TBs in one slot (here not in radio order) see its one channel: the
+    link's gains of the slot, whichever subchannels they use."""
+    env, med, rec, _ = build(channel={"cull_below_noise_db": 0.0},
+                             positions=[(0, 0), (50, 0), (400, 0)])
+    tbs = [tb(0, 0, 0, 2), tb(1, 0, 7, 1), tb(0, 0, 4, 2)]
+    for t in tbs:
+        med.submit(t)
     env.run()
-    assert med._fading.draws[0].shape == (2, 3, 10)  # one draw per distinct transmitter
+    f = fading_of(med, 0, tbs)
+    assert np.array_equal(f[0], f[2])
+    _, _, rsrp = brute_force(med, tbs, f)
+    rsrp_a = rec.sensed[0][2]
+    for i in range(3):
+        assert rsrp_a[i, 2] == pytest.approx(rsrp[(i, 2)], abs=1e-9)
 
 
 def test_half_duplex():
@@ -429,7 +434,6 @@ def test_sinr_brute_force_property(data):
     inband = data.draw(st.booleans())
     env, med, rec, _ = build(channel={"cull_below_noise_db": 0.0, "inband_emission": inband},
                              positions=xy, seed=data.draw(st.integers(0, 1000)))
-    med._fading = RecordingFading(med._fading)
     tbs = []
     for t in txs:
         count = data.draw(st.integers(1, 10))
@@ -438,7 +442,7 @@ def test_sinr_brute_force_property(data):
         med.submit(tbs[-1])
     env.run()
     out = rec.outcomes[0]
-    ref, _, _ = brute_force(med, tbs, med._fading.draws[0])
+    ref, _, _ = brute_force(med, tbs, fading_of(med, 0, tbs))
     for j, (i, r) in enumerate(zip(out.tb_index.tolist(), out.rx.tolist(), strict=True)):
         eff_db, dec, _, hd, _, _ = ref[(i, r)]
         assert out.sinr_db[j] == pytest.approx(eff_db, rel=1e-9, abs=1e-9)

@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sgcp_des.radio import physics
+from sgcp_des.radio import fading, physics
 from sgcp_des.radio.types import CAUSES
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -73,18 +73,33 @@ def test_logarithms_match_numpy() -> None:
     assert np.array_equal(db(x), 10.0 * np.log10(x))
 
 
+def fading_of(args):
+    """(TB, column, subchannel) fading gains of a block from :func:`fading.exp_gains` of its
+    key, slots and node ids (ones without fast fading)."""
+    tb0, tx, ff, fkey, slots, node, alive, emis = (args[0], args[1], args[4], args[5], args[6],
+                                                   args[7], args[10], args[15])
+    f = np.ones((tx.size, alive.size, emis.shape[1]))
+    if ff:
+        for b in range(tb0.size - 1):
+            for i in range(tb0[b], tb0[b + 1]):
+                for c, r in enumerate(alive):
+                    fading.exp_gains(fkey[0], fkey[1], slots[b], node[tx[i]], node[r], f[i, c])
+    return f
+
+
 def brute(args):
     """Per (TB, radio) loops straight from the equations of the medium's module doc."""
-    (tb0, tx, _pid, fad_row, fading, ff, gain, dist, alive, _col, listening, dst, p_sub, emis,
-     first, count, beta, thr, eesm, sens, cull, noise, sci_on, sci_thr, re, _keep) = args
+    (tb0, tx, _pid, _fad_row, ff, _key, _slots, _node, gain, dist, alive, _col, listening, dst,
+     p_sub, emis, first, count, beta, thr, eesm, sens, cull, noise, sci_on, sci_thr, re,
+     _keep) = args
+    fad = fading_of(args)
     out = {}
     for b in range(tb0.size - 1):
         tbs = range(tb0[b], tb0[b + 1])
         txs = {int(tx[i]) for i in tbs}
         for c, r in enumerate(alive):
             def p(i, k, c=c, r=r):
-                f = fading[fad_row[i], c, k] if ff else 1.0
-                return f * p_sub[i] * gain[tx[i], r] * emis[i, k]
+                return fad[i, c, k] * p_sub[i] * gain[tx[i], r] * emis[i, k]
 
             def kept(i, r=r):
                 return cull <= 0 or p_sub[i] * gain[tx[i], r] >= cull
@@ -139,10 +154,13 @@ def random_block(seed: int, cull: float, eesm: bool, ff: bool):
     dist = rng.uniform(1, 500, size=(cap, cap))
     dst = np.where(rng.random(n) < 0.7, physics.DST_BROADCAST,
                    rng.choice(alive, size=n)).astype(np.int64)
-    fading = rng.standard_exponential(size=(n, alive.size, K))
     # the profile tables hold one row per TB, in reverse order (pid maps TB i to row n-1-i)
     pid = np.arange(n - 1, -1, -1, dtype=np.int64)
-    return (tb0, tx, pid, np.arange(n, dtype=np.int64), fading, ff, gain, dist, alive, col,
+    fad_row = np.arange(n, dtype=np.int64) - np.repeat(tb0[:-1], per)  # distinct transmitters
+    slots = np.sort(rng.choice(10**6, size=per.size, replace=False)).astype(np.int64)
+    node = rng.choice(10**5, size=cap, replace=False).astype(np.int64)
+    fkey = rng.integers(0, 2**32, size=2).astype(np.uint64)
+    return (tb0, tx, pid, fad_row, ff, fkey, slots, node, gain, dist, alive, col,
             rng.random(alive.size) < 0.8, dst, np.full(n, 40.0), emis[::-1].copy(),
             first[::-1].copy(), count[::-1].copy(), rng.uniform(1, 3, n),
             10 ** rng.uniform(-0.5, 1.0, n), eesm, 1e-10, cull, 1e-11, True, 0.8, 120, True)
@@ -152,7 +170,7 @@ def per_tb(args):
     """The block's arguments with the profile tables in TB order (pid the identity)."""
     a = list(args)
     pid = a[2]
-    for j in (12, 13, 14, 15, 16, 17):
+    for j in (14, 15, 16, 17, 18, 19):
         a[j] = a[j][pid]
     a[2] = np.arange(pid.size, dtype=np.int64)
     return tuple(a)
@@ -160,9 +178,9 @@ def per_tb(args):
 
 def resolve(args, parallel=False):
     """Run :func:`physics.resolve_block` on fresh outputs; returns them and the pair count."""
-    tb0, alive, emis = args[0], args[8], args[13]
+    tb0, alive, emis = args[0], args[10], args[15]
     out = physics.block_outputs(tb0.size - 1, args[1].size, alive.size, emis.shape[1], True)
-    cap = args[6].shape[0]
+    cap = args[8].shape[0]
     links = (np.full(cap * cap, np.nan), np.full(cap * cap, np.nan))
     q, dmax = physics.resolve_block(*args, *out, *links, cap, 0.5, parallel, 2)
     return out, int(q), float(dmax), links
@@ -179,14 +197,14 @@ def test_resolve_block_matches_brute_force(seed, cull, eesm, ff) -> None:
     cause, delivered = pcode[0, :q], pcode[1, :q]
     args = per_tb(args)
     ref = brute(args)
-    alive, tx, dist_all = args[8], args[1], args[7]
+    alive, tx, dist_all = args[10], args[1], args[9]
     assert np.array_equal(rx, alive[pr])
     assert np.array_equal(delivered, cause == physics.OK)
     assert np.array_equal(bounds, np.searchsorted(pi, args[0]))
     assert np.array_equal(local, pi - args[0][np.searchsorted(args[0], pi, side="right") - 1])
     assert dmax == (dist.max() if q else -np.inf)
     # the link estimates take every pair but the half-duplex ones, the newest last
-    cap = args[6].shape[0]
+    cap = args[8].shape[0]
     want_links = {}
     for j in range(q):
         if cause[j] != physics.HALF_DUPLEX:
@@ -200,7 +218,7 @@ def test_resolve_block_matches_brute_force(seed, cull, eesm, ff) -> None:
         i, r = int(pi[j]), int(alive[pr[j]])
         eff, c_ref, inn_ref, _, _, _, _ = ref[(i, r)]
         assert sinr_db[j] == pytest.approx(10 * math.log10(eff), rel=1e-9, abs=1e-9)
-        assert cause[j] == c_ref or abs(eff / args[17][i] - 1) < 1e-12  # threshold tie
+        assert cause[j] == c_ref or abs(eff / args[19][i] - 1) < 1e-12  # threshold tie
         assert inn[j] == pytest.approx(inn_ref, rel=1e-9)
         assert dist[j] == dist_all[tx[i], r]
     for (i, r), v in ref.items():
@@ -211,18 +229,18 @@ def test_resolve_block_matches_brute_force(seed, cull, eesm, ff) -> None:
             assert rsrp[i, c] == pytest.approx(10 * math.log10(v[5]), rel=1e-9)
             assert sci_loc[i, c] == v[6]
     # S-RSSI: every TB on the subchannel plus noise, NaN where the radio transmits
-    fading, ff_, gain, emis, p_sub, tb0 = args[4], args[5], args[6], args[13], args[12], args[0]
+    fad, gain, emis, p_sub, tb0 = fading_of(args), args[8], args[15], args[14], args[0]
     for b in range(tb0.size - 1):
         txs = set(tx[tb0[b]:tb0[b + 1]].tolist())
         for c, r in enumerate(alive):
             for k in range(emis.shape[1]):
-                t = sum((fading[i, c, k] if ff_ else 1.0) * p_sub[i] * gain[tx[i], r]
+                t = sum(fad[i, c, k] * p_sub[i] * gain[tx[i], r]
                         * emis[i, k] for i in range(tb0[b], tb0[b + 1]))
                 assert total[b, c, k] == pytest.approx(t, rel=1e-12)
                 if int(r) in txs:
                     assert np.isnan(rssi[b, c, k])
                 else:
-                    assert rssi[b, c, k] == pytest.approx(t + args[21], rel=1e-6)
+                    assert rssi[b, c, k] == pytest.approx(t + args[23], rel=1e-6)
 
 
 @settings(max_examples=10, deadline=None)
