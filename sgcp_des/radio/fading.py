@@ -95,27 +95,43 @@ _ZIG_R = 7.697117470131487
 _U32 = 2.0 ** -32
 
 
+@njit(cache=True, inline="always")
+def _attempt(w, r0, r1):
+    """One round of the ziggurat's rare path for the rejected word ``w`` with the fresh words
+    ``r0`` (the uniform of the tail or wedge test) and ``r1`` (the next candidate): ``(x,
+    True, w)`` with the variate, else ``(0, False, r1)``."""
+    u = (float(r0) + 0.5) * _U32  # uniform on (0, 1)
+    iz = int(w & np.uint64(255))
+    if iz == 0:
+        return _ZIG_R - math.log(u), True, w
+    x = float(w >> np.uint64(8)) * _WE[iz]
+    if _FE[iz] + u * (_FE[iz - 1] - _FE[iz]) < math.exp(-x):
+        return x, True, w
+    iz = int(r1 & np.uint64(255))
+    j = float(r1 >> np.uint64(8))
+    if j < _KE[iz]:
+        return j * _WE[iz], True, r1
+    return 0.0, False, r1
+
+
+@njit(inline="always")
+def _redraw_counter(hi, a, k):
+    """Last counter word of attempt ``a`` (1, 2, ...) of subchannel ``k``'s rare path."""
+    return hi | (a << np.uint64(8)) | np.uint64(k)
+
+
 @njit(cache=True)
-def _exp_slow(w, k, c0, c1, c2, hi, k0, k1):
-    """The ziggurat's rare path for a rejected first word ``w`` of subchannel ``k``: the tail
-    of the base strip, the wedge test, and redraws from the counters ``g = 256 (a + 1) + k``
-    (``a`` the attempt)."""
-    a = np.uint64(0)
+def _exp_slow(w, k, c0, c1, c2, hi, k0, k1, a0):
+    """The ziggurat's rare path for a word ``w`` of subchannel ``k`` rejected ``a0`` times
+    (0: the first word): the tail of the base strip, the wedge test, and redraws from the
+    counters ``g = 256 a + k`` of the attempts ``a = a0 + 1, ...``."""
+    a = np.uint64(a0)
     while True:
         a += np.uint64(1)
-        r0, r1, _, _ = philox4x32(c0, c1, c2, hi | (a << np.uint64(8)) | np.uint64(k), k0, k1)
-        u = (float(r0) + 0.5) * _U32  # uniform on (0, 1)
-        iz = int(w & np.uint64(255))
-        if iz == 0:
-            return _ZIG_R - math.log(u)
-        x = float(w >> np.uint64(8)) * _WE[iz]
-        if _FE[iz] + u * (_FE[iz - 1] - _FE[iz]) < math.exp(-x):
+        r0, r1, _, _ = philox4x32(c0, c1, c2, _redraw_counter(hi, a, k), k0, k1)
+        x, ok, w = _attempt(w, r0, r1)
+        if ok:
             return x
-        w = r1
-        iz = int(w & np.uint64(255))
-        j = float(w >> np.uint64(8))
-        if j < _KE[iz]:
-            return j * _WE[iz]
 
 
 @njit(cache=True, inline="always")
@@ -126,7 +142,7 @@ def _exp1(w, k, c0, c1, c2, hi, k0, k1):
     j = wi >> 8
     if j < _KEI[iz]:
         return j * _WE[iz]
-    return _exp_slow(w, k, c0, c1, c2, hi, k0, k1)
+    return _exp_slow(w, k, c0, c1, c2, hi, k0, k1, 0)
 
 
 @njit(cache=True)
@@ -180,10 +196,11 @@ def _philox_lanes(c0, c1, C2, C3, k0, k1, O, L):
 
 @njit(cache=True)
 def lane_scratch(n_rx, n_subch):
-    """Scratch arrays ``(C2, C3, O)`` of :func:`exp_gains_to` for up to ``n_rx`` receivers."""
+    """Scratch arrays ``(C2, C3, O, rej)`` of :func:`exp_gains_to` for up to ``n_rx``
+    receivers."""
     lanes = ((n_subch + 3) // 4) * n_rx
     return (np.empty(lanes, dtype=np.uint32), np.empty(lanes, dtype=np.uint32),
-            np.empty((4, lanes), dtype=np.uint32))
+            np.empty((4, lanes), dtype=np.uint32), np.empty(n_rx * n_subch, dtype=np.int64))
 
 
 @njit(cache=True)
@@ -199,11 +216,11 @@ def lane_counters(rx_nodes, slot, n_subch, C2, C3):
 
 
 @njit(cache=True)
-def exp_gains_to(k0, k1, slot, tx_node, rx_nodes, out, C2, C3, O):
+def exp_gains_to(k0, k1, slot, tx_node, rx_nodes, out, C2, C3, O, rej):
     """:func:`exp_gains` of the links ``tx_node -> rx_nodes[c]`` for every c into
     ``out[c, :]`` (same values), the Philox words of all receivers in one SIMD pass
     (:func:`_philox_lanes`). ``C2``, ``C3``: from :func:`lane_counters` for these receivers
-    and slot; ``O`` scratch (:func:`lane_scratch`)."""
+    and slot; ``O``, ``rej`` scratch (:func:`lane_scratch`)."""
     n = rx_nodes.size
     K = out.shape[1]
     G = (K + 3) // 4
@@ -222,15 +239,38 @@ def exp_gains_to(k0, k1, slot, tx_node, rx_nodes, out, C2, C3, O):
                 if j < _KEI[iz]:
                     out[c, 4 * g + t] = j * _WE[iz]
                 else:
-                    out[c, 4 * g + t] = -1.0
+                    rej[slow] = c * K + 4 * g + t
                     slow += 1
     if slow:  # the rare path apart, so that the common loop stays free of calls
-        hi = (s >> _S32) << np.uint64(16)
-        for c in range(n):
-            for k in range(K):
-                if out[c, k] < 0.0:
-                    out[c, k] = _exp_slow(np.uint64(O[k & 3, (k >> 2) * n + c]), k, c0, c1,
-                                          np.uint64(rx_nodes[c]) & _MASK, hi, k0, k1)
+        _rare_paths(k0, k1, c0, c1, (s >> _S32) << np.uint64(16), rx_nodes, out, O, rej,
+                    slow)
+
+
+@njit(cache=True)
+def _rare_paths(k0, k1, c0, c1, hi, rx_nodes, out, O, rej, slow):
+    """The ``slow`` rejected words of :func:`exp_gains_to` (``rej``: their flat indices into
+    ``out``) through the
+    ziggurat's rare path: their first redraws in one lane pass, the few still rejected one by
+    one (:func:`_exp_slow`); the values :func:`exp_gains` gives."""
+    n = rx_nodes.size
+    K = out.shape[1]
+    cs = np.empty(slow, dtype=np.int64)
+    ks = np.empty(slow, dtype=np.int64)
+    C2 = np.empty(slow, dtype=np.uint32)
+    C3 = np.empty(slow, dtype=np.uint32)
+    R = np.empty((4, slow), dtype=np.uint32)
+    for e in range(slow):
+        c, k = divmod(rej[e], K)
+        cs[e] = c
+        ks[e] = k
+        C2[e] = np.uint32(np.uint64(rx_nodes[c]) & _MASK)
+        C3[e] = np.uint32(_redraw_counter(hi, np.uint64(1), k))
+    _philox_lanes(c0, c1, C2, C3, k0, k1, R, slow)
+    for e in range(slow):
+        c, k = cs[e], ks[e]
+        w = np.uint64(O[k & 3, (k >> 2) * n + c])
+        x, ok, w = _attempt(w, np.uint64(R[0, e]), np.uint64(R[1, e]))
+        out[c, k] = x if ok else _exp_slow(w, k, c0, c1, np.uint64(C2[e]), hi, k0, k1, 1)
 
 
 def run_key(seed_sequence: np.random.SeedSequence) -> tuple[np.uint64, np.uint64]:

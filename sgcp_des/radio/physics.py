@@ -249,7 +249,7 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain
     rx_nodes = np.empty(c1 - c0, dtype=np.int64)
     for c in range(c0, c1):
         rx_nodes[c - c0] = node[alive[c]]
-    C2, C3, O = fading.lane_scratch(c1 - c0, K)
+    C2, C3, O, rej = fading.lane_scratch(c1 - c0, K)
     hi = -1
     for b in range(tb0.size - 1):  # slots outer: the fading gains are read in memory order
         a = tb0[b]
@@ -258,7 +258,8 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain
             if slots[b] >> 32 != hi:
                 hi = slots[b] >> 32
                 fading.lane_counters(rx_nodes, slots[b], K, C2, C3)
-            _slot_fading(a, nt, tx, fad_row, node, fkey, slots[b], rx_nodes, fad, C2, C3, O)
+            _slot_fading(a, nt, tx, fad_row, node, fkey, slots[b], rx_nodes, fad, C2, C3, O,
+                         rej)
         for c in range(c0, c1):
             r = alive[c]
             for j in range(nt):
@@ -318,7 +319,7 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain
 
 
 @njit(cache=True)
-def _slot_fading(a, nt, tx, fad_row, node, fkey, slot, rx_nodes, fad, C2, C3, O):
+def _slot_fading(a, nt, tx, fad_row, node, fkey, slot, rx_nodes, fad, C2, C3, O, rej):
     """Fading power gains of the slot's transmitters (TBs ``a .. a+nt-1``, one row per
     distinct transmitter, ``fad_row``) at the receivers ``rx_nodes`` into ``fad[row]``
     (:func:`~sgcp_des.radio.fading.exp_gains_to`: a function of the run's key, the slot and
@@ -329,7 +330,7 @@ def _slot_fading(a, nt, tx, fad_row, node, fkey, slot, rx_nodes, fad, C2, C3, O)
         if not have[fr]:
             have[fr] = True
             fading.exp_gains_to(fkey[0], fkey[1], slot, node[tx[a + j]], rx_nodes, fad[fr],
-                                C2, C3, O)
+                                C2, C3, O, rej)
 
 
 @njit(cache=True, inline="always")

@@ -74,10 +74,10 @@ def test_column_pass_equals_the_link_function() -> None:
     rx = np.arange(300, dtype=np.int64) * 13 + 5
     K = 10
     out = np.empty((rx.size, K))
-    C2, C3, O = fading.lane_scratch(rx.size, K)
+    C2, C3, O, rej = fading.lane_scratch(rx.size, K)
     slot = (1 << 33) + 77  # a slot index beyond 32 bits
     fading.lane_counters(rx, slot, K, C2, C3)
-    fading.exp_gains_to(k0, k1, slot, 42, rx, out, C2, C3, O)
+    fading.exp_gains_to(k0, k1, slot, 42, rx, out, C2, C3, O, rej)
     ref = np.empty(K)
     for c in range(rx.size):
         fading.exp_gains(k0, k1, slot, 42, rx[c], ref)
