@@ -297,9 +297,12 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain
                     prx, j, tot_c, keep[j], first[p], L, noise_mw, beta[p], eesm, sci_on,
                     sci_thr)
                 in_range = (p_sub[p] * L) * gain[tx[i], r] >= sens_mw
-                rsrp[i, c] = np.nan if hd else 10.0 * np.log10(
-                    pssch_rsrp_mw(s_sum, L * re_per_subch))
-                sci_loc[i, c] = in_range and not hd and sci_ok
+                decoded_sci = in_range and not hd and sci_ok
+                sci_loc[i, c] = decoded_sci
+                # the sensing database reads the RSRP of decoded SCIs only (keep_total: a
+                # per-slot recorder, which gets every one)
+                rsrp[i, c] = 10.0 * np.log10(pssch_rsrp_mw(s_sum, L * re_per_subch)) \
+                    if decoded_sci or (keep_total and not hd) else np.nan
                 q = _pair_slot(i, c, r, tx[i], dst[i], col_of, listening, lcum, off)
                 if q < 0:
                     continue
@@ -407,8 +410,9 @@ def resolve_block(tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain, d
     Outputs: ``total`` (B, m, K) the power per (slot, column, subchannel) (mW, every TB, no
     noise; written only when ``keep_total``), ``rssi`` (B, m, K) the S-RSSI ``total + N``
     (mW, float32 as the sensing database keeps it, NaN where the column transmits),
-    ``rsrp`` (n, m) the PSSCH-RSRP (dBm, NaN at transmitters) and ``sci_loc`` (n, m) the
-    decoded-SCI flag for sensing; per evaluated pair q (TB-major, columns ascending; the
+    ``rsrp`` (n, m) the PSSCH-RSRP (dBm, NaN at transmitters; without ``keep_total`` only
+    where the SCI was decoded, NaN elsewhere: Mode 2 sensing measures it from decoded SCIs
+    only) and ``sci_loc`` (n, m) the decoded-SCI flag for sensing; per evaluated pair q (TB-major, columns ascending; the
     first ``n_pairs`` entries, at least ``n m`` long) ``pint[:, q]`` its TB, the TB's index
     within its slot, column and receiver radio, ``pflt[:, q]`` its effective SINR (dB),
     mean interference plus noise on the TB's subchannels (mW) and distance (m),

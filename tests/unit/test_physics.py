@@ -282,3 +282,29 @@ def test_tables_do_not_depend_on_the_number_of_threads() -> None:
     assert out[0] == out[1]
     ref = json.loads((ROOT / "tests" / "perf" / "reference_hashes.json").read_text())
     assert json.loads(out[0]) == ref["highway-eesm-inband"]
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 10_000), cull=st.sampled_from([0.0, 1e-9]))
+def test_rsrp_of_undecoded_scis_is_left_out_for_the_sensing_database(seed, cull) -> None:
+    """Without ``keep_total`` (a SensingDatabase, which reads the RSRP of decoded SCIs only)
+    the RSRP is NaN where the SCI was not decoded and the full value where it was; every
+    other output is unchanged."""
+    args = random_block(seed, cull, False, True)
+    full, q, dmax, links = resolve(args)
+    lean_args = args[:-1] + (False,)
+    tb0, alive, emis = args[0], args[10], args[15]
+    out = physics.block_outputs(tb0.size - 1, args[1].size, alive.size, emis.shape[1], False)
+    cap = args[8].shape[0]
+    links2 = (np.full(cap * cap, np.nan), np.full(cap * cap, np.nan))
+    q2, dmax2 = physics.resolve_block(*lean_args, *out, *links2, cap, 0.5, False, 2)
+    assert (int(q2), float(dmax2)) == (q, dmax)
+    sci = full[3]
+    np.testing.assert_array_equal(out[3], sci)
+    np.testing.assert_array_equal(out[2][sci], full[2][sci])
+    assert np.isnan(out[2][~sci]).all()
+    np.testing.assert_array_equal(out[1], full[1])
+    for j in (4, 5, 6):
+        np.testing.assert_array_equal(out[j][:, :q], full[j][:, :q])
+    for a, b in zip(links, links2, strict=True):
+        np.testing.assert_array_equal(a, b)
