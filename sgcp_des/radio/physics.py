@@ -415,10 +415,10 @@ def resolve_block(tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain, d
     only) and ``sci_loc`` (n, m) the decoded-SCI flag for sensing; per evaluated pair q
     (TB-major, columns ascending; the first ``n_pairs`` entries, at least ``n m`` long)
     ``pint[:, q]`` its TB, the TB's index within its slot, column and receiver radio,
-    ``pflt[:, q]`` its effective SINR (dB), mean interference plus noise on the TB's subchannels (mW) and distance (m),
-    ``pcode[:, q]`` its cause and whether it was delivered; ``bounds`` (B+1,) each slot's
-    first pair. Then the link estimates (``link_sinr``, ``link_inn``: flat
-    ``link_cap``-square views) take every pair, in pair
+    ``pflt[:, q]`` its effective SINR (dB), mean interference plus noise on the TB's
+    subchannels (mW) and distance (m), ``pcode[:, q]`` its cause and whether it was
+    delivered; ``bounds`` (B+1,) each slot's first pair. Then the link estimates
+    (``link_sinr``, ``link_inn``: flat ``link_cap``-square views) take every pair, in pair
     order (:func:`~sgcp_des.radio.link_kernels.update_links`).
     """
     m = alive.size
