@@ -9,10 +9,10 @@ links, subchannels and slots) is not drawn from a stream but *computed*:
 with ``key`` the run's 64-bit fading key (from the ``"fading"`` stream of
 :class:`~sgcp_des.rng.RngStreams`, so different seeds differ and a seed repeats) and the counter
 ``(s mod 2^32, tx, rx, g + 2^16 (s div 2^32))``, ``g = k div 4`` the group of four subchannels
-(node ids modulo 2^32, not radio indices: an index is reused by a later vehicle and a column moves with the
-set of present radios). Philox4x32-10 is the counter-based generator of Salmon, Moraes, Dror
-and Shaw, "Parallel random numbers: as easy as 1, 2, 3" (SC'11), a bijection of the 128-bit
-counter for each key that passes TestU01's BigCrush; :func:`philox4x32` reproduces the
+(node ids modulo 2^32, not radio indices: an index is reused by a later vehicle and a column
+moves with the set of present radios). Philox4x32-10 is the counter-based generator of Salmon,
+Moraes, Dror and Shaw, "Parallel random numbers: as easy as 1, 2, 3" (SC'11), a bijection of
+the 128-bit counter for each key that passes TestU01's BigCrush; :func:`philox4x32` reproduces the
 published known-answer vectors of its Random123 library (``tests/unit/test_fading.py``).
 
 Because a value depends on nothing but its coordinates, the fading of a slot does not depend on
