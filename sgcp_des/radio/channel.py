@@ -16,9 +16,9 @@ Shadowing ``S_ij`` (dB) is log-normal with standard deviation sigma, reciprocal
 exponential model, as in the TR 36.885 Annex A V2V model):
 ``S <- a S + sqrt(1 - a^2) sigma N(0, 1)`` with ``a = exp(-d_move / d_corr)``.
 
-Fast fading (Rayleigh, ``|h|^2 ~ Exp(1)`` per link, subchannel and slot) is drawn by the medium
-from the ``"fading"`` stream for every busy slot; this module only holds the slowly
-varying part ``mean gain = -PL - S + G_tx + G_rx`` per radio pair.
+Fast fading (Rayleigh, ``|h|^2 ~ Exp(1)`` per link, subchannel and slot) is computed inside the
+slot kernel from the link's coordinates and the run's ``"fading"`` key
+(:mod:`~sgcp_des.radio.fading`); this module only holds the slowly varying part ``mean gain = -PL - S + G_tx + G_rx`` per radio pair.
 """
 
 from __future__ import annotations
