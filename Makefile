@@ -66,6 +66,7 @@ NEW     ?= .
 EQ_OUT  ?= results/equivalence
 EQ_ARGS ?=
 equivalence: $(STAMP)
+	$(if $(filter-out .,$(OLD)),,$(error make equivalence: give OLD=<checkout of the old code>))
 	$(BIN)/python -m analysis.equivalence --old $(OLD) --new $(NEW) --out $(EQ_OUT) $(EQ_ARGS)
 
 # style and complexity (ruff, C90 max 15), types (mypy over sgcp_des and analysis, config in

@@ -261,12 +261,16 @@ def _compare_group(g: pd.DataFrame, test: str, margin: float,
                    confidence: float) -> dict[str, Any]:
     old = g[g["side"] == "old"].set_index("seed")["value"].astype(float)
     new = g[g["side"] == "new"].set_index("seed")["value"].astype(float)
+    n_old, n_new = len(old), len(new)
     identical = False
     if test == "paired":
         iv = paired_interval(old.to_dict(), new.to_dict(), confidence)
         both = sorted(set(old.index) & set(new.index))
         n_seeds = len(both)
-        identical = bool(n_seeds) and bool((old.loc[both] == new.loc[both]).all())
+        # the means and spreads of the seeds the difference is taken over, so that
+        # diff == mean_new - mean_old even where a bin lacks pairs in one side's run
+        old, new = old.loc[both], new.loc[both]
+        identical = bool(n_seeds) and bool((old == new).all())
     else:
         iv = welch_interval(old.to_numpy(), new.to_numpy(), confidence)
         n_seeds = min(len(old), len(new))
@@ -275,7 +279,7 @@ def _compare_group(g: pd.DataFrame, test: str, margin: float,
             "diff": iv.diff, "ci_low": iv.lo, "ci_high": iv.hi, "n_seeds": n_seeds,
             "verdict": verdict(iv.lo, iv.hi, margin), "margin": margin,
             "zero_in_ci": zero_in_ci(iv.lo, iv.hi), "test": test,
-            "n_old": len(old), "n_new": len(new),
+            "n_old": n_old, "n_new": n_new,
             "sd_old": float(old.std(ddof=1)) if len(old) > 1 else math.nan,
             "sd_new": float(new.std(ddof=1)) if len(new) > 1 else math.nan,
             "identical": identical}

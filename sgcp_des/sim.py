@@ -29,7 +29,6 @@ from .rng import RngStreams
 from .trace import TraceSinks
 from .units import ms_to_us, s_to_us
 
-
 #: generation-0 threshold of Python's cyclic garbage collector during a run (CPython's
 #: default is 700 allocations)
 RUN_GC_GEN0 = 50_000
@@ -42,7 +41,7 @@ def collector_for_run() -> Iterator[None]:
     A run allocates millions of short-lived objects (events, packets, TBs) that reference
     counting frees; at CPython's default the collector still walks the young generation every
     700 allocations and every live object (the world built at setup, compiled kernels' caches)
-    at each full collection, ~3 % of an SGCP run. Inside the block the objects alive at its
+    at each full collection, 3-6 % of an SGCP run. Inside the block the objects alive at its
     start are frozen out of collection (``gc.freeze``) and the young generation is collected
     every :data:`RUN_GC_GEN0` allocations. Garbage cycles are still collected, later; nothing
     the run computes depends on when. A caller that froze objects itself keeps its freeze

@@ -18,7 +18,8 @@ exponential model, as in the TR 36.885 Annex A V2V model):
 
 Fast fading (Rayleigh, ``|h|^2 ~ Exp(1)`` per link, subchannel and slot) is computed inside the
 slot kernel from the link's coordinates and the run's ``"fading"`` key
-(:mod:`~sgcp_des.radio.fading`); this module only holds the slowly varying part ``mean gain = -PL - S + G_tx + G_rx`` per radio pair.
+(:mod:`~sgcp_des.radio.fading`); this module only holds the slowly varying part
+``mean gain = -PL - S + G_tx + G_rx`` per radio pair.
 """
 
 from __future__ import annotations

@@ -24,9 +24,9 @@ its channel (same coordinates, same values).
 The 32-bit word ``w`` becomes an Exp(1) variate by the ziggurat method of Marsaglia and Tsang,
 "The ziggurat method for generating random variables", J. Stat. Softw. 5(8), 2000 (their
 ``REXP``, 256 boxes): box ``w mod 256``, abscissa ``(w div 256) x_i / 2^24``, accepted at once
-unless it falls in the box's wedge (~1.1 % of words) or in the base strip's tail. Index and
-abscissa come from disjoint bits (Doornik, "An improved ziggurat method to generate normal
-random samples", 2005, shows the defect of sharing them). A rejected word is redrawn from
+unless it falls in the box's wedge (~2.2 % of words, from the tables) or in the base strip's
+tail. Index and abscissa come from disjoint bits (Doornik, "An improved ziggurat method to generate
+normal random samples", 2005, shows the defect of sharing them). A rejected word is redrawn from
 Philox words of a further counter (``g = 256 (attempt + 1) + k``), which never collides with
 the first draws (``g < 256``). The resolution of the abscissa is 2^-24 of its box: the
 variate is exact up to that rounding, a distribution test checks it (mean, Kolmogorov-Smirnov).

@@ -30,12 +30,14 @@ would decode even under that interference; only the PSCCH was lost to it).
 
 A unicast TB is evaluated only at its destination's radio (listening or not); a broadcast TB at
 every listening radio but its transmitter. Every TB still interferes everywhere, and every radio
-senses every TB for Mode 2: PSSCH-RSRP (the TB's received power per RE, fading included),
-whether its SCI was decoded, and the S-RSSI per subchannel (TS 38.215: all power received on
-the subchannel -- every TB incl. in-band leakage, plus thermal noise). Because sensing needs
-them, fading gains are computed for every (transmitter, present radio, subchannel) of a busy
-slot, not only for the evaluated pairs. (Culling cannot shrink that set in the usual highway cases:
-at 23 dBm the TR 37.885 LOS loss reaches 20 dB under the noise only beyond ~30 km.)
+senses every TB for Mode 2: PSSCH-RSRP (the TB's received power per RE, fading included;
+computed only where the SCI was decoded, the only entries Mode 2 sensing reads, except for a
+per-slot sensing recorder, which gets every value), whether its SCI was decoded, and the
+S-RSSI per subchannel (TS 38.215: all power received on the subchannel -- every TB incl. in-band
+leakage, plus thermal noise). Because sensing needs them, fading gains are computed for every
+(transmitter, present radio, subchannel) of a busy slot, not only for the evaluated pairs. (Culling
+cannot shrink that set in the usual highway cases: at 23 dBm the TR 37.885 LOS loss reaches 20 dB
+under the noise only beyond ~30 km.)
 
 **When slots are resolved.** A slot holding a TB whose outcome a process awaits (``urgent``:
 unicast HARQ, a receiver with a callback; the default of :meth:`submit`) is resolved by a SimPy

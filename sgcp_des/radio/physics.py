@@ -251,7 +251,7 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain
         rx_nodes[c - c0] = node[alive[c]]
     C2, C3, O, rej = fading.lane_scratch(c1 - c0, K)
     hi = -1
-    for b in range(tb0.size - 1):  # slots outer: the fading gains are read in memory order
+    for b in range(tb0.size - 1):  # slots outer: ``fad`` holds the current slot's gains only
         a = tb0[b]
         nt = tb0[b + 1] - a
         if fast_fading:

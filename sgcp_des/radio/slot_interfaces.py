@@ -63,10 +63,12 @@ class SensingSink(Protocol):
                      rssi_dbm: np.ndarray, rssi_linear: bool = False) -> None:
         """Sensed values of the distinct ascending ``slots`` (B,) of one resolved block,
         whatever their span: ``tbs[i]`` sent in ``slots[tb_slot[i]]``; ``cols`` (m,) the radio
-        indices of the columns; ``rsrp_dbm`` (n, m) the PSSCH-RSRP per RE (dBm, NaN at the
-        TB's slot's transmitters); ``sci_ok`` (n, m) decoded SCI; ``rssi_dbm`` (B, m, K) the
-        S-RSSI (the medium passes float32 mW with ``rssi_linear=True``; NaN where the radio
-        transmits)."""
+        indices of the columns; ``rsrp_dbm`` (n, m) the PSSCH-RSRP per RE (dBm; NaN at the
+        TB's slot's transmitters, and, for this batch sink, NaN wherever ``sci_ok`` is False:
+        the slot kernel computes it only where the SCI was decoded, all that Mode 2 sensing
+        reads; the per-slot recorder gets every value); ``sci_ok`` (n, m) decoded SCI;
+        ``rssi_dbm`` (B, m, K) the S-RSSI (the medium passes float32 mW with ``rssi_linear=True``;
+        NaN where the radio transmits)."""
         ...
 
 

@@ -109,6 +109,17 @@ def test_compare_welch_and_paired_rows():
     assert same.loc[0, "ci_low"] == 0.0 == same.loc[0, "ci_high"]
 
 
+def test_paired_means_are_over_the_common_seeds():
+    """A bin missing from one side's run (too few pairs there) leaves that seed out of the
+    paired means too, so the row's diff is mean_new - mean_old; the counts stay each side's."""
+    old = {1: 0.90, 2: 0.92, 3: 0.50}
+    new = {1: 0.91, 2: 0.93}
+    p = eq.compare(_values(old, new), "paired")
+    assert p.loc[0, "n_seeds"] == 2 and (p.loc[0, "n_old"], p.loc[0, "n_new"]) == (3, 2)
+    assert p.loc[0, "mean_old"] == pytest.approx(0.91)
+    assert p.loc[0, "diff"] == pytest.approx(p.loc[0, "mean_new"] - p.loc[0, "mean_old"])
+
+
 def test_compare_orders_metrics_and_bins():
     parts = [_values({1: 0.1, 2: 0.2}, {1: 0.1, 2: 0.2}, m, b)
              for m, b in (("cbr", "all"), ("share.sci", "all"), ("prr", "10-20"),

@@ -13,7 +13,8 @@ def test_collector_settings_apply_inside_and_are_restored():
     with collector_for_run():
         assert gc.get_threshold()[0] == RUN_GC_GEN0
         assert gc.get_threshold()[1:] == before[1:]
-        assert gc.get_freeze_count() >= frozen
+        if frozen == 0:  # nothing frozen by a caller: the run froze what was alive
+            assert gc.get_freeze_count() > 0
     assert gc.get_threshold() == before
     assert gc.get_freeze_count() == frozen
 
@@ -33,10 +34,11 @@ def test_a_callers_own_freeze_is_kept():
 
 def test_collector_settings_are_restored_when_the_run_raises():
     before = gc.get_threshold()
+    frozen = gc.get_freeze_count()
     with pytest.raises(RuntimeError), collector_for_run():
         raise RuntimeError("boom")
     assert gc.get_threshold() == before
-    assert gc.get_freeze_count() == 0
+    assert gc.get_freeze_count() == frozen
 
 
 def test_cycles_made_inside_are_still_collected():
