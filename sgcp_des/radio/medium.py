@@ -547,7 +547,7 @@ class Medium:
                        else rof.get(d, -1), t.packet.msg_id, t.tb_bytes, t.retx)
                       for t in tbs_all], dtype=np.int64).T.copy()
         tx, first, count, mcs = f[0], f[1], f[2], f[3]
-        fad_rows, si, pid, _, unknown = physics.block_rows(tb0, f, self._pid_lut)
+        fad_rows, si, pid, unknown = physics.block_rows(tb0, f, self._pid_lut)
         if unknown:
             for i in np.flatnonzero(pid < 0).tolist():
                 pid[i] = self._profile_id(int(first[i]), int(count[i]), int(mcs[i]))

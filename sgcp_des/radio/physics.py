@@ -157,8 +157,8 @@ def block_rows(tb0, f, pid_lut):
     its transmitter among the distinct transmitters of its slot (the TBs of one radio in a
     slot share its channel, so they share a row of fading gains: in the order the TBs come
     when they all differ, else in ascending radio order), its slot's position b and its
-    profile id from ``pid_lut[first, count, mcs]`` (-1: not yet known); the largest number
-    of rows of a slot and the number of unknown profiles."""
+    profile id from ``pid_lut[first, count, mcs]`` (-1: not yet known); and the number of
+    unknown profiles."""
     tx = f[0]
     n = tx.size
     rows = np.empty(n, dtype=np.int64)
@@ -168,7 +168,6 @@ def block_rows(tb0, f, pid_lut):
     for i in range(n):
         pid[i] = pid_lut[f[1, i], f[2, i], f[3, i]]
         unknown += pid[i] < 0
-    n_rows = 0
     for b in range(tb0.size - 1):
         a, z = tb0[b], tb0[b + 1]
         si[a:z] = b
@@ -180,13 +179,11 @@ def block_rows(tb0, f, pid_lut):
         if distinct:
             for i in range(a, z):
                 rows[i] = i - a
-            n_rows = max(n_rows, z - a)
             continue
         u = np.unique(tx[a:z])
         for i in range(a, z):
             rows[i] = np.searchsorted(u, tx[i])
-        n_rows = max(n_rows, u.size)
-    return rows, si, pid, n_rows, unknown
+    return rows, si, pid, unknown
 
 
 @njit(cache=True)

@@ -469,12 +469,8 @@ def _raise(acc, hit, f, x_lo, x_hi, val, t1, p_tx, n_j):
                     acc[d, x] = val
                     hit[d] = True
         return
-    if p_tx > 0:
-        j_hi = min(d // p_tx, n_j - 1)
-        j_lo = max(-((rows - 1 - d) // p_tx), 0)  # ceil((d - rows + 1) / p_tx)
-    else:
-        j_hi = 0
-        j_lo = 0
+    j_hi = min(d // p_tx, n_j - 1)  # p_tx > 0 here
+    j_lo = max(-((rows - 1 - d) // p_tx), 0)  # ceil((d - rows + 1) / p_tx)
     for j in range(j_lo, j_hi + 1):
         y = d - j * p_tx
         if y < 0 or y >= rows:
