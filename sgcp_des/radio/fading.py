@@ -219,29 +219,30 @@ def lane_counters(rx_nodes, slot, n_subch, C2, C3):
 @njit(cache=True)
 def exp_gains_to(k0, k1, slot, tx_node, rx_nodes, out, C2, C3, O, rej):
     """:func:`exp_gains` of the links ``tx_node -> rx_nodes[c]`` for every c into
-    ``out[c, :]`` (same values), the Philox words of all receivers in one SIMD pass
-    (:func:`_philox_lanes`). ``C2``, ``C3``: from :func:`lane_counters` for these receivers
-    and slot; ``O``, ``rej`` scratch (:func:`lane_scratch`)."""
+    ``out[:, c]`` (``out`` (subchannels, receivers): the layout of the slot kernel, whose
+    inner loops run over the receivers; same values), the Philox words of all receivers in
+    one SIMD pass (:func:`_philox_lanes`). ``C2``, ``C3``: from :func:`lane_counters` for
+    these receivers and slot; ``O``, ``rej`` scratch (:func:`lane_scratch`)."""
     n = rx_nodes.size
-    K = out.shape[1]
+    K = out.shape[0]
     G = (K + 3) // 4
     s = np.uint64(slot)
     c0 = s & _MASK
     c1 = np.uint64(tx_node) & _MASK
     _philox_lanes(c0, c1, C2, C3, k0, k1, O, G * n)
     slow = 0
-    for g in range(G):
+    for k in range(K):
+        row = O[k & 3, (k >> 2) * n:(k >> 2) * n + n]
+        dst = out[k]
         for c in range(n):
-            q = g * n + c
-            for t in range(min(4, K - 4 * g)):
-                wi = np.int64(O[t, q])
-                iz = wi & 255
-                j = wi >> 8
-                if j < _KEI[iz]:
-                    out[c, 4 * g + t] = j * _WE[iz]
-                else:
-                    rej[slow] = c * K + 4 * g + t
-                    slow += 1
+            wi = np.int64(row[c])
+            iz = wi & 255
+            j = wi >> 8
+            if j < _KEI[iz]:
+                dst[c] = j * _WE[iz]
+            else:
+                rej[slow] = k * n + c
+                slow += 1
     if slow:  # the rare path apart, so that the common loop stays free of calls
         _rare_paths(k0, k1, c0, c1, (s >> _S32) << np.uint64(16), rx_nodes, out, O, rej,
                     slow)
@@ -249,19 +250,18 @@ def exp_gains_to(k0, k1, slot, tx_node, rx_nodes, out, C2, C3, O, rej):
 
 @njit(cache=True)
 def _rare_paths(k0, k1, c0, c1, hi, rx_nodes, out, O, rej, slow):
-    """The ``slow`` rejected words of :func:`exp_gains_to` (``rej``: their flat indices into
-    ``out``) through the
-    ziggurat's rare path: their first redraws in one lane pass, the few still rejected one by
-    one (:func:`_exp_slow`); the values :func:`exp_gains` gives."""
+    """The ``slow`` rejected words of :func:`exp_gains_to` (``rej``: their flat indices
+    ``k n + c`` into ``out``) through the ziggurat's rare path: their first redraws in one
+    lane pass, the few still rejected one by one (:func:`_exp_slow`); the values
+    :func:`exp_gains` gives."""
     n = rx_nodes.size
-    K = out.shape[1]
     cs = np.empty(slow, dtype=np.int64)
     ks = np.empty(slow, dtype=np.int64)
     C2 = np.empty(slow, dtype=np.uint32)
     C3 = np.empty(slow, dtype=np.uint32)
     R = np.empty((4, slow), dtype=np.uint32)
     for e in range(slow):
-        c, k = divmod(rej[e], K)
+        k, c = divmod(rej[e], n)
         cs[e] = c
         ks[e] = k
         C2[e] = np.uint32(np.uint64(rx_nodes[c]) & _MASK)
@@ -271,7 +271,7 @@ def _rare_paths(k0, k1, c0, c1, hi, rx_nodes, out, O, rej, slow):
         c, k = cs[e], ks[e]
         w = np.uint64(O[k & 3, (k >> 2) * n + c])
         x, ok, w = _attempt(w, np.uint64(R[0, e]), np.uint64(R[1, e]))
-        out[c, k] = x if ok else _exp_slow(w, k, c0, c1, np.uint64(C2[e]), hi, k0, k1, 1)
+        out[k, c] = x if ok else _exp_slow(w, k, c0, c1, np.uint64(C2[e]), hi, k0, k1, 1)
 
 
 def run_key(seed_sequence: np.random.SeedSequence) -> tuple[np.uint64, np.uint64]:

@@ -222,7 +222,7 @@ def _pair_slot(i, c, r, tx_i, dst_i, col_of, listening, lcum, off):
     return off[i] if r == dst_i else -1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _columns(c0, c1, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain, dist, alive,
              col_of, is_tx_b, listening, lcum, off, dst, p_sub, emis, first, count, beta, thr,
              eesm, sens_mw, cull_mw, noise_mw, sci_on, sci_thr, re_per_subch, keep_total, total,
@@ -230,25 +230,38 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain
     """Every slot of the block at columns ``c0 .. c1-1``: received powers, slot totals
     (:func:`slot_power_mw`), S-RSSI, sensing values and the outcome of each evaluated pair.
     Writes only these columns of the outputs (and their pairs), so column ranges can run in
-    parallel with the same results. (One loop body, no call per column or TB: a call passing
-    the arrays costs more than the work.) The fading gains of each slot's transmitters at these
-    columns are computed first (:func:`_slot_fading`)."""
+    parallel with the same results.
+
+    Slots are the outer loop (the scratch holds one slot); within a slot each step is a loop
+    over the columns of the range, innermost and contiguous in the scratch layouts (TB or
+    row, subchannel, column), so the compiler turns the powers, totals and SINR sums into
+    SIMD code: the fading gains of the slot's transmitters (:func:`_slot_fading`), each TB's
+    mean gains and received powers (:func:`_tb_powers`), the slot totals and S-RSSI
+    (:func:`_slot_totals`), each TB's sums over its subchannels (:func:`_tb_sums`) and its
+    outcomes per column (:func:`_tb_outcomes`). Every element is computed by the expression
+    of the named equation functions, in their order, so only the loop order differs from a
+    per-pair evaluation (bit-identical)."""
     K = emis.shape[1]
+    W = c1 - c0
     nt_max = 1
     for b in range(tb0.size - 1):
         nt_max = max(nt_max, tb0[b + 1] - tb0[b])
-    prx = np.empty((nt_max, K))
-    keep = np.empty(nt_max, dtype=np.bool_)
-    tot_c = np.empty(K)
-    noise32 = np.float32(noise_mw)
     culling = cull_mw > 0.0
-    fad = np.ones((nt_max if fast_fading else 0, c1 - c0, K))
-    rx_nodes = np.empty(c1 - c0, dtype=np.int64)
-    for c in range(c0, c1):
-        rx_nodes[c - c0] = node[alive[c]]
-    C2, C3, O, rej = fading.lane_scratch(c1 - c0, K)
+    fad = np.ones((nt_max if fast_fading else 0, K, W))
+    g = np.empty((nt_max, W))
+    keep = np.ones((nt_max, W), dtype=np.bool_)
+    prx = np.empty((nt_max, K, W))
+    tot = np.empty((K, W))
+    tot_c = np.empty((K, W)) if culling else tot
+    acc = np.empty((6, W))
+    rx = alive[c0:c1].copy()
+    rx_nodes = np.empty(W, dtype=np.int64)
+    for w in range(W):
+        rx_nodes[w] = node[rx[w]]
+    C2, C3, O, rej = fading.lane_scratch(W, K)
+    noise32 = np.float32(noise_mw)
     hi = -1
-    for b in range(tb0.size - 1):  # slots outer: ``fad`` holds the current slot's gains only
+    for b in range(tb0.size - 1):
         a = tb0[b]
         nt = tb0[b + 1] - a
         if fast_fading:
@@ -257,73 +270,28 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain
                 fading.lane_counters(rx_nodes, slots[b], K, C2, C3)
             _slot_fading(a, nt, tx, fad_row, node, fkey, slots[b], rx_nodes, fad, C2, C3, O,
                          rej)
-        for c in range(c0, c1):
-            r = alive[c]
-            for j in range(nt):
-                i = a + j
-                p = pid[i]
-                pg = p_sub[p] * gain[tx[i], r]
-                keep[j] = (pg >= cull_mw) if culling else True
-                fr = fad_row[i]
-                for k in range(K):
-                    f = fad[fr, c - c0, k] if fast_fading else 1.0
-                    prx[j, k] = f * pg * emis[p, k]  # received_power_mw
-            hd = is_tx_b[b, c]
-            for k in range(K):
-                # slot_power_mw over every TB and over the kept ones: x_0 + (x_1 + ...)
-                t = prx[0, k]
-                tc = t if keep[0] else 0.0
-                if nt > 1:
-                    s = prx[1, k]
-                    sc = s if keep[1] else 0.0
-                    for j in range(2, nt):
-                        x = prx[j, k]
-                        s += x
-                        sc += x if keep[j] else 0.0
-                    t = t + s
-                    tc = tc + sc
-                if keep_total:
-                    total[b, c, k] = t
-                rssi[b, c, k] = np.nan if hd else np.float32(t) + noise32
-                tot_c[k] = tc if culling else t
-            for j in range(nt):
-                i = a + j
-                p = pid[i]
-                L = count[p]
-                s_sum, t_sum, t_alone, i_sum, sci_ok, sci_alone = _tb_sums(
-                    prx, j, tot_c, keep[j], first[p], L, noise_mw, beta[p], eesm, sci_on,
-                    sci_thr)
-                in_range = (p_sub[p] * L) * gain[tx[i], r] >= sens_mw
-                decoded_sci = in_range and not hd and sci_ok
-                sci_loc[i, c] = decoded_sci
-                # the sensing database reads the RSRP of decoded SCIs only (keep_total: a
-                # per-slot recorder, which gets every one)
-                rsrp[i, c] = 10.0 * np.log10(pssch_rsrp_mw(s_sum, L * re_per_subch)) \
-                    if decoded_sci or (keep_total and not hd) else np.nan
-                q = _pair_slot(i, c, r, tx[i], dst[i], col_of, listening, lcum, off)
-                if q < 0:
-                    continue
-                eff = effective_sinr_lin(t_sum, L, beta[p], eesm)
-                eff0 = effective_sinr_lin(t_alone, L, beta[p], eesm)
-                cause = loss_cause(hd, in_range, sci_ok, eff >= thr[p], sci_alone,
-                                   eff0 >= thr[p])
-                pint[0, q] = i
-                pint[1, q] = j
-                pint[2, q] = c
-                pint[3, q] = r
-                pflt[0, q] = 10.0 * np.log10(eff)
-                pflt[1, q] = i_sum / L
-                pflt[2, q] = dist[tx[i], r]
-                pcode[0, q] = cause
-                pcode[1, q] = cause == OK
+        for j in range(nt):
+            _tb_powers(j, tx[a + j], pid[a + j], fad_row[a + j], fast_fading, culling, cull_mw,
+                       gain, rx, p_sub, emis, fad, g, keep, prx)
+        hd = is_tx_b[b, c0:c1]
+        _slot_totals(nt, prx, keep, culling, keep_total, noise32, hd, total[b, c0:c1],
+                     rssi[b, c0:c1], tot, tot_c, acc)
+        for j in range(nt):
+            i = a + j
+            p = pid[i]
+            _tb_sums(prx[j], keep[j], tot_c, first[p], count[p], noise_mw, beta[p], eesm,
+                     sci_on, sci_thr, acc)
+            _tb_outcomes(i, j, c0, tx[i], dst[i], p_sub[p], count[p], beta[p], thr[p], eesm,
+                         sens_mw, re_per_subch, keep_total, sci_on, hd, rx, g[j], acc, dist,
+                         col_of, listening, lcum, off, rsrp[i], sci_loc[i], pint, pflt, pcode)
 
 
 @njit(cache=True)
 def _slot_fading(a, nt, tx, fad_row, node, fkey, slot, rx_nodes, fad, C2, C3, O, rej):
     """Fading power gains of the slot's transmitters (TBs ``a .. a+nt-1``, one row per
     distinct transmitter, ``fad_row``) at the receivers ``rx_nodes`` into ``fad[row]``
-    (:func:`~sgcp_des.radio.fading.exp_gains_to`: a function of the run's key, the slot and
-    the two node ids)."""
+    ((subchannels, receivers); :func:`~sgcp_des.radio.fading.exp_gains_to`: a function of
+    the run's key, the slot and the two node ids)."""
     have = np.zeros(nt, dtype=np.bool_)
     for j in range(nt):
         fr = fad_row[a + j]
@@ -333,35 +301,208 @@ def _slot_fading(a, nt, tx, fad_row, node, fkey, slot, rx_nodes, fad, C2, C3, O,
                                 C2, C3, O, rej)
 
 
-@njit(cache=True, inline="always")
-def _tb_sums(prx, j, tot_c, kept, f0, L, noise_mw, beta, eesm, sci_on, sci_thr):
-    """Sums over a TB's subchannels ``f0 .. f0+L-1`` at one radio: received power,
-    :func:`esm_term` under the slot's interference and alone (noise only), interference plus
-    noise; and whether its SCI (first subchannel) passes, under interference and alone.
-    ``prx[j]`` the TB's received power per subchannel (mW), ``tot_c`` the slot total
-    (culled interferers left out), ``kept`` whether the TB itself counts in that total."""
-    s_sum = 0.0
-    t_sum = 0.0
-    t_alone = 0.0
-    i_sum = 0.0
-    sci_ok = True
-    sci_alone = True
+@njit(cache=True, error_model="numpy")
+def _tb_powers(j, tx_i, p, fr, fast_fading, culling, cull_mw, gain, rx, p_sub, emis, fad, g,
+               keep, prx):
+    """TB ``j`` of the slot (transmitter radio ``tx_i``, profile ``p``, fading row ``fr``) at
+    the receiver radios ``rx``: mean gains into ``g[j]`` (linear), whether it counts in the
+    culled totals (``p_sub G >= cull``) into ``keep[j]``, and its received power per
+    subchannel and column into ``prx[j]`` (:func:`received_power_mw`, mW; ``F = 1`` without
+    fast fading: ``1 x = x`` exactly)."""
+    W = rx.size
+    K = emis.shape[1]
+    ps = p_sub[p]
+    grow = gain[tx_i]
+    gj = g[j]
+    for w in range(W):
+        gj[w] = grow[rx[w]]
+    pg = np.empty(W)
+    for w in range(W):
+        pg[w] = ps * gj[w]
+    if culling:
+        kj = keep[j]
+        for w in range(W):
+            kj[w] = pg[w] >= cull_mw
+    for k in range(K):
+        e = emis[p, k]
+        out = prx[j, k]
+        if fast_fading:
+            f = fad[fr, k]
+            for w in range(W):
+                out[w] = f[w] * pg[w] * e  # received_power_mw
+        else:
+            for w in range(W):
+                out[w] = pg[w] * e
+
+
+@njit(cache=True, error_model="numpy")
+def _slot_totals(nt, prx, keep, culling, keep_total, noise32, hd, total_b, rssi_b, tot, tot_c,
+                 acc):
+    """Per subchannel and column the power of every TB of the slot into ``tot`` and of the
+    kept ones into ``tot_c`` (:func:`slot_power_mw`'s order ``x_0 + (x_1 + ... )``, mW), the
+    totals into ``total_b`` (columns, subchannels; ``keep_total``) and the S-RSSI
+    ``float32(total) + N`` into ``rssi_b`` (NaN where the column transmits, ``hd``)."""
+    K, W = tot.shape
+    s = acc[0]
+    sc = acc[1]
+    for k in range(K):
+        t = tot[k]
+        tc = tot_c[k]
+        if nt == 1:
+            x0 = prx[0, k]
+            for w in range(W):
+                t[w] = x0[w]
+            if culling:
+                k0 = keep[0]
+                for w in range(W):
+                    tc[w] = x0[w] if k0[w] else 0.0
+        else:
+            _sum_from_second(nt, prx, keep, culling, k, s, sc)
+            x0 = prx[0, k]
+            for w in range(W):
+                t[w] = x0[w] + s[w]
+            if culling:
+                k0 = keep[0]
+                for w in range(W):
+                    tc[w] = (x0[w] if k0[w] else 0.0) + sc[w]
+        if keep_total:
+            for w in range(W):
+                total_b[w, k] = t[w]
+        for w in range(W):
+            rssi_b[w, k] = np.nan if hd[w] else np.float32(t[w]) + noise32
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _sum_from_second(nt, prx, keep, culling, k, s, sc):
+    """``x_1 + ... + x_{nt-1}`` on subchannel ``k`` per column into ``s`` (every TB) and
+    ``sc`` (the kept ones; with ``culling``), left to right."""
+    W = s.size
+    x1 = prx[1, k]
+    for w in range(W):
+        s[w] = x1[w]
+    if culling:
+        k1 = keep[1]
+        for w in range(W):
+            sc[w] = x1[w] if k1[w] else 0.0
+    for j in range(2, nt):
+        xj = prx[j, k]
+        for w in range(W):
+            s[w] += xj[w]
+        if culling:
+            kj = keep[j]
+            for w in range(W):
+                sc[w] += xj[w] if kj[w] else 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _tb_sums(prx_j, kept, tot_c, f0, L, noise_mw, beta, eesm, sci_on, sci_thr, acc):
+    """Sums over a TB's subchannels ``f0 .. f0+L-1`` at each column, ascending: received
+    power ``acc[0]``, :func:`esm_term` under the slot's interference ``acc[1]`` and alone
+    (noise only) ``acc[2]``, interference plus noise ``acc[3]``; and whether its SCI (first
+    subchannel) passes under interference ``acc[4]`` and alone ``acc[5]`` (1.0 / 0.0).
+    ``prx_j`` the TB's received power (subchannels, columns; mW), ``tot_c`` the slot total
+    (culled interferers left out), ``kept`` whether the TB itself counts in that total. The
+    interference term is :func:`sinr_subchannel`'s (``S / (max(P_total - S, 0) + N)``)."""
+    W = kept.size
+    s_sum, t_sum, t_alone, i_sum, sci_ok, sci_alone = acc[0], acc[1], acc[2], acc[3], acc[4], \
+        acc[5]
+    for w in range(W):
+        s_sum[w] = 0.0
+        t_sum[w] = 0.0
+        t_alone[w] = 0.0
+        i_sum[w] = 0.0
     for k in range(f0, f0 + L):
-        s = prx[j, k]
-        interf = tot_c[k] - (s if kept else 0.0)
-        if interf < 0.0:
-            interf = 0.0
-        interf += noise_mw
-        x = s / interf
-        x0 = s / noise_mw
-        s_sum += s
-        t_sum += esm_term(x, beta, eesm)
-        t_alone += esm_term(x0, beta, eesm)
-        i_sum += interf
-        if k == f0 and sci_on:
-            sci_ok = x >= sci_thr
-            sci_alone = x0 >= sci_thr
-    return s_sum, t_sum, t_alone, i_sum, sci_ok, sci_alone
+        sk = prx_j[k]
+        tk = tot_c[k]
+        if eesm:
+            for w in range(W):
+                s = sk[w]
+                interf = _interference(tk[w], s, kept[w], noise_mw)
+                s_sum[w] += s
+                t_sum[w] += esm_term(s / interf, beta, True)
+                t_alone[w] += esm_term(s / noise_mw, beta, True)
+                i_sum[w] += interf
+        else:
+            for w in range(W):
+                s = sk[w]
+                interf = _interference(tk[w], s, kept[w], noise_mw)
+                s_sum[w] += s
+                t_sum[w] += s / interf
+                t_alone[w] += s / noise_mw
+                i_sum[w] += interf
+    if sci_on:
+        sk = prx_j[f0]
+        tk = tot_c[f0]
+        for w in range(W):
+            s = sk[w]
+            interf = _interference(tk[w], s, kept[w], noise_mw)
+            sci_ok[w] = 1.0 if s / interf >= sci_thr else 0.0
+            sci_alone[w] = 1.0 if s / noise_mw >= sci_thr else 0.0
+    else:
+        for w in range(W):
+            sci_ok[w] = 1.0
+            sci_alone[w] = 1.0
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _interference(total_mw, s, kept, noise_mw):
+    """Interference plus noise of a wanted signal ``s`` within the slot total (mW; ``kept``:
+    ``s`` is part of the total): :func:`sinr_subchannel`'s denominator."""
+    interf = total_mw - (s if kept else 0.0)
+    if interf < 0.0:
+        interf = 0.0
+    return interf + noise_mw
+
+
+@njit(cache=True, error_model="numpy")
+def _tb_outcomes(i, j, c0, tx_i, dst_i, p_sub_p, L, beta_p, thr_p, eesm, sens_mw, re_per_subch,
+                 keep_total, sci_on, hd, rx, g_j, acc, dist, col_of, listening, lcum, off,
+                 rsrp_i, sci_loc_i, pint, pflt, pcode):
+    """TB ``i`` (``j`` within its slot) at each column ``c0 + w``: decoded-SCI flag and
+    PSSCH-RSRP (dBm) for sensing, and for its evaluated pairs the effective SINR, cause and
+    the pair's entries (:func:`effective_sinr_lin`, :func:`loss_cause`, from the sums of
+    :func:`_tb_sums` in ``acc``; ``g_j`` the TB's mean gains at the columns)."""
+    s_sum, t_sum, t_alone, i_sum, sci_ok, sci_alone = acc[0], acc[1], acc[2], acc[3], acc[4], \
+        acc[5]
+    p_all = p_sub_p * L
+    n_re = L * re_per_subch
+    # the pair position of :func:`_pair_slot` with its per-TB terms hoisted (a call passing
+    # arrays per pair costs reference counting, more than the arithmetic)
+    bcast = dst_i == DST_BROADCAST
+    ct = col_of[tx_i]
+    q0 = off[i]
+    for w in range(rx.size):
+        c = c0 + w
+        r = rx[w]
+        h = hd[w]
+        in_range = p_all * g_j[w] >= sens_mw
+        decoded_sci = in_range and not h and sci_ok[w] != 0.0
+        sci_loc_i[c] = decoded_sci
+        # the sensing database reads the RSRP of decoded SCIs only (keep_total: a per-slot
+        # recorder, which gets every one)
+        rsrp_i[c] = 10.0 * np.log10(pssch_rsrp_mw(s_sum[w], n_re)) \
+            if decoded_sci or (keep_total and not h) else np.nan
+        if bcast:
+            if not listening[c] or r == tx_i:
+                continue
+            q = q0 + lcum[c] - (1 if 0 <= ct < c and listening[ct] else 0)
+        elif r == dst_i:
+            q = q0
+        else:
+            continue
+        eff = effective_sinr_lin(t_sum[w], L, beta_p, eesm)
+        eff0 = effective_sinr_lin(t_alone[w], L, beta_p, eesm)
+        cause = loss_cause(h, in_range, sci_ok[w] != 0.0, eff >= thr_p, sci_alone[w] != 0.0,
+                           eff0 >= thr_p)
+        pint[0, q] = i
+        pint[1, q] = j
+        pint[2, q] = c
+        pint[3, q] = r
+        pflt[0, q] = 10.0 * np.log10(eff)
+        pflt[1, q] = i_sum[w] / L
+        pflt[2, q] = dist[tx_i, r]
+        pcode[0, q] = cause
+        pcode[1, q] = cause == OK
 
 
 @njit(cache=True, parallel=True)

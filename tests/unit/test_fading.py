@@ -73,7 +73,7 @@ def test_column_pass_equals_the_link_function() -> None:
     k0, k1 = U(0x1234567), U(0x89ABCDEF)
     rx = np.arange(300, dtype=np.int64) * 13 + 5
     K = 10
-    out = np.empty((rx.size, K))
+    out = np.empty((K, rx.size))  # (subchannels, receivers)
     C2, C3, O, rej = fading.lane_scratch(rx.size, K)
     slot = (1 << 33) + 77  # a slot index beyond 32 bits
     fading.lane_counters(rx, slot, K, C2, C3)
@@ -81,10 +81,10 @@ def test_column_pass_equals_the_link_function() -> None:
     ref = np.empty(K)
     for c in range(rx.size):
         fading.exp_gains(k0, k1, slot, 42, rx[c], ref)
-        assert np.array_equal(out[c], ref)
+        assert np.array_equal(out[:, c], ref)
     # the counter's slot word is the slot modulo 2^32 with its high part elsewhere
     fading.exp_gains(k0, k1, 77, 42, rx[0], ref)
-    assert not np.array_equal(out[0], ref)
+    assert not np.array_equal(out[:, 0], ref)
 
 
 def gains_sample(n_links: int, K: int = 10, seed: int = 11) -> np.ndarray:
