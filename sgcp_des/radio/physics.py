@@ -274,8 +274,8 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain
             _tb_powers(j, tx[a + j], pid[a + j], fad_row[a + j], fast_fading, culling, cull_mw,
                        gain, rx, p_sub, emis, fad, g, keep, prx)
         hd = is_tx_b[b, c0:c1]
-        _slot_totals(nt, prx, keep, culling, keep_total, noise32, hd, total[b, c0:c1],
-                     rssi[b, c0:c1], tot, tot_c, acc)
+        _slot_totals(nt, prx, keep, culling, keep_total, noise32, hd, b, c0, total, rssi, tot,
+                     tot_c, acc)
         for j in range(nt):
             i = a + j
             p = pid[i]
@@ -336,12 +336,12 @@ def _tb_powers(j, tx_i, p, fr, fast_fading, culling, cull_mw, gain, rx, p_sub, e
 
 
 @njit(cache=True, error_model="numpy")
-def _slot_totals(nt, prx, keep, culling, keep_total, noise32, hd, total_b, rssi_b, tot, tot_c,
+def _slot_totals(nt, prx, keep, culling, keep_total, noise32, hd, b, c0, total, rssi, tot, tot_c,
                  acc):
     """Per subchannel and column the power of every TB of the slot into ``tot`` and of the
     kept ones into ``tot_c`` (:func:`slot_power_mw`'s order ``x_0 + (x_1 + ... )``, mW), the
-    totals into ``total_b`` (columns, subchannels; ``keep_total``) and the S-RSSI
-    ``float32(total) + N`` into ``rssi_b`` (NaN where the column transmits, ``hd``)."""
+    totals into ``total[b, c0 + w]`` (``keep_total``) and the S-RSSI ``float32(total) + N``
+    into ``rssi[b, c0 + w]`` (NaN where the column transmits, ``hd``)."""
     K, W = tot.shape
     s = acc[0]
     sc = acc[1]
@@ -367,9 +367,9 @@ def _slot_totals(nt, prx, keep, culling, keep_total, noise32, hd, total_b, rssi_
                     tc[w] = (x0[w] if k0[w] else 0.0) + sc[w]
         if keep_total:
             for w in range(W):
-                total_b[w, k] = t[w]
+                total[b, c0 + w, k] = t[w]
         for w in range(W):
-            rssi_b[w, k] = np.nan if hd[w] else np.float32(t[w]) + noise32
+            rssi[b, c0 + w, k] = np.nan if hd[w] else np.float32(t[w]) + noise32
 
 
 @njit(cache=True, inline="always", error_model="numpy")

@@ -4,6 +4,7 @@ the medium groups slots and radios."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -162,3 +163,80 @@ def test_fading_does_not_depend_on_blocks_or_other_radios() -> None:
     assert len(ref) > 0
     assert run_slots(8, False, False) == ref
     assert run_slots(0, True, True) == ref
+
+
+# ------------------------------------------------------- a plain-Python reference of the gains
+def exp1_ref(key, slot, tx, rx, k) -> tuple[float, int]:
+    """Exp(1) gain of subchannel ``k`` of the link ``tx -> rx`` in ``slot`` straight from the
+    module doc (the counter ``(s mod 2^32, tx, rx, k div 4 + 2^16 (s div 2^32))``, Marsaglia
+    and Tsang's REXP with redraws from ``g = 256 a + k``), in Python integers and floats;
+    and the number of redraw attempts it took (0: the fast path)."""
+    c0, c1, c2, hi = slot % 2**32, tx % 2**32, rx % 2**32, (slot >> 32) << 16
+    w = philox_ref((c0, c1, c2, hi + k // 4), key)[k % 4]
+    ke, we, fe = fading._KE, fading._WE, fading._FE
+    if (w >> 8) < ke[w & 255]:
+        return (w >> 8) * float(we[w & 255]), 0
+    a = 0
+    while True:
+        a += 1
+        r0, r1, _, _ = philox_ref((c0, c1, c2, hi | (a << 8) | k), key)
+        u = (r0 + 0.5) * 2.0**-32
+        iz = w & 255
+        if iz == 0:
+            return fading._ZIG_R - math.log(u), a
+        x = (w >> 8) * float(we[iz])
+        if fe[iz] + u * (fe[iz - 1] - fe[iz]) < math.exp(-x):
+            return x, a
+        w = r1
+        if (w >> 8) < ke[w & 255]:
+            return (w >> 8) * float(we[w & 255]), a
+
+
+def test_second_redraw_rare_path_against_the_reference() -> None:
+    """Words that need two or more redraws (about 1 in 5000) exist among these links at this
+    fixed key, and :func:`exp_gains_to` and :func:`exp_gains` give the reference's values
+    there bit for bit (as at the words of the fast path and of one redraw)."""
+    key = (0x0BADF00D, 0x5EED1234)
+    k0, k1 = U(key[0]), U(key[1])
+    slot, tx, K = 123_456, 77, 10
+    rx = np.arange(4000, dtype=np.int64) * 7 + 3
+    out = np.empty((K, rx.size))
+    C2, C3, O, rej = fading.lane_scratch(rx.size, K)
+    fading.lane_counters(rx, slot, K, C2, C3)
+    fading.exp_gains_to(k0, k1, slot, tx, rx, out, C2, C3, O, rej)
+    # the first words of every link, from the SIMD lanes (checked against the reference above)
+    first = {(int(c), k): int(O[k % 4, (k // 4) * rx.size + c]) for c in range(rx.size)
+             for k in range(K)}
+    attempts = {1: 0, 2: 0}
+    one = np.empty(K)
+    for (c, k), w in first.items():
+        if (w >> 8) < fading._KE[w & 255]:
+            continue
+        x, a = exp1_ref(key, slot, tx, int(rx[c]), k)
+        attempts[min(a, 2)] += 1
+        assert out[k, c] == x
+        fading.exp_gains(k0, k1, slot, tx, rx[c], one)
+        assert one[k] == x
+    assert attempts[2] >= 1  # the second-level rare path ran
+    assert attempts[1] > 100
+    for c in range(0, rx.size, 397):  # and the fast path
+        for k in range(K):
+            assert out[k, c] == exp1_ref(key, slot, tx, int(rx[c]), k)[0]
+
+
+@pytest.mark.parametrize("slot", [2**32 - 2, 2**32 - 1, 2**32, 2**32 + 1, 3 * 2**32 + 5])
+def test_gains_across_the_32_bit_slot_boundary(slot) -> None:
+    """Just below and above a 2^32-slot boundary the gains are the documented counter's
+    ``(s mod 2^32, tx, rx, k div 4 + 2^16 (s div 2^32))``: the reference gives them, and
+    a slot and the one 2^32 later differ."""
+    key = (0x01234567, 0x89ABCDEF)
+    rx = np.array([5, 2**31 + 9, 2**32 - 1], dtype=np.int64)
+    K = 10
+    out = np.empty((K, rx.size))
+    C2, C3, O, rej = fading.lane_scratch(rx.size, K)
+    fading.lane_counters(rx, slot, K, C2, C3)
+    fading.exp_gains_to(U(key[0]), U(key[1]), slot, 42, rx, out, C2, C3, O, rej)
+    for c, r in enumerate(rx.tolist()):
+        want = [exp1_ref(key, slot, 42, r, k)[0] for k in range(K)]
+        assert out[:, c].tolist() == want
+        assert [exp1_ref(key, slot ^ 2**32, 42, r, k)[0] for k in range(K)] != want

@@ -308,3 +308,138 @@ def test_rsrp_of_undecoded_scis_is_left_out_for_the_sensing_database(seed, cull)
         np.testing.assert_array_equal(out[j][:, :q], full[j][:, :q])
     for a, b in zip(links, links2, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+# ----------------------------------------------- bit for bit against a plain-Python evaluation
+def _chain(xs):
+    """:func:`physics.slot_power_mw`'s order: ``x_0 + (x_1 + ... + x_n)``, left to right."""
+    if len(xs) == 1:
+        return xs[0]
+    s = xs[1]
+    for x in xs[2:]:
+        s += x
+    return xs[0] + s
+
+
+def _db(x):
+    with np.errstate(divide="ignore"):
+        return float(10.0 * np.log10(np.float64(x)))
+
+
+def brute_bits(args, weight):
+    """Every output of :func:`physics.resolve_block` from the named equations, one (slot,
+    column, subchannel) and one (TB, column) at a time in plain Python floats, in the
+    documented expression order (products ``(F (p G)) E``, totals ``x_0 + (x_1 + ...)``, sums
+    over a TB's subchannels ascending); ``args`` with the profile tables in TB order."""
+    (tb0, tx, _pid, _fr, _ff, _key, _slots, _node, gain, dist, alive, _col, listening, dst,
+     p_sub, emis, first, count, beta, thr, eesm, sens, cull, noise, sci_on, sci_thr, re,
+     keep_total) = args
+    fad = fading_of(args)
+    n, m, K = tx.size, alive.size, emis.shape[1]
+    B = tb0.size - 1
+    total = np.zeros((B, m, K))
+    rssi = np.zeros((B, m, K), dtype=np.float32)
+    rsrp = np.zeros((n, m))
+    sci = np.zeros((n, m), dtype=np.bool_)
+    pairs = []
+    culling = cull > 0.0
+
+    def esm(x, i):
+        return math.exp(-x / beta[i]) if eesm else x
+
+    def eff_of(acc, i):
+        a = acc / count[i]
+        if eesm:
+            return math.inf if a <= 0.0 else -beta[i] * math.log(a)
+        return a
+
+    for b in range(B):
+        tbs = list(range(tb0[b], tb0[b + 1]))
+        txs = {int(tx[i]) for i in tbs}
+        for c, r in enumerate(alive.tolist()):
+            hd = r in txs
+            prx = {i: [float(fad[i, c, k]) * (float(p_sub[i]) * float(gain[tx[i], r]))
+                       * float(emis[i, k]) for k in range(K)] for i in tbs}
+            keep = {i: (not culling) or float(p_sub[i]) * float(gain[tx[i], r]) >= cull
+                    for i in tbs}
+            tot_c = []
+            for k in range(K):
+                t = _chain([prx[i][k] for i in tbs])
+                tot_c.append(_chain([prx[i][k] if keep[i] else 0.0 for i in tbs])
+                             if culling else t)
+                total[b, c, k] = t
+                rssi[b, c, k] = np.nan if hd else np.float32(t) + np.float32(noise)
+            for j, i in enumerate(tbs):
+                L, f0 = int(count[i]), int(first[i])
+                s_sum = t_sum = t_alone = i_sum = 0.0
+                sci_ok = sci0 = True
+                for k in range(f0, f0 + L):
+                    s = prx[i][k]
+                    interf = tot_c[k] - (s if keep[i] else 0.0)
+                    interf = (0.0 if interf < 0.0 else interf) + noise
+                    s_sum += s
+                    t_sum += esm(s / interf, i)
+                    t_alone += esm(s / noise, i)
+                    i_sum += interf
+                    if k == f0 and sci_on:
+                        sci_ok, sci0 = s / interf >= sci_thr, s / noise >= sci_thr
+                in_range = (float(p_sub[i]) * L) * float(gain[tx[i], r]) >= sens
+                dec = in_range and not hd and sci_ok
+                sci[i, c] = dec
+                rsrp[i, c] = _db(s_sum / (L * re)) if dec or (keep_total and not hd) \
+                    else np.nan
+                ev = (listening[c] and r != tx[i]) if dst[i] == physics.DST_BROADCAST \
+                    else r == dst[i]
+                if ev:
+                    eff, eff0 = eff_of(t_sum, i), eff_of(t_alone, i)
+                    cause = physics.loss_cause(hd, in_range, sci_ok, eff >= thr[i], sci0,
+                                               eff0 >= thr[i])
+                    pairs.append(((i, c), (i, j, c, r), (_db(eff), i_sum / L,
+                                                         float(dist[tx[i], r])),
+                                  (cause, cause == physics.OK)))
+    pairs.sort(key=lambda p: p[0])
+    cap = gain.shape[0]
+    links = (np.full(cap * cap, np.nan), np.full(cap * cap, np.nan))
+    for _, (i, _j, _c, r), (sdb, inn, _d), (cause, _ok) in pairs:
+        if cause != physics.HALF_DUPLEX:
+            li = int(tx[i]) * cap + r
+            links[0][li] = sdb
+            cur = links[1][li]
+            links[1][li] = inn if np.isnan(cur) else weight * inn + (1.0 - weight) * cur
+    pint = np.array([p[1] for p in pairs], dtype=np.int64).reshape(-1, 4).T
+    pflt = np.array([p[2] for p in pairs]).reshape(-1, 3).T
+    pcode = np.array([p[3] for p in pairs], dtype=np.int8).reshape(-1, 2).T
+    return total, rssi, rsrp, sci, pint, pflt, pcode, links
+
+
+def same_bits(a, b) -> bool:
+    a, b = np.ascontiguousarray(a), np.ascontiguousarray(b)
+    return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), cull=st.sampled_from([0.0, 1e-9]), eesm=st.booleans(),
+       ff=st.booleans(), keep_total=st.booleans(), wide=st.booleans(),
+       parallel=st.booleans())
+def test_kernel_is_the_named_equations_bit_for_bit(seed, cull, eesm, ff, keep_total, wide,
+                                                   parallel) -> None:
+    """Every output element of the compiled kernel (serial or on threads) has the bits of a
+    plain-Python evaluation of the equations in their documented order, with and without
+    fast fading, culling, EESM and ``keep_total``, on blocks whose slots may straddle a
+    2^32-slot boundary of the fading counter (``wide``)."""
+    args = list(random_block(seed, cull, eesm, ff))
+    args[27] = keep_total
+    if wide:
+        args[6] = args[6] + (2**32 - 500_000)
+    args = tuple(args)
+    out, q, dmax, links = resolve(args, parallel)
+    total, rssi, rsrp, sci, pint, pflt, pcode, bounds = out
+    ref = brute_bits(per_tb(args), 0.5)
+    assert q == ref[4].shape[1]
+    if keep_total:  # else not written
+        assert same_bits(total, ref[0])
+    for got, want in ((rssi, ref[1]), (rsrp, ref[2]), (sci, ref[3]), (pint[:, :q], ref[4]),
+                      (pflt[:, :q], ref[5]), (pcode[:, :q], ref[6]), (links[0], ref[7][0]),
+                      (links[1], ref[7][1])):
+        assert same_bits(got, want)
+    assert dmax == (ref[5][2].max() if q else -np.inf)
