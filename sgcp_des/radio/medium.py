@@ -557,9 +557,9 @@ class Medium:
                       tb_bytes=f[6], retx=f[7])
 
     def _physics(self, blk: _Block) -> _Resolved:
-        """Fading draws (Exp(1) per drawn row, present radio and subchannel) and the compiled
-        slot physics of the block (:func:`~sgcp_des.radio.physics.resolve_block`), which also
-        updates the link estimates."""
+        """The compiled slot physics of the block (:func:`~sgcp_des.radio.physics.
+        resolve_block`, which computes the fading gains it needs and also updates the link
+        estimates)."""
         phy = self.phy
         alive = self._alive_idx
         m = alive.size

@@ -16,10 +16,18 @@ compiled pass (numba, ``cache=True``); a slot of a few TBs costs microseconds in
 hundred numpy calls of an array formulation. It writes into arrays the caller allocates
 (:func:`block_outputs`), so a call returns no new arrays. The pass is split into named steps
 (the transmitters of each slot, the position of every evaluated pair from prefix counts, the
-per-column powers, outcomes and pairs of :func:`_columns`, the link estimates); a large block
-can run its columns on numba's threads, one contiguous range per thread, with results that do
-not depend on the thread count (nothing is summed across columns, no pair counter is shared).
-With ``NUMBA_DISABLE_JIT=1`` the same code runs as plain Python (slow, for debugging).
+per-slot steps of :func:`_columns`, the link estimates); a large block can run its columns on
+numba's threads, one contiguous range per thread, with results that do not depend on the
+thread count (nothing is summed across columns, no pair counter is shared). With
+``NUMBA_DISABLE_JIT=1`` the same code runs as plain Python (slow, for debugging).
+
+Within a slot every step is a loop over the receivers (columns) of the range, innermost and
+contiguous in memory (scratch layouts (TB, subchannel, column)), so that the compiler turns
+the received powers, slot totals, S-RSSI and SINR sums into SIMD code; per-TB terms are
+hoisted out of it, and the hot loops create no array views and make no call that passes
+arrays (each would cost atomic reference counting per pair). Divisions use IEEE semantics
+(``error_model="numpy"``: no zero-divisor test, which would keep the loops scalar; every
+divisor here is at least the noise power or a subchannel count, so no result changes).
 
 The Rayleigh fading gains are computed inside the pass, per slot for each of its distinct
 transmitters at the columns of the range (:func:`_slot_fading`), from the counter-based
@@ -29,9 +37,11 @@ them, and no (rows, radios, subchannels) array of draws goes through memory.
 
 The floating-point operations are done in the order the earlier numpy formulation did them
 (products ``(F (p G)) E``; slot totals ``x_0 + (x_1 + ... + x_n)``; sums over a TB's
-subchannels in ascending order), so results are bit-identical to it; the logarithms (dB) call
-the same C library function numpy calls on a CPU without AVX-512 (checked on this project's
-machine: ``tests/unit/test_physics.py``).
+subchannels in ascending order): only the loop order differs, each element's expression is the
+same, so results are bit-identical to it (no ``fastmath``: LLVM neither reassociates nor
+contracts into FMA; ``tests/unit/test_physics.py`` checks every output bit for bit against a
+plain-Python evaluation); the logarithms (dB) call the same C library function numpy calls on
+a CPU without AVX-512 (checked on this project's machine: ``tests/unit/test_physics.py``).
 """
 
 from __future__ import annotations
@@ -207,19 +217,6 @@ def _pair_offsets(tb0, tx, dst, col_of, listening, lcum, bounds):
     for b in range(tb0.size):
         bounds[b] = off[tb0[b]]
     return off
-
-
-@njit(cache=True, inline="always")
-def _pair_slot(i, c, r, tx_i, dst_i, col_of, listening, lcum, off):
-    """Position of the pair (TB i, column c, radio r) among the evaluated pairs, -1 if it is
-    not evaluated (its rank among the TB's evaluated columns needs no counter, so column
-    ranges can run on different threads)."""
-    if dst_i == DST_BROADCAST:
-        if not listening[c] or r == tx_i:
-            return -1
-        ct = col_of[tx_i]
-        return off[i] + lcum[c] - (1 if 0 <= ct < c and listening[ct] else 0)
-    return off[i] if r == dst_i else -1
 
 
 @njit(cache=True, error_model="numpy")
@@ -466,8 +463,9 @@ def _tb_outcomes(i, j, c0, tx_i, dst_i, p_sub_p, L, beta_p, thr_p, eesm, sens_mw
         acc[5]
     p_all = p_sub_p * L
     n_re = L * re_per_subch
-    # the pair position of :func:`_pair_slot` with its per-TB terms hoisted (a call passing
-    # arrays per pair costs reference counting, more than the arithmetic)
+    # the pair's position among the evaluated pairs (its rank among the TB's evaluated columns
+    # needs no counter, so column ranges can run on different threads); written out here with
+    # its per-TB terms hoisted: a call passing arrays per pair costs reference counting
     bcast = dst_i == DST_BROADCAST
     ct = col_of[tx_i]
     q0 = off[i]

@@ -427,11 +427,11 @@ def test_kernel_is_the_named_equations_bit_for_bit(seed, cull, eesm, ff, keep_to
     plain-Python evaluation of the equations in their documented order, with and without
     fast fading, culling, EESM and ``keep_total``, on blocks whose slots may straddle a
     2^32-slot boundary of the fading counter (``wide``)."""
-    args = list(random_block(seed, cull, eesm, ff))
-    args[27] = keep_total
+    a = list(random_block(seed, cull, eesm, ff))
+    a[27] = keep_total
     if wide:
-        args[6] = args[6] + (2**32 - 500_000)
-    args = tuple(args)
+        a[6] = a[6] + (2**32 - 500_000)
+    args = tuple(a)
     out, q, dmax, links = resolve(args, parallel)
     total, rssi, rsrp, sci, pint, pflt, pcode, bounds = out
     ref = brute_bits(per_tb(args), 0.5)
