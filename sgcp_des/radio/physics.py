@@ -346,13 +346,7 @@ def _slot_totals(nt, prx, keep, culling, keep_total, noise32, hd, b, c0, total, 
         t = tot[k]
         tc = tot_c[k]
         if nt == 1:
-            x0 = prx[0, k]
-            for w in range(W):
-                t[w] = x0[w]
-            if culling:
-                k0 = keep[0]
-                for w in range(W):
-                    tc[w] = x0[w] if k0[w] else 0.0
+            _first_term(prx[0, k], keep[0], culling, t, tc)
         else:
             _sum_from_second(nt, prx, keep, culling, k, s, sc)
             x0 = prx[0, k]
@@ -374,13 +368,7 @@ def _sum_from_second(nt, prx, keep, culling, k, s, sc):
     """``x_1 + ... + x_{nt-1}`` on subchannel ``k`` per column into ``s`` (every TB) and
     ``sc`` (the kept ones; with ``culling``), left to right."""
     W = s.size
-    x1 = prx[1, k]
-    for w in range(W):
-        s[w] = x1[w]
-    if culling:
-        k1 = keep[1]
-        for w in range(W):
-            sc[w] = x1[w] if k1[w] else 0.0
+    _first_term(prx[1, k], keep[1], culling, s, sc)
     for j in range(2, nt):
         xj = prx[j, k]
         for w in range(W):
@@ -389,6 +377,17 @@ def _sum_from_second(nt, prx, keep, culling, k, s, sc):
             kj = keep[j]
             for w in range(W):
                 sc[w] += xj[w] if kj[w] else 0.0
+
+
+@njit(cache=True, inline="always")
+def _first_term(x, kept, culling, s, sc):
+    """Start the sums of :func:`_slot_totals` per column with ``x``: into ``s`` and, with
+    ``culling``, into ``sc`` where ``kept`` (else 0)."""
+    for w in range(x.size):
+        s[w] = x[w]
+    if culling:
+        for w in range(x.size):
+            sc[w] = x[w] if kept[w] else 0.0
 
 
 @njit(cache=True, error_model="numpy")
