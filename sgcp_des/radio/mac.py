@@ -110,7 +110,7 @@ from .reassembly import Reassembly, Receiver
 from .registry import RadioRegistry
 from .reservations import PlannedTB
 from .sensing_database import SensingDatabase
-from .types import TB, MediumPort, Packet, SlotOutcome
+from .types import TB, BlockOutcome, MediumPort, Packet, SlotOutcome
 from .ue_mac import MacContext, MacMessage, PacketIntake, TxPath, UeMac
 from .ue_mac_grants import GrantScheduler
 from .ue_mac_selection import Reevaluation, Selector
@@ -437,3 +437,7 @@ class Sidelink:
     def on_slot(self, outcome: SlotOutcome) -> None:
         """The medium resolved ``outcome.slot``: reassembly, delivery callbacks, HARQ."""
         self._rx.on_slot(outcome)
+
+    def on_block(self, block: BlockOutcome) -> None:
+        """The medium resolved the slots of ``block`` (:meth:`on_slot` of each, in order)."""
+        self._rx.on_block(block)

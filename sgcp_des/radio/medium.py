@@ -78,7 +78,7 @@ from .phy import Phy
 from .registry import RADIO_REUSE_HOLD_US as RADIO_REUSE_HOLD_US
 from .registry import RadioRegistry
 from .slot_interfaces import MeanGains, PerSlotSensing, SensingSink
-from .types import BROADCAST, CAUSES, TB, SlotListener, SlotOutcome
+from .types import BROADCAST, CAUSES, TB, BlockOutcome, SlotListener, SlotOutcome
 
 _CAUSE_NAMES = np.array(CAUSES, dtype=object)
 
@@ -470,8 +470,7 @@ class Medium:
             return None
         self._heap = [s for s in self._heap if s != int(slot)]
         heapq.heapify(self._heap)
-        outs = self._resolve_block([(int(slot), tbs)])
-        return outs[0]
+        return self._resolve_block([(int(slot), tbs)]).outcome(0)
 
     def _profile_id(self, first: int, count: int, mcs: int) -> int:
         """Id of the TB profile (own subchannels, emission mask, power per subchannel in mW,
@@ -503,9 +502,10 @@ class Medium:
         self._pid_lut[first, count, mcs] = pid
         return pid
 
-    def _resolve_block(self, block: list[tuple[int, list[TB]]]) -> list[SlotOutcome]:
+    def _resolve_block(self, block: list[tuple[int, list[TB]]]) -> BlockOutcome:
         """Resolve the slots of ``block`` (ascending, each with its TBs) in one compiled pass;
-        update link estimates, counters, trace and sensing; call the listener."""
+        update link estimates, counters, trace and sensing; call the listener (its
+        ``on_block`` when it has one, else its ``on_slot`` per slot)."""
         blk = self._gather(block)
         res = self._physics(blk)
         # the pair arrays go to the trace uncopied and to the listener as slices: read-only
@@ -518,19 +518,19 @@ class Medium:
         self.resolve_blocks += 1
         self._trace(blk, res)
         self._sense(blk, res)
-        pb, tb0 = res.bounds, blk.tb0.tolist()
-        slots = blk.slots.tolist()
-        outs = [SlotOutcome(slot=slots[b], tbs=blk.tbs[tb0[b]:tb0[b + 1]],
-                            tb_index=res.local[pb[b]:pb[b + 1]],
-                            rx=res.rx[pb[b]:pb[b + 1]], sinr_db=res.sinr_db[pb[b]:pb[b + 1]],
-                            delivered=res.delivered[pb[b]:pb[b + 1]],
-                            cause=res.cause[pb[b]:pb[b + 1]],
-                            distance_m=res.dist_m[pb[b]:pb[b + 1]])
-                for b in range(len(slots))]
-        if self.listener is not None:
-            for out in outs:
-                self.listener.on_slot(out)
-        return outs
+        bo = BlockOutcome(slots=blk.slots, tbs=blk.tbs, tb0=blk.tb0,
+                          bounds=np.array(res.bounds, dtype=np.int64), pair_tb=res.pi, tb_index=res.local, rx=res.rx,
+                          sinr_db=res.sinr_db, delivered=res.delivered, cause=res.cause,
+                          distance_m=res.dist_m)
+        listener = self.listener
+        if listener is not None:
+            on_block = getattr(listener, "on_block", None)
+            if on_block is not None:
+                on_block(bo)
+            else:
+                for b in range(bo.slots.size):
+                    listener.on_slot(bo.outcome(b))
+        return bo
 
     def _gather(self, block: list[tuple[int, list[TB]]]) -> _Block:
         """One Python pass over the TBs of ``block`` into per-TB arrays (one comprehension,

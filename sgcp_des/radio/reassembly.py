@@ -19,8 +19,15 @@ import numpy as np
 from . import reassembly_kernels
 from .channel import GainModel
 from .message_rows import MessageRows
-from .reassembly_kernels import FINAL, TRACED, broadcast_tb, slot_broadcasts, take_rows
-from .types import TB, Packet, SlotOutcome
+from .reassembly_kernels import (
+    FINAL,
+    TRACED,
+    block_broadcasts,
+    broadcast_tb,
+    slot_broadcasts,
+    take_rows,
+)
+from .types import TB, BlockOutcome, Packet, SlotOutcome
 from .ue_mac import MacContext, MacMessage
 
 Receiver = Callable[[Packet, int], None]
@@ -89,6 +96,79 @@ class Reassembly:
             self._has_cb[idx] = True
 
     # ------------------------------------------------------------------ reception
+    def on_block(self, block: BlockOutcome) -> None:
+        """The medium resolved the slots of ``block``: :meth:`on_slot` of each in slot order,
+        or all in one compiled pass (:meth:`_block_broadcast`) when that gives the same."""
+        if (self.receivers or block.tb_index.size != block.rx.size
+                or not self._block_broadcast(block)):
+            for b in range(block.slots.size):
+                self.on_slot(block.outcome(b))
+
+    def _block_broadcast(self, block: BlockOutcome) -> bool:
+        """:meth:`_all_broadcast` of every slot of the block in one pass
+        (:func:`block_broadcasts`) when every TB of the block is a single-segment broadcast
+        (or of a message already final) and no radio has a callback (the caller checks
+        that): nothing outside the MAC runs between the slots then, and the messages made
+        final in a slot are forgotten before the next slot's TBs are looked up, as slot by
+        slot. Returns False, having changed nothing, otherwise."""
+        tbs = block.tbs
+        msgs = self.ctx.msgs
+        found = [msgs.get(tb.packet) for tb in tbs]
+        for msg in found:
+            if msg is not None and not msg.finalized and (msg.unicast or msg.got is not None):
+                return False
+        n = len(tbs)
+        if self._per_tb.shape[1] < n:
+            self._scratch_per_tb(2 * n)
+        per_tb, rows_s, flags_s = self._per_tb, self._rows_s, self._flags_s
+        node_of = self.ctx.node_of_idx
+        finals: list[tuple[int, MacMessage]] = []
+        for i, tb in enumerate(tbs):
+            node = node_of.get(tb.tx)
+            if node is not None:
+                node.planned.pop(tb.slot, None)
+            msg = found[i]
+            if msg is None or msg.finalized:
+                rows_s[i] = -1
+                flags_s[i] = 0
+                continue
+            msg.outstanding -= 1
+            rows_s[i] = msg.row
+            flag = TRACED if msg.traced else 0
+            if msg.outstanding == 0 and not msg.more:
+                flag |= FINAL
+                finals.append((i, msg))
+                self._forget(msg)  # a later TB of it in the block: as after its slot
+            flags_s[i] = flag
+        return self._apply_block(block, per_tb, finals)
+
+    def _apply_block(self, block: BlockOutcome, per_tb: np.ndarray,
+                     finals: list[tuple[int, MacMessage]]) -> bool:
+        """The compiled pass of :meth:`_block_broadcast` and the rows of its final messages
+        (already forgotten), in TB order."""
+        pool_t = self._pool_t
+        cap = self.gains.capacity
+        if pool_t.shape[1] < cap:
+            self._grow_pool(cap, 0)
+            pool_t = self._pool_t
+        rows = self.rows
+        pos = rows.reserve(len(finals) * pool_t.shape[1])
+        k = block_broadcasts(block.slots, self.ctx.slot_us, block.tb0, block.bounds,
+                             block.pair_tb, block.rx, block.delivered, block.cause, per_tb,
+                             pool_t, self._pool_f, self._pool_d, self.ctx.registry.node_arr,
+                             rows.dst, rows.t, rows.fail, pos)
+        if not finals:
+            return True
+        rows.fill(k)
+        counts = self._counts_s
+        free = self._free
+        for i, msg in finals:
+            free.append(msg.row)
+            c = int(counts[i])
+            if c:
+                rows.commit(msg.packet, msg.drop, c)
+        return True
+
     def on_slot(self, outcome: SlotOutcome) -> None:
         """The medium resolved ``outcome.slot``: reassembly, delivery callbacks, HARQ."""
         slot = int(outcome.slot)

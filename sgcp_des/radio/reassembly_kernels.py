@@ -107,6 +107,42 @@ def slot_broadcasts(tb_index, rx, ok, cause, t_end, per_tb, n_tb, t_pool, f_pool
     return k - pos
 
 
+@njit(cache=True)
+def block_broadcasts(slots, slot_us, tb0, bounds, pair_tb, rx, ok, cause, per_tb, t_pool,
+                     f_pool, d_pool, node_of, out_dst, out_t, out_fail, pos):
+    """:func:`slot_broadcasts` of every slot of a block in one call, slot by slot in slot
+    order: slot ``b`` (``slots[b]``, ending at ``(slots[b] + 1) slot_us`` us) holds the TBs
+    ``tb0[b] .. tb0[b+1]-1`` and the pairs ``bounds[b] .. bounds[b+1]-1`` (``pair_tb[j]``:
+    the pair's TB in the block); its pairs are applied, then the rows of its final messages
+    appended. ``per_tb`` as in :func:`slot_broadcasts`, indexed by the TB in the block.
+    Returns the rows appended."""
+    rows = per_tb[0]
+    flags = per_tb[1]
+    k = pos
+    for b in range(slots.size):
+        t_end = float((slots[b] + 1) * slot_us)
+        for j in range(bounds[b], bounds[b + 1]):
+            i = pair_tb[j]
+            row = rows[i]
+            if row < 0:
+                continue
+            r = rx[j]
+            if ok[j]:
+                if np.isnan(t_pool[row, r]):
+                    t_pool[row, r] = t_end
+            elif flags[i] & TRACED:
+                f_pool[row, r] = cause[j]
+        for i in range(tb0[b], tb0[b + 1]):
+            per_tb[2, i] = 0
+            if flags[i] & FINAL:
+                row = rows[i]
+                c = take_rows(t_pool[row], f_pool[row], d_pool[row], node_of, out_dst, out_t,
+                              out_fail, k)
+                per_tb[2, i] = c
+                k += c
+    return k - pos
+
+
 def _frozen(a: np.ndarray) -> np.ndarray:
     a.flags.writeable = False
     return a
@@ -131,3 +167,6 @@ def warm_up() -> None:
     take_rows(t_pool[0], f_pool[0], d_pool[0], one, out_d, out_t, out_f, 0)
     slot_broadcasts(one, rx, ok, cause, 1.0, np.zeros((3, 1), dtype=np.int64), 1, t_pool,
                     f_pool, d_pool, one, out_d, out_t, out_f, 0)
+    two = np.array([0, 1], dtype=np.int64)
+    block_broadcasts(one, 1, two, two, _frozen(np.zeros(1, dtype=np.int64)), rx, ok, cause, np.zeros((3, 1), dtype=np.int64),
+                     t_pool, f_pool, d_pool, one, out_d, out_t, out_f, 0)

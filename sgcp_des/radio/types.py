@@ -82,11 +82,50 @@ class SlotOutcome:
     distance_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
+@dataclass(slots=True)
+class BlockOutcome:
+    """What the medium computed for a block of slots resolved together, the arrays of all
+    its slots in one (slot ``b`` holds TBs ``tb0[b] .. tb0[b+1]-1`` of ``tbs`` and pairs
+    ``bounds[b] .. bounds[b+1]-1``; ``pair_tb[j]`` is the TB of pair j in the block,
+    ``tb_index[j]`` its index in its slot; the other pair arrays as in
+    :class:`SlotOutcome`). :meth:`outcome` is slot ``b`` as a :class:`SlotOutcome`."""
+
+    slots: np.ndarray  # (B,) int64, ascending
+    tbs: list[TB]
+    tb0: np.ndarray  # (B+1,) int64
+    bounds: np.ndarray  # (B+1,) int64
+    pair_tb: np.ndarray
+    tb_index: np.ndarray
+    rx: np.ndarray
+    sinr_db: np.ndarray
+    delivered: np.ndarray
+    cause: np.ndarray
+    distance_m: np.ndarray
+
+    def outcome(self, b: int) -> SlotOutcome:
+        """Slot ``b`` of the block (its pair arrays are slices of the block's)."""
+        p0, p1 = int(self.bounds[b]), int(self.bounds[b + 1])
+        return SlotOutcome(slot=int(self.slots[b]),
+                           tbs=self.tbs[int(self.tb0[b]):int(self.tb0[b + 1])],
+                           tb_index=self.tb_index[p0:p1], rx=self.rx[p0:p1],
+                           sinr_db=self.sinr_db[p0:p1], delivered=self.delivered[p0:p1],
+                           cause=self.cause[p0:p1], distance_m=self.distance_m[p0:p1])
+
+
 class SlotListener(Protocol):
     """Who the medium tells about a resolved slot (the MAC stack)."""
 
     def on_slot(self, outcome: SlotOutcome) -> None:
         """Called once per busy slot at its end, after the trace and sensing updates."""
+
+
+class BlockListener(SlotListener, Protocol):
+    """A :class:`SlotListener` that takes a whole resolved block at once: the medium calls
+    :meth:`on_block` instead of :meth:`on_slot` per slot of the block (in slot order, the
+    same as the calls it replaces)."""
+
+    def on_block(self, block: BlockOutcome) -> None:
+        """Called once per resolved block, after the trace and sensing updates."""
 
 
 class MediumPort(Protocol):
