@@ -281,6 +281,15 @@ class Table:
         except (KeyError, TypeError):  # new names (or not strings): added in order
             return np.array([self.code_of(col, v) for v in names], dtype=np.int16)
 
+    def known_codes(self, col: str, names) -> np.ndarray | None:
+        """:meth:`category_lut` of ``names`` when every name is already in the vocabulary
+        of ``col``, else None (nothing added)."""
+        vocab = self._vocab[col]
+        try:
+            return np.array([vocab[v] for v in names], dtype=np.int16)
+        except (KeyError, TypeError):
+            return None
+
     def _codes(self, col: str, value: Any, n: int) -> np.ndarray | _Const:
         """Category codes (int16) of a scalar string, an array of strings, or an integer
         array that already holds codes (from :meth:`code_of` / :meth:`category_lut`)."""
@@ -378,6 +387,17 @@ class Table:
         if col in self._vocab:
             return np.int16
         return _NARROW.get(col, _dtype_of(self.record, col))
+
+    def storage_dtype(self, col: str) -> np.dtype:
+        """The type an integer, float or bool column given to :meth:`extend` in it is stored
+        without a copy (category columns: their int16 codes)."""
+        return np.dtype(self._spill_dtype(col))
+
+    @property
+    def rows_in_memory(self) -> int:
+        """Rows held in memory (not spilled); the table spills once they reach
+        ``chunk_rows``."""
+        return self._mem_rows
 
     @property
     def spilled(self) -> bool:
@@ -493,6 +513,63 @@ class Table:
             self._chunks = [{c: (np.asarray(data[c].codes) if c in self._vocab else data[c])
                              for c in self.columns}]
         return pd.DataFrame(data)
+
+
+class ColumnBuffer:
+    """Rows of a :class:`Table` held back in preallocated column buffers (in the table's
+    storage types: category columns as int16 codes) and written to it in one
+    :meth:`Table.extend` per ``rows`` rows, before any read of the table (it is the table's
+    pending writer, :meth:`Table.add_pending`), and as soon as the rows held would make the
+    table spill, so that its row groups are those of an extend per :meth:`commit`.
+
+    A writer fills ``cols[c][pos:pos + n]`` (``pos`` from :meth:`reserve`) and then calls
+    :meth:`commit` with how many rows it wrote. It must be the table's only writer besides
+    :meth:`Table.extend` (which writes it first)."""
+
+    def __init__(self, table: Table, rows: int = 1 << 16) -> None:
+        self.table = table
+        self.enabled = bool(table.enabled)
+        self._dtypes = {c: table.storage_dtype(c) for c in table.columns}
+        self._rows = int(rows)
+        self._n = 0
+        self.cols = self._new(self._rows if self.enabled else 0)
+        if self.enabled:
+            table.add_pending(self.write)
+
+    def _new(self, size: int) -> dict[str, np.ndarray]:
+        return {c: np.empty(size, dtype=dt) for c, dt in self._dtypes.items()}
+
+    def reserve(self, n: int) -> int:
+        """Room for ``n`` more rows; returns the first row they go to."""
+        need = self._n + int(n)
+        size = next(iter(self.cols.values())).size
+        if need > size:
+            grown = self._new(max(need, 2 * size, self._rows))
+            for c, a in grown.items():
+                a[:self._n] = self.cols[c][:self._n]
+            self.cols = grown
+        return self._n
+
+    def commit(self, n: int) -> None:
+        """``n`` rows were written from the reserved position on."""
+        self._n += int(n)
+        t = self.table
+        if self._n >= self._rows or (t.chunk_rows is not None
+                                     and t.rows_in_memory + self._n >= t.chunk_rows):
+            self.write()
+
+    def write(self) -> None:
+        """Write the rows held to the table, in order (one extend)."""
+        n = self._n
+        if n == 0:
+            return
+        self._n = 0
+        if 2 * n >= self._rows:  # hand the buffers over, start new ones
+            cols = {c: a[:n] for c, a in self.cols.items()}
+            self.cols = self._new(self._rows)
+        else:  # a few rows (a read mid-run): copies, the buffers stay
+            cols = {c: a[:n].copy() for c, a in self.cols.items()}
+        self.table.extend(**cols)
 
 
 def _dtype_of(record: type, col: str) -> str:

@@ -71,8 +71,8 @@ import simpy
 from .. import units
 from ..config import Scenario
 from ..rng import RngStreams
-from ..trace import TraceSinks
-from . import fading, physics
+from ..trace import ColumnBuffer, Table, TraceSinks
+from . import fading, physics, trace_kernels
 from .channel import noise_dbm
 from .phy import Phy
 from .registry import RADIO_REUSE_HOLD_US as RADIO_REUSE_HOLD_US
@@ -110,6 +110,7 @@ class _Block:
     msg_id: np.ndarray  # (n,) the TB's packet
     tb_bytes: np.ndarray  # (n,)
     retx: np.ndarray  # (n,)
+    f: np.ndarray  # (8, n) the rows above it: tx, first, count, mcs, dst, msg_id, bytes, retx
 
 
 @dataclass(slots=True)
@@ -158,6 +159,11 @@ class Medium:
         self.phy = phy
         self.gains = gains
         self.sinks = sinks
+        #: the trace rows of resolved blocks, written to the tables in large batches
+        self._tx_rows = ColumnBuffer(sinks["transmissions"])
+        self._rx_rows = ColumnBuffer(sinks["receptions"])
+        self._cause_codes: np.ndarray | None = None
+        trace_kernels.warm_up()
         self.sensing = sensing
         self.listener = listener
         #: the run's fading key (:mod:`~sgcp_des.radio.fading`): two 32-bit words as uint64
@@ -554,7 +560,7 @@ class Medium:
         return _Block(slots=np.array([s for s, _ in block], dtype=np.int64), tbs=tbs_all,
                       tb0=tb0, tx=tx, pid=pid, mcs=mcs, dst=f[4], si=si, fad_rows=fad_rows,
                       first=first, count=count, msg_id=f[5],
-                      tb_bytes=f[6], retx=f[7])
+                      tb_bytes=f[6], retx=f[7], f=f)
 
     def _physics(self, blk: _Block) -> _Resolved:
         """Fading draws (Exp(1) per drawn row, present radio and subchannel) and the compiled
@@ -599,52 +605,56 @@ class Medium:
     def _trace(self, blk: _Block, res: _Resolved) -> None:
         """One transmissions row per TB (t_us = slot start) and one receptions row per
         evaluated pair within the reporting range (t_us = slot end), for the slots that end
-        at or after the warm-up."""
-        slots, tbs, si, tx = blk.slots, blk.tbs, blk.si, blk.tx
-        pi, rx, sinr_db, delivered = res.pi, res.rx, res.sinr_db, res.delivered
-        cause, dist = res.cause, res.dist_m
-        tab = self.sinks["transmissions"]
-        rtab = self.sinks["receptions"]
-        if not (tab.enabled or rtab.enabled):
+        at or after the warm-up; written by one compiled pass each into the tables' column
+        buffers (:mod:`~sgcp_des.radio.trace_kernels`)."""
+        txb, rxb = self._tx_rows, self._rx_rows
+        if not (txb.enabled or rxb.enabled):
             return
-        slot_us = self.slot_us
+        slots, tbs = blk.slots, blk.tbs
+        slot_us, warm = self.slot_us, self._warmup_us
         # slots ascend: the last decides whether any is warm, the first whether all are
-        if (int(slots[-1]) + 1) * slot_us < self._warmup_us:
+        if (int(slots[-1]) + 1) * slot_us < warm:
             return
-        all_warm = (int(slots[0]) + 1) * slot_us >= self._warmup_us
-        t_end = (slots + 1) * slot_us
+        all_warm = (int(slots[0]) + 1) * slot_us >= warm
         nodes = self.registry.node_arr
         # category codes in each sink's vocabulary: one lookup per TB, none per pair
         types = [t.packet.msg_type for t in tbs]
-        msg_id = blk.msg_id
-        tsel = (t_end >= self._warmup_us)[si]
-        if tab.enabled:
-            cols = dict(t_us=slots[si] * slot_us, slot=slots[si], tx=nodes[tx], msg_id=msg_id,
-                        msg_type=tab.category_lut("msg_type", types), subch_first=blk.first,
-                        subch_count=blk.count, tb_bytes=blk.tb_bytes, mcs=blk.mcs,
-                        retx=blk.retx)
-            if not all_warm:
-                cols = {k: v[tsel] for k, v in cols.items()}
-            tab.extend(**cols)
-        if rtab.enabled and pi.size:
-            sel: slice | np.ndarray
-            if all_warm and res.max_dist_m <= self._report_range_m:
-                sel = slice(None)  # every pair: no masked copies
-            else:
-                mask = dist <= self._report_range_m
-                if not all_warm:
-                    mask &= tsel[pi]
-                if not mask.any():
+        if txb.enabled:
+            tab, c = txb.table, txb.cols
+            pos = txb.reserve(len(tbs))
+            txb.commit(trace_kernels.tx_rows(
+                slots, blk.si, blk.f, nodes, tab.category_lut("msg_type", types), slot_us, warm,
+                all_warm, c["t_us"], c["slot"], c["tx"], c["msg_id"], c["msg_type"],
+                c["subch_first"], c["subch_count"], c["tb_bytes"], c["mcs"], c["retx"], pos))
+        if rxb.enabled and res.pi.size:
+            rtab, c = rxb.table, rxb.cols
+            every = all_warm and res.max_dist_m <= self._report_range_m
+            codes = rtab.known_codes("msg_type", types)
+            if codes is None:  # a new type: coded only if the block has rows for it, as before
+                if not (every or self._any_rows(blk, res, all_warm)):
                     return
-                sel = mask
-            p = pi[sel]
-            sp = si[p]
-            rtab.extend(t_us=t_end[sp], slot=slots[sp], tx=nodes[tx[p]],
-                        rx=nodes[rx[sel]], msg_id=msg_id[p],
-                        msg_type=rtab.category_lut("msg_type", types)[p],
-                        distance_m=dist[sel], sinr_db=sinr_db[sel],
-                        delivered=delivered[sel],
-                        cause=rtab.category_lut("cause", _CAUSE_NAMES)[cause[sel]])
+                codes = rtab.category_lut("msg_type", types)
+            pos = rxb.reserve(res.pi.size)
+            rxb.commit(trace_kernels.rx_rows(
+                res.pi, blk.si, slots, blk.f, nodes, codes, self._cause_lut(rtab), res.rx,
+                res.dist_m, res.sinr_db, res.delivered, res.cause, slot_us, warm,
+                self._report_range_m, every, c["t_us"], c["slot"], c["tx"], c["rx"],
+                c["msg_id"], c["msg_type"], c["distance_m"], c["sinr_db"], c["delivered"],
+                c["cause"], pos))
+
+    def _any_rows(self, blk: _Block, res: _Resolved, all_warm: bool) -> bool:
+        """Whether some pair of the block is within the reporting range and warm."""
+        mask = res.dist_m <= self._report_range_m
+        if not all_warm:
+            mask &= ((blk.slots + 1) * self.slot_us >= self._warmup_us)[blk.si][res.pi]
+        return bool(mask.any())
+
+    def _cause_lut(self, rtab: Table) -> np.ndarray:
+        """The receptions table's codes of CAUSES (known from the start: made once)."""
+        lut = self._cause_codes
+        if lut is None:
+            lut = self._cause_codes = rtab.category_lut("cause", _CAUSE_NAMES)
+        return lut
 
     def counters(self) -> dict[str, int]:
         """The medium's counters as a dict."""
