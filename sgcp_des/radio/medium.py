@@ -384,7 +384,7 @@ class Medium:
             raise ValueError(f"TB MCS {tb.mcs} outside 0..{self.phy.max_mcs}")
         tb.tb_id = self._next_tb_id
         self._next_tb_id += 1
-        tb.power_dbm = self.tb_power_dbm(tb.subch_count)
+        tb.power_dbm = self._power_of_l[tb.subch_count]  # tb_power_dbm (1 <= count <= K)
         lst = self._slots.get(slot)
         if lst is None:
             lst = self._slots[slot] = []

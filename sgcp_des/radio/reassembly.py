@@ -56,6 +56,12 @@ class Reassembly:
         self._pool_d = np.zeros((0, 0), dtype=bool)  # traced destination (radio index)
         self._scratch_per_tb(16)
         self._free: list[int] = []  # free rows of the pool
+        #: pool rows whose traced destinations are still to be copied from ``_dests`` (the
+        #: matrix of their first transmission) and their source radios: copied all at once
+        #: (:meth:`_copy_dests`) before the pool's destinations are read or the matrix is
+        #: replaced
+        self._todo_rows: list[int] = []
+        self._todo_src: list[int] = []
         self._scratch = np.zeros(64, dtype=np.int64)  # radios completing a packet, per TB
         reassembly_kernels.warm_up()
 
@@ -84,7 +90,19 @@ class Reassembly:
     def listening_changed(self) -> None:
         """Forget the traced destinations (listening radios, radios or positions changed:
         call it after every change of the gain model's distances)."""
+        self._copy_dests()
         self._dests = None
+
+    def _copy_dests(self) -> None:
+        """Copy the traced destinations of the pool rows waiting for them from the matrix
+        they were fixed with (one gather for all)."""
+        rows = self._todo_rows
+        if not rows:
+            return
+        mat = self._dests
+        assert mat is not None  # rows wait only while their matrix is the current one
+        self._pool_d[rows, :mat.shape[1]] = mat[self._todo_src]
+        self._todo_rows, self._todo_src = [], []
 
     def set_receiver(self, idx: int, callback: Receiver | None) -> None:
         """The receive callback of radio ``idx`` (None: none)."""
@@ -153,6 +171,7 @@ class Reassembly:
             pool_t = self._pool_t
         rows = self.rows
         pos = rows.reserve(len(finals) * pool_t.shape[1])
+        self._copy_dests()
         k = block_broadcasts(block.slots, self.ctx.slot_us, block.tb0, block.bounds,
                              block.pair_tb, block.rx, block.delivered, block.cause, per_tb,
                              pool_t, self._pool_f, self._pool_d, self.ctx.registry.node_arr,
@@ -255,6 +274,7 @@ class Reassembly:
             pool_t = self._pool_t
         rows = self.rows
         pos = rows.reserve(len(finals) * pool_t.shape[1])
+        self._copy_dests()
         k = slot_broadcasts(outcome.tb_index, outcome.rx, outcome.delivered, outcome.cause,
                             float(t_end), per_tb, n, pool_t, self._pool_f, self._pool_d,
                             self.ctx.registry.node_arr, rows.dst, rows.t, rows.fail, pos)
@@ -361,6 +381,7 @@ class Reassembly:
             self.rows.unicast(msg.packet, msg.t_done, msg.drop, msg.fail_dst)
             return
         self.ensure_dests(msg)
+        self._copy_dests()
         row = msg.row
         rows = self.rows
         pos = rows.reserve(self._pool_d.shape[1])
@@ -403,10 +424,10 @@ class Reassembly:
         if msg.n_seg > 1:
             msg.got = np.zeros((msg.n_seg, cap), dtype=bool)
         if msg.traced:  # no message rows: no destinations needed
-            mat = self._dests
-            if mat is None:
-                mat = self._dest_matrix()
-            self._pool_d[msg.row, :mat.shape[1]] = mat[msg.node.idx]
+            if self._dests is None:
+                self._dest_matrix()
+            self._todo_rows.append(msg.row)  # copied from the matrix before it is read
+            self._todo_src.append(msg.node.idx)
 
     def _dest_matrix(self) -> np.ndarray:
         """``(cap, cap)`` bool: ``[s, r]`` radio ``r`` listens, is within the reporting range
@@ -432,6 +453,7 @@ class Reassembly:
             add = max(add, n, 16)
         if cols == c and add == 0:
             return
+        self._copy_dests()
         t = np.full((n + add, cols), np.nan)
         f = np.full((n + add, cols), -1, dtype=np.int16)
         d = np.zeros((n + add, cols), dtype=bool)

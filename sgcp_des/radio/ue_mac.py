@@ -194,22 +194,9 @@ class TxPath:
     def submit_first(self, msg: MacMessage, slot: int, first: int, count: int, rri_slots: int,
                      reserved_next: bool) -> None:
         """:meth:`submit_tb` of the first transmission of a single-TB broadcast (segment 0,
-        the arguments already ints): the same steps, inlined (the SB-SPS common case)."""
-        if not msg.first_tx_done:
-            self.rx.ensure_dests(msg)
-        packet = msg.packet
-        node = msg.node
-        node.planned[slot] = (count, int(packet.priority))
-        msg.outstanding += 1
-        msg.sent[0] = True
-        ctx = self.ctx
-        ctx.stats["tbs"] += 1
-        tb = TB(node.idx, slot, first, count, msg.mcs, int(msg.seg_bytes[0]), packet, 0, 1, 0,
-                rri_slots, reserved_next, (), ())
-        if ctx.lazy_ok and not (msg.granted or self.rx.receivers):
-            ctx.medium.submit(tb, urgent=False)
-        else:
-            ctx.medium.submit(tb)
+        the arguments already ints: the SB-SPS common case, without the conversions)."""
+        self._account(msg, slot, count, 0, 0)
+        self._send(msg, slot, first, count, 0, 0, rri_slots, reserved_next, (), ())
 
     def book(self, p: PlannedTB) -> None:
         """Account a TB whose resource is selected: the node's planned slots, the message's
