@@ -45,7 +45,6 @@ class Reassembly:
         self.rows = rows
         self.on_nack = on_nack
         self.receivers: dict[int, Receiver] = {}  # radio index -> callback
-        self._has_cb = np.zeros(64, dtype=bool)
         #: traced destinations per source radio (:meth:`_dest_matrix`), None: to compute
         self._dests: np.ndarray | None = None
         #: the reception pool: one row per broadcast message in flight, one column per radio
@@ -74,17 +73,11 @@ class Reassembly:
     # ------------------------------------------------------------------ radios
     def add_radio(self, idx: int) -> None:
         """Radio ``idx`` joined (listening or not)."""
-        if idx >= self._has_cb.size:
-            grown = np.zeros(max(idx + 1, 2 * self._has_cb.size), dtype=bool)
-            grown[:self._has_cb.size] = self._has_cb
-            self._has_cb = grown
         self.listening_changed()
 
     def remove_radio(self, idx: int) -> None:
         """Radio ``idx`` left: no more callbacks for it."""
         self.receivers.pop(idx, None)
-        if idx < self._has_cb.size:
-            self._has_cb[idx] = False
         self.listening_changed()
 
     def listening_changed(self) -> None:
@@ -108,19 +101,28 @@ class Reassembly:
         """The receive callback of radio ``idx`` (None: none)."""
         if callback is None:
             self.receivers.pop(idx, None)
-            self._has_cb[idx] = False
         else:
             self.receivers[idx] = callback
-            self._has_cb[idx] = True
 
     # ------------------------------------------------------------------ reception
     def on_block(self, block: BlockOutcome) -> None:
         """The medium resolved the slots of ``block``: :meth:`on_slot` of each in slot order,
-        or all in one compiled pass (:meth:`_block_broadcast`) when that gives the same."""
-        if (self.receivers or block.tb_index.size != block.rx.size
-                or not self._block_broadcast(block)):
-            for b in range(block.slots.size):
+        or all in one compiled pass (:meth:`_block_broadcast`) when that gives the same.
+        While a radio has a callback, each slot takes the general path on the block's
+        arrays (its pairs are TB-major, so each TB's pairs are one range of them)."""
+        if not self.receivers and self._block_broadcast(block):
+            return
+        tb_pairs: list[int] | None = None
+        tb0, slots, tbs = block.tb0.tolist(), block.slots.tolist(), block.tbs
+        for b, slot in enumerate(slots):
+            if not self.receivers:  # (callbacks may have changed that)
                 self.on_slot(block.outcome(b))
+                continue
+            if tb_pairs is None:
+                tb_pairs = np.searchsorted(block.pair_tb, np.arange(len(tbs) + 1)).tolist()
+            a, z = tb0[b], tb0[b + 1]
+            self._slot_pairs(slot, tbs[a:z], block.rx, block.delivered, block.cause,
+                             tb_pairs[a:z + 1])
 
     def _block_broadcast(self, block: BlockOutcome) -> bool:
         """:meth:`_all_broadcast` of every slot of the block in one pass
@@ -210,6 +212,14 @@ class Reassembly:
                 ti, rx_all, ok_all, cause_all = (ti[order], rx_all[order], ok_all[order],
                                                  cause_all[order])
             bounds = np.searchsorted(ti, np.arange(len(tbs) + 1)).tolist()
+        self._slot_pairs(slot, tbs, rx_all, ok_all, cause_all, bounds)
+
+    def _slot_pairs(self, slot: int, tbs: list[TB], rx_all: np.ndarray, ok_all: np.ndarray,
+                    cause_all: np.ndarray, bounds: list[int]) -> None:
+        """The general path of :meth:`on_slot`: the pairs of the slot's TB ``i`` are
+        ``bounds[i] .. bounds[i+1]-1`` of the pair arrays (receiver radio, delivered, loss
+        cause)."""
+        t_end = (slot + 1) * self.ctx.slot_us
         finals: list[MacMessage] = []
         node_of, msgs = self.ctx.node_of_idx, self.ctx.msgs
         for i, tb in enumerate(tbs):
@@ -357,13 +367,13 @@ class Reassembly:
         row = msg.row
         k = broadcast_tb(self._pool_t[row], got, int(tb.seg), self._pool_f[row], msg.traced,
                          rx, ok, cause, float(t_end), self._scratch)
-        if k == 0 or not self.receivers:
+        receivers = self.receivers
+        if k == 0 or not receivers:
             return
-        new = self._scratch[:k].copy()
-        hc = self._has_cb
-        with_cb = new[(new < hc.size) & hc[np.minimum(new, hc.size - 1)]]
+        # the radios with a callback, fixed before any is called (a callback may change them)
+        with_cb = [r for r in self._scratch[:k].tolist() if r in receivers]
         for r in with_cb:
-            self.deliver(int(r), msg.packet, t_end)
+            self.deliver(r, msg.packet, t_end)
 
     # ------------------------------------------------------------------ tracing
     def finalize(self, msg: MacMessage) -> None:
