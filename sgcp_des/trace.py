@@ -334,6 +334,27 @@ class Table:
         if self.chunk_rows is not None and self._mem_rows >= self.chunk_rows:
             self.spill()
 
+    def extend_chunks(self, columns: dict[str, np.ndarray], sizes: list[int]) -> None:
+        """:meth:`extend` once per part of the equal-length arrays ``columns`` (parts of
+        ``sizes`` rows, in order; every column given, in its storage type, see
+        :meth:`storage_dtype`): the same chunks and spills, one check of the columns."""
+        if not self.enabled or not sizes:
+            return
+        if not columns.keys() >= self._colset:
+            missing = self._colset - set(columns)
+            raise KeyError(f"{self.name}: missing columns {sorted(missing)}")
+        self._flush_rows()
+        store = self._store
+        a = 0
+        for n in sizes:
+            b = a + n
+            self._chunks.append({c: store(c, columns[c][a:b], n) for c in self.columns})
+            a = b
+            self.count += n
+            self._mem_rows += n
+            if self.chunk_rows is not None and self._mem_rows >= self.chunk_rows:
+                self.spill()
+
     def _column(self, col: str) -> np.ndarray:
         """Column ``col`` of the chunks held in memory, as one array (the type numpy's
         concatenation gives; a constant chunk enters as a broadcast view, never expanded
@@ -520,7 +541,9 @@ class ColumnBuffer:
     storage types: category columns as int16 codes) and written to it in one
     :meth:`Table.extend` per ``rows`` rows, before any read of the table (it is the table's
     pending writer, :meth:`Table.add_pending`), and as soon as the rows held would make the
-    table spill, so that its row groups are those of an extend per :meth:`commit`.
+    table spill; each :meth:`commit` becomes one chunk of the table (:meth:`Table.
+    extend_chunks`), so that its chunks, spills and row groups are those of one extend per
+    commit.
 
     A writer fills ``cols[c][pos:pos + n]`` (``pos`` from :meth:`reserve`) and then calls
     :meth:`commit` with how many rows it wrote. It must be the table's only writer besides
@@ -532,6 +555,7 @@ class ColumnBuffer:
         self._dtypes = {c: table.storage_dtype(c) for c in table.columns}
         self._rows = int(rows)
         self._n = 0
+        self._sizes: list[int] = []  # rows of each commit held
         self.cols = self._new(self._rows if self.enabled else 0)
         if self.enabled:
             table.add_pending(self.write)
@@ -552,7 +576,10 @@ class ColumnBuffer:
 
     def commit(self, n: int) -> None:
         """``n`` rows were written from the reserved position on."""
+        if n <= 0:
+            return
         self._n += int(n)
+        self._sizes.append(int(n))
         t = self.table
         if self._n >= self._rows or (t.chunk_rows is not None
                                      and t.rows_in_memory + self._n >= t.chunk_rows):
@@ -563,13 +590,14 @@ class ColumnBuffer:
         n = self._n
         if n == 0:
             return
-        self._n = 0
+        sizes = self._sizes
+        self._n, self._sizes = 0, []
         if 2 * n >= self._rows:  # hand the buffers over, start new ones
             cols = {c: a[:n] for c, a in self.cols.items()}
             self.cols = self._new(self._rows)
         else:  # a few rows (a read mid-run): copies, the buffers stay
             cols = {c: a[:n].copy() for c, a in self.cols.items()}
-        self.table.extend(**cols)
+        self.table.extend_chunks(cols, sizes)
 
 
 def _dtype_of(record: type, col: str) -> str:

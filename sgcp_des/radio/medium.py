@@ -86,6 +86,9 @@ _CAUSE_NAMES = np.array(CAUSES, dtype=object)
 #: subchannel) arrays: 256 x 400 x 10 doubles = 8 MB).
 MAX_BLOCK_TBS = 256
 
+#: Trace rows the medium holds back before it writes them to a table (one extend)
+TRACE_BUFFER_ROWS = 1 << 16
+
 #: Blocks of at least this many (TB, radio) pairs run the slot kernel's columns on all of
 #: numba's threads (``NUMBA_NUM_THREADS``); smaller ones stay on one thread, where the
 #: threads' start-up would cost more than it saves. Results do not depend on it.
@@ -160,8 +163,8 @@ class Medium:
         self.gains = gains
         self.sinks = sinks
         #: the trace rows of resolved blocks, written to the tables in large batches
-        self._tx_rows = ColumnBuffer(sinks["transmissions"])
-        self._rx_rows = ColumnBuffer(sinks["receptions"])
+        self._tx_rows = ColumnBuffer(sinks["transmissions"], TRACE_BUFFER_ROWS)
+        self._rx_rows = ColumnBuffer(sinks["receptions"], TRACE_BUFFER_ROWS)
         self._cause_codes: np.ndarray | None = None
         trace_kernels.warm_up()
         self.sensing = sensing
@@ -525,9 +528,9 @@ class Medium:
         self._trace(blk, res)
         self._sense(blk, res)
         bo = BlockOutcome(slots=blk.slots, tbs=blk.tbs, tb0=blk.tb0,
-                          bounds=np.array(res.bounds, dtype=np.int64), pair_tb=res.pi, tb_index=res.local, rx=res.rx,
-                          sinr_db=res.sinr_db, delivered=res.delivered, cause=res.cause,
-                          distance_m=res.dist_m)
+                          bounds=np.array(res.bounds, dtype=np.int64), pair_tb=res.pi,
+                          tb_index=res.local, rx=res.rx, sinr_db=res.sinr_db,
+                          delivered=res.delivered, cause=res.cause, distance_m=res.dist_m)
         listener = self.listener
         if listener is not None:
             on_block = getattr(listener, "on_block", None)
@@ -620,14 +623,15 @@ class Medium:
         # category codes in each sink's vocabulary: one lookup per TB, none per pair
         types = [t.packet.msg_type for t in tbs]
         if txb.enabled:
-            tab, c = txb.table, txb.cols
+            tab = txb.table
             pos = txb.reserve(len(tbs))
+            c = txb.cols  # (after reserve, which may grow them)
             txb.commit(trace_kernels.tx_rows(
                 slots, blk.si, blk.f, nodes, tab.category_lut("msg_type", types), slot_us, warm,
                 all_warm, c["t_us"], c["slot"], c["tx"], c["msg_id"], c["msg_type"],
                 c["subch_first"], c["subch_count"], c["tb_bytes"], c["mcs"], c["retx"], pos))
         if rxb.enabled and res.pi.size:
-            rtab, c = rxb.table, rxb.cols
+            rtab = rxb.table
             every = all_warm and res.max_dist_m <= self._report_range_m
             codes = rtab.known_codes("msg_type", types)
             if codes is None:  # a new type: coded only if the block has rows for it, as before
@@ -635,6 +639,7 @@ class Medium:
                     return
                 codes = rtab.category_lut("msg_type", types)
             pos = rxb.reserve(res.pi.size)
+            c = rxb.cols
             rxb.commit(trace_kernels.rx_rows(
                 res.pi, blk.si, slots, blk.f, nodes, codes, self._cause_lut(rtab), res.rx,
                 res.dist_m, res.sinr_db, res.delivered, res.cause, slot_us, warm,

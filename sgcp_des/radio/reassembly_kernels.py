@@ -168,5 +168,6 @@ def warm_up() -> None:
     slot_broadcasts(one, rx, ok, cause, 1.0, np.zeros((3, 1), dtype=np.int64), 1, t_pool,
                     f_pool, d_pool, one, out_d, out_t, out_f, 0)
     two = np.array([0, 1], dtype=np.int64)
-    block_broadcasts(one, 1, two, two, _frozen(np.zeros(1, dtype=np.int64)), rx, ok, cause, np.zeros((3, 1), dtype=np.int64),
-                     t_pool, f_pool, d_pool, one, out_d, out_t, out_f, 0)
+    block_broadcasts(one, 1, two, two, _frozen(np.zeros(1, dtype=np.int64)), rx, ok, cause,
+                     np.zeros((3, 1), dtype=np.int64), t_pool, f_pool, d_pool, one, out_d, out_t,
+                     out_f, 0)

@@ -1,0 +1,232 @@
+"""The block-at-once paths of the radio stack against their slot-by-slot / numpy references:
+the compiled block reassembly (:func:`block_broadcasts` vs :func:`slot_broadcasts` per slot),
+the trace row kernels (vs numpy masks and gathers), the trace column buffer (vs one extend
+per block, spills included), and a whole run with ``on_block`` vs ``on_slot`` per slot."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sgcp_des.config import load_scenario
+from sgcp_des.radio import mac as mac_module
+from sgcp_des.radio import medium as medium_module
+from sgcp_des.radio import trace_kernels
+from sgcp_des.radio.reassembly_kernels import (
+    FINAL,
+    TRACED,
+    block_broadcasts,
+    slot_broadcasts,
+)
+from sgcp_des.sim import Simulation
+from sgcp_des.trace import ColumnBuffer, Table, TransmissionRecord
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _random_block(rng: np.random.Generator, n_slots: int, width: int):
+    """A block of single-segment broadcast TBs: per slot 1-4 TBs, each with the pairs of a
+    random subset of receivers (TB-major), distinct pool rows, random flags."""
+    tb0 = [0]
+    pair_tb, rx = [], []
+    for _ in range(n_slots):
+        k = int(rng.integers(1, 5))
+        for i in range(tb0[-1], tb0[-1] + k):
+            r = np.flatnonzero(rng.random(width) < 0.6)
+            pair_tb += [i] * r.size
+            rx += r.tolist()
+        tb0.append(tb0[-1] + k)
+    n = tb0[-1]
+    per_tb = np.zeros((3, n), dtype=np.int64)
+    per_tb[0] = rng.permutation(n)
+    per_tb[0][rng.random(n) < 0.1] = -1  # TBs of final messages
+    per_tb[1] = np.where(rng.random(n) < 0.7, TRACED, 0) | np.where(rng.random(n) < 0.6,
+                                                                    FINAL, 0)
+    p = len(rx)
+    return (np.array(tb0), per_tb, np.array(pair_tb, dtype=np.int64),
+            np.array(rx, dtype=np.int64), rng.random(p) < 0.5,
+            rng.integers(1, 6, p).astype(np.int8))
+
+
+def _pools(rng: np.random.Generator, n: int, width: int):
+    t = np.full((n, width), np.nan)
+    f = np.full((n, width), -1, dtype=np.int16)
+    d = rng.random((n, width)) < 0.5
+    return t, f, d
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n_slots=st.integers(1, 6), width=st.integers(1, 9))
+def test_block_broadcasts_is_slot_broadcasts_slot_by_slot(seed, n_slots, width):
+    rng = np.random.default_rng(seed)
+    tb0, per_tb, pair_tb, rx, ok, cause = _random_block(rng, n_slots, width)
+    slots = np.sort(rng.choice(1000, n_slots, replace=False)).astype(np.int64)
+    slot_us = 500
+    n = int(tb0[-1])
+    node_of = rng.permutation(50)[:width].astype(np.int64)
+    bounds = np.searchsorted(pair_tb, tb0).astype(np.int64)
+    pools_a = _pools(np.random.default_rng(seed + 1), n, width)
+    pools_b = tuple(a.copy() for a in pools_a)
+    out_a = (np.zeros(n * width, dtype=np.int64), np.zeros(n * width),
+             np.zeros(n * width, dtype=np.int16))
+    out_b = tuple(a.copy() for a in out_a)
+    per_a, per_b = per_tb.copy(), per_tb.copy()
+    k_a = block_broadcasts(slots, slot_us, tb0, bounds, pair_tb, rx, ok, cause, per_a,
+                           *pools_a, node_of, *out_a, 0)
+    k_b = 0
+    for b in range(n_slots):
+        a, z = tb0[b], tb0[b + 1]
+        p0, p1 = bounds[b], bounds[b + 1]
+        sub = per_b[:, a:z].copy()
+        k_b += slot_broadcasts(pair_tb[p0:p1] - a, rx[p0:p1], ok[p0:p1], cause[p0:p1],
+                               float((slots[b] + 1) * slot_us), sub, z - a, *pools_b,
+                               node_of, *out_b, k_b)
+        per_b[:, a:z] = sub
+    assert k_a == k_b
+    np.testing.assert_array_equal(per_a, per_b)
+    for x, y in zip(pools_a + out_a, pools_b + out_b, strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+def _tx_reference(slots, si, f, node_of, codes, slot_us, warm_us):
+    keep = (slots[si] + 1) * slot_us >= warm_us
+    return {"t_us": (slots[si] * slot_us)[keep], "slot": slots[si][keep],
+            "tx": node_of[f[0]][keep], "msg_id": f[5][keep], "msg_type": codes[keep],
+            "subch_first": f[1][keep], "subch_count": f[2][keep], "tb_bytes": f[6][keep],
+            "mcs": f[3][keep], "retx": f[7][keep]}
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 30), every=st.booleans())
+def test_trace_row_kernels_match_numpy(seed, n, every):
+    rng = np.random.default_rng(seed)
+    n_slots = int(rng.integers(1, 5))
+    slots = np.sort(rng.choice(100, n_slots, replace=False)).astype(np.int64)
+    si = np.sort(rng.integers(0, n_slots, n)).astype(np.int64)
+    f = rng.integers(0, 20, (8, n)).astype(np.int64)
+    node_of = rng.integers(100, 200, 20).astype(np.int64)
+    codes = rng.integers(0, 5, n).astype(np.int16)
+    slot_us, warm_us = 500, 0 if every else int(rng.integers(0, 50_000))
+    buf = {c: np.zeros(n, dtype=d) for c, d in (
+        ("t_us", np.int64), ("slot", np.int32), ("tx", np.int32), ("msg_id", np.int64),
+        ("msg_type", np.int16), ("subch_first", np.int16), ("subch_count", np.int16),
+        ("tb_bytes", np.int64), ("mcs", np.int16), ("retx", np.int16))}
+    k = trace_kernels.tx_rows(slots, si, f, node_of, codes, slot_us, warm_us, every,
+                              *buf.values(), 0)
+    ref = _tx_reference(slots, si, f, node_of, codes, slot_us, warm_us)
+    assert k == ref["t_us"].size
+    for c, v in ref.items():
+        np.testing.assert_array_equal(buf[c][:k], v.astype(buf[c].dtype))
+    # receptions: random pairs, a reporting range and the warm-up
+    p = int(rng.integers(0, 60))
+    pi = np.sort(rng.integers(0, n, p)).astype(np.int64)
+    prx = rng.integers(0, 20, p).astype(np.int64)
+    dist = rng.uniform(0, 1000, p)
+    sinr = rng.normal(0, 10, p)
+    ok = rng.random(p) < 0.5
+    cause = rng.integers(0, 6, p).astype(np.int8)
+    lut = rng.permutation(6).astype(np.int16)
+    range_m = 1e9 if every else 500.0
+    out = {c: np.zeros(p, dtype=d) for c, d in (
+        ("t_us", np.int64), ("slot", np.int32), ("tx", np.int32), ("rx", np.int32),
+        ("msg_id", np.int64), ("msg_type", np.int16), ("distance_m", np.float32),
+        ("sinr_db", np.float32), ("delivered", np.bool_), ("cause", np.int16))}
+    k = trace_kernels.rx_rows(pi, si, slots, f, node_of, codes, lut, prx, dist, sinr, ok,
+                              cause, slot_us, warm_us, range_m, every, *out.values(), 0)
+    s = slots[si[pi]]
+    keep = (dist <= range_m) & ((s + 1) * slot_us >= warm_us)
+    ref = {"t_us": (s + 1) * slot_us, "slot": s, "tx": node_of[f[0][pi]],
+           "rx": node_of[prx], "msg_id": f[5][pi], "msg_type": codes[pi],
+           "distance_m": dist, "sinr_db": sinr, "delivered": ok, "cause": lut[cause]}
+    assert k == int(keep.sum())
+    for c, v in ref.items():
+        np.testing.assert_array_equal(out[c][:k], v[keep].astype(out[c].dtype))
+
+
+def _blocks(seed: int, count: int):
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        n = int(rng.integers(0, 40))
+        yield {"t_us": rng.integers(0, 10**6, n), "slot": rng.integers(0, 1000, n),
+               "tx": rng.integers(0, 99, n), "msg_id": rng.integers(0, 10**5, n),
+               "msg_type": rng.integers(0, 3, n).astype(np.int16),
+               "subch_first": rng.integers(0, 9, n), "subch_count": rng.integers(1, 9, n),
+               "tb_bytes": rng.integers(1, 999, n), "mcs": rng.integers(0, 28, n),
+               "retx": rng.integers(0, 3, n)}
+
+
+@pytest.mark.parametrize("rows", [7, 1 << 16])
+def test_column_buffer_writes_what_extends_write(tmp_path, rows):
+    """Same rows, same order, same spills (row groups) as one extend per block; a read in
+    between sees every row committed."""
+    direct = Table("transmissions", TransmissionRecord, True, 100, lambda: tmp_path / "a")
+    held = Table("transmissions", TransmissionRecord, True, 100, lambda: tmp_path / "b")
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    buf = ColumnBuffer(held, rows=rows)
+    for i, cols in enumerate(_blocks(3, 60)):
+        direct.extend(**cols)
+        n = cols["t_us"].size
+        pos = buf.reserve(n)
+        for c, v in cols.items():
+            buf.cols[c][pos:pos + n] = v
+        buf.commit(n)
+        if i == 30:  # a read mid-run
+            assert held.frame().equals(direct.frame())
+    assert direct.spilled and held.spilled
+    sizes = [[len(next(iter(ch.values()))) for ch in t.iter_columns(["t_us"])]
+             for t in (direct, held)]
+    assert sizes[0] == sizes[1]
+    assert held.frame().equals(direct.frame())
+    assert held.count == direct.count
+
+
+def _run_frames(sets: dict) -> dict:
+    sim = Simulation(load_scenario(ROOT / "scenarios" / "highway.toml",
+                                   dict(sets, **{"sim.progress": False, "sim.seed": 3})))
+    try:
+        sim.run()
+        return sim.sinks.frames()
+    finally:
+        sim.close()
+
+
+def test_run_with_block_listener_equals_slot_listener(monkeypatch):
+    """A run where the MAC takes every resolved block at once gives the tables of one where
+    it takes the slots one by one (``on_slot`` per slot: the medium's fallback), whose trace
+    buffers are so small that they grow inside blocks and are written every few rows."""
+    sets = {"mobility.road_length_m": 600.0, "mobility.density_per_km": 100.0,
+            "sim.duration_s": 0.6, "sim.warmup_s": 0.2, "sim.trace_level": "full",
+            "mac.blind_retx": 1}
+    block = _run_frames(sets)
+    monkeypatch.delattr(mac_module.Sidelink, "on_block")
+    monkeypatch.setattr(medium_module, "TRACE_BUFFER_ROWS", 5)
+    slot = _run_frames(sets)
+    assert block.keys() == slot.keys()
+    for name in block:
+        assert block[name].equals(slot[name]), name
+    assert len(block["messages"]) > 0 and len(block["receptions"]) > 0
+
+
+def test_block_kernels_compile_at_setup():
+    """The block kernels are loaded for the run's argument types while the world is built."""
+    from sgcp_des.radio import reassembly_kernels
+
+    kernels = (reassembly_kernels.block_broadcasts, trace_kernels.tx_rows,
+               trace_kernels.rx_rows)
+    sim = Simulation(load_scenario(ROOT / "scenarios" / "highway.toml", {
+        "mobility.road_length_m": 600.0, "mobility.density_per_km": 100.0,
+        "sim.duration_s": 0.4, "sim.warmup_s": 0.1, "sim.trace_level": "full",
+        "sim.progress": False}))
+    if not hasattr(trace_kernels.tx_rows, "signatures"):
+        sim.close()
+        pytest.skip("NUMBA_DISABLE_JIT=1: nothing is compiled")
+    before = [len(k.signatures) for k in kernels]
+    sim.run()
+    sim.close()
+    assert min(before) >= 1
+    assert [len(k.signatures) for k in kernels] == before
