@@ -24,7 +24,6 @@ from .reassembly_kernels import (
     TRACED,
     block_broadcasts,
     broadcast_tb,
-    slot_broadcasts,
     take_rows,
 )
 from .types import TB, BlockOutcome, Packet, SlotOutcome
@@ -33,6 +32,17 @@ from .ue_mac import MacContext, MacMessage
 Receiver = Callable[[Packet, int], None]
 
 _NO_GOT = np.zeros((0, 0), dtype=bool)  # single-segment broadcasts keep no segment mask
+
+
+def _one_slot_block(out: SlotOutcome) -> BlockOutcome:
+    """``out`` as a block of one slot (its pairs in their order, TB ``tb_index[j]``)."""
+    ti = np.asarray(out.tb_index, dtype=np.int64)
+    return BlockOutcome(slots=np.array([int(out.slot)], dtype=np.int64), tbs=out.tbs,
+                        tb0=np.array([0, len(out.tbs)], dtype=np.int64),
+                        bounds=np.array([0, ti.size], dtype=np.int64), pair_tb=ti,
+                        tb_index=ti, rx=np.asarray(out.rx, dtype=np.int64),
+                        sinr_db=out.sinr_db, delivered=np.asarray(out.delivered, dtype=bool),
+                        cause=out.cause, distance_m=out.distance_m)
 
 
 class Reassembly:
@@ -65,7 +75,7 @@ class Reassembly:
         reassembly_kernels.warm_up()
 
     def _scratch_per_tb(self, n: int) -> None:
-        """Per-TB scratch of the one-pass slots (:meth:`_all_broadcast`) for ``n`` TBs: pool
+        """Per-TB scratch of the one-pass slots (:meth:`_block_broadcast`) for ``n`` TBs: pool
         row, flags and rows written, one array (one kernel argument) and a view of each."""
         self._per_tb = np.zeros((3, n), dtype=np.int64)
         self._rows_s, self._flags_s, self._counts_s = self._per_tb
@@ -125,7 +135,7 @@ class Reassembly:
                              tb_pairs[a:z + 1])
 
     def _block_broadcast(self, block: BlockOutcome) -> bool:
-        """:meth:`_all_broadcast` of every slot of the block in one pass
+        """The per-TB path of every slot of the block in one pass
         (:func:`block_broadcasts`) when every TB of the block is a single-segment broadcast
         (or of a message already final) and no radio has a callback (the caller checks
         that): nothing outside the MAC runs between the slots then, and the messages made
@@ -193,9 +203,9 @@ class Reassembly:
     def on_slot(self, outcome: SlotOutcome) -> None:
         """The medium resolved ``outcome.slot``: reassembly, delivery callbacks, HARQ."""
         slot = int(outcome.slot)
-        t_end = (slot + 1) * self.ctx.slot_us
         tbs = outcome.tbs
-        if not self.receivers and self._all_broadcast(outcome, t_end):
+        if (not self.receivers and outcome.tb_index.size == outcome.rx.size
+                and self._block_broadcast(_one_slot_block(outcome))):
             return
         if len(tbs) == 1:  # the common case: every pair belongs to the one TB
             rx_all = np.asarray(outcome.rx, dtype=np.int64)
@@ -241,65 +251,6 @@ class Reassembly:
         for msg in finals:
             if not msg.finalized and msg.outstanding == 0 and not msg.more:
                 self.finalize(msg)
-
-    def _all_broadcast(self, outcome: SlotOutcome, t_end: int) -> bool:
-        """:meth:`on_slot` in one compiled pass (:func:`slot_broadcasts`) when every TB of
-        the slot is a single-segment broadcast (or of a message already final) and no radio
-        has a callback: then no code outside the MAC runs between the TBs and the pass is
-        the per-TB path exactly. Returns False, having changed nothing, otherwise."""
-        tbs = outcome.tbs
-        if outcome.tb_index.size != outcome.rx.size:  # a medium giving no TB per pair
-            return False
-        msgs = self.ctx.msgs
-        found = [msgs.get(tb.packet) for tb in tbs]
-        for msg in found:
-            if msg is not None and not msg.finalized and (msg.unicast or msg.got is not None):
-                return False
-        n = len(tbs)
-        if self._per_tb.shape[1] < n:
-            self._scratch_per_tb(2 * n)
-        per_tb, rows_s, flags_s = self._per_tb, self._rows_s, self._flags_s
-        node_of = self.ctx.node_of_idx
-        finals: list[tuple[int, MacMessage]] = []
-        for i, tb in enumerate(tbs):
-            node = node_of.get(tb.tx)
-            if node is not None:
-                node.planned.pop(tb.slot, None)
-            msg = found[i]
-            if msg is None or msg.finalized:
-                rows_s[i] = -1
-                flags_s[i] = 0
-                continue
-            msg.outstanding -= 1
-            rows_s[i] = msg.row
-            flag = TRACED if msg.traced else 0
-            if msg.outstanding == 0 and not msg.more:
-                flag |= FINAL
-                finals.append((i, msg))
-            flags_s[i] = flag
-        pool_t = self._pool_t
-        cap = self.gains.capacity
-        if pool_t.shape[1] < cap:
-            self._grow_pool(cap, 0)
-            pool_t = self._pool_t
-        rows = self.rows
-        pos = rows.reserve(len(finals) * pool_t.shape[1])
-        self._copy_dests()
-        k = slot_broadcasts(outcome.tb_index, outcome.rx, outcome.delivered, outcome.cause,
-                            float(t_end), per_tb, n, pool_t, self._pool_f, self._pool_d,
-                            self.ctx.registry.node_arr, rows.dst, rows.t, rows.fail, pos)
-        if not finals:
-            return True
-        rows.fill(k)
-        counts = self._counts_s
-        free = self._free
-        for i, msg in finals:
-            self._forget(msg)
-            free.append(msg.row)
-            c = int(counts[i])
-            if c:
-                rows.commit(msg.packet, msg.drop, c)
-        return True
 
     @staticmethod
     def _at_dst(msg: MacMessage, rx: np.ndarray, ok: np.ndarray, cause: np.ndarray, a: int,

@@ -68,54 +68,23 @@ def take_rows(t_del, fail, dests, node_of, out_dst, out_t, out_fail, pos):
     return k - pos
 
 
-#: flags of a TB in :func:`slot_broadcasts`: its message is traced / final after it
+#: flags of a TB in :func:`block_broadcasts`: its message is traced / final after it
 TRACED, FINAL = 1, 2
-
-
-@njit(cache=True)
-def slot_broadcasts(tb_index, rx, ok, cause, t_end, per_tb, n_tb, t_pool, f_pool, d_pool,
-                    node_of, out_dst, out_t, out_fail, pos):
-    """One slot whose ``n_tb`` TBs are all single-segment broadcasts, in one pass: the pairs
-    ``(tb_index[j], rx[j], ok[j], cause[j])`` applied to the pool rows ``per_tb[0, i]`` of
-    the TBs' messages (-1: a TB to ignore) as :func:`broadcast_tb` does, then the rows of
-    every message final after its TB (``per_tb[1, i] & FINAL``; only traced messages have
-    destinations, so only they get rows) appended in TB order at ``pos`` by
-    :func:`take_rows`, ``per_tb[2, i]`` rows each, and their pool rows reset. Returns the
-    rows appended."""
-    rows = per_tb[0]
-    flags = per_tb[1]
-    for j in range(rx.size):
-        i = tb_index[j]
-        row = rows[i]
-        if row < 0:
-            continue
-        r = rx[j]
-        if ok[j]:
-            if np.isnan(t_pool[row, r]):
-                t_pool[row, r] = t_end
-        elif flags[i] & TRACED:
-            f_pool[row, r] = cause[j]
-    k = pos
-    for i in range(n_tb):
-        per_tb[2, i] = 0
-        if flags[i] & FINAL:  # an untraced message has no destinations: no rows
-            row = rows[i]
-            c = take_rows(t_pool[row], f_pool[row], d_pool[row], node_of, out_dst, out_t,
-                          out_fail, k)
-            per_tb[2, i] = c
-            k += c
-    return k - pos
 
 
 @njit(cache=True)
 def block_broadcasts(slots, slot_us, tb0, bounds, pair_tb, rx, ok, cause, per_tb, t_pool,
                      f_pool, d_pool, node_of, out_dst, out_t, out_fail, pos):
-    """:func:`slot_broadcasts` of every slot of a block in one call, slot by slot in slot
-    order: slot ``b`` (``slots[b]``, ending at ``(slots[b] + 1) slot_us`` us) holds the TBs
-    ``tb0[b] .. tb0[b+1]-1`` and the pairs ``bounds[b] .. bounds[b+1]-1`` (``pair_tb[j]``:
+    """Every slot of a block whose TBs are all single-segment broadcasts, in one call,
+    slot by slot in slot order: slot ``b`` (``slots[b]``, ending at ``(slots[b] + 1)
+    slot_us`` us) holds the TBs ``tb0[b] .. tb0[b+1]-1`` and the pairs
+    ``bounds[b] .. bounds[b+1]-1`` (``pair_tb[j]``:
     the pair's TB in the block); its pairs are applied, then the rows of its final messages
-    appended. ``per_tb`` as in :func:`slot_broadcasts`, indexed by the TB in the block.
-    Returns the rows appended."""
+    appended. ``per_tb[0, i]``: the pool row of TB ``i``'s message (-1: a TB to ignore);
+    ``per_tb[1, i]``: its flags (TRACED, FINAL: final after the TB; only traced messages
+    have destinations, so only they get rows, by :func:`take_rows`); ``per_tb[2, i]`` gets
+    the rows appended for it. A pair received sets the radio's delivery time if it has none;
+    a pair lost of a traced message records its cause. Returns the rows appended."""
     rows = per_tb[0]
     flags = per_tb[1]
     k = pos
@@ -165,8 +134,6 @@ def warm_up() -> None:
             broadcast_tb(t_pool[0], g, 0, f_pool[0], True, rx, ok, cause, 1.0,
                          np.zeros(1, dtype=np.int64))
     take_rows(t_pool[0], f_pool[0], d_pool[0], one, out_d, out_t, out_f, 0)
-    slot_broadcasts(one, rx, ok, cause, 1.0, np.zeros((3, 1), dtype=np.int64), 1, t_pool,
-                    f_pool, d_pool, one, out_d, out_t, out_f, 0)
     two = np.array([0, 1], dtype=np.int64)
     block_broadcasts(one, 1, two, two, _frozen(np.zeros(1, dtype=np.int64)), rx, ok, cause,
                      np.zeros((3, 1), dtype=np.int64), t_pool, f_pool, d_pool, one, out_d, out_t,

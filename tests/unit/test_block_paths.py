@@ -1,5 +1,5 @@
 """The block-at-once paths of the radio stack against their slot-by-slot / numpy references:
-the compiled block reassembly (:func:`block_broadcasts` vs :func:`slot_broadcasts` per slot),
+the compiled block reassembly (:func:`block_broadcasts` vs the one-TB kernels slot by slot),
 the trace row kernels (vs numpy masks and gathers), the trace column buffer (vs one extend
 per block, spills included), and a whole run with ``on_block`` vs ``on_slot`` per slot."""
 
@@ -20,7 +20,8 @@ from sgcp_des.radio.reassembly_kernels import (
     FINAL,
     TRACED,
     block_broadcasts,
-    slot_broadcasts,
+    broadcast_tb,
+    take_rows,
 )
 from sgcp_des.sim import Simulation
 from sgcp_des.trace import ColumnBuffer, Table, TransmissionRecord
@@ -61,7 +62,7 @@ def _pools(rng: np.random.Generator, n: int, width: int):
 
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n_slots=st.integers(1, 6), width=st.integers(1, 9))
-def test_block_broadcasts_is_slot_broadcasts_slot_by_slot(seed, n_slots, width):
+def test_block_broadcasts_is_the_per_tb_path_slot_by_slot(seed, n_slots, width):
     rng = np.random.default_rng(seed)
     tb0, per_tb, pair_tb, rx, ok, cause = _random_block(rng, n_slots, width)
     slots = np.sort(rng.choice(1000, n_slots, replace=False)).astype(np.int64)
@@ -77,15 +78,26 @@ def test_block_broadcasts_is_slot_broadcasts_slot_by_slot(seed, n_slots, width):
     per_a, per_b = per_tb.copy(), per_tb.copy()
     k_a = block_broadcasts(slots, slot_us, tb0, bounds, pair_tb, rx, ok, cause, per_a,
                            *pools_a, node_of, *out_a, 0)
+    # reference: slot by slot, each TB's pairs by the one-TB kernel, then the finals' rows
+    no_got = np.zeros((0, 0), dtype=bool)
     k_b = 0
+    t_b, f_b, d_b = pools_b
     for b in range(n_slots):
         a, z = tb0[b], tb0[b + 1]
-        p0, p1 = bounds[b], bounds[b + 1]
-        sub = per_b[:, a:z].copy()
-        k_b += slot_broadcasts(pair_tb[p0:p1] - a, rx[p0:p1], ok[p0:p1], cause[p0:p1],
-                               float((slots[b] + 1) * slot_us), sub, z - a, *pools_b,
-                               node_of, *out_b, k_b)
-        per_b[:, a:z] = sub
+        for i in range(a, z):
+            sel = pair_tb == i
+            row = per_b[0, i]
+            if row >= 0:
+                broadcast_tb(t_b[row], no_got, 0, f_b[row], bool(per_b[1, i] & TRACED),
+                             rx[sel], ok[sel], cause[sel], float((slots[b] + 1) * slot_us),
+                             np.zeros(max(int(sel.sum()), 1), dtype=np.int64))
+        for i in range(a, z):
+            per_b[2, i] = 0
+            if per_b[1, i] & FINAL:
+                row = per_b[0, i]
+                c = take_rows(t_b[row], f_b[row], d_b[row], node_of, *out_b, k_b)
+                per_b[2, i] = c
+                k_b += c
     assert k_a == k_b
     np.testing.assert_array_equal(per_a, per_b)
     for x, y in zip(pools_a + out_a, pools_b + out_b, strict=True):
