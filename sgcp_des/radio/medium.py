@@ -144,7 +144,11 @@ class Medium:
     :class:`~sgcp_des.radio.slot_interfaces.PerSlotSensing` instead hands them to its recorder
     slot by slot, S-RSSI in float64 dBm. ``listener`` (optional, a
     :class:`~sgcp_des.radio.types.SlotListener`) receives one :class:`SlotOutcome` per
-    resolved slot via ``on_slot``, in slot order.
+    resolved slot via ``on_slot``, in slot order, or, when it has ``on_block`` (a
+    :class:`~sgcp_des.radio.types.BlockListener`), one
+    :class:`~sgcp_des.radio.types.BlockOutcome` per resolved block instead. The trace rows
+    of resolved blocks wait in column buffers (:class:`~sgcp_des.trace.ColumnBuffer`) until
+    a table is read or a buffer is full.
 
     Counters: ``tbs_total``, ``busy_slots``, ``pairs_evaluated``, ``tbs_dropped`` (TBs of
     removed radios that never went on the air), ``resolve_blocks`` (vectorized blocks) and
