@@ -71,20 +71,23 @@ import simpy
 from .. import units
 from ..config import Scenario
 from ..rng import RngStreams
-from ..trace import TraceSinks
-from . import fading, physics
+from ..trace import ColumnBuffer, Table, TraceSinks
+from . import fading, physics, trace_kernels
 from .channel import noise_dbm
 from .phy import Phy
 from .registry import RADIO_REUSE_HOLD_US as RADIO_REUSE_HOLD_US
 from .registry import RadioRegistry
 from .slot_interfaces import MeanGains, PerSlotSensing, SensingSink
-from .types import BROADCAST, CAUSES, TB, SlotListener, SlotOutcome
+from .types import BROADCAST, CAUSES, TB, BlockOutcome, SlotListener, SlotOutcome
 
 _CAUSE_NAMES = np.array(CAUSES, dtype=object)
 
 #: Largest number of TBs resolved in one vectorized block (bounds the (TB x radio x
 #: subchannel) arrays: 256 x 400 x 10 doubles = 8 MB).
 MAX_BLOCK_TBS = 256
+
+#: Trace rows the medium holds back before it writes them to a table (one extend)
+TRACE_BUFFER_ROWS = 1 << 16
 
 #: Blocks of at least this many (TB, radio) pairs run the slot kernel's columns on all of
 #: numba's threads (``NUMBA_NUM_THREADS``); smaller ones stay on one thread, where the
@@ -110,6 +113,7 @@ class _Block:
     msg_id: np.ndarray  # (n,) the TB's packet
     tb_bytes: np.ndarray  # (n,)
     retx: np.ndarray  # (n,)
+    f: np.ndarray  # (8, n) the rows above it: tx, first, count, mcs, dst, msg_id, bytes, retx
 
 
 @dataclass(slots=True)
@@ -140,7 +144,11 @@ class Medium:
     :class:`~sgcp_des.radio.slot_interfaces.PerSlotSensing` instead hands them to its recorder
     slot by slot, S-RSSI in float64 dBm. ``listener`` (optional, a
     :class:`~sgcp_des.radio.types.SlotListener`) receives one :class:`SlotOutcome` per
-    resolved slot via ``on_slot``, in slot order.
+    resolved slot via ``on_slot``, in slot order, or, when it has ``on_block`` (a
+    :class:`~sgcp_des.radio.types.BlockListener`), one
+    :class:`~sgcp_des.radio.types.BlockOutcome` per resolved block instead. The trace rows
+    of resolved blocks wait in column buffers (:class:`~sgcp_des.trace.ColumnBuffer`) until
+    a table is read or a buffer is full.
 
     Counters: ``tbs_total``, ``busy_slots``, ``pairs_evaluated``, ``tbs_dropped`` (TBs of
     removed radios that never went on the air), ``resolve_blocks`` (vectorized blocks) and
@@ -158,6 +166,11 @@ class Medium:
         self.phy = phy
         self.gains = gains
         self.sinks = sinks
+        #: the trace rows of resolved blocks, written to the tables in large batches
+        self._tx_rows = ColumnBuffer(sinks["transmissions"], TRACE_BUFFER_ROWS)
+        self._rx_rows = ColumnBuffer(sinks["receptions"], TRACE_BUFFER_ROWS)
+        self._cause_codes: np.ndarray | None = None
+        trace_kernels.warm_up()
         self.sensing = sensing
         self.listener = listener
         #: the run's fading key (:mod:`~sgcp_des.radio.fading`): two 32-bit words as uint64
@@ -378,7 +391,7 @@ class Medium:
             raise ValueError(f"TB MCS {tb.mcs} outside 0..{self.phy.max_mcs}")
         tb.tb_id = self._next_tb_id
         self._next_tb_id += 1
-        tb.power_dbm = self.tb_power_dbm(tb.subch_count)
+        tb.power_dbm = self._power_of_l[tb.subch_count]  # tb_power_dbm (1 <= count <= K)
         lst = self._slots.get(slot)
         if lst is None:
             lst = self._slots[slot] = []
@@ -470,8 +483,7 @@ class Medium:
             return None
         self._heap = [s for s in self._heap if s != int(slot)]
         heapq.heapify(self._heap)
-        outs = self._resolve_block([(int(slot), tbs)])
-        return outs[0]
+        return self._resolve_block([(int(slot), tbs)]).outcome(0)
 
     def _profile_id(self, first: int, count: int, mcs: int) -> int:
         """Id of the TB profile (own subchannels, emission mask, power per subchannel in mW,
@@ -503,9 +515,10 @@ class Medium:
         self._pid_lut[first, count, mcs] = pid
         return pid
 
-    def _resolve_block(self, block: list[tuple[int, list[TB]]]) -> list[SlotOutcome]:
+    def _resolve_block(self, block: list[tuple[int, list[TB]]]) -> BlockOutcome:
         """Resolve the slots of ``block`` (ascending, each with its TBs) in one compiled pass;
-        update link estimates, counters, trace and sensing; call the listener."""
+        update link estimates, counters, trace and sensing; call the listener (its
+        ``on_block`` when it has one, else its ``on_slot`` per slot)."""
         blk = self._gather(block)
         res = self._physics(blk)
         # the pair arrays go to the trace uncopied and to the listener as slices: read-only
@@ -518,19 +531,19 @@ class Medium:
         self.resolve_blocks += 1
         self._trace(blk, res)
         self._sense(blk, res)
-        pb, tb0 = res.bounds, blk.tb0.tolist()
-        slots = blk.slots.tolist()
-        outs = [SlotOutcome(slot=slots[b], tbs=blk.tbs[tb0[b]:tb0[b + 1]],
-                            tb_index=res.local[pb[b]:pb[b + 1]],
-                            rx=res.rx[pb[b]:pb[b + 1]], sinr_db=res.sinr_db[pb[b]:pb[b + 1]],
-                            delivered=res.delivered[pb[b]:pb[b + 1]],
-                            cause=res.cause[pb[b]:pb[b + 1]],
-                            distance_m=res.dist_m[pb[b]:pb[b + 1]])
-                for b in range(len(slots))]
-        if self.listener is not None:
-            for out in outs:
-                self.listener.on_slot(out)
-        return outs
+        bo = BlockOutcome(slots=blk.slots, tbs=blk.tbs, tb0=blk.tb0,
+                          bounds=np.array(res.bounds, dtype=np.int64), pair_tb=res.pi,
+                          tb_index=res.local, rx=res.rx, sinr_db=res.sinr_db,
+                          delivered=res.delivered, cause=res.cause, distance_m=res.dist_m)
+        listener = self.listener
+        if listener is not None:
+            on_block = getattr(listener, "on_block", None)
+            if on_block is not None:
+                on_block(bo)
+            else:
+                for b in range(bo.slots.size):
+                    listener.on_slot(bo.outcome(b))
+        return bo
 
     def _gather(self, block: list[tuple[int, list[TB]]]) -> _Block:
         """One Python pass over the TBs of ``block`` into per-TB arrays (one comprehension,
@@ -554,7 +567,7 @@ class Medium:
         return _Block(slots=np.array([s for s, _ in block], dtype=np.int64), tbs=tbs_all,
                       tb0=tb0, tx=tx, pid=pid, mcs=mcs, dst=f[4], si=si, fad_rows=fad_rows,
                       first=first, count=count, msg_id=f[5],
-                      tb_bytes=f[6], retx=f[7])
+                      tb_bytes=f[6], retx=f[7], f=f)
 
     def _physics(self, blk: _Block) -> _Resolved:
         """The compiled slot physics of the block (:func:`~sgcp_des.radio.physics.
@@ -599,52 +612,58 @@ class Medium:
     def _trace(self, blk: _Block, res: _Resolved) -> None:
         """One transmissions row per TB (t_us = slot start) and one receptions row per
         evaluated pair within the reporting range (t_us = slot end), for the slots that end
-        at or after the warm-up."""
-        slots, tbs, si, tx = blk.slots, blk.tbs, blk.si, blk.tx
-        pi, rx, sinr_db, delivered = res.pi, res.rx, res.sinr_db, res.delivered
-        cause, dist = res.cause, res.dist_m
-        tab = self.sinks["transmissions"]
-        rtab = self.sinks["receptions"]
-        if not (tab.enabled or rtab.enabled):
+        at or after the warm-up; written by one compiled pass each into the tables' column
+        buffers (:mod:`~sgcp_des.radio.trace_kernels`)."""
+        txb, rxb = self._tx_rows, self._rx_rows
+        if not (txb.enabled or rxb.enabled):
             return
-        slot_us = self.slot_us
+        slots, tbs = blk.slots, blk.tbs
+        slot_us, warm = self.slot_us, self._warmup_us
         # slots ascend: the last decides whether any is warm, the first whether all are
-        if (int(slots[-1]) + 1) * slot_us < self._warmup_us:
+        if (int(slots[-1]) + 1) * slot_us < warm:
             return
-        all_warm = (int(slots[0]) + 1) * slot_us >= self._warmup_us
-        t_end = (slots + 1) * slot_us
+        all_warm = (int(slots[0]) + 1) * slot_us >= warm
         nodes = self.registry.node_arr
         # category codes in each sink's vocabulary: one lookup per TB, none per pair
         types = [t.packet.msg_type for t in tbs]
-        msg_id = blk.msg_id
-        tsel = (t_end >= self._warmup_us)[si]
-        if tab.enabled:
-            cols = dict(t_us=slots[si] * slot_us, slot=slots[si], tx=nodes[tx], msg_id=msg_id,
-                        msg_type=tab.category_lut("msg_type", types), subch_first=blk.first,
-                        subch_count=blk.count, tb_bytes=blk.tb_bytes, mcs=blk.mcs,
-                        retx=blk.retx)
-            if not all_warm:
-                cols = {k: v[tsel] for k, v in cols.items()}
-            tab.extend(**cols)
-        if rtab.enabled and pi.size:
-            sel: slice | np.ndarray
-            if all_warm and res.max_dist_m <= self._report_range_m:
-                sel = slice(None)  # every pair: no masked copies
-            else:
-                mask = dist <= self._report_range_m
-                if not all_warm:
-                    mask &= tsel[pi]
-                if not mask.any():
+        if txb.enabled:
+            tab = txb.table
+            pos = txb.reserve(len(tbs))
+            c = txb.cols  # (after reserve, which may grow them)
+            txb.commit(trace_kernels.tx_rows(
+                slots, blk.si, blk.f, nodes, tab.category_lut("msg_type", types), slot_us, warm,
+                all_warm, c["t_us"], c["slot"], c["tx"], c["msg_id"], c["msg_type"],
+                c["subch_first"], c["subch_count"], c["tb_bytes"], c["mcs"], c["retx"], pos))
+        if rxb.enabled and res.pi.size:
+            rtab = rxb.table
+            every = all_warm and res.max_dist_m <= self._report_range_m
+            codes = rtab.known_codes("msg_type", types)
+            if codes is None:  # a new type: coded only if the block has rows for it, as before
+                if not (every or self._any_rows(blk, res, all_warm)):
                     return
-                sel = mask
-            p = pi[sel]
-            sp = si[p]
-            rtab.extend(t_us=t_end[sp], slot=slots[sp], tx=nodes[tx[p]],
-                        rx=nodes[rx[sel]], msg_id=msg_id[p],
-                        msg_type=rtab.category_lut("msg_type", types)[p],
-                        distance_m=dist[sel], sinr_db=sinr_db[sel],
-                        delivered=delivered[sel],
-                        cause=rtab.category_lut("cause", _CAUSE_NAMES)[cause[sel]])
+                codes = rtab.category_lut("msg_type", types)
+            pos = rxb.reserve(res.pi.size)
+            c = rxb.cols
+            rxb.commit(trace_kernels.rx_rows(
+                res.pi, blk.si, slots, blk.f, nodes, codes, self._cause_lut(rtab), res.rx,
+                res.dist_m, res.sinr_db, res.delivered, res.cause, slot_us, warm,
+                self._report_range_m, every, c["t_us"], c["slot"], c["tx"], c["rx"],
+                c["msg_id"], c["msg_type"], c["distance_m"], c["sinr_db"], c["delivered"],
+                c["cause"], pos))
+
+    def _any_rows(self, blk: _Block, res: _Resolved, all_warm: bool) -> bool:
+        """Whether some pair of the block is within the reporting range and warm."""
+        mask = res.dist_m <= self._report_range_m
+        if not all_warm:
+            mask &= ((blk.slots + 1) * self.slot_us >= self._warmup_us)[blk.si][res.pi]
+        return bool(mask.any())
+
+    def _cause_lut(self, rtab: Table) -> np.ndarray:
+        """The receptions table's codes of CAUSES (known from the start: made once)."""
+        lut = self._cause_codes
+        if lut is None:
+            lut = self._cause_codes = rtab.category_lut("cause", _CAUSE_NAMES)
+        return lut
 
     def counters(self) -> dict[str, int]:
         """The medium's counters as a dict."""

@@ -19,13 +19,30 @@ import numpy as np
 from . import reassembly_kernels
 from .channel import GainModel
 from .message_rows import MessageRows
-from .reassembly_kernels import FINAL, TRACED, broadcast_tb, slot_broadcasts, take_rows
-from .types import TB, Packet, SlotOutcome
+from .reassembly_kernels import (
+    FINAL,
+    TRACED,
+    block_broadcasts,
+    broadcast_tb,
+    take_rows,
+)
+from .types import TB, BlockOutcome, Packet, SlotOutcome
 from .ue_mac import MacContext, MacMessage
 
 Receiver = Callable[[Packet, int], None]
 
 _NO_GOT = np.zeros((0, 0), dtype=bool)  # single-segment broadcasts keep no segment mask
+
+
+def _one_slot_block(out: SlotOutcome) -> BlockOutcome:
+    """``out`` as a block of one slot (its pairs in their order, TB ``tb_index[j]``)."""
+    ti = np.asarray(out.tb_index, dtype=np.int64)
+    return BlockOutcome(slots=np.array([int(out.slot)], dtype=np.int64), tbs=out.tbs,
+                        tb0=np.array([0, len(out.tbs)], dtype=np.int64),
+                        bounds=np.array([0, ti.size], dtype=np.int64), pair_tb=ti,
+                        tb_index=ti, rx=np.asarray(out.rx, dtype=np.int64),
+                        sinr_db=out.sinr_db, delivered=np.asarray(out.delivered, dtype=bool),
+                        cause=out.cause, distance_m=out.distance_m)
 
 
 class Reassembly:
@@ -38,7 +55,6 @@ class Reassembly:
         self.rows = rows
         self.on_nack = on_nack
         self.receivers: dict[int, Receiver] = {}  # radio index -> callback
-        self._has_cb = np.zeros(64, dtype=bool)
         #: traced destinations per source radio (:meth:`_dest_matrix`), None: to compute
         self._dests: np.ndarray | None = None
         #: the reception pool: one row per broadcast message in flight, one column per radio
@@ -49,11 +65,17 @@ class Reassembly:
         self._pool_d = np.zeros((0, 0), dtype=bool)  # traced destination (radio index)
         self._scratch_per_tb(16)
         self._free: list[int] = []  # free rows of the pool
+        #: pool rows whose traced destinations are still to be copied from ``_dests`` (the
+        #: matrix of their first transmission) and their source radios: copied all at once
+        #: (:meth:`_copy_dests`) before the pool's destinations are read or the matrix is
+        #: replaced
+        self._todo_rows: list[int] = []
+        self._todo_src: list[int] = []
         self._scratch = np.zeros(64, dtype=np.int64)  # radios completing a packet, per TB
         reassembly_kernels.warm_up()
 
     def _scratch_per_tb(self, n: int) -> None:
-        """Per-TB scratch of the one-pass slots (:meth:`_all_broadcast`) for ``n`` TBs: pool
+        """Per-TB scratch of the one-pass slots (:meth:`_block_broadcast`) for ``n`` TBs: pool
         row, flags and rows written, one array (one kernel argument) and a view of each."""
         self._per_tb = np.zeros((3, n), dtype=np.int64)
         self._rows_s, self._flags_s, self._counts_s = self._per_tb
@@ -61,86 +83,65 @@ class Reassembly:
     # ------------------------------------------------------------------ radios
     def add_radio(self, idx: int) -> None:
         """Radio ``idx`` joined (listening or not)."""
-        if idx >= self._has_cb.size:
-            grown = np.zeros(max(idx + 1, 2 * self._has_cb.size), dtype=bool)
-            grown[:self._has_cb.size] = self._has_cb
-            self._has_cb = grown
         self.listening_changed()
 
     def remove_radio(self, idx: int) -> None:
         """Radio ``idx`` left: no more callbacks for it."""
         self.receivers.pop(idx, None)
-        if idx < self._has_cb.size:
-            self._has_cb[idx] = False
         self.listening_changed()
 
     def listening_changed(self) -> None:
         """Forget the traced destinations (listening radios, radios or positions changed:
         call it after every change of the gain model's distances)."""
+        self._copy_dests()
         self._dests = None
+
+    def _copy_dests(self) -> None:
+        """Copy the traced destinations of the pool rows waiting for them from the matrix
+        they were fixed with (one gather for all)."""
+        rows = self._todo_rows
+        if not rows:
+            return
+        mat = self._dests
+        assert mat is not None  # rows wait only while their matrix is the current one
+        self._pool_d[rows, :mat.shape[1]] = mat[self._todo_src]
+        self._todo_rows, self._todo_src = [], []
 
     def set_receiver(self, idx: int, callback: Receiver | None) -> None:
         """The receive callback of radio ``idx`` (None: none)."""
         if callback is None:
             self.receivers.pop(idx, None)
-            self._has_cb[idx] = False
         else:
             self.receivers[idx] = callback
-            self._has_cb[idx] = True
 
     # ------------------------------------------------------------------ reception
-    def on_slot(self, outcome: SlotOutcome) -> None:
-        """The medium resolved ``outcome.slot``: reassembly, delivery callbacks, HARQ."""
-        slot = int(outcome.slot)
-        t_end = (slot + 1) * self.ctx.slot_us
-        tbs = outcome.tbs
-        if not self.receivers and self._all_broadcast(outcome, t_end):
+    def on_block(self, block: BlockOutcome) -> None:
+        """The medium resolved the slots of ``block``: :meth:`on_slot` of each in slot order,
+        or all in one compiled pass (:meth:`_block_broadcast`) when that gives the same.
+        While a radio has a callback, each slot takes the general path on the block's
+        arrays (its pairs are TB-major, so each TB's pairs are one range of them)."""
+        if not self.receivers and self._block_broadcast(block):
             return
-        if len(tbs) == 1:  # the common case: every pair belongs to the one TB
-            rx_all = np.asarray(outcome.rx, dtype=np.int64)
-            ok_all = np.asarray(outcome.delivered, dtype=bool)
-            cause_all = np.asarray(outcome.cause)
-            bounds = [0, rx_all.size]
-        else:  # the pairs of each TB together, in pair order (the medium's order is so)
-            ti = np.asarray(outcome.tb_index, dtype=np.int64)
-            rx_all = np.asarray(outcome.rx, dtype=np.int64)
-            ok_all = np.asarray(outcome.delivered, dtype=bool)
-            cause_all = np.asarray(outcome.cause)
-            if ti.size > 1 and not (ti[1:] >= ti[:-1]).all():
-                order = np.argsort(ti, kind="stable")
-                ti, rx_all, ok_all, cause_all = (ti[order], rx_all[order], ok_all[order],
-                                                 cause_all[order])
-            bounds = np.searchsorted(ti, np.arange(len(tbs) + 1)).tolist()
-        finals: list[MacMessage] = []
-        node_of, msgs = self.ctx.node_of_idx, self.ctx.msgs
-        for i, tb in enumerate(tbs):
-            node = node_of.get(tb.tx)
-            if node is not None:
-                node.planned.pop(tb.slot, None)
-            msg = msgs.get(tb.packet)
-            if msg is None or msg.finalized:
+        tb_pairs: list[int] | None = None
+        tb0, slots, tbs = block.tb0.tolist(), block.slots.tolist(), block.tbs
+        for b, slot in enumerate(slots):
+            if not self.receivers:  # (callbacks may have changed that)
+                self.on_slot(block.outcome(b))
                 continue
-            msg.outstanding -= 1
-            a, b = bounds[i], bounds[i + 1]
-            if not msg.unicast:
-                self.rx_broadcast(msg, tb, rx_all[a:b], ok_all[a:b], cause_all[a:b], t_end)
-            elif self.rx_unicast(msg, tb, self._at_dst(msg, rx_all, ok_all, cause_all, a, b),
-                                 t_end):
-                self.on_nack(msg, tb)
-            if msg.outstanding == 0 and not msg.more:
-                finals.append(msg)
-        for msg in finals:
-            if not msg.finalized and msg.outstanding == 0 and not msg.more:
-                self.finalize(msg)
+            if tb_pairs is None:
+                tb_pairs = np.searchsorted(block.pair_tb, np.arange(len(tbs) + 1)).tolist()
+            a, z = tb0[b], tb0[b + 1]
+            self._slot_pairs(slot, tbs[a:z], block.rx, block.delivered, block.cause,
+                             tb_pairs[a:z + 1])
 
-    def _all_broadcast(self, outcome: SlotOutcome, t_end: int) -> bool:
-        """:meth:`on_slot` in one compiled pass (:func:`slot_broadcasts`) when every TB of
-        the slot is a single-segment broadcast (or of a message already final) and no radio
-        has a callback: then no code outside the MAC runs between the TBs and the pass is
-        the per-TB path exactly. Returns False, having changed nothing, otherwise."""
-        tbs = outcome.tbs
-        if outcome.tb_index.size != outcome.rx.size:  # a medium giving no TB per pair
-            return False
+    def _block_broadcast(self, block: BlockOutcome) -> bool:
+        """The per-TB path of every slot of the block in one pass
+        (:func:`block_broadcasts`) when every TB of the block is a single-segment broadcast
+        (or of a message already final) and no radio has a callback (the caller checks
+        that): nothing outside the MAC runs between the slots then, and the messages made
+        final in a slot are forgotten before the next slot's TBs are looked up, as slot by
+        slot. Returns False, having changed nothing, otherwise."""
+        tbs = block.tbs
         msgs = self.ctx.msgs
         found = [msgs.get(tb.packet) for tb in tbs]
         for msg in found:
@@ -167,7 +168,14 @@ class Reassembly:
             if msg.outstanding == 0 and not msg.more:
                 flag |= FINAL
                 finals.append((i, msg))
+                self._forget(msg)  # a later TB of it in the block: as after its slot
             flags_s[i] = flag
+        return self._apply_block(block, per_tb, finals)
+
+    def _apply_block(self, block: BlockOutcome, per_tb: np.ndarray,
+                     finals: list[tuple[int, MacMessage]]) -> bool:
+        """The compiled pass of :meth:`_block_broadcast` and the rows of its final messages
+        (already forgotten), in TB order."""
         pool_t = self._pool_t
         cap = self.gains.capacity
         if pool_t.shape[1] < cap:
@@ -175,21 +183,74 @@ class Reassembly:
             pool_t = self._pool_t
         rows = self.rows
         pos = rows.reserve(len(finals) * pool_t.shape[1])
-        k = slot_broadcasts(outcome.tb_index, outcome.rx, outcome.delivered, outcome.cause,
-                            float(t_end), per_tb, n, pool_t, self._pool_f, self._pool_d,
-                            self.ctx.registry.node_arr, rows.dst, rows.t, rows.fail, pos)
+        self._copy_dests()
+        k = block_broadcasts(block.slots, self.ctx.slot_us, block.tb0, block.bounds,
+                             block.pair_tb, block.rx, block.delivered, block.cause, per_tb,
+                             pool_t, self._pool_f, self._pool_d, self.ctx.registry.node_arr,
+                             rows.dst, rows.t, rows.fail, pos)
         if not finals:
             return True
         rows.fill(k)
         counts = self._counts_s
         free = self._free
         for i, msg in finals:
-            self._forget(msg)
             free.append(msg.row)
             c = int(counts[i])
             if c:
                 rows.commit(msg.packet, msg.drop, c)
         return True
+
+    def on_slot(self, outcome: SlotOutcome) -> None:
+        """The medium resolved ``outcome.slot``: reassembly, delivery callbacks, HARQ."""
+        slot = int(outcome.slot)
+        tbs = outcome.tbs
+        if (not self.receivers and outcome.tb_index.size == outcome.rx.size
+                and self._block_broadcast(_one_slot_block(outcome))):
+            return
+        if len(tbs) == 1:  # the common case: every pair belongs to the one TB
+            rx_all = np.asarray(outcome.rx, dtype=np.int64)
+            ok_all = np.asarray(outcome.delivered, dtype=bool)
+            cause_all = np.asarray(outcome.cause)
+            bounds = [0, rx_all.size]
+        else:  # the pairs of each TB together, in pair order (the medium's order is so)
+            ti = np.asarray(outcome.tb_index, dtype=np.int64)
+            rx_all = np.asarray(outcome.rx, dtype=np.int64)
+            ok_all = np.asarray(outcome.delivered, dtype=bool)
+            cause_all = np.asarray(outcome.cause)
+            if ti.size > 1 and not (ti[1:] >= ti[:-1]).all():
+                order = np.argsort(ti, kind="stable")
+                ti, rx_all, ok_all, cause_all = (ti[order], rx_all[order], ok_all[order],
+                                                 cause_all[order])
+            bounds = np.searchsorted(ti, np.arange(len(tbs) + 1)).tolist()
+        self._slot_pairs(slot, tbs, rx_all, ok_all, cause_all, bounds)
+
+    def _slot_pairs(self, slot: int, tbs: list[TB], rx_all: np.ndarray, ok_all: np.ndarray,
+                    cause_all: np.ndarray, bounds: list[int]) -> None:
+        """The general path of :meth:`on_slot`: the pairs of the slot's TB ``i`` are
+        ``bounds[i] .. bounds[i+1]-1`` of the pair arrays (receiver radio, delivered, loss
+        cause)."""
+        t_end = (slot + 1) * self.ctx.slot_us
+        finals: list[MacMessage] = []
+        node_of, msgs = self.ctx.node_of_idx, self.ctx.msgs
+        for i, tb in enumerate(tbs):
+            node = node_of.get(tb.tx)
+            if node is not None:
+                node.planned.pop(tb.slot, None)
+            msg = msgs.get(tb.packet)
+            if msg is None or msg.finalized:
+                continue
+            msg.outstanding -= 1
+            a, b = bounds[i], bounds[i + 1]
+            if not msg.unicast:
+                self.rx_broadcast(msg, tb, rx_all[a:b], ok_all[a:b], cause_all[a:b], t_end)
+            elif self.rx_unicast(msg, tb, self._at_dst(msg, rx_all, ok_all, cause_all, a, b),
+                                 t_end):
+                self.on_nack(msg, tb)
+            if msg.outstanding == 0 and not msg.more:
+                finals.append(msg)
+        for msg in finals:
+            if not msg.finalized and msg.outstanding == 0 and not msg.more:
+                self.finalize(msg)
 
     @staticmethod
     def _at_dst(msg: MacMessage, rx: np.ndarray, ok: np.ndarray, cause: np.ndarray, a: int,
@@ -257,13 +318,13 @@ class Reassembly:
         row = msg.row
         k = broadcast_tb(self._pool_t[row], got, int(tb.seg), self._pool_f[row], msg.traced,
                          rx, ok, cause, float(t_end), self._scratch)
-        if k == 0 or not self.receivers:
+        receivers = self.receivers
+        if k == 0 or not receivers:
             return
-        new = self._scratch[:k].copy()
-        hc = self._has_cb
-        with_cb = new[(new < hc.size) & hc[np.minimum(new, hc.size - 1)]]
+        # the radios with a callback, fixed before any is called (a callback may change them)
+        with_cb = [r for r in self._scratch[:k].tolist() if r in receivers]
         for r in with_cb:
-            self.deliver(int(r), msg.packet, t_end)
+            self.deliver(r, msg.packet, t_end)
 
     # ------------------------------------------------------------------ tracing
     def finalize(self, msg: MacMessage) -> None:
@@ -281,6 +342,7 @@ class Reassembly:
             self.rows.unicast(msg.packet, msg.t_done, msg.drop, msg.fail_dst)
             return
         self.ensure_dests(msg)
+        self._copy_dests()
         row = msg.row
         rows = self.rows
         pos = rows.reserve(self._pool_d.shape[1])
@@ -323,10 +385,10 @@ class Reassembly:
         if msg.n_seg > 1:
             msg.got = np.zeros((msg.n_seg, cap), dtype=bool)
         if msg.traced:  # no message rows: no destinations needed
-            mat = self._dests
-            if mat is None:
-                mat = self._dest_matrix()
-            self._pool_d[msg.row, :mat.shape[1]] = mat[msg.node.idx]
+            if self._dests is None:
+                self._dest_matrix()
+            self._todo_rows.append(msg.row)  # copied from the matrix before it is read
+            self._todo_src.append(msg.node.idx)
 
     def _dest_matrix(self) -> np.ndarray:
         """``(cap, cap)`` bool: ``[s, r]`` radio ``r`` listens, is within the reporting range
@@ -352,6 +414,7 @@ class Reassembly:
             add = max(add, n, 16)
         if cols == c and add == 0:
             return
+        self._copy_dests()
         t = np.full((n + add, cols), np.nan)
         f = np.full((n + add, cols), -1, dtype=np.int16)
         d = np.zeros((n + add, cols), dtype=bool)
