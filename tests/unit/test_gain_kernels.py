@@ -1,12 +1,19 @@
-"""The row ranges of the threaded mean-gain refresh against a brute-force count."""
+"""The row ranges of the threaded mean-gain refresh against a brute-force count; the row of an
+added radio against the closed forms."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from sgcp_des.config import ChannelConfig
+from sgcp_des.radio.channel import GainModel
 from sgcp_des.radio.gain_kernels import _row_ranges
+from sgcp_des.rng import RngStreams
 
 
 @settings(max_examples=60, deadline=None)
@@ -29,3 +36,70 @@ def test_row_ranges_cover_the_rows_and_count_the_draws_before_each(na, parts, se
     for p in range(parts):
         pairs = sum(na - 1 - i for i in range(bounds[p], bounds[p + 1]))
         assert pairs <= total / parts + max(na - 1, 0)
+
+
+def _reference_row(idx: int, pos: np.ndarray, h: np.ndarray, shadow: np.ndarray,
+                   others: list[int], slope: float, fc_ghz: float, wrap_m: float | None,
+                   g_ant_db: float) -> dict[int, tuple[float, float, float]]:
+    """``(distance m, mean gain dB, linear gain)`` of radio ``idx`` towards each of
+    ``others``, from the closed forms in plain Python: ring distance ``min(|dx| mod L,
+    L - |dx| mod L)``, ``d_3D = sqrt(d^2 + dh^2)``, ``PL = 32.4 + slope log10(max(d_3D, 1 m))
+    + 20 log10(f_c)``, ``G = -PL - S + G_tx + G_rx``."""
+    out = {}
+    for j in others:
+        dx = abs(float(pos[idx, 0]) - float(pos[j, 0]))
+        if wrap_m is not None:
+            dx = math.fmod(dx, wrap_m)
+            dx = min(dx, wrap_m - dx)
+        d = math.sqrt(dx * dx + (float(pos[idx, 1]) - float(pos[j, 1])) ** 2)
+        d3 = math.sqrt(d * d + (float(h[idx]) - float(h[j])) ** 2)
+        pl = 32.4 + slope * math.log10(max(d3, 1.0)) + 20.0 * math.log10(fc_ghz)
+        g = -pl - float(shadow[idx, j]) + g_ant_db
+        out[j] = (d, g, 10.0 ** (g / 10.0))
+    return out
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), model=st.sampled_from(["umi-los", "highway-los"]),
+       wrap=st.booleans(), n=st.integers(1, 12))
+def test_added_radio_row_matches_the_closed_forms(seed, model, wrap, n) -> None:
+    """Right after ``GainModel.add`` (the compiled ``refresh_row``), the new radio's row and
+    column hold the path loss, shadowing and antenna gains of the closed forms evaluated in
+    plain Python, both ways round (reciprocal), with its own diagonal decoupled; radios
+    removed before stay decoupled; the shadowing draws have the configured spread."""
+    cfg = ChannelConfig(pathloss=model, antenna_gain_tx_db=2.0, antenna_gain_rx_db=1.0)
+    wrap_m = 700.0 if wrap else None
+    g = GainModel(cfg, RngStreams(seed), capacity=2, wrap_length_m=wrap_m)
+    assert g._compiled_refresh()
+    rng = np.random.default_rng(seed)
+    slope = {"umi-los": 21.0, "highway-los": 20.0}[model]
+    present: list[int] = []
+    for i in range(n):
+        if i == 2 and present:  # a removed radio stays out of every later row
+            g.remove(present.pop(0))
+        g.add(i, rng.uniform(0, 1000, 2), float(rng.choice([1.5, 3.0])))
+        ref = _reference_row(i, g.positions, g.heights_m, g.shadowing_db, present, slope,
+                             cfg.carrier_ghz, wrap_m, 3.0)
+        for j, (d, gain_db, lin) in ref.items():
+            for a, b in ((i, j), (j, i)):
+                assert g.distance_m[a, b] == pytest.approx(d, rel=1e-12, abs=1e-9)
+                assert g.mean_gain_db[a, b] == pytest.approx(gain_db, rel=1e-12)
+                assert g.mean_gain_lin[a, b] == pytest.approx(lin, rel=1e-11)
+            assert g.shadowing_db[i, j] == g.shadowing_db[j, i]
+        assert g.distance_m[i, i] == 0.0
+        assert g.mean_gain_db[i, i] == -np.inf and g.mean_gain_lin[i, i] == 0.0
+        gone = np.flatnonzero(~g.alive[:g.capacity])
+        assert np.all(g.mean_gain_lin[i, gone] == 0.0) and np.all(g.mean_gain_lin[gone, i] == 0.0)
+        present.append(i)
+
+
+def test_added_rows_shadowing_spread() -> None:
+    """The shadowing an added radio draws towards the present ones is N(0, sigma^2): over
+    many pairs its sample spread is sigma (4 dB) within sampling error."""
+    cfg = ChannelConfig(pathloss="highway-los", shadowing_std_db=4.0)
+    g = GainModel(cfg, RngStreams(3), capacity=8)
+    rng = np.random.default_rng(3)
+    for i in range(120):
+        g.add(i, rng.uniform(0, 1000, 2), 1.5)
+    s = g.shadowing_db[:120, :120][np.triu_indices(120, 1)]
+    assert abs(float(np.std(s)) - 4.0) < 0.15 and abs(float(np.mean(s))) < 0.15
