@@ -23,6 +23,7 @@ from ..units import ms_to_slots
 from .sensing_database import N_PRIORITIES, SensingDatabase
 from .sensing_kernels import (
     N_TH,
+    busy_rows,
     nth_candidate,
     pick_row,
     reservation_block,
@@ -99,6 +100,7 @@ def _threshold_vector(db: SensingDatabase, rsrp_threshold_dbm: float, prio_tx: i
         th_rx = np.zeros(N_TH, dtype=np.float32)
         if key is not None:
             th_rx[1:] = thresholds_for(th_list, np.arange(1, N_TH), key[1])
+        th_rx.flags.writeable = False  # shared by every later selection
         db.threshold_vectors[key] = th_rx
     return th_rx, per_pair, 0.0 if per_pair else float(rsrp_threshold_dbm)
 
@@ -199,14 +201,6 @@ def select_candidates(db: SensingDatabase, radio: int, n_slot_now: int, n_subch_
 
 
 _EMPTY = np.zeros(0, dtype=np.int64)
-
-
-def busy_rows(busy: np.ndarray, slot0: int, n_rows: int) -> np.ndarray:
-    """Which of the ``n_rows`` slots from ``slot0`` are in ``busy`` (absolute slots)."""
-    out = np.zeros(n_rows, dtype=bool)
-    b = busy - slot0
-    out[b[(b >= 0) & (b < n_rows)]] = True
-    return out
 
 
 def thresholds_for(th_list: Sequence[float], prio_rx: np.ndarray, prio_tx: int) -> np.ndarray:

@@ -578,10 +578,7 @@ def select_mask(own_any_row, own_tags, periods, e_int, e_rtx, e_rsrp_row, n_e, a
         if in_pool[y] and not excl[y]:
             kept += n_starts
     reset = kept < x_needed
-    busy_row = np.zeros(rows, dtype=np.bool_)
-    for b in busy:
-        if 0 <= b - (n + t1) < rows:
-            busy_row[b - (n + t1)] = True
+    busy_row = busy_rows(busy, n + t1, rows)
     allowed = np.empty(rows, dtype=np.bool_)
     for y in range(rows):
         allowed[y] = in_pool[y] and not busy_row[y] and (reset or not excl[y])
@@ -589,6 +586,17 @@ def select_mask(own_any_row, own_tags, periods, e_int, e_rtx, e_rsrp_row, n_e, a
                               t2, p_tx, n_j, L, th_rx, use_margin, N_TH, rri_max)
     mask, th, steps = candidate_mask(block, allowed, th0, step_db, x_needed)
     return mask, th, steps, reset
+
+
+@njit(cache=True)
+def busy_rows(busy, slot0, rows):
+    """Which of the ``rows`` slots from ``slot0`` are in ``busy`` (absolute slots): bool
+    (rows,)."""
+    out = np.zeros(rows, dtype=np.bool_)
+    for b in busy:
+        if 0 <= b - slot0 < rows:
+            out[b - slot0] = True
+    return out
 
 
 @njit(cache=True)
@@ -672,13 +680,18 @@ def warm_up(n_subch: int) -> None:
                  rssi, i1, i1, rssi.copy(), i1, fields, i1)
     prune_announced(e_rtx, i1, 0)
     busy_cells(rssi, i1, 0, 0, 1, np.float32(1.0))
+    # the selection passes read-only thresholds and pool rows (SensingDatabase.all_rows,
+    # threshold_vectors): load those specialisations
     th = np.zeros(N_TH, dtype=np.float32)
+    th.flags.writeable = False
     tags = np.full(1, -1, dtype=np.int64)
     resolve_cells(e_int, col, 1, tags, 0, 1, n_subch, False)
     block = reservation_block(e_int, e_rtx, col, 1, i1, tags, 1, 0, 1, n_subch, 0, 0,
                               0, 0, 1, 1, th, True, 9, 1)
     candidate_mask(block, np.ones(1, dtype=np.bool_), 0.0, 3.0, 0.0)
     b1 = np.ones(1, dtype=np.bool_)
+    b1.flags.writeable = False
+    busy_rows(i1, 0, 1)
     select_mask(b1, i1, i1, e_int, e_rtx, col, 1, i1, tags, 1, 0, 1, n_subch, 0, 0, 0,
                 1, 1, th, True, 0.0, 3.0, 0.0, b1, i1, 1)
     unmonitored_rows(i1, i1, 0, 1, 0, 1, 0, 1)

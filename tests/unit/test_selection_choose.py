@@ -60,3 +60,14 @@ def test_row_counts_and_nth_candidate_by_hand() -> None:
     assert [nth_candidate(mask, 0, k) for k in range(3)] == [1, 2, -1]
     assert [nth_candidate(mask, 2, k) for k in range(2)] == [0, 3]
     assert nth_candidate(mask, 1, 0) == -1
+
+
+@settings(max_examples=60, deadline=None)
+@given(busy=st.lists(st.integers(-50, 150), max_size=12), slot0=st.integers(-20, 60),
+       rows=st.integers(0, 40))
+def test_busy_rows_marks_the_busy_slots_of_the_window(busy, slot0, rows) -> None:
+    """Row y is busy exactly when slot ``slot0 + y`` is one of ``busy`` (brute force)."""
+    from sgcp_des.radio.sensing_kernels import busy_rows
+
+    got = busy_rows(np.asarray(busy, dtype=np.int64), slot0, rows)
+    assert got.tolist() == [slot0 + y in set(busy) for y in range(rows)]

@@ -77,3 +77,28 @@ def test_compactions_keep_every_selection(monkeypatch, shuffle) -> None:
     assert dbs[0]._e_int.shape[0] < dbs[1]._e_int.shape[0]  # the first one compacted
     assert answers[0] == answers[1]
     np.testing.assert_array_equal(dbs[0].rsrp_dbm, dbs[1].rsrp_dbm)
+
+
+def test_shared_arrays_handed_out_are_read_only() -> None:
+    """The pool rows and the per-priority thresholds the selections share cannot be written
+    by a caller (one selection cannot change another's inputs)."""
+    import dataclasses
+
+    db = SensingDatabase(SC, PHY, capacity=2)
+    db.add_radio(0)
+    rows = db.all_rows(7)
+    assert rows.all() and rows.size == 7
+    with pytest.raises(ValueError):
+        rows[0] = False
+    with pytest.raises(ValueError):
+        db.pool_rows(0, 9)[0] = False
+    select_candidates(db, 0, 1000, 2, 2, 100, 200, -110.0, prio_tx=3)
+    for th in db.threshold_vectors.values():
+        with pytest.raises(ValueError):
+            th[1] = 0.0
+    bitmap = dataclasses.replace(SC, mode2=dataclasses.replace(SC.mode2, sl_bitmap=(1, 0)))
+    pooled = SensingDatabase(bitmap, PHY, capacity=2)
+    got = pooled.pool_rows(10, 13)
+    assert got.tolist() == [True, False, True, False]
+    with pytest.raises(ValueError):
+        got[1] = True
