@@ -26,6 +26,7 @@ from .sensing_kernels import (
     busy_cells,
     log_tbs,
     prune_announced,
+    record_block,
     record_rings,
     resolve_cells,
 )
@@ -408,29 +409,42 @@ class SensingDatabase:
         # one row per TB (sensing_kernels.TB_FIELDS), read attribute by attribute in C
         fields = (np.array(list(map(_TB_FIELDS, tbs)), dtype=np.int64) if n
                   else np.zeros((0, len(TB_FIELDS)), dtype=np.int64))
-        record_rings(slots, self.tags, self.own_tags, self.own_subch, self._own_any,
-                     self.rssi_tags, self.rssi_mw, cv, r, src, tb_slot, fields, self._row_arr)
-        if n == 0 or r.size == 0:
+        if n == 0 or r.size == 0:  # nothing to log: the rings only
+            record_rings(slots, self.tags, self.own_tags, self.own_subch, self._own_any,
+                         self.rssi_tags, self.rssi_mw, cv, r, src, tb_slot, fields,
+                         self._row_arr)
             return
-        self._log(int(slots[0]), slots, tb_slot, tbs, fields, np.asarray(rsrp_dbm),
-                  np.asarray(sci_ok), cv, r)
+        announcing, rtx_slot, rtx_first = self._announced(tbs)
+        e0 = self._n_e
+        if e0 + n <= self._e_int.shape[0]:  # the usual case: one compiled call
+            rri, self._ann = record_block(
+                slots, self.tags, self.own_tags, self.own_subch, self._own_any,
+                self.rssi_tags, self.rssi_mw, cv, r, src, tb_slot, fields, self._row_arr,
+                self._ann, e0, self._calls, rtx_slot, rtx_first, np.asarray(rsrp_dbm),
+                np.asarray(sci_ok), self._e_int, self._e_rtx, self._e_rsrp)
+        else:  # the log is full: compact it between the rings and the append
+            record_rings(slots, self.tags, self.own_tags, self.own_subch, self._own_any,
+                         self.rssi_tags, self.rssi_mw, cv, r, src, tb_slot, fields,
+                         self._row_arr)
+            self._prune_announced(int(slots[0]))
+            self._compact(n)
+            e0 = self._n_e
+            rri = log_tbs(e0, slots, tb_slot, fields, self._calls, rtx_slot, rtx_first,
+                          np.asarray(rsrp_dbm), np.asarray(sci_ok), cv, r, self._e_int,
+                          self._e_rtx, self._e_rsrp)
+        self._logged(e0, n, int(rri), announcing)
 
-    def _log(self, first_slot: int, slots: np.ndarray, tb_slot: np.ndarray, tbs: Sequence[TB],
-             fields: np.ndarray, rsrp_dbm: np.ndarray, sci_ok: np.ndarray, cv: np.ndarray,
-             rows: np.ndarray) -> None:
-        """Append ``tbs`` (sent in ``slots[tb_slot]``, ``fields`` as :func:`record_rings`
-        takes them) to the reservation log; announced resources reserved before
-        ``first_slot`` are pruned first."""
-        self._prune_announced(first_slot)
+    def _announced(self, tbs: Sequence[TB]) -> tuple[list[int], np.ndarray, np.ndarray]:
+        """``(TBs announcing further resources, their slots (n, 2), their first subchannels
+        (n, 2))`` (``DEAD`` / 0 where none) of the TBs of one recording call."""
         n = len(tbs)
         announcing = [i for i, tb in enumerate(tbs) if tb.rtx_slots]
-        if announcing:
-            rtx_slot = np.full((n, MAX_ANNOUNCED), DEAD, dtype=np.int64)
-            rtx_first = np.zeros((n, MAX_ANNOUNCED), dtype=np.int64)
-        else:  # read only: shared blocks of "no further resource"
+        if not announcing:  # read only: shared blocks of "no further resource"
             if self._no_rtx[0].shape[0] < n:
                 self._no_rtx = _no_rtx(2 * n)
-            rtx_slot, rtx_first = self._no_rtx[0][:n], self._no_rtx[1][:n]
+            return announcing, self._no_rtx[0][:n], self._no_rtx[1][:n]
+        rtx_slot = np.full((n, MAX_ANNOUNCED), DEAD, dtype=np.int64)
+        rtx_first = np.zeros((n, MAX_ANNOUNCED), dtype=np.int64)
         for i in announcing:
             tb = tbs[i]
             if len(tb.rtx_slots) > MAX_ANNOUNCED:
@@ -438,13 +452,13 @@ class SensingDatabase:
                                  f"resources, got {len(tb.rtx_slots)}")
             rtx_slot[i, :len(tb.rtx_slots)] = tb.rtx_slots
             rtx_first[i, :len(tb.rtx_first)] = tb.rtx_first
-        if self._n_e + n > self._e_int.shape[0]:
-            self._compact(n)
-        e0 = self._n_e
-        rri = log_tbs(e0, slots, tb_slot, fields, self._calls, rtx_slot, rtx_first, rsrp_dbm,
-                      sci_ok, cv, rows, self._e_int, self._e_rtx, self._e_rsrp)
+        return announcing, rtx_slot, rtx_first
+
+    def _logged(self, e0: int, n: int, rri: int, announcing: list[int]) -> None:
+        """Book ``n`` TBs appended at entry ``e0`` by recording call ``_calls`` (the longest
+        period ``rri`` they announce, the ones ``announcing`` further resources)."""
         if rri > self.rri_max:
-            self.rri_max = int(rri)
+            self.rri_max = rri
         self._calls += 1
         self._n_e = e0 + n
         if announcing:

@@ -158,6 +158,24 @@ def prune_announced(e_rtx, ann, first_slot):
 
 
 @njit(cache=True)
+def record_block(slots, tags, own_tags, own_subch, own_any, rssi_tags, rssi_mw, cv, rows,
+                 rssi_src, tb_slot, fields, row_of_radio, ann, e0, batch, rtx_slot, rtx_first,
+                 rsrp_dbm, sci_ok, e_int, e_rtx, e_rsrp):
+    """One recording call whose TBs fit in the log (``e0 + len(tb_slot)`` entries): the
+    rings (:func:`record_rings`), the announced resources reserved before ``slots[0]``
+    pruned (:func:`prune_announced`) and the TBs appended (:func:`log_tbs`), in the order
+    of those three calls, in one call. Returns ``(largest P_rsvp_RX logged, entries of
+    ann with a resource left)``."""
+    record_rings(slots, tags, own_tags, own_subch, own_any, rssi_tags, rssi_mw, cv, rows,
+                 rssi_src, tb_slot, fields, row_of_radio)
+    if ann.size:
+        ann = prune_announced(e_rtx, ann, slots[0])
+    rri = log_tbs(e0, slots, tb_slot, fields, batch, rtx_slot, rtx_first, rsrp_dbm, sci_ok,
+                  cv, rows, e_int, e_rtx, e_rsrp)
+    return rri, ann
+
+
+@njit(cache=True)
 def busy_cells(rssi_mw, rssi_tags, row, lo, hi, busy_mw):
     """The (slot, subchannel) cells of radio row ``row`` in the slots ``[lo, hi)`` still
     held by the S-RSSI ring whose S-RSSI (mW, float32) is at least ``busy_mw``."""
@@ -679,6 +697,11 @@ def warm_up(n_subch: int) -> None:
     record_rings(i1, i1.copy(), i1.copy(), own, np.zeros((1, 1), dtype=np.bool_), i1.copy(),
                  rssi, i1, i1, rssi.copy(), i1, fields, i1)
     prune_announced(e_rtx, i1, 0)
+    rtx = np.full((1, 2), DEAD, dtype=np.int64)
+    record_block(i1, i1.copy(), i1.copy(), own, np.zeros((1, 1), dtype=np.bool_), i1.copy(),
+                 rssi, i1, i1, rssi.copy(), i1, fields, i1, i1[:0], 0, 0, rtx,
+                 np.zeros((1, 2), dtype=np.int64), np.zeros((1, 1)),
+                 np.ones((1, 1), dtype=np.bool_), e_int, e_rtx, e_rsrp)
     busy_cells(rssi, i1, 0, 0, 1, np.float32(1.0))
     # the selection passes read-only thresholds and pool rows (SensingDatabase.all_rows,
     # threshold_vectors): load those specialisations
