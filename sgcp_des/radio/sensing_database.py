@@ -410,9 +410,7 @@ class SensingDatabase:
         fields = (np.array(list(map(_TB_FIELDS, tbs)), dtype=np.int64) if n
                   else np.zeros((0, len(TB_FIELDS)), dtype=np.int64))
         if n == 0 or r.size == 0:  # nothing to log: the rings only
-            record_rings(slots, self.tags, self.own_tags, self.own_subch, self._own_any,
-                         self.rssi_tags, self.rssi_mw, cv, r, src, tb_slot, fields,
-                         self._row_arr)
+            self._record_rings(slots, cv, r, src, tb_slot, fields)
             return
         announcing, rtx_slot, rtx_first = self._announced(tbs)
         e0 = self._n_e
@@ -423,9 +421,7 @@ class SensingDatabase:
                 self._ann, e0, self._calls, rtx_slot, rtx_first, np.asarray(rsrp_dbm),
                 np.asarray(sci_ok), self._e_int, self._e_rtx, self._e_rsrp)
         else:  # the log is full: compact it between the rings and the append
-            record_rings(slots, self.tags, self.own_tags, self.own_subch, self._own_any,
-                         self.rssi_tags, self.rssi_mw, cv, r, src, tb_slot, fields,
-                         self._row_arr)
+            self._record_rings(slots, cv, r, src, tb_slot, fields)
             self._prune_announced(int(slots[0]))
             self._compact(n)
             e0 = self._n_e
@@ -433,6 +429,13 @@ class SensingDatabase:
                           np.asarray(rsrp_dbm), np.asarray(sci_ok), cv, r, self._e_int,
                           self._e_rtx, self._e_rsrp)
         self._logged(e0, n, int(rri), announcing)
+
+    def _record_rings(self, slots: np.ndarray, cv: np.ndarray, rows: np.ndarray,
+                      src: np.ndarray, tb_slot: np.ndarray, fields: np.ndarray) -> None:
+        """The ring part of a recording call (:func:`record_rings`)."""
+        record_rings(slots, self.tags, self.own_tags, self.own_subch, self._own_any,
+                     self.rssi_tags, self.rssi_mw, cv, rows, src, tb_slot, fields,
+                     self._row_arr)
 
     def _announced(self, tbs: Sequence[TB]) -> tuple[list[int], np.ndarray, np.ndarray]:
         """``(TBs announcing further resources, their slots (n, 2), their first subchannels
