@@ -713,10 +713,11 @@ def warm_up(n_subch: int) -> None:
                               0, 0, 1, 1, th, True, 9, 1)
     candidate_mask(block, np.ones(1, dtype=np.bool_), 0.0, 3.0, 0.0)
     b1 = np.ones(1, dtype=np.bool_)
-    b1.flags.writeable = False
+    pool = np.ones(1, dtype=np.bool_)
+    pool.flags.writeable = False
     busy_rows(i1, 0, 1)
     select_mask(b1, i1, i1, e_int, e_rtx, col, 1, i1, tags, 1, 0, 1, n_subch, 0, 0, 0,
-                1, 1, th, True, 0.0, 3.0, 0.0, b1, i1, 1)
+                1, 1, th, True, 0.0, 3.0, 0.0, pool, i1, 1)
     unmonitored_rows(i1, i1, 0, 1, 0, 1, 0, 1)
     project_unmonitored(i1, i1, 0, 1, 1)
     pick_row(np.ones(1), 0.5)
