@@ -26,6 +26,7 @@ from .sensing_kernels import (
     busy_cells,
     log_tbs,
     prune_announced,
+    record_block,
     record_rings,
     resolve_cells,
 )
@@ -160,28 +161,29 @@ class SensingDatabase:
         #: log entries with an announced resource not yet pruned, ascending
         self._ann = np.zeros(0, dtype=np.int64)
         self._no_rtx = _no_rtx(64)
-        self._all_rows = np.ones(0, dtype=bool)
+        self._all_rows = _read_only(np.ones(0, dtype=bool))
         #: per (sl-Thres-RSRP-List or None for this one, prio_TX), or None (one threshold
         #: for every pair): the step 6 thresholds per prio_RX the selection compares with
-        #: (float32, read only)
+        #: (float32, read-only arrays)
         self.threshold_vectors: dict[tuple[tuple[float, ...] | None, int] | None,
                                      np.ndarray] = {}
         self._alloc(max(1, int(capacity)))
         sensing_kernels.warm_up(self.n_subch)
 
     def all_rows(self, n_rows: int) -> np.ndarray:
-        """``n_rows`` True values (every slot in the pool), shared between calls: callers
-        only read it."""
+        """``n_rows`` True values (every slot in the pool), shared between calls: a read-only
+        view."""
         if self._all_rows.size < n_rows:
-            self._all_rows = np.ones(2 * n_rows, dtype=bool)
+            self._all_rows = _read_only(np.ones(2 * n_rows, dtype=bool))
         return self._all_rows[:n_rows]
 
     def pool_rows(self, first: int, last: int) -> np.ndarray:
-        """Whether each slot of ``[first, last]`` (absolute) is in the resource pool."""
+        """Whether each slot of ``[first, last]`` (absolute) is in the resource pool
+        (read-only, as :meth:`all_rows`: the selection kernels take one array type)."""
         slots = np.arange(int(first), int(last) + 1, dtype=np.int64)
         if self.pool_period is None:
-            return np.ones(slots.size, dtype=bool)
-        return self.pool_period[slots % self.pool_period.size]
+            return _read_only(np.ones(slots.size, dtype=bool))
+        return _read_only(self.pool_period[slots % self.pool_period.size])
 
     # ------------------------------------------------------------------ storage
     def _alloc(self, cap: int) -> None:
@@ -407,29 +409,45 @@ class SensingDatabase:
         # one row per TB (sensing_kernels.TB_FIELDS), read attribute by attribute in C
         fields = (np.array(list(map(_TB_FIELDS, tbs)), dtype=np.int64) if n
                   else np.zeros((0, len(TB_FIELDS)), dtype=np.int64))
-        record_rings(slots, self.tags, self.own_tags, self.own_subch, self._own_any,
-                     self.rssi_tags, self.rssi_mw, cv, r, src, tb_slot, fields, self._row_arr)
-        if n == 0 or r.size == 0:
+        if n == 0 or r.size == 0:  # nothing to log: the rings only
+            self._record_rings(slots, cv, r, src, tb_slot, fields)
             return
-        self._log(int(slots[0]), slots, tb_slot, tbs, fields, np.asarray(rsrp_dbm),
-                  np.asarray(sci_ok), cv, r)
+        announcing, rtx_slot, rtx_first = self._announced(tbs)
+        e0 = self._n_e
+        if e0 + n <= self._e_int.shape[0]:  # the usual case: one compiled call
+            rri, self._ann = record_block(
+                slots, self.tags, self.own_tags, self.own_subch, self._own_any,
+                self.rssi_tags, self.rssi_mw, cv, r, src, tb_slot, fields, self._row_arr,
+                self._ann, e0, self._calls, rtx_slot, rtx_first, np.asarray(rsrp_dbm),
+                np.asarray(sci_ok), self._e_int, self._e_rtx, self._e_rsrp)
+        else:  # the log is full: compact it between the rings and the append
+            self._record_rings(slots, cv, r, src, tb_slot, fields)
+            self._prune_announced(int(slots[0]))
+            self._compact(n)
+            e0 = self._n_e
+            rri = log_tbs(e0, slots, tb_slot, fields, self._calls, rtx_slot, rtx_first,
+                          np.asarray(rsrp_dbm), np.asarray(sci_ok), cv, r, self._e_int,
+                          self._e_rtx, self._e_rsrp)
+        self._logged(e0, n, int(rri), announcing)
 
-    def _log(self, first_slot: int, slots: np.ndarray, tb_slot: np.ndarray, tbs: Sequence[TB],
-             fields: np.ndarray, rsrp_dbm: np.ndarray, sci_ok: np.ndarray, cv: np.ndarray,
-             rows: np.ndarray) -> None:
-        """Append ``tbs`` (sent in ``slots[tb_slot]``, ``fields`` as :func:`record_rings`
-        takes them) to the reservation log; announced resources reserved before
-        ``first_slot`` are pruned first."""
-        self._prune_announced(first_slot)
+    def _record_rings(self, slots: np.ndarray, cv: np.ndarray, rows: np.ndarray,
+                      src: np.ndarray, tb_slot: np.ndarray, fields: np.ndarray) -> None:
+        """The ring part of a recording call (:func:`record_rings`)."""
+        record_rings(slots, self.tags, self.own_tags, self.own_subch, self._own_any,
+                     self.rssi_tags, self.rssi_mw, cv, rows, src, tb_slot, fields,
+                     self._row_arr)
+
+    def _announced(self, tbs: Sequence[TB]) -> tuple[list[int], np.ndarray, np.ndarray]:
+        """``(TBs announcing further resources, their slots (n, 2), their first subchannels
+        (n, 2))`` (``DEAD`` / 0 where none) of the TBs of one recording call."""
         n = len(tbs)
         announcing = [i for i, tb in enumerate(tbs) if tb.rtx_slots]
-        if announcing:
-            rtx_slot = np.full((n, MAX_ANNOUNCED), DEAD, dtype=np.int64)
-            rtx_first = np.zeros((n, MAX_ANNOUNCED), dtype=np.int64)
-        else:  # read only: shared blocks of "no further resource"
+        if not announcing:  # read only: shared blocks of "no further resource"
             if self._no_rtx[0].shape[0] < n:
                 self._no_rtx = _no_rtx(2 * n)
-            rtx_slot, rtx_first = self._no_rtx[0][:n], self._no_rtx[1][:n]
+            return announcing, self._no_rtx[0][:n], self._no_rtx[1][:n]
+        rtx_slot = np.full((n, MAX_ANNOUNCED), DEAD, dtype=np.int64)
+        rtx_first = np.zeros((n, MAX_ANNOUNCED), dtype=np.int64)
         for i in announcing:
             tb = tbs[i]
             if len(tb.rtx_slots) > MAX_ANNOUNCED:
@@ -437,13 +455,13 @@ class SensingDatabase:
                                  f"resources, got {len(tb.rtx_slots)}")
             rtx_slot[i, :len(tb.rtx_slots)] = tb.rtx_slots
             rtx_first[i, :len(tb.rtx_first)] = tb.rtx_first
-        if self._n_e + n > self._e_int.shape[0]:
-            self._compact(n)
-        e0 = self._n_e
-        rri = log_tbs(e0, slots, tb_slot, fields, self._calls, rtx_slot, rtx_first, rsrp_dbm,
-                      sci_ok, cv, rows, self._e_int, self._e_rtx, self._e_rsrp)
+        return announcing, rtx_slot, rtx_first
+
+    def _logged(self, e0: int, n: int, rri: int, announcing: list[int]) -> None:
+        """Book ``n`` TBs appended at entry ``e0`` by recording call ``_calls`` (the longest
+        period ``rri`` they announce, the ones ``announcing`` further resources)."""
         if rri > self.rri_max:
-            self.rri_max = int(rri)
+            self.rri_max = rri
         self._calls += 1
         self._n_e = e0 + n
         if announcing:
@@ -615,6 +633,12 @@ def busy_threshold_mw(threshold_dbm: float) -> np.float32 | None:
     if not np.array_equal(busy(near), near >= hi):
         return None
     return np.array([hi], dtype=np.uint32).view(np.float32)[0]
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """``a``, no longer writable (an array handed out to be read only)."""
+    a.flags.writeable = False
+    return a
 
 
 def _no_rtx(n: int) -> tuple[np.ndarray, np.ndarray]:

@@ -158,6 +158,24 @@ def prune_announced(e_rtx, ann, first_slot):
 
 
 @njit(cache=True)
+def record_block(slots, tags, own_tags, own_subch, own_any, rssi_tags, rssi_mw, cv, rows,
+                 rssi_src, tb_slot, fields, row_of_radio, ann, e0, batch, rtx_slot, rtx_first,
+                 rsrp_dbm, sci_ok, e_int, e_rtx, e_rsrp):
+    """One recording call whose TBs fit in the log (``e0 + len(tb_slot)`` entries): the
+    rings (:func:`record_rings`), the announced resources reserved before ``slots[0]``
+    pruned (:func:`prune_announced`) and the TBs appended (:func:`log_tbs`), in the order
+    of those three calls, in one call. Returns ``(largest P_rsvp_RX logged, entries of
+    ann with a resource left)``."""
+    record_rings(slots, tags, own_tags, own_subch, own_any, rssi_tags, rssi_mw, cv, rows,
+                 rssi_src, tb_slot, fields, row_of_radio)
+    if ann.size:
+        ann = prune_announced(e_rtx, ann, slots[0])
+    rri = log_tbs(e0, slots, tb_slot, fields, batch, rtx_slot, rtx_first, rsrp_dbm, sci_ok,
+                  cv, rows, e_int, e_rtx, e_rsrp)
+    return rri, ann
+
+
+@njit(cache=True)
 def busy_cells(rssi_mw, rssi_tags, row, lo, hi, busy_mw):
     """The (slot, subchannel) cells of radio row ``row`` in the slots ``[lo, hi)`` still
     held by the S-RSSI ring whose S-RSSI (mW, float32) is at least ``busy_mw``."""
@@ -578,10 +596,7 @@ def select_mask(own_any_row, own_tags, periods, e_int, e_rtx, e_rsrp_row, n_e, a
         if in_pool[y] and not excl[y]:
             kept += n_starts
     reset = kept < x_needed
-    busy_row = np.zeros(rows, dtype=np.bool_)
-    for b in busy:
-        if 0 <= b - (n + t1) < rows:
-            busy_row[b - (n + t1)] = True
+    busy_row = busy_rows(busy, n + t1, rows)
     allowed = np.empty(rows, dtype=np.bool_)
     for y in range(rows):
         allowed[y] = in_pool[y] and not busy_row[y] and (reset or not excl[y])
@@ -589,6 +604,17 @@ def select_mask(own_any_row, own_tags, periods, e_int, e_rtx, e_rsrp_row, n_e, a
                               t2, p_tx, n_j, L, th_rx, use_margin, N_TH, rri_max)
     mask, th, steps = candidate_mask(block, allowed, th0, step_db, x_needed)
     return mask, th, steps, reset
+
+
+@njit(cache=True)
+def busy_rows(busy, slot0, rows):
+    """Which of the ``rows`` slots from ``slot0`` are in ``busy`` (absolute slots): bool
+    (rows,)."""
+    out = np.zeros(rows, dtype=np.bool_)
+    for b in busy:
+        if 0 <= b - slot0 < rows:
+            out[b - slot0] = True
+    return out
 
 
 @njit(cache=True)
@@ -671,16 +697,27 @@ def warm_up(n_subch: int) -> None:
     record_rings(i1, i1.copy(), i1.copy(), own, np.zeros((1, 1), dtype=np.bool_), i1.copy(),
                  rssi, i1, i1, rssi.copy(), i1, fields, i1)
     prune_announced(e_rtx, i1, 0)
+    rtx = np.full((1, 2), DEAD, dtype=np.int64)
+    record_block(i1, i1.copy(), i1.copy(), own, np.zeros((1, 1), dtype=np.bool_), i1.copy(),
+                 rssi, i1, i1, rssi.copy(), i1, fields, i1, i1[:0], 0, 0, rtx,
+                 np.zeros((1, 2), dtype=np.int64), np.zeros((1, 1)),
+                 np.ones((1, 1), dtype=np.bool_), e_int, e_rtx, e_rsrp)
     busy_cells(rssi, i1, 0, 0, 1, np.float32(1.0))
+    # the selection passes read-only thresholds and pool rows (SensingDatabase.all_rows,
+    # threshold_vectors): load those specialisations
     th = np.zeros(N_TH, dtype=np.float32)
+    th.flags.writeable = False
     tags = np.full(1, -1, dtype=np.int64)
     resolve_cells(e_int, col, 1, tags, 0, 1, n_subch, False)
     block = reservation_block(e_int, e_rtx, col, 1, i1, tags, 1, 0, 1, n_subch, 0, 0,
                               0, 0, 1, 1, th, True, 9, 1)
     candidate_mask(block, np.ones(1, dtype=np.bool_), 0.0, 3.0, 0.0)
     b1 = np.ones(1, dtype=np.bool_)
+    pool = np.ones(1, dtype=np.bool_)
+    pool.flags.writeable = False
+    busy_rows(i1, 0, 1)
     select_mask(b1, i1, i1, e_int, e_rtx, col, 1, i1, tags, 1, 0, 1, n_subch, 0, 0, 0,
-                1, 1, th, True, 0.0, 3.0, 0.0, b1, i1, 1)
+                1, 1, th, True, 0.0, 3.0, 0.0, pool, i1, 1)
     unmonitored_rows(i1, i1, 0, 1, 0, 1, 0, 1)
     project_unmonitored(i1, i1, 0, 1, 1)
     pick_row(np.ones(1), 0.5)
