@@ -121,8 +121,10 @@ class Detections:
     truth_id: np.ndarray
     n_points: np.ndarray
     source: np.ndarray
-    _pack: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False,
-                                                        compare=False)
+    #: the packed rows (:meth:`packed`); not an init field, so ``dataclasses.replace``
+    #: (new columns) starts without it instead of carrying the old rows' pack
+    _pack: tuple[np.ndarray, np.ndarray] | None = field(default=None, init=False,
+                                                        repr=False, compare=False)
 
     _FIELDS = ("x", "y", "yaw", "length", "width", "score", "truth_id", "n_points", "source")
 
@@ -138,8 +140,10 @@ class Detections:
         """Detections whose columns are the rows of ``floats`` (6, n) C-contiguous float64
         (``x, y, yaw, length, width, score``) and ``ints`` (2, n) int64 (``truth_id,
         n_points``), with labels ``source`` (n,) object."""
-        return cls(floats[0], floats[1], floats[2], floats[3], floats[4], floats[5], ints[0],
-                   ints[1], source, (floats, ints))
+        out = cls(floats[0], floats[1], floats[2], floats[3], floats[4], floats[5], ints[0],
+                  ints[1], source)
+        object.__setattr__(out, "_pack", (floats, ints))
+        return out
 
     def packed(self) -> tuple[np.ndarray, np.ndarray]:
         """``(floats (6, n), ints (2, n))`` of :meth:`from_packed` (stacked once when the
@@ -165,8 +169,11 @@ class Detections:
                                       np.asarray(self.source)[sel])
 
     def with_source(self, source: str) -> Detections:
-        """The same detections relabelled ``source``."""
-        return dataclasses.replace(self, source=np.full(len(self), source, dtype=object))
+        """The same detections relabelled ``source`` (the same rows: packed ones stay packed)."""
+        labels = np.full(len(self), source, dtype=object)
+        if self._pack is not None:
+            return Detections.from_packed(*self._pack, labels)
+        return dataclasses.replace(self, source=labels)
 
     @staticmethod
     def concat(parts: Sequence[Detections]) -> Detections:

@@ -171,8 +171,15 @@ class LidarFrame(PointCloud):
 
     sensor_id: int = -1
     origin: np.ndarray | None = None
-    counts: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False,
-                                                         compare=False)
+    #: ``(cells, counts)`` of the scan (:meth:`with_counts`); not an init field, so
+    #: ``dataclasses.replace`` (new points) starts without it instead of a stale tally
+    counts: tuple[np.ndarray, np.ndarray] | None = field(default=None, init=False,
+                                                         repr=False, compare=False)
+
+    def with_counts(self, counts: tuple[np.ndarray, np.ndarray] | None) -> LidarFrame:
+        """This frame holding ``counts`` (its points per cell, counted with the scan)."""
+        object.__setattr__(self, "counts", counts)
+        return self
 
     def cell_counts(self) -> tuple[np.ndarray, np.ndarray]:
         """``(cells, counts)``: points per cell (counted with the scan when it was)."""
@@ -707,8 +714,8 @@ def scan_many(cav_indices: Sequence[int] | np.ndarray, boxes: Boxes,
         ca, cz = c_bounds[q], c_bounds[q + 1]
         tally = (cells[ca:cz], counts[ca:cz]) if cz >= ca else None
         frames.append(LidarFrame(pts[a:z], lab[a:z], cell[a:z], cfg.grid_m, src[a:z],
-                                 sensor_id=int(boxes.ids[r]), origin=np.array([sx, sy, h]),
-                                 counts=tally))
+                                 sensor_id=int(boxes.ids[r]), origin=np.array([sx, sy, h])
+                                 ).with_counts(tally))
     return frames
 
 

@@ -32,6 +32,7 @@ filter of LiDAR pipelines). Vehicle returns below the threshold go with it.
 from __future__ import annotations
 
 import struct
+from collections.abc import Sequence
 
 import numpy as np
 from numba import njit
@@ -153,8 +154,16 @@ class _Upload:
     def raw_points(self) -> np.ndarray:
         """The decoded positions (n, 3) of the ``raw`` bytes of the whole upload."""
         if self.decoded is None:    # contiguous: the fusion concatenates the segments' rows
-            self.decoded = np.ascontiguousarray(decode(self.raw, "raw", self.precision_m)[0])
+            pts = np.ascontiguousarray(decode(self.raw, "raw", self.precision_m)[0])
+            pts.flags.writeable = False  # every receiver's segment is a view of it
+            self.decoded = pts
         return self.decoded
+
+    def decoded_run(self, a: int, z: int) -> PointCloud:
+        """The receiver's point cloud of the upload's points ``a .. z`` (``raw`` format)."""
+        c = self.cloud
+        return PointCloud(self.raw_points()[a:z], c.hit[a:z], c.cell[a:z], c.grid_m,
+                          None if c.src_xy is None else c.src_xy[a:z])
 
 
 class EncodedCloud:
@@ -221,10 +230,46 @@ class EncodedCloud:
     def decode(self) -> PointCloud:
         """The point cloud the receiver fuses: decoded positions, original labels."""
         if self._data is None:
-            pts = self._up.raw_points()[self._a:self._z]
-        else:
-            pts, _ = decode(self._data, self.encoding, self.precision_m)
+            return self._up.decoded_run(self._a, self._z)
+        pts, _ = decode(self._data, self.encoding, self.precision_m)
         return PointCloud(pts, self.hit, self.cell, self.grid_m, self.src_xy)
+
+    @property
+    def sliced(self) -> bool:
+        """Whether the decode is a slice of the upload's decode (``raw``: a fixed record per
+        point, so consecutive segments decode as one run, :func:`decode_received`)."""
+        return self._data is None
+
+    @property
+    def n_points(self) -> int:
+        """Points of a :attr:`sliced` segment (its decode has as many)."""
+        return self._z - self._a
+
+
+def decode_received(parts: Sequence[PointCloud | EncodedCloud]) -> list[PointCloud]:
+    """The point clouds of received upload parts in order (decoded :class:`PointCloud` s,
+    or :attr:`~EncodedCloud.sliced` segments still to decode): a run of segments that are
+    consecutive pieces of one upload decodes as one slice of it (the same points, in the
+    same order, as one decode per segment; so :meth:`PointCloud.concat` of the result is
+    the concatenation of the segments' decodes)."""
+    out: list[PointCloud] = []
+    run: tuple[_Upload, int, int] | None = None
+    for p in parts:
+        if isinstance(p, EncodedCloud) and p.sliced:
+            if run is not None and run[0] is p._up and run[2] == p._a:
+                run = (run[0], run[1], p._z)
+                continue
+            if run is not None:
+                out.append(run[0].decoded_run(run[1], run[2]))
+            run = (p._up, p._a, p._z)
+            continue
+        if run is not None:
+            out.append(run[0].decoded_run(run[1], run[2]))
+            run = None
+        out.append(p.decode() if isinstance(p, EncodedCloud) else p)
+    if run is not None:
+        out.append(run[0].decoded_run(run[1], run[2]))
+    return out
 
 
 def encode_cloud(cloud: PointCloud, cfg: PerceptionConfig) -> EncodedCloud:

@@ -729,10 +729,17 @@ class CavAgent:
                 and same_array(current.cells, inp.cells)):
             cur_local = current.schedule
         links = self._planning_links(inp.ids)
-        game = ClusterGame(members=np.arange(1, len(inp.ids)), rho=inp.rho, sens=inp.sens,
-                           others=others, claimed=claimed, current=cur_local, links=links,
-                           ids=inp.ids, gains=inp.gains)
-        local = self.strategies.scheduling.plan(game, self.scheduling_rule)
+        memo = cs.last_plan
+        if memo is not None and memo.same_inputs(others, claimed, cur_local, links):
+            # a claim with new content arrived but nothing the game reads changed: the
+            # strategy (a pure function of its game) gives the same schedule again
+            local = memo.result
+        else:
+            game = ClusterGame(members=np.arange(1, len(inp.ids)), rho=inp.rho,
+                               sens=inp.sens, others=others, claimed=claimed,
+                               current=cur_local, links=links, ids=inp.ids, gains=inp.gains)
+            local = self.strategies.scheduling.plan(game, self.scheduling_rule)
+            cs.last_plan = _PlanMemo(others, claimed, cur_local, links, local)
         # keep the mapping local index -> vehicle id and the cell universe with the schedule
         return _LocalSchedule(local, inp.ids, inp.cells, inp.rho, links.mcs)
 
@@ -831,6 +838,38 @@ class _LocalSchedule:
                 and self.schedule == other.schedule)
 
     __hash__ = None  # type: ignore[assignment]
+
+
+class _PlanMemo:
+    """The inputs of a leader's last best response in a cycle that vary between PDPG rounds
+    (the others' observed densities, the claimed subchannels, the current schedule, the link
+    budget) and its result; the rest of the game (ids, cells, rho, sensing masks, gains) is
+    the cycle's fixed :class:`ClusterInputs`."""
+
+    __slots__ = ("others", "claimed", "current", "links", "result")
+
+    def __init__(self, others: np.ndarray, claimed: set[int],
+                 current: scheduling.Schedule | None, links: LinkBudget,
+                 result: scheduling.Schedule) -> None:
+        self.others = others
+        self.claimed = claimed
+        self.current = current
+        self.links = links
+        self.result = result
+
+    def same_inputs(self, others: np.ndarray, claimed: set[int],
+                    current: scheduling.Schedule | None, links: LinkBudget) -> bool:
+        """Whether a game with these inputs is the memoised one (bit for bit)."""
+        if (claimed != self.claimed or links.n_tbs != self.links.n_tbs
+                or links.fmt != self.links.fmt):
+            return False
+        if (current is None) != (self.current is None):
+            return False
+        if current is not None and current is not self.current and current != self.current:
+            return False
+        return (others.tobytes() == self.others.tobytes()
+                and same_array(links.tb_bytes, self.links.tb_bytes)
+                and same_array(links.mcs, self.links.mcs))
 
 
 def _same_claim(a: DensityClaim, b: DensityClaim) -> bool:

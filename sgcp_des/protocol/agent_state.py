@@ -108,6 +108,14 @@ class Neighbour:
     members: frozenset[int] = frozenset()
 
 
+def role_of(vid: int, leader: int, has_members: bool) -> str:
+    """The role of CAV ``vid`` led by ``leader`` (its own id when single or leader):
+    ``"member"``, ``"leader"`` (own cluster with other members) or ``"single"``."""
+    if leader != vid:
+        return "member"
+    return "leader" if has_members else "single"
+
+
 @dataclass(frozen=True)
 class ClusterView:
     """A CAV's view of its cluster: its leader (its own id when single or leader) and, for a
@@ -119,9 +127,7 @@ class ClusterView:
 
     @property
     def role(self) -> str:
-        if self.leader != self.vid:
-            return "member"
-        return "leader" if self.members else "single"
+        return role_of(self.vid, self.leader, bool(self.members))
 
 
 @dataclass
@@ -148,9 +154,7 @@ class CavState:
     @property
     def role(self) -> str:
         """:attr:`ClusterView.role` of :meth:`view` (without building the view)."""
-        if self.leader != self.vid:
-            return "member"
-        return "leader" if self.members else "single"
+        return role_of(self.vid, self.leader, bool(self.members))
 
     @property
     def cluster(self) -> int:
@@ -191,4 +195,7 @@ class CycleState:
     inputs: ClusterInputs | None = None
     schedule: Any = None  # the leader's _LocalSchedule
     pdpg_rounds: int = 0  # rounds until this leader's best response stopped changing
+    #: the leader's last best response of this cycle and its round-varying inputs
+    #: (``agent._PlanMemo``): a round whose inputs are all the same reuses it
+    last_plan: Any = None
     grant: Grant | None = None

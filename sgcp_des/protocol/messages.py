@@ -539,6 +539,21 @@ class PointCloudSegment(Message):
         if self.cells.size != self.points_per_cell.size:
             raise ValueError("PointCloudSegment: cells and points_per_cell differ in length")
 
+    @classmethod
+    def of_sealed(cls, src: int, dst: int, cycle: int, t_created_us: int, cluster: int,
+                  cells: np.ndarray, points_per_cell: np.ndarray, seg: int, n_seg: int,
+                  point_bytes: int) -> PointCloudSegment:
+        """The segment of these fields whose two arrays are already sealed int64 arrays of
+        the same length (:func:`seal`, or read-only views of one): the sender of an upload
+        makes tens of segments sharing two arrays, so the checks of the constructor are
+        done once for all of them by the caller."""
+        out = object.__new__(cls)
+        for setter, value in zip(_SEGMENT_SETTERS, (src, dst, cycle, t_created_us, None,
+                                                    cluster, cells, points_per_cell, seg,
+                                                    n_seg, point_bytes), strict=True):
+            setter(out, value)
+        return out
+
     @property
     def n_points(self) -> int:
         """Points carried."""
@@ -547,6 +562,17 @@ class PointCloudSegment(Message):
     def payload_bytes(self, enc: Encoding = DEFAULT_ENCODING) -> int:
         pts = enc.bytes_per_point * self.n_points if self.point_bytes < 0 else self.point_bytes
         return ID_BYTES + 2 * SEG_BYTES + cellset_bytes(self.cells.size, CELL_COUNT_BYTES) + pts
+
+
+#: the slot setters of every PointCloudSegment field, in :meth:`PointCloudSegment.of_sealed`
+#: order (a frozen class's fields are set through their slot descriptors, as its __init__
+#: does through ``object.__setattr__``)
+_SEGMENT_SETTERS = tuple(getattr(PointCloudSegment, name).__set__ for name in (
+    "src", "dst", "cycle", "t_created_us", "_memo", "cluster", "cells", "points_per_cell",
+    "seg", "n_seg", "point_bytes"))
+assert {f.name for f in fields(PointCloudSegment)} == {
+    "src", "dst", "cycle", "t_created_us", "_memo", "cluster", "cells", "points_per_cell",
+    "seg", "n_seg", "point_bytes"}, "PointCloudSegment.of_sealed: fields changed"
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)

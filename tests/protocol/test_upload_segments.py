@@ -34,3 +34,38 @@ def test_segments_equal_per_segment_encoding(enc, with_src):
             assert seg.src_xy is None
         else:
             np.testing.assert_array_equal(seg.src_xy, ref.src_xy)
+
+
+@pytest.mark.parametrize("enc", payload.ENCODINGS)
+def test_decode_received_equals_per_segment_decodes(enc):
+    """The receiver's decode of runs of received segments (:func:`payload.decode_received`)
+    is the concatenation of the segments' own decodes, whatever is lost or reordered."""
+    from sgcp_des.perception.lidar import PointCloud
+    cfg = PerceptionConfig(payload_encoding=enc)
+    rng = np.random.default_rng(5)
+    cloud = scan(0, random_urban_boxes(60, rng), corner_buildings(), cfg, rng)
+    cloud = cloud.take(np.arange(min(len(cloud), 700)))
+    segs = payload.encode_segments(cloud, np.array([0, 100, 101, 300, 300, 520, 700]), cfg)
+    other = payload.encode_segments(cloud, np.array([0, 50, 120]), cfg)
+    plain = other[1].decode()
+    for parts in ([], segs, segs[:2] + segs[3:], [segs[2], segs[1], segs[3]],
+                  [segs[0], plain, segs[1], other[0], segs[2]]):
+        got = PointCloud.concat(payload.decode_received(parts), cfg.grid_m)
+        ref = PointCloud.concat([p if isinstance(p, PointCloud) else p.decode()
+                                 for p in parts], cfg.grid_m)
+        for name in ("points", "hit", "cell", "src_xy"):
+            a, b = getattr(got, name), getattr(ref, name)
+            assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), name
+        assert sum(s.n_points for s in parts if isinstance(s, payload.EncodedCloud)
+                   and s.sliced) <= len(got)
+
+
+def test_shared_raw_decode_is_read_only():
+    """Every receiver's segment is a view of one decode of the upload: nobody can write it."""
+    cfg = PerceptionConfig(payload_encoding="raw")
+    rng = np.random.default_rng(6)
+    cloud = scan(0, random_urban_boxes(30, rng), corner_buildings(), cfg, rng)
+    segs = payload.encode_segments(cloud, np.array([0, 10, len(cloud)]), cfg)
+    pts = segs[1].decode().points
+    with pytest.raises(ValueError):
+        pts[0, 0] = 1.0

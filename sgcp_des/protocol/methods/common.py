@@ -66,7 +66,8 @@ class CavFrame:
     own: Detections | None = None
     result: Detections | None = None  # own or early-fused detections (what it broadcasts)
     result_source: str = "own"
-    uploads: list[PointCloud] = field(default_factory=list)
+    #: the upload parts received, in order (:func:`payload.decode_received` decodes them)
+    uploads: list[PointCloud | payload.EncodedCloud] = field(default_factory=list)
     upload_cells: list[np.ndarray] = field(default_factory=list)
     received: list[Detections] = field(default_factory=list)
 
@@ -272,7 +273,8 @@ class CooperativeMethod(Method):
         if not fr.uploads:
             dets = self.own_detections(ctx, vid)
             return dets, self.detector_delay_us(len(fr.cloud))
-        cloud = PointCloud.concat([fr.cloud, *fr.uploads], self.pcfg.grid_m)
+        cloud = PointCloud.concat([fr.cloud, *payload.decode_received(fr.uploads)],
+                                  self.pcfg.grid_m)
         rng = self.sim.rng.get(f"detector/{vid}")
         dets = detect_cloud(cloud, ctx.boxes, rng, self.pcfg, "early")
         self.stats["fusions"] += 1
@@ -502,17 +504,19 @@ class CooperativeMethod(Method):
                                            self.pcfg)
         now = int(self.env.now)
         packets = []
-        # the messages share read-only slices of two arrays (no copy per message)
-        piece_cells, piece_points = seal(cells[pos]), seal(k.copy())
+        # the messages share read-only slices of two int64 arrays (no copy per message)
+        piece_cells = seal(cells[pos])
+        piece_points = seal(k.astype(np.int64))
         bounds = piece_bounds.tolist()
+        make = PointCloudSegment.of_sealed
+        sent_bytes = 0
         for seg, sub in enumerate(segments):
             p0, p1 = bounds[seg], bounds[seg + 1]
-            msg = PointCloudSegment(src=src, dst=dst, cycle=ctx.cycle, t_created_us=now,
-                                    cluster=cluster, cells=piece_cells[p0:p1],
-                                    points_per_cell=piece_points[p0:p1], seg=seg,
-                                    n_seg=n_msgs, point_bytes=sub.size_bytes)
+            msg = make(src, dst, ctx.cycle, now, cluster, piece_cells[p0:p1],
+                       piece_points[p0:p1], seg, n_msgs, sub.size_bytes)
             packets.append(self.packet(msg, deadline_us, payload=(msg, sub)))
-            self.stats["upload_bytes_sent"] += packets[-1].size_bytes
+            sent_bytes += packets[-1].size_bytes
+        self.stats["upload_bytes_sent"] += sent_bytes
         sent = int(ends[-1])
         self.sidelink.send_on_grant(packets, grant.resources(), mcs=grant.mcs)
         self.stats["uploads_sent"] += len(packets)
@@ -567,11 +571,16 @@ class CooperativeMethod(Method):
                 self.stats["uploads_late"] += 1
                 return
             fr = ctx.frames[vid]
-            cloud = cloud.decode()
+            if isinstance(cloud, payload.EncodedCloud) and cloud.sliced:
+                # decoded with the consecutive segments of its upload, at the fusion
+                n_points = cloud.n_points
+            else:
+                cloud = cloud.decode()
+                n_points = len(cloud)
             fr.uploads.append(cloud)
             fr.upload_cells.append(msg.cells)
             self.stats["uploads_received"] += 1
-            self.stats["upload_points_received"] += len(cloud)
+            self.stats["upload_points_received"] += n_points
         elif kind == "detections":
             _, dets = packet.payload
             if ctx is None or ctx.closed or vid not in ctx.frames:
