@@ -77,6 +77,7 @@ from .dataplane import GrantSpec, LinkBudget
 from .messages import (
     ClusterUpdate,
     DensityClaim,
+    DensityQuantizer,
     Grant,
     JoinAccept,
     JoinReject,
@@ -331,10 +332,7 @@ class CavAgent:
         self.io.send_beacon(msg, cs.t0 + self.p.t_beacon_us)
 
     def _on_beacon(self, msg: StatusBeacon) -> None:
-        got = msg.received(self.p.quant)
-        self.state.neighbours[msg.src] = Neighbour(
-            msg.src, msg.cycle, got.xy, got.v, msg.role, msg.cluster, msg.cells, got.rho,
-            msg.cluster_size, got.members)
+        self.state.neighbours[msg.src] = neighbour_of(msg, self.p.quant)
 
     # ------------------------------------------------------------------ cluster view
 
@@ -870,6 +868,19 @@ class _PlanMemo:
         return (others.tobytes() == self.others.tobytes()
                 and same_array(links.tb_bytes, self.links.tb_bytes)
                 and same_array(links.mcs, self.links.mcs))
+
+
+def neighbour_of(msg: StatusBeacon, q: DensityQuantizer) -> Neighbour:
+    """What a receiver records of beacon ``msg`` (densities decoded with ``q``): one frozen
+    record per broadcast, shared by all its receivers (it depends on the message alone)."""
+
+    def record() -> Neighbour:
+        got = msg.received(q)
+        return Neighbour(msg.src, msg.cycle, got.xy, got.v, msg.role, msg.cluster,
+                         msg.cells, got.rho, msg.cluster_size, got.members)
+
+    out: Neighbour = msg._memoised("neighbour", q, record)
+    return out
 
 
 def _same_claim(a: DensityClaim, b: DensityClaim) -> bool:

@@ -91,10 +91,10 @@ class AgentParams:
             quant=DensityQuantizer.from_config(p), delay=delay)
 
 
-@dataclass
+@dataclass(frozen=True, slots=True, eq=False)
 class Neighbour:
     """What a CAV knows of another CAV from its last status beacon (``cycle``: the cycle of
-    that beacon)."""
+    that beacon). Immutable: every receiver of the beacon holds the same record."""
 
     vid: int
     cycle: int
