@@ -181,3 +181,12 @@ def test_object_geometry_equals_a_loop_over_vehicles() -> None:
         assert (geo.n[i], geo.faces[i], geo.n_views[i]) == (n_, faces, views)
         np.testing.assert_allclose([geo.cov_u[i], geo.cov_v[i]], [cu, cv], rtol=1e-12)
         np.testing.assert_allclose(geo.range_m[i], rng_m, rtol=1e-12)
+
+
+def test_iou_lower_bound_of_centres_a_subnormal_apart():
+    """Centres 5e-324 m apart (the law of cosines' denominators underflow): the bound is the
+    coincident discs' limit, not a division by zero (hypothesis found it)."""
+    from sgcp_des.perception.box_kernels import _iou_lower_bound
+    b = np.array([[0.0, 0.0, 0.0, 1.0, 0.5], [0.0, 5e-324, 0.0, 1.0, 0.5]])
+    lens = np.pi * 0.25 ** 2
+    assert _iou_lower_bound(b, 0, 1) == lens / (2 * 0.5 - lens)
