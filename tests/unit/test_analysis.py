@@ -529,3 +529,61 @@ def test_report_numbers_that_round_to_zero_print_unsigned():
     assert _fmt(0.25, 2) == "0.25"
     assert _pm(-0.0004, 0.01) == "0.000 ± 0.010"
     assert _pm(-0.02, float("nan")) == "-0.020"
+
+
+# --------------------------------------------------------------------------- loss causes
+
+
+def _cause_counts_by_strings(receptions: pd.DataFrame, bin_m: float, max_m: float | None,
+                             msg_types: list[str] | None) -> pd.DataFrame:
+    """The reference formulation: every column through ``astype(str)`` and a groupby (the
+    implementation before the counts worked on categorical codes)."""
+    rec = receptions
+    if msg_types is not None and "msg_type" in rec.columns:
+        rec = rec[rec["msg_type"].astype(str).isin(list(msg_types))]
+    d = rec["distance_m"].to_numpy(dtype=float)
+    keep = np.isfinite(d) & (d >= 0)
+    if max_m is not None:
+        keep &= d < max_m
+    k = np.floor(d[keep] / bin_m).astype(np.int64)
+    df = pd.DataFrame({"k": k, "cause": rec["cause"].astype(str).to_numpy()[keep]})
+    g = df.groupby(["k", "cause"], observed=True).size().reset_index(name="n")
+    return pd.DataFrame({"bin_lo_m": g["k"].to_numpy() * bin_m,
+                         "bin_hi_m": (g["k"].to_numpy() + 1) * bin_m,
+                         "cause": g["cause"].to_numpy(), "n": g["n"].to_numpy(np.int64)})
+
+
+_NAMES = ["ok", "collision", "sci", "half_duplex", "nan", "Zeta", "sinr"]
+
+
+@settings(max_examples=80, deadline=None)
+@given(rows=st.lists(st.tuples(st.sampled_from(["beacon", "cpm", "nan"]),
+                               # far distances: sparse (bin, cause) keys
+                               st.one_of(st.floats(-10.0, 900.0), st.floats(0.0, 1e7),
+                                         st.just(float("nan")),
+                                         st.just(float("inf"))),
+                               st.one_of(st.sampled_from(_NAMES), st.none())),
+                     min_size=1, max_size=60),
+       categorical=st.booleans(), extra_cats=st.booleans(),
+       bin_m=st.sampled_from([50.0, 7.5, 100]), max_m=st.sampled_from([None, 300.0]),
+       msg_types=st.sampled_from([None, ["beacon"], ["beacon", "cpm"], ["x"]]))
+def test_cause_counts_equal_the_string_formulation(rows, categorical, extra_cats, bin_m,
+                                                   max_m, msg_types) -> None:
+    from analysis import causes
+
+    rec = pd.DataFrame(rows, columns=["msg_type", "distance_m", "cause"])
+    rec.loc[rec["msg_type"] == "nan", "msg_type"] = None    # a missing message type
+    if categorical:
+        # parquet's categoricals, with unused categories, a "nan" category beside missing
+        # values, and categories not in sorted order
+        cats = sorted(set(_NAMES) - ({"sinr"} if not extra_cats else set()), reverse=True)
+        cats = [c for c in cats if c in set(rec["cause"].dropna()) or extra_cats] or ["ok"]
+        rec["cause"] = pd.Categorical(rec["cause"].where(rec["cause"].isin(cats)),
+                                      categories=cats)
+        rec["msg_type"] = rec["msg_type"].astype("category")
+    got = causes.cause_counts(rec, bin_m, max_m, msg_types)
+    want = _cause_counts_by_strings(rec, bin_m, max_m, msg_types)
+    if want.empty:
+        assert got.empty and list(got.columns) == ["bin_lo_m", "bin_hi_m", "cause", "n"]
+        return
+    pd.testing.assert_frame_equal(got, want)
