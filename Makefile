@@ -21,8 +21,11 @@ run: $(STAMP)
 	$(SGCP) run $(SCEN) --out $(OUT)/default
 	$(SGCP) report $(OUT)/default
 
+# the suite on every core (pytest-xdist; whole files per worker, so a module's shared fixture is
+# built once); make test TEST_JOBS=0 runs it in this one process
+TEST_JOBS ?= auto
 test: $(STAMP)
-	$(BIN)/python -m pytest -x -p no:cacheprovider
+	$(BIN)/python -m pytest -x -p no:cacheprovider -n $(TEST_JOBS) --dist loadfile
 
 # e.g. make bench BENCH_ARGS="--quick" or BENCH_ARGS="--sumocfg path/to/run.sumocfg"
 BENCH_ARGS ?=

@@ -26,9 +26,7 @@ from __future__ import annotations
 import hashlib
 import os
 import re
-import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -117,6 +115,8 @@ def prune(root: Path, current: str, now: float | None = None) -> list[Path]:
     removed = []
     for last, path in used[KEEP_RECENT:]:
         if now - last > MIN_IDLE_S:
+            import shutil  # rarely needed: not imported with the package
+
             shutil.rmtree(path, ignore_errors=True)
             removed.append(Path(path))
     return removed
@@ -132,6 +132,8 @@ def configure() -> Path | None:
     root = cache_root(os.environ)
     path = _prepare(root, version)
     if path is None:
+        import tempfile  # rarely needed: not imported with the package
+
         root = Path(tempfile.gettempdir()) / "sgcp-des-numba"
         path = _prepare(root, version)
         if path is None:
