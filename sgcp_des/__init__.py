@@ -7,7 +7,7 @@ The public Python API (see the README section "Python API")::
     res = sd.run("scenarios/intersection.toml", method="sgcp", seed=1, duration_s=5)
 
 ``run``, ``load_run``, ``load_sweep``, ``tiny_scene`` and the result classes are imported on
-first use, so ``import sgcp_des`` stays cheap (~3 ms beyond Python's own imports). Its one side
+first use, so ``import sgcp_des`` stays cheap (~8 ms of its own, most of it the hash). Its one side
 effect: ``NUMBA_CACHE_DIR`` is pointed at a directory keyed on a hash of the package's sources
 (``sgcp_des/_jitcache.py``), before any compiled kernel is imported, so an edited source never
 loads a stale compiled kernel.
