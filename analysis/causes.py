@@ -32,12 +32,18 @@ BEACON_TYPE = "beacon"
 
 
 def _codes(col: pd.Series) -> tuple[np.ndarray, np.ndarray]:
-    """``col`` as (``str`` of each category, row codes, -1 where missing); a column that is
-    not categorical goes through ``astype(str)`` first (pandas keeps a missing value missing)."""
-    if not isinstance(col.dtype, pd.CategoricalDtype):
-        col = col.astype(str).astype("category")
-    cats = np.array([str(c) for c in col.cat.categories], dtype=str)
-    return cats, col.cat.codes.to_numpy()
+    """``col`` as (the ``str`` of each category, the row codes with -1 where missing); a
+    column that is not categorical goes through ``astype(str)`` first, its missing values
+    kept missing whatever the pandas version (pandas 2 would turn them into "nan")."""
+    if isinstance(col.dtype, pd.CategoricalDtype):
+        cats = np.array([str(c) for c in col.cat.categories], dtype=str)
+        return cats, col.cat.codes.to_numpy()
+    missing = col.isna().to_numpy()
+    cat = col.astype(str).astype("category")
+    cats = np.array([str(c) for c in cat.cat.categories], dtype=str)
+    codes = cat.cat.codes.to_numpy().copy()
+    codes[missing] = -1
+    return cats, codes
 
 
 def _labels(col: pd.Series) -> tuple[np.ndarray, np.ndarray]:
@@ -77,8 +83,8 @@ def cause_counts(receptions: pd.DataFrame, bin_m: float = CAUSE_BIN_M,
     ``receptions`` needs ``distance_m`` and ``cause`` (and ``msg_type`` when ``msg_types``
     selects types; None keeps every row). Non-finite or negative distances and missing
     causes are dropped.
-    Categorical columns (as the parquet tables are read) are counted on their codes: ~20x
-    faster than through their strings at a million rows."""
+    Categorical columns (as the parquet tables are read) are counted on their codes: 0.04
+    instead of 0.53 CPU s at 1.2 M rows."""
     if not bin_m > 0:
         raise ValueError(f"bin width {bin_m!r} m: must be > 0")
     d = receptions["distance_m"].to_numpy(dtype=float)
@@ -95,7 +101,7 @@ def cause_counts(receptions: pd.DataFrame, bin_m: float = CAUSE_BIN_M,
     # one integer per (bin, cause name): sorted, it orders by bin then name
     key = k * len(names) + idx[keep]
     span = int(key.max()) + 1
-    if span <= 4 * len(key) + 1024:     # dense keys (the usual case): count, no sort
+    if key.min() >= 0 and span <= 4 * len(key) + 1024:  # dense keys (the usual case): no sort
         n = np.bincount(key, minlength=span)
         uk = np.flatnonzero(n)
         n = n[uk]

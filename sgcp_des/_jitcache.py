@@ -13,8 +13,18 @@ The directory, in this order:
 * ``$NUMBA_CACHE_DIR/sgcp-des/<hash>`` when the user set ``NUMBA_CACHE_DIR``;
 * ``<checkout>/.cache/numba/<hash>`` when the package runs from a source checkout (git-ignored,
   ``make clean`` removes it);
-* ``$XDG_CACHE_HOME/sgcp-des/numba/<hash>`` (default ``~/.cache/...``) for an installed package;
-* ``<tempdir>/sgcp-des-numba/<hash>`` when that one cannot be created.
+* ``$XDG_CACHE_HOME/sgcp-des/numba/<hash>`` (default ``~/.cache/...``) for an installed package,
+  or when the checkout's directory cannot be written;
+* ``<tempdir>/sgcp-des-numba-<uid>/<hash>`` when neither can: private to the user (0o700,
+  refused when another user owns it or can write it, since numba unpickles its cache files).
+
+Whatever goes wrong here (an unreadable source, no home directory, a race with another process
+pruning), ``import sgcp_des`` goes on and numba keeps its own default directory.
+
+Limitation: the hash is taken at ``import sgcp_des``, the kernel modules are imported at the
+first run. A kernel source edited in between is compiled under the hash of the sources before
+the edit (a later process with those sources restored would load it): restart the process
+after editing kernel sources.
 
 ``NUMBA_CACHE_DIR`` is set in the environment (child processes, e.g. the dask workers of a
 sweep, inherit it) and, when numba is already imported, in ``numba.config`` too. With
@@ -37,8 +47,9 @@ ROOT_ENV = "SGCP_DES_NUMBA_CACHE_ROOT"
 STAMP = "last-used"
 #: version directories kept whatever their age (the most recently used ones)
 KEEP_RECENT = 4
-#: a version directory used within this time is never removed: a process may still run it [s]
-MIN_IDLE_S = 86_400.0
+#: a version directory used within this time is never removed: a process may still run it (its
+#: stamp is touched at import only, so a long sweep or notebook must not look idle) [s]
+MIN_IDLE_S = 30 * 86_400.0
 
 _PKG_DIR = Path(__file__).resolve().parent
 _VERSION_DIR = re.compile(r"^[0-9a-f]{16}$")
@@ -56,12 +67,19 @@ def source_hash(pkg_dir: Path = _PKG_DIR) -> str:
     for dirpath, dirnames, filenames in os.walk(pkg_dir):
         dirnames[:] = sorted(d for d in dirnames if d != "__pycache__")
         for name in sorted(filenames):
-            if not name.endswith(".py"):
+            # editors' lock and backup files (".#agent.py", a dangling link while a buffer
+            # has unsaved edits) are not sources; a file gone since the walk is skipped
+            if not name.endswith(".py") or name.startswith("."):
                 continue
             path = os.path.join(dirpath, name)
             rel = os.path.relpath(path, pkg_dir).replace(os.sep, "/")
-            with open(path, "rb") as fh:
-                data = fh.read()
+            try:
+                if not os.path.isfile(path):
+                    continue
+                with open(path, "rb") as fh:
+                    data = fh.read()
+            except OSError:
+                continue
             h.update(f"{rel}\0{len(data)}\0".encode())
             h.update(data)
     return h.hexdigest()[:16]
@@ -76,10 +94,45 @@ def cache_root(environ: dict[str, str] | os._Environ[str], pkg_dir: Path = _PKG_
     if user:
         return Path(user) / "sgcp-des"
     checkout = pkg_dir.parent
-    if (checkout / "pyproject.toml").exists():
+    if _is_own_checkout(checkout):
         return checkout / ".cache" / "numba"
+    return _user_cache_root(environ)
+
+
+def _is_own_checkout(path: Path) -> bool:
+    """Whether ``path`` is a source checkout of this project (its ``pyproject.toml`` names
+    ``sgcp-des``), not another project that vendors the package or puts it on PYTHONPATH."""
+    try:
+        text = (path / "pyproject.toml").read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return False
+    return re.search(r'^name\s*=\s*"sgcp-des"', text, flags=re.MULTILINE) is not None
+
+
+def _user_cache_root(environ: dict[str, str] | os._Environ[str]) -> Path:
+    """``$XDG_CACHE_HOME/sgcp-des/numba`` (default ``~/.cache/...``)."""
     base = Path(environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
     return base / "sgcp-des" / "numba"
+
+
+def _private_tmp_root() -> Path | None:
+    """``<tempdir>/sgcp-des-numba-<uid>``, created private (0o700) and used only when this
+    user owns it and nobody else can write it: numba unpickles what it finds in its cache."""
+    import tempfile  # rarely needed: not imported with the package
+
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    root = Path(tempfile.gettempdir()) / f"sgcp-des-numba-{uid}"
+    try:
+        root.mkdir(mode=0o700, exist_ok=True)
+        st = os.lstat(root)
+    except OSError:
+        return None
+    import stat
+
+    if not stat.S_ISDIR(st.st_mode) or (hasattr(os, "getuid") and st.st_uid != uid) \
+            or st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        return None
+    return root
 
 
 def _prepare(root: Path, version: str) -> Path | None:
@@ -110,7 +163,10 @@ def prune(root: Path, current: str, now: float | None = None) -> list[Path]:
         try:
             used.append((os.stat(os.path.join(e.path, STAMP)).st_mtime, e.path))
         except OSError:
-            used.append((e.stat(follow_symlinks=False).st_mtime, e.path))
+            try:  # no stamp, or another process (an xdist or dask worker) removed it now
+                used.append((e.stat(follow_symlinks=False).st_mtime, e.path))
+            except OSError:
+                continue
     used.sort(reverse=True)
     removed = []
     for last, path in used[KEEP_RECENT:]:
@@ -128,14 +184,24 @@ def configure() -> Path | None:
     keeps its own default)."""
     if _jit_disabled():
         return None
+    try:  # the cache's placement must never stop ``import sgcp_des``
+        return _configure()
+    except Exception:  # noqa: BLE001 (numba then keeps its own default directory)
+        return None
+
+
+def _configure() -> Path | None:
     version = source_hash()
     root = cache_root(os.environ)
     path = _prepare(root, version)
-    if path is None:
-        import tempfile  # rarely needed: not imported with the package
-
-        root = Path(tempfile.gettempdir()) / "sgcp-des-numba"
-        path = _prepare(root, version)
+    if path is None:  # e.g. a read-only checkout: the user's cache, then a private temp dir
+        candidates = [_user_cache_root(os.environ), _private_tmp_root()]
+        for alt in candidates:
+            if alt is not None and alt != root:
+                path = _prepare(alt, version)
+                if path is not None:
+                    root = alt
+                    break
         if path is None:
             return None
     prune(root, version)

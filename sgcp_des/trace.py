@@ -538,12 +538,11 @@ class Table:
 
 class ColumnBuffer:
     """Rows of a :class:`Table` held back in preallocated column buffers (in the table's
-    storage types: category columns as int16 codes) and written to it in one
-    :meth:`Table.extend` per ``rows`` rows, before any read of the table (it is the table's
-    pending writer, :meth:`Table.add_pending`), and as soon as the rows held would make the
-    table spill; each :meth:`commit` becomes one chunk of the table (:meth:`Table.
-    extend_chunks`), so that its chunks, spills and row groups are those of one extend per
-    commit.
+    storage types: category columns as int16 codes) and written to it by one
+    :meth:`Table.extend_chunks` (a chunk per commit) per ``rows`` rows, before any read of
+    the table (it is the table's pending writer, :meth:`Table.add_pending`), and as soon as
+    the rows held would make the table spill; each :meth:`commit` becomes one chunk of the
+    table, so that its chunks, spills and row groups are those of one extend per commit.
 
     A writer fills ``cols[c][pos:pos + n]`` (``pos`` from :meth:`reserve`) and then calls
     :meth:`commit` with how many rows it wrote. It must be the table's only writer besides
@@ -586,7 +585,8 @@ class ColumnBuffer:
             self.write()
 
     def write(self) -> None:
-        """Write the rows held to the table, in order (one extend)."""
+        """Write the rows held to the table, in order (one :meth:`Table.extend_chunks`,
+        a chunk per commit). Until then :attr:`Table.count` does not include them."""
         n = self._n
         if n == 0:
             return

@@ -302,7 +302,7 @@ def _iou_lower_bound(b, i, j):
     d = np.hypot(b[i, 0] - b[j, 0], b[i, 1] - b[j, 1])
     if d >= r1 + r2:
         return 0.0
-    if d <= abs(r1 - r2) or not (2.0 * d * min(r1, r2) > 0.0):
+    if d <= abs(r1 - r2) or 2.0 * d * min(r1, r2) == 0.0:  # (a NaN d keeps the lens path)
         # one disc inside the other; or centres so close (d subnormal) that the law of
         # cosines' denominators underflow to 0: the limit d -> 0 of the lens
         lens = np.pi * min(r1, r2) ** 2

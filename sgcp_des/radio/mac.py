@@ -11,8 +11,8 @@ the medium (:mod:`~sgcp_des.radio.registry`). The medium is used through the
 
 The facade owns the radio stack of a run: :class:`~sgcp_des.radio.phy.Phy`,
 :class:`~sgcp_des.radio.channel.GainModel`, :class:`~sgcp_des.radio.mode2.SensingDatabase`
-and :class:`~sgcp_des.radio.medium.Medium` (which calls back :meth:`Sidelink.on_slot` at the
-end of every busy slot). Upper layers add/move/remove nodes (vehicle ids), register receive
+and :class:`~sgcp_des.radio.medium.Medium` (which hands every resolved block of busy slots
+to :meth:`Sidelink.on_block`). Upper layers add/move/remove nodes (vehicle ids), register receive
 callbacks, and hand over :class:`~sgcp_des.radio.types.Packet` objects:
 
 * :meth:`Sidelink.send` without a grant: **dynamic selection** (TS 38.214 8.1.4 with no

@@ -86,7 +86,8 @@ _CAUSE_NAMES = np.array(CAUSES, dtype=object)
 #: subchannel) arrays: 256 x 400 x 10 doubles = 8 MB).
 MAX_BLOCK_TBS = 256
 
-#: Trace rows the medium holds back before it writes them to a table (one extend)
+#: Trace rows the medium holds back before it writes them to a table (one
+#: ``Table.extend_chunks``, a chunk per block; earlier when the table would spill)
 TRACE_BUFFER_ROWS = 1 << 16
 
 #: Blocks of at least this many (TB, radio) pairs run the slot kernel's columns on all of
@@ -104,16 +105,10 @@ class _Block:
     tb0: np.ndarray  # (B+1,)
     tx: np.ndarray  # (n,) transmitter radio
     pid: np.ndarray  # (n,) TB profile (Medium._profile)
-    mcs: np.ndarray
     dst: np.ndarray  # destination radio, physics.DST_BROADCAST, or -1 (absent)
     si: np.ndarray  # (n,) slot position b of each TB
     fad_rows: np.ndarray  # (n,) row of the TB's transmitter among its slot's transmitters
-    first: np.ndarray  # (n,) first own subchannel
-    count: np.ndarray  # (n,) own subchannels
-    msg_id: np.ndarray  # (n,) the TB's packet
-    tb_bytes: np.ndarray  # (n,)
-    retx: np.ndarray  # (n,)
-    f: np.ndarray  # (8, n) the rows above it: tx, first, count, mcs, dst, msg_id, bytes, retx
+    f: np.ndarray  # (8, n) per TB: tx, first subchannel, count, mcs, dst, msg_id, bytes, retx
 
 
 @dataclass(slots=True)
@@ -565,9 +560,7 @@ class Medium:
             for i in np.flatnonzero(pid < 0).tolist():
                 pid[i] = self._profile_id(int(first[i]), int(count[i]), int(mcs[i]))
         return _Block(slots=np.array([s for s, _ in block], dtype=np.int64), tbs=tbs_all,
-                      tb0=tb0, tx=tx, pid=pid, mcs=mcs, dst=f[4], si=si, fad_rows=fad_rows,
-                      first=first, count=count, msg_id=f[5],
-                      tb_bytes=f[6], retx=f[7], f=f)
+                      tb0=tb0, tx=tx, pid=pid, dst=f[4], si=si, fad_rows=fad_rows, f=f)
 
     def _physics(self, blk: _Block) -> _Resolved:
         """The compiled slot physics of the block (:func:`~sgcp_des.radio.physics.

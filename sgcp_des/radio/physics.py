@@ -42,6 +42,9 @@ same, so results are bit-identical to it (no ``fastmath``: LLVM neither reassoci
 contracts into FMA; ``tests/unit/test_physics.py`` checks every output bit for bit against a
 plain-Python evaluation); the logarithms (dB) call the same C library function numpy calls on
 a CPU without AVX-512 (checked on this project's machine: ``tests/unit/test_physics.py``).
+This holds while numba has no vector maths library: with Intel's SVML installed (``icc_rt``,
+``numba.config.USING_SVML``) the vectorised loops could call vector ``exp``/``log10`` that
+differ in the last bit; the bit-for-bit test above would then fail and say so.
 """
 
 from __future__ import annotations

@@ -103,8 +103,8 @@ def block_broadcasts(slots, slot_us, tb0, bounds, pair_tb, rx, ok, cause, per_tb
                 f_pool[row, r] = cause[j]
         for i in range(tb0[b], tb0[b + 1]):
             per_tb[2, i] = 0
-            if flags[i] & FINAL:
-                row = rows[i]
+            row = rows[i]
+            if flags[i] & FINAL and row >= 0:
                 c = take_rows(t_pool[row], f_pool[row], d_pool[row], node_of, out_dst, out_t,
                               out_fail, k)
                 per_tb[2, i] = c

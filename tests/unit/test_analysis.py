@@ -537,12 +537,14 @@ def test_report_numbers_that_round_to_zero_print_unsigned():
 def _cause_counts_by_strings(receptions: pd.DataFrame, bin_m: float, max_m: float | None,
                              msg_types: list[str] | None) -> pd.DataFrame:
     """The reference formulation: every column through ``astype(str)`` and a groupby (the
-    implementation before the counts worked on categorical codes)."""
+    implementation before the counts worked on categorical codes), missing values dropped
+    explicitly (pandas 3 keeps them missing in ``astype(str)``, pandas 2 makes them "nan")."""
     rec = receptions
     if msg_types is not None and "msg_type" in rec.columns:
-        rec = rec[rec["msg_type"].astype(str).isin(list(msg_types))]
+        t = rec["msg_type"]
+        rec = rec[t.notna() & t.astype(str).isin(list(msg_types))]
     d = rec["distance_m"].to_numpy(dtype=float)
-    keep = np.isfinite(d) & (d >= 0)
+    keep = np.isfinite(d) & (d >= 0) & rec["cause"].notna().to_numpy()
     if max_m is not None:
         keep &= d < max_m
     k = np.floor(d[keep] / bin_m).astype(np.int64)

@@ -44,9 +44,21 @@ def _random_block(rng: np.random.Generator, n_slots: int, width: int):
     n = tb0[-1]
     per_tb = np.zeros((3, n), dtype=np.int64)
     per_tb[0] = rng.permutation(n)
-    per_tb[0][rng.random(n) < 0.1] = -1  # TBs of final messages
     per_tb[1] = np.where(rng.random(n) < 0.7, TRACED, 0) | np.where(rng.random(n) < 0.6,
                                                                     FINAL, 0)
+    # one message's TBs in two slots of the block (a blind copy): the later TB takes the
+    # earlier one's row and flags, and only the later one can be final
+    si = np.searchsorted(np.array(tb0), np.arange(n), side="right") - 1
+    for i in range(n):
+        later = np.flatnonzero(si > si[i])
+        if later.size and rng.random() < 0.15:
+            j = int(rng.choice(later))
+            per_tb[0, j] = per_tb[0, i]
+            per_tb[1, j] = per_tb[1, i] | (per_tb[1, j] & FINAL)
+            per_tb[1, i] &= ~FINAL
+    gone = rng.random(n) < 0.1  # TBs of messages already final: ignored, never final
+    per_tb[0][gone] = -1
+    per_tb[1][gone] &= ~FINAL
     p = len(rx)
     return (np.array(tb0), per_tb, np.array(pair_tb, dtype=np.int64),
             np.array(rx, dtype=np.int64), rng.random(p) < 0.5,

@@ -236,7 +236,12 @@ def test_gains_across_the_32_bit_slot_boundary(slot) -> None:
     C2, C3, O, rej = fading.lane_scratch(rx.size, K)
     fading.lane_counters(rx, slot, K, C2, C3)
     fading.exp_gains_to(U(key[0]), U(key[1]), slot, 42, rx, out, C2, C3, O, rej)
+    other = np.empty((K, rx.size))  # the slot 2^32 away, through the kernel as well
+    fading.lane_counters(rx, slot ^ 2**32, K, C2, C3)
+    fading.exp_gains_to(U(key[0]), U(key[1]), slot ^ 2**32, 42, rx, other, C2, C3, O, rej)
     for c, r in enumerate(rx.tolist()):
         want = [exp1_ref(key, slot, 42, r, k)[0] for k in range(K)]
         assert out[:, c].tolist() == want
-        assert [exp1_ref(key, slot ^ 2**32, 42, r, k)[0] for k in range(K)] != want
+        assert other[:, c].tolist() == [exp1_ref(key, slot ^ 2**32, 42, r, k)[0]
+                                        for k in range(K)]
+        assert other[:, c].tolist() != want

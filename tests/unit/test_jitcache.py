@@ -54,9 +54,15 @@ def test_the_package_hash_is_the_configured_directory() -> None:
 
 
 def test_root_user_dir_checkout_installed_and_inherited(tmp_path: Path) -> None:
-    checkout = _tree(tmp_path / "co", {"pyproject.toml": "", "pkg/a.py": ""})
+    checkout = _tree(tmp_path / "co", {"pyproject.toml": '[project]\nname = "sgcp-des"\n',
+                                        "pkg/a.py": ""})
     installed = _tree(tmp_path / "site", {"pkg/a.py": ""})
+    # another project that vendors the package is not our checkout: the user's cache
+    other = _tree(tmp_path / "vendor", {"pyproject.toml": '[project]\nname = "theirs"\n',
+                                         "pkg/a.py": ""})
     assert jc.cache_root({}, checkout / "pkg") == checkout / ".cache" / "numba"
+    assert (jc.cache_root({"XDG_CACHE_HOME": str(tmp_path / "xdg")}, other / "pkg")
+            == tmp_path / "xdg" / "sgcp-des" / "numba")
     assert (jc.cache_root({"XDG_CACHE_HOME": str(tmp_path / "xdg")}, installed / "pkg")
             == tmp_path / "xdg" / "sgcp-des" / "numba")
     user = str(tmp_path / "mine")
@@ -173,3 +179,41 @@ def test_disable_jit_changes_nothing(tmp_path: Path) -> None:
     assert out["env"] is None
     assert out["total"] == float(sum(range(24)))
     assert not (tmp_path / "sgcp-des").exists()
+
+
+def test_editor_lock_files_and_vanished_files_do_not_break_the_hash(tmp_path: Path) -> None:
+    files = {"a.py": "X = 1\n", "radio/k.py": "Y = 2\n"}
+    tree = _tree(tmp_path / "t", files)
+    h = jc.source_hash(tree)
+    # Emacs' lock file: a dangling symlink whose name ends in .py
+    os.symlink("user@host.1234:1700000000", tree / ".#a.py")
+    (tree / ".hidden.py").write_text("Z = 3\n")
+    assert jc.source_hash(tree) == h
+
+
+def test_prune_survives_a_directory_removed_by_another_process(tmp_path: Path,
+                                                             monkeypatch) -> None:
+    root = tmp_path / "root"
+    root.mkdir()
+
+    class Vanished:  # a version directory listed by the scan, removed before its stat
+        def __init__(self, name: str) -> None:
+            self.name, self.path = name, str(root / name)
+
+        def is_dir(self, follow_symlinks: bool = True) -> bool:
+            return True
+
+        def stat(self, follow_symlinks: bool = True):
+            raise FileNotFoundError(self.path)
+
+    monkeypatch.setattr(os, "scandir", lambda path: iter([Vanished(f"{k:016x}")
+                                                          for k in range(6)]))
+    assert jc.prune(root, "f" * 16, now=1e12) == []
+
+
+def test_configure_never_raises(monkeypatch) -> None:
+    def broken(*args, **kwargs):
+        raise RuntimeError("no home directory")
+
+    monkeypatch.setattr(jc, "source_hash", broken)
+    assert jc.configure() is None or jc._jit_disabled()
