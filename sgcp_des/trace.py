@@ -323,12 +323,20 @@ class Table:
                 break
         if n is None or n == 0:
             return
+        self._check_columns(columns)
+        self._flush_rows()
+        store = self._store
+        self._append_chunk({c: store(c, columns[c], n) for c in self.columns}, n)
+
+    def _check_columns(self, columns: dict[str, Any]) -> None:
         if not columns.keys() >= self._colset:
             missing = self._colset - set(columns)
             raise KeyError(f"{self.name}: missing columns {sorted(missing)}")
-        self._flush_rows()
-        store = self._store
-        self._chunks.append({c: store(c, columns[c], n) for c in self.columns})
+
+    def _append_chunk(self, chunk: dict[str, np.ndarray | _Const], n: int) -> None:
+        """Keep ``chunk`` (``n`` rows, stored) and spill when the rows in memory reach
+        ``chunk_rows``."""
+        self._chunks.append(chunk)
         self.count += n
         self._mem_rows += n
         if self.chunk_rows is not None and self._mem_rows >= self.chunk_rows:
@@ -340,20 +348,14 @@ class Table:
         :meth:`storage_dtype`): the same chunks and spills, one check of the columns."""
         if not self.enabled or not sizes:
             return
-        if not columns.keys() >= self._colset:
-            missing = self._colset - set(columns)
-            raise KeyError(f"{self.name}: missing columns {sorted(missing)}")
+        self._check_columns(columns)
         self._flush_rows()
         store = self._store
         a = 0
         for n in sizes:
             b = a + n
-            self._chunks.append({c: store(c, columns[c][a:b], n) for c in self.columns})
+            self._append_chunk({c: store(c, columns[c][a:b], n) for c in self.columns}, n)
             a = b
-            self.count += n
-            self._mem_rows += n
-            if self.chunk_rows is not None and self._mem_rows >= self.chunk_rows:
-                self.spill()
 
     def _column(self, col: str) -> np.ndarray:
         """Column ``col`` of the chunks held in memory, as one array (the type numpy's
