@@ -45,19 +45,27 @@ def test_decode_received_equals_per_segment_decodes(enc):
     rng = np.random.default_rng(5)
     cloud = scan(0, random_urban_boxes(60, rng), corner_buildings(), cfg, rng)
     cloud = cloud.take(np.arange(min(len(cloud), 700)))
-    segs = payload.encode_segments(cloud, np.array([0, 100, 101, 300, 300, 520, 700]), cfg)
-    other = payload.encode_segments(cloud, np.array([0, 50, 120]), cfg)
+    bounds = np.array([0, 100, 101, 300, 300, 520, 700])
+    other_bounds = np.array([0, 50, 120])
+    segs = payload.encode_segments(cloud, bounds, cfg)
+    other = payload.encode_segments(cloud, other_bounds, cfg)
+    # the reference decodes each segment's points encoded on their own (not through the
+    # upload's shared decode): the decoder before run-wise decoding
+    alone = {id(s): payload.encode_cloud(cloud.take(np.arange(a, z)), cfg).decode()
+             for segments, bb in ((segs, bounds), (other, other_bounds))
+             for s, a, z in zip(segments, bb[:-1], bb[1:], strict=True)}
     plain = other[1].decode()
     for parts in ([], segs, segs[:2] + segs[3:], [segs[2], segs[1], segs[3]],
-                  [segs[0], plain, segs[1], other[0], segs[2]]):
+                  [segs[0], plain, segs[1], other[0], segs[2]],
+                  [segs[1], segs[1], segs[2]]):  # a segment received twice
         got = PointCloud.concat(payload.decode_received(parts), cfg.grid_m)
-        ref = PointCloud.concat([p if isinstance(p, PointCloud) else p.decode()
+        ref = PointCloud.concat([p if isinstance(p, PointCloud) else alone[id(p)]
                                  for p in parts], cfg.grid_m)
         for name in ("points", "hit", "cell", "src_xy"):
             a, b = getattr(got, name), getattr(ref, name)
             assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), name
-        assert sum(s.n_points for s in parts if isinstance(s, payload.EncodedCloud)
-                   and s.sliced) <= len(got)
+        assert len(got) == sum(len(p) if isinstance(p, PointCloud) else p.n_points
+                               for p in parts)
 
 
 def test_shared_raw_decode_is_read_only():
