@@ -78,7 +78,7 @@ from .phy import Phy
 from .registry import RADIO_REUSE_HOLD_US as RADIO_REUSE_HOLD_US
 from .registry import RadioRegistry
 from .slot_interfaces import MeanGains, PerSlotSensing, SensingSink
-from .types import BROADCAST, CAUSES, TB, BlockOutcome, SlotListener, SlotOutcome
+from .types import BROADCAST, CAUSES, TB, BlockOutcome, SlotListener, SlotOutcome, read_only
 
 _CAUSE_NAMES = np.array(CAUSES, dtype=object)
 
@@ -519,7 +519,7 @@ class Medium:
         # the pair arrays go to the trace uncopied and to the listener as slices: read-only
         for a in (res.rx, res.delivered, res.pi, res.local, res.sinr_db, res.cause,
                   res.dist_m):
-            a.flags.writeable = False
+            read_only(a)
         self.tbs_total += blk.tx.size
         self.busy_slots += blk.slots.size
         self.pairs_evaluated += int(res.pi.size)

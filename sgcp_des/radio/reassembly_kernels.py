@@ -9,6 +9,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .types import read_only
+
 
 @njit(cache=True)
 def broadcast_tb(t_del, got, seg, fail, track_fail, rx, ok, cause, t_end, new_out):
@@ -112,11 +114,6 @@ def block_broadcasts(slots, slot_us, tb0, bounds, pair_tb, rx, ok, cause, per_tb
     return k - pos
 
 
-def _frozen(a: np.ndarray) -> np.ndarray:
-    a.flags.writeable = False
-    return a
-
-
 def warm_up() -> None:
     """Load (or compile) the kernels for the MAC's argument types: the medium's pair arrays
     are read-only (a slot's own slices), reordered copies of them writable."""
@@ -129,12 +126,12 @@ def warm_up() -> None:
         rx, ok, cause = (np.zeros(1, dtype=np.int64), np.ones(1, dtype=bool),
                          np.zeros(1, dtype=np.int8))
         if frozen:
-            rx, ok, cause = _frozen(rx), _frozen(ok), _frozen(cause)
+            rx, ok, cause = read_only(rx), read_only(ok), read_only(cause)
         for g in (np.zeros((2, 1), dtype=bool), np.zeros((0, 0), dtype=bool)):
             broadcast_tb(t_pool[0], g, 0, f_pool[0], True, rx, ok, cause, 1.0,
                          np.zeros(1, dtype=np.int64))
     take_rows(t_pool[0], f_pool[0], d_pool[0], one, out_d, out_t, out_f, 0)
     two = np.array([0, 1], dtype=np.int64)
-    block_broadcasts(one, 1, two, two, _frozen(np.zeros(1, dtype=np.int64)), rx, ok, cause,
+    block_broadcasts(one, 1, two, two, read_only(np.zeros(1, dtype=np.int64)), rx, ok, cause,
                      np.zeros((3, 1), dtype=np.int64), t_pool, f_pool, d_pool, one, out_d, out_t,
                      out_f, 0)

@@ -30,7 +30,7 @@ from .sensing_kernels import (
     record_rings,
     resolve_cells,
 )
-from .types import TB
+from .types import TB, read_only
 
 N_PRIORITIES = 8  # SL priority levels 1 (highest) .. 8 (TS 38.321, ETSI PPPP)
 CBR_WINDOW_MS = 100.0  # TS 38.215 5.1.30: SL CBR measured over [n-100 ms, n-1]
@@ -161,7 +161,7 @@ class SensingDatabase:
         #: log entries with an announced resource not yet pruned, ascending
         self._ann = np.zeros(0, dtype=np.int64)
         self._no_rtx = _no_rtx(64)
-        self._all_rows = _read_only(np.ones(0, dtype=bool))
+        self._all_rows = read_only(np.ones(0, dtype=bool))
         #: per (sl-Thres-RSRP-List or None for this one, prio_TX), or None (one threshold
         #: for every pair): the step 6 thresholds per prio_RX the selection compares with
         #: (float32, read-only arrays)
@@ -174,7 +174,7 @@ class SensingDatabase:
         """``n_rows`` True values (every slot in the pool), shared between calls: a read-only
         view."""
         if self._all_rows.size < n_rows:
-            self._all_rows = _read_only(np.ones(2 * n_rows, dtype=bool))
+            self._all_rows = read_only(np.ones(2 * n_rows, dtype=bool))
         return self._all_rows[:n_rows]
 
     def pool_rows(self, first: int, last: int) -> np.ndarray:
@@ -182,8 +182,8 @@ class SensingDatabase:
         (read-only, as :meth:`all_rows`: the selection kernels take one array type)."""
         slots = np.arange(int(first), int(last) + 1, dtype=np.int64)
         if self.pool_period is None:
-            return _read_only(np.ones(slots.size, dtype=bool))
-        return _read_only(self.pool_period[slots % self.pool_period.size])
+            return read_only(np.ones(slots.size, dtype=bool))
+        return read_only(self.pool_period[slots % self.pool_period.size])
 
     # ------------------------------------------------------------------ storage
     def _alloc(self, cap: int) -> None:
@@ -633,12 +633,6 @@ def busy_threshold_mw(threshold_dbm: float) -> np.float32 | None:
     if not np.array_equal(busy(near), near >= hi):
         return None
     return np.array([hi], dtype=np.uint32).view(np.float32)[0]
-
-
-def _read_only(a: np.ndarray) -> np.ndarray:
-    """``a``, no longer writable (an array handed out to be read only)."""
-    a.flags.writeable = False
-    return a
 
 
 def _no_rtx(n: int) -> tuple[np.ndarray, np.ndarray]:

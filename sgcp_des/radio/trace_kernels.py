@@ -8,6 +8,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .types import read_only
+
 
 @njit(cache=True)
 def tx_rows(slots, si, f, node_of, codes, slot_us, warm_us, every, t_us, slot, tx, msg_id,
@@ -65,11 +67,6 @@ def rx_rows(pi, si, slots, f, node_of, codes, cause_lut, prx, pdist, psinr, pok,
     return k - pos
 
 
-def _frozen(a: np.ndarray) -> np.ndarray:
-    a.flags.writeable = False
-    return a
-
-
 def warm_up() -> None:
     """Load (or compile) the kernels for the medium's argument types (its pair arrays are
     read-only)."""
@@ -78,8 +75,8 @@ def warm_up() -> None:
     f = np.zeros((8, 1), dtype=np.int64)
     tx_rows(i64, i64, f, i64, i16, 1, 0, True, i64, i32, i32, i64, i16, i16, i16, i64, i16,
             i16, 0)
-    rx_rows(_frozen(np.zeros(1, dtype=np.int64)), i64, i64, f, i64, i16, i16,
-            _frozen(np.zeros(1, dtype=np.int64)), _frozen(np.zeros(1)), _frozen(np.zeros(1)),
-            _frozen(np.ones(1, dtype=np.bool_)), _frozen(np.zeros(1, dtype=np.int8)), 1, 0,
+    rx_rows(read_only(np.zeros(1, dtype=np.int64)), i64, i64, f, i64, i16, i16,
+            read_only(np.zeros(1, dtype=np.int64)), read_only(np.zeros(1)), read_only(np.zeros(1)),
+            read_only(np.ones(1, dtype=np.bool_)), read_only(np.zeros(1, dtype=np.int8)), 1, 0,
             1.0, True, i64, i32, i32, i32, i64, i16, f32, f32, np.zeros(1, dtype=np.bool_),
             i16, 0)

@@ -16,6 +16,14 @@ import numpy as np
 
 BROADCAST = -1
 
+
+def read_only(a: np.ndarray) -> np.ndarray:
+    """``a`` itself, no longer writable: an array shared with readers that must not change
+    it (numba compiles a separate, read-only specialisation for it)."""
+    a.flags.writeable = False
+    return a
+
+
 #: loss causes, in the order the medium tests them
 #: reception outcomes, a counterfactual chain: the first that applies (see
 #: :func:`sgcp_des.radio.physics.loss_cause`)
