@@ -81,6 +81,10 @@ from .slot_interfaces import MeanGains, PerSlotSensing, SensingSink
 from .types import BROADCAST, CAUSES, TB, BlockOutcome, SlotListener, SlotOutcome, read_only
 
 _CAUSE_NAMES = np.array(CAUSES, dtype=object)
+#: the rows of :attr:`_Block.f` that make the sensing database's per-TB fields, in the order
+#: of :data:`~sgcp_des.radio.sensing_kernels.TB_FIELDS` (tx, first, count, priority, slot,
+#: rri_slots, reserved_next)
+_SENSE_FIELDS = np.array([0, 1, 2, 8, 9, 10, 11])
 
 #: Largest number of TBs resolved in one vectorized block (bounds the (TB x radio x
 #: subchannel) arrays: 256 x 400 x 10 doubles = 8 MB).
@@ -108,7 +112,9 @@ class _Block:
     dst: np.ndarray  # destination radio, physics.DST_BROADCAST, or -1 (absent)
     si: np.ndarray  # (n,) slot position b of each TB
     fad_rows: np.ndarray  # (n,) row of the TB's transmitter among its slot's transmitters
-    f: np.ndarray  # (8, n) per TB: tx, first subchannel, count, mcs, dst, msg_id, bytes, retx
+    f: np.ndarray  # (12, n) per TB: tx, first subchannel, count, mcs, dst, msg_id, bytes, retx,
+    # priority, slot, rri_slots, reserved_next
+    sense: np.ndarray  # (n, 7) the fields the sensing database logs (its TB_FIELDS)
 
 
 @dataclass(slots=True)
@@ -126,7 +132,7 @@ class _Resolved:
     cause: np.ndarray
     delivered: np.ndarray
     dist_m: np.ndarray
-    bounds: list[int]  # (B+1) first pair of each slot
+    bounds: np.ndarray  # (B+1,) int64 first pair of each slot
     max_dist_m: float  # largest pair distance (-inf: no pair)
 
 
@@ -516,10 +522,6 @@ class Medium:
         ``on_block`` when it has one, else its ``on_slot`` per slot)."""
         blk = self._gather(block)
         res = self._physics(blk)
-        # the pair arrays go to the trace uncopied and to the listener as slices: read-only
-        for a in (res.rx, res.delivered, res.pi, res.local, res.sinr_db, res.cause,
-                  res.dist_m):
-            read_only(a)
         self.tbs_total += blk.tx.size
         self.busy_slots += blk.slots.size
         self.pairs_evaluated += int(res.pi.size)
@@ -527,7 +529,7 @@ class Medium:
         self._trace(blk, res)
         self._sense(blk, res)
         bo = BlockOutcome(slots=blk.slots, tbs=blk.tbs, tb0=blk.tb0,
-                          bounds=np.array(res.bounds, dtype=np.int64), pair_tb=res.pi,
+                          bounds=res.bounds, pair_tb=res.pi,
                           tb_index=res.local, rx=res.rx, sinr_db=res.sinr_db,
                           delivered=res.delivered, cause=res.cause, distance_m=res.dist_m)
         listener = self.listener
@@ -542,25 +544,29 @@ class Medium:
 
     def _gather(self, block: list[tuple[int, list[TB]]]) -> _Block:
         """One Python pass over the TBs of ``block`` into per-TB arrays (one comprehension,
-        one conversion); their profile ids, fading rows (:func:`~sgcp_des.radio.physics.
-        block_rows`) and slot positions."""
-        tbs_all = [t for _, tbs in block for t in tbs]
+        one conversion, which also reads the fields the sensing database logs); their profile
+        ids, fading rows (:func:`~sgcp_des.radio.physics.block_rows`) and slot positions."""
+        tbs_all: list[TB] = []
         bounds = [0]
         for _, tbs in block:
-            bounds.append(bounds[-1] + len(tbs))
+            tbs_all += tbs
+            bounds.append(len(tbs_all))
         tb0 = np.array(bounds, dtype=np.int64)
         rof = self.registry.radio_of_node
-        f = np.array([(t.tx, t.subch_first, t.subch_count, t.mcs,
-                       physics.DST_BROADCAST if (d := t.packet.dst) == BROADCAST
-                       else rof.get(d, -1), t.packet.msg_id, t.tb_bytes, t.retx)
-                      for t in tbs_all], dtype=np.int64).T.copy()
+        rows = np.array([(t.tx, t.subch_first, t.subch_count, t.mcs,
+                          physics.DST_BROADCAST if (d := (p := t.packet).dst) == BROADCAST
+                          else rof.get(d, -1), p.msg_id, t.tb_bytes, t.retx, p.priority,
+                          t.slot, t.rri_slots, t.reserved_next)
+                         for t in tbs_all], dtype=np.int64)
+        f = rows.T.copy()
         tx, first, count, mcs = f[0], f[1], f[2], f[3]
         fad_rows, si, pid, unknown = physics.block_rows(tb0, f, self._pid_lut)
         if unknown:
             for i in np.flatnonzero(pid < 0).tolist():
                 pid[i] = self._profile_id(int(first[i]), int(count[i]), int(mcs[i]))
         return _Block(slots=np.array([s for s, _ in block], dtype=np.int64), tbs=tbs_all,
-                      tb0=tb0, tx=tx, pid=pid, dst=f[4], si=si, fad_rows=fad_rows, f=f)
+                      tb0=tb0, tx=tx, pid=pid, dst=f[4], si=si, fad_rows=fad_rows, f=f,
+                      sense=rows[:, _SENSE_FIELDS])
 
     def _physics(self, blk: _Block) -> _Resolved:
         """The compiled slot physics of the block (:func:`~sgcp_des.radio.physics.
@@ -583,11 +589,14 @@ class Medium:
             bool(phy.sci_decoding), self._sci_thr_lin, phy.subch_prbs * 12, keep_total, *out,
             self._last_sinr.reshape(-1), self._link_in_mw.reshape(-1), self._cap, self._ewma_w,
             self._threads > 1 and n * m >= PARALLEL_MIN_PAIRS, self._threads)
+        # the pair arrays go to the trace uncopied and to the listener as slices: read-only
+        # (the slices of a read-only array are)
+        read_only(pint), read_only(pflt), read_only(pcode)
         return _Resolved(total=total, rssi_mw=rssi, rsrp_dbm=rsrp, sci_ok=sci_loc,
                          pi=pint[0, :q], local=pint[1, :q], rx=pint[3, :q],
                          sinr_db=pflt[0, :q],
                          cause=pcode[0, :q], delivered=pcode[1, :q].view(np.bool_),
-                         dist_m=pflt[2, :q], bounds=bounds.tolist(), max_dist_m=float(dmax))
+                         dist_m=pflt[2, :q], bounds=bounds, max_dist_m=float(dmax))
 
     def _sense(self, blk: _Block, res: _Resolved) -> None:
         """Hand the sensed values of the block to the sensing sink, if any."""
@@ -600,7 +609,7 @@ class Medium:
                                   self._noise_mw)
         else:
             sensing.record_batch(blk.slots, blk.tbs, blk.si, self._alive_idx, res.rsrp_dbm,
-                                 res.sci_ok, res.rssi_mw, rssi_linear=True)
+                                 res.sci_ok, res.rssi_mw, rssi_linear=True, fields=blk.sense)
 
     def _trace(self, blk: _Block, res: _Resolved) -> None:
         """One transmissions row per TB (t_us = slot start) and one receptions row per

@@ -112,6 +112,19 @@ class MessageRows:
         if self._pos >= ROW_BUFFER_ROWS:
             self.write()
 
+    def commit_many(self, packets: list[Packet], drops: list[str], counts: list[int]) -> None:
+        """:meth:`commit` of several messages in row order (the buffer is written at the
+        same message as by one :meth:`commit` each)."""
+        pos = self._pos + sum(counts)
+        if pos < ROW_BUFFER_ROWS:
+            self._pk += packets
+            self._n += counts
+            self._drop += drops
+            self._pos = pos
+            return
+        for p, d, c in zip(packets, drops, counts):
+            self.commit(p, d, c)
+
     def broadcast(self, p: Packet, dst_ids: np.ndarray, t: np.ndarray, drop: str,
                   fail: np.ndarray) -> None:
         """The rows of a broadcast message: destination node ids, delivery time per
@@ -161,11 +174,11 @@ class MessageRows:
                               cycle=int(p.cycle), late=np.isfinite(t) & (t > p.deadline_us),
                               deadline_us=int(p.deadline_us), drop_cause=codes)
             return
-        # the message of each row (one repeat; each per-message column is then one take)
-        of_row = np.repeat(np.arange(len(pk)), np.array(n, dtype=np.int64))
+        # each per-message column: one repeat of its values by the messages' row counts
+        counts = np.array(n, dtype=np.int64)
 
         def rep(values: list[int]) -> np.ndarray:
-            return np.asarray(values, dtype=np.int64)[of_row]
+            return np.repeat(np.asarray(values, dtype=np.int64), counts)
 
         delivered = np.isfinite(t)
         # drop_cause_index of every message at once: its reason, else the radio cause

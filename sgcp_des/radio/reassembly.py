@@ -24,6 +24,7 @@ from .reassembly_kernels import (
     TRACED,
     block_broadcasts,
     broadcast_tb,
+    copy_dests,
     take_rows,
 )
 from .types import TB, BlockOutcome, Packet, SlotOutcome
@@ -32,6 +33,7 @@ from .ue_mac import MacContext, MacMessage
 Receiver = Callable[[Packet, int], None]
 
 _NO_GOT = np.zeros((0, 0), dtype=bool)  # single-segment broadcasts keep no segment mask
+_NO_DESTS = np.zeros((0, 0), dtype=bool)  # no destination matrix (no pool row waits for one)
 
 
 def _one_slot_block(out: SlotOutcome) -> BlockOutcome:
@@ -69,8 +71,8 @@ class Reassembly:
         #: matrix of their first transmission) and their source radios: copied all at once
         #: (:meth:`_copy_dests`) before the pool's destinations are read or the matrix is
         #: replaced
-        self._todo_rows: list[int] = []
-        self._todo_src: list[int] = []
+        self._todo = np.zeros((2, 64), dtype=np.int64)  # (pool row, source radio) of each
+        self._n_todo = 0
         self._scratch = np.zeros(64, dtype=np.int64)  # radios completing a packet, per TB
         reassembly_kernels.warm_up()
 
@@ -99,13 +101,12 @@ class Reassembly:
     def _copy_dests(self) -> None:
         """Copy the traced destinations of the pool rows waiting for them from the matrix
         they were fixed with (one gather for all)."""
-        rows = self._todo_rows
-        if not rows:
+        if not self._n_todo:
             return
         mat = self._dests
         assert mat is not None  # rows wait only while their matrix is the current one
-        self._pool_d[rows, :mat.shape[1]] = mat[self._todo_src]
-        self._todo_rows, self._todo_src = [], []
+        copy_dests(self._pool_d, mat, self._todo, self._n_todo)
+        self._n_todo = 0
 
     def set_receiver(self, idx: int, callback: Receiver | None) -> None:
         """The receive callback of radio ``idx`` (None: none)."""
@@ -183,21 +184,23 @@ class Reassembly:
             pool_t = self._pool_t
         rows = self.rows
         pos = rows.reserve(len(finals) * pool_t.shape[1])
-        self._copy_dests()
+        n_todo = self._n_todo  # the pool rows' destinations are copied by the pass first
+        dests = self._dests if n_todo else _NO_DESTS
+        assert dests is not None  # rows wait only while their matrix is the current one
         k = block_broadcasts(block.slots, self.ctx.slot_us, block.tb0, block.bounds,
                              block.pair_tb, block.rx, block.delivered, block.cause, per_tb,
                              pool_t, self._pool_f, self._pool_d, self.ctx.registry.node_arr,
-                             rows.dst, rows.t, rows.fail, pos)
+                             rows.dst, rows.t, rows.fail, pos, dests, self._todo, n_todo)
+        self._n_todo = 0
         if not finals:
             return True
         rows.fill(k)
-        counts = self._counts_s
-        free = self._free
-        for i, msg in finals:
-            free.append(msg.row)
-            c = int(counts[i])
-            if c:
-                rows.commit(msg.packet, msg.drop, c)
+        counts = self._counts_s[:len(block.tbs)].tolist()
+        self._free += [msg.row for _, msg in finals]
+        if k:
+            done = [(msg, c) for i, msg in finals if (c := counts[i])]
+            rows.commit_many([m.packet for m, _ in done], [m.drop for m, _ in done],
+                             [c for _, c in done])
         return True
 
     def on_slot(self, outcome: SlotOutcome) -> None:
@@ -387,8 +390,12 @@ class Reassembly:
         if msg.traced:  # no message rows: no destinations needed
             if self._dests is None:
                 self._dest_matrix()
-            self._todo_rows.append(msg.row)  # copied from the matrix before it is read
-            self._todo_src.append(msg.node.idx)
+            k = self._n_todo  # copied from the matrix before it is read
+            if k == self._todo.shape[1]:
+                self._todo = np.concatenate([self._todo, np.zeros_like(self._todo)], axis=1)
+            self._todo[0, k] = msg.row
+            self._todo[1, k] = msg.node.idx
+            self._n_todo = k + 1
 
     def _dest_matrix(self) -> np.ndarray:
         """``(cap, cap)`` bool: ``[s, r]`` radio ``r`` listens, is within the reporting range

@@ -70,13 +70,26 @@ def take_rows(t_del, fail, dests, node_of, out_dst, out_t, out_fail, pos):
     return k - pos
 
 
+@njit(cache=True)
+def copy_dests(d_pool, dests, todo, k):
+    """The traced destinations of pool rows waiting for them: for ``q < k`` the first
+    ``dests.shape[1]`` entries of row ``todo[0, q]`` of ``d_pool`` take row ``todo[1, q]`` (the
+    source radio) of the destination matrix ``dests``, in that order."""
+    w = dests.shape[1]
+    for q in range(k):
+        row = d_pool[todo[0, q]]
+        src = dests[todo[1, q]]
+        for c in range(w):
+            row[c] = src[c]
+
+
 #: flags of a TB in :func:`block_broadcasts`: its message is traced / final after it
 TRACED, FINAL = 1, 2
 
 
 @njit(cache=True)
 def block_broadcasts(slots, slot_us, tb0, bounds, pair_tb, rx, ok, cause, per_tb, t_pool,
-                     f_pool, d_pool, node_of, out_dst, out_t, out_fail, pos):
+                     f_pool, d_pool, node_of, out_dst, out_t, out_fail, pos, dests, todo, n_todo):
     """Every slot of a block whose TBs are all single-segment broadcasts, in one call,
     slot by slot in slot order: slot ``b`` (``slots[b]``, ending at ``(slots[b] + 1)
     slot_us`` us) holds the TBs ``tb0[b] .. tb0[b+1]-1`` and the pairs
@@ -86,7 +99,10 @@ def block_broadcasts(slots, slot_us, tb0, bounds, pair_tb, rx, ok, cause, per_tb
     ``per_tb[1, i]``: its flags (TRACED, FINAL: final after the TB; only traced messages
     have destinations, so only they get rows, by :func:`take_rows`); ``per_tb[2, i]`` gets
     the rows appended for it. A pair received sets the radio's delivery time if it has none;
-    a pair lost of a traced message records its cause. Returns the rows appended."""
+    a pair lost of a traced message records its cause. Returns the rows appended. First the
+    pool rows waiting for their traced destinations get them (:func:`copy_dests` of
+    ``dests``, ``todo``, ``n_todo``)."""
+    copy_dests(d_pool, dests, todo, n_todo)
     rows = per_tb[0]
     flags = per_tb[1]
     k = pos
@@ -134,4 +150,5 @@ def warm_up() -> None:
     two = np.array([0, 1], dtype=np.int64)
     block_broadcasts(one, 1, two, two, read_only(np.zeros(1, dtype=np.int64)), rx, ok, cause,
                      np.zeros((3, 1), dtype=np.int64), t_pool, f_pool, d_pool, one, out_d, out_t,
-                     out_f, 0)
+                     out_f, 0, np.zeros((1, 1), dtype=np.bool_), np.zeros((2, 1), dtype=np.int64), 1)
+    copy_dests(d_pool, np.zeros((1, 1), dtype=np.bool_), np.zeros((2, 1), dtype=np.int64), 1)

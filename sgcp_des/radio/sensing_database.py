@@ -369,7 +369,8 @@ class SensingDatabase:
 
     def record_batch(self, slots: np.ndarray, tbs: Sequence[TB], tb_slot: np.ndarray,
                      cols: np.ndarray, rsrp_dbm: np.ndarray, sci_ok: np.ndarray,
-                     rssi_dbm: np.ndarray, rssi_linear: bool = False) -> None:
+                     rssi_dbm: np.ndarray, rssi_linear: bool = False,
+                     fields: np.ndarray | None = None) -> None:
         """Store what every radio sensed in the distinct, ascending ``slots`` (B,) at once
         (called by the medium when it resolves them).
 
@@ -380,7 +381,10 @@ class SensingDatabase:
         subchannel k in ``slots[b]``; NaN for transmitting radios. Radios unknown to the
         database are ignored. Every TB is logged with the RSRP of every radio that decoded
         it (see the class doc); a TB's transmitter marks its slot as transmitted (not
-        monitored) with the TB's subchannels and priority.
+        monitored) with the TB's subchannels and priority. ``fields`` (optional, (n, 7)
+        int64): the TBs' attributes of :data:`~sgcp_des.radio.sensing_kernels.TB_FIELDS`
+        when the caller already holds them (the medium gathers them with its own), else
+        read from ``tbs``.
         """
         slots = np.asarray(slots, dtype=np.int64)
         B = slots.size
@@ -391,10 +395,11 @@ class SensingDatabase:
             cut = int(np.searchsorted(slots, slots[0] + span))
             ti = np.asarray(tb_slot, dtype=np.int64)
             k = int(np.searchsorted(ti, cut))
+            f0, f1 = (None, None) if fields is None else (fields[:k], fields[k:])
             self.record_batch(slots[:cut], tbs[:k], ti[:k], cols, rsrp_dbm[:k], sci_ok[:k],
-                              rssi_dbm[:cut], rssi_linear)
+                              rssi_dbm[:cut], rssi_linear, f0)
             self.record_batch(slots[cut:], tbs[k:], ti[k:] - cut, cols, rsrp_dbm[k:],
-                              sci_ok[k:], rssi_dbm[cut:], rssi_linear)
+                              sci_ok[k:], rssi_dbm[cut:], rssi_linear, f1)
             return
         tb_slot = np.asarray(tb_slot, dtype=np.int64)
         cv, r = self._rows_of_cols(cols)
@@ -407,8 +412,9 @@ class SensingDatabase:
         self._last_slot = max(self._last_slot, int(slots[-1]))
         n = len(tbs)
         # one row per TB (sensing_kernels.TB_FIELDS), read attribute by attribute in C
-        fields = (np.array(list(map(_TB_FIELDS, tbs)), dtype=np.int64) if n
-                  else np.zeros((0, len(TB_FIELDS)), dtype=np.int64))
+        if fields is None:
+            fields = (np.array(list(map(_TB_FIELDS, tbs)), dtype=np.int64) if n
+                      else np.zeros((0, len(TB_FIELDS)), dtype=np.int64))
         if n == 0 or r.size == 0:  # nothing to log: the rings only
             self._record_rings(slots, cv, r, src, tb_slot, fields)
             return

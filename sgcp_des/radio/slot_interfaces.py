@@ -60,7 +60,8 @@ class SensingSink(Protocol):
 
     def record_batch(self, slots: np.ndarray, tbs: Sequence[TB], tb_slot: np.ndarray,
                      cols: np.ndarray, rsrp_dbm: np.ndarray, sci_ok: np.ndarray,
-                     rssi_dbm: np.ndarray, rssi_linear: bool = False) -> None:
+                     rssi_dbm: np.ndarray, rssi_linear: bool = False,
+                     fields: np.ndarray | None = None) -> None:
         """Sensed values of the distinct ascending ``slots`` (B,) of one resolved block,
         whatever their span: ``tbs[i]`` sent in ``slots[tb_slot[i]]``; ``cols`` (m,) the radio
         indices of the columns; ``rsrp_dbm`` (n, m) the PSSCH-RSRP per RE (dBm; NaN at the
@@ -68,7 +69,9 @@ class SensingSink(Protocol):
         the slot kernel computes it only where the SCI was decoded, all that Mode 2 sensing
         reads; the per-slot recorder gets every value); ``sci_ok`` (n, m) decoded SCI;
         ``rssi_dbm`` (B, m, K) the S-RSSI (the medium passes float32 mW with ``rssi_linear=True``;
-        NaN where the radio transmits)."""
+        NaN where the radio transmits); ``fields`` (n, 7) int64, when given, the TBs'
+        ``tx, subch_first, subch_count, packet.priority, slot, rri_slots, reserved_next``
+        (the medium gathers them with its own per-TB fields)."""
         ...
 
 

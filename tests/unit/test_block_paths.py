@@ -88,12 +88,23 @@ def test_block_broadcasts_is_the_per_tb_path_slot_by_slot(seed, n_slots, width):
              np.zeros(n * width, dtype=np.int16))
     out_b = tuple(a.copy() for a in out_a)
     per_a, per_b = per_tb.copy(), per_tb.copy()
+    # pool rows waiting for their traced destinations: rows of a (source x radio) matrix
+    # narrower than the pool, copied first (a row may wait twice: the later copy wins)
+    dests = rng.random((4, max(width - 1, 1))) < 0.5
+    k_todo = int(rng.integers(0, 2 * n + 1))
+    todo = np.zeros((2, k_todo + 3), dtype=np.int64)
+    todo[0, :k_todo] = rng.integers(0, n, k_todo)
+    todo[1, :k_todo] = rng.integers(0, 4, k_todo)
+    todo[:, k_todo:] = -7  # beyond the count: never read
     k_a = block_broadcasts(slots, slot_us, tb0, bounds, pair_tb, rx, ok, cause, per_a,
-                           *pools_a, node_of, *out_a, 0)
-    # reference: slot by slot, each TB's pairs by the one-TB kernel, then the finals' rows
+                           *pools_a, node_of, *out_a, 0, dests, todo, k_todo)
+    # reference: the destinations copied row by row; then slot by slot, each TB's pairs by
+    # the one-TB kernel, then the finals' rows
+    t_b, f_b, d_b = pools_b
+    for q in range(k_todo):
+        d_b[todo[0, q], :dests.shape[1]] = dests[todo[1, q]]
     no_got = np.zeros((0, 0), dtype=bool)
     k_b = 0
-    t_b, f_b, d_b = pools_b
     for b in range(n_slots):
         a, z = tb0[b], tb0[b + 1]
         for i in range(a, z):

@@ -130,7 +130,8 @@ def medium(batch_slots: int, extra: bool) -> tuple[simpy.Environment, Medium, li
     sensed: list = []
 
     class Sink:
-        def record_batch(self, slots, tbs, si, alive, rsrp, sci_ok, rssi, rssi_linear=True):
+        def record_batch(self, slots, tbs, si, alive, rsrp, sci_ok, rssi, rssi_linear=True,
+                         fields=None):
             for i, t in enumerate(tbs):
                 for c, r in enumerate(alive.tolist()):
                     v = float(rsrp[i, c])  # NaN at the transmitter
