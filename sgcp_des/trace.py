@@ -565,14 +565,14 @@ class ColumnBuffer:
         return {c: np.empty(size, dtype=dt) for c, dt in self._dtypes.items()}
 
     def reserve(self, n: int) -> int:
-        """Room for ``n`` more rows; returns the first row they go to."""
-        need = self._n + int(n)
-        size = next(iter(self.cols.values())).size
-        if need > size:
-            grown = self._new(max(need, 2 * size, self._rows))
-            for c, a in grown.items():
-                a[:self._n] = self.cols[c][:self._n]
-            self.cols = grown
+        """Room for ``n`` more rows; returns the first row they go to. When the buffers are
+        too short, the rows held go to the table first (the chunks of their commits, as
+        they would later) instead of being copied into longer buffers."""
+        n = int(n)
+        if self._n + n > next(iter(self.cols.values())).size:
+            self.write()
+            if n > next(iter(self.cols.values())).size:
+                self.cols = self._new(max(n, self._rows))
         return self._n
 
     def commit(self, n: int) -> None:

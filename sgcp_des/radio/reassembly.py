@@ -263,6 +263,14 @@ class Reassembly:
         kept (``fail_dst``) for the ``drop_cause`` of its row. A unicast TB is evaluated at
         its destination only, so there are at most a few pairs: plain Python on them."""
         dst = msg.dst_idx
+        if b == a + 1:  # the usual case: the one pair at the destination's radio
+            if rx[a] != dst:
+                return False
+            if ok[a]:
+                return True
+            if msg.traced:
+                msg.fail_dst = int(cause[a])
+            return False
         got = False
         last_bad = -1
         for j, r in enumerate(rx[a:b].tolist()):
@@ -326,8 +334,11 @@ class Reassembly:
             return
         # the radios with a callback, fixed before any is called (a callback may change them)
         with_cb = [r for r in self._scratch[:k].tolist() if r in receivers]
-        for r in with_cb:
-            self.deliver(r, msg.packet, t_end)
+        packet = msg.packet
+        for r in with_cb:  # as deliver(r, ...): a callback may have removed a later one
+            cb = receivers.get(r)
+            if cb is not None:
+                cb(packet, t_end)
 
     # ------------------------------------------------------------------ tracing
     def finalize(self, msg: MacMessage) -> None:
