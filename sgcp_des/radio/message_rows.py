@@ -122,7 +122,7 @@ class MessageRows:
             self._drop += drops
             self._pos = pos
             return
-        for p, d, c in zip(packets, drops, counts):
+        for p, d, c in zip(packets, drops, counts, strict=True):
             self.commit(p, d, c)
 
     def broadcast(self, p: Packet, dst_ids: np.ndarray, t: np.ndarray, drop: str,

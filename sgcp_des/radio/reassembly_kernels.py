@@ -148,7 +148,8 @@ def warm_up() -> None:
                          np.zeros(1, dtype=np.int64))
     take_rows(t_pool[0], f_pool[0], d_pool[0], one, out_d, out_t, out_f, 0)
     two = np.array([0, 1], dtype=np.int64)
+    dests, todo = np.zeros((1, 1), dtype=np.bool_), np.zeros((2, 1), dtype=np.int64)
     block_broadcasts(one, 1, two, two, read_only(np.zeros(1, dtype=np.int64)), rx, ok, cause,
                      np.zeros((3, 1), dtype=np.int64), t_pool, f_pool, d_pool, one, out_d, out_t,
-                     out_f, 0, np.zeros((1, 1), dtype=np.bool_), np.zeros((2, 1), dtype=np.int64), 1)
-    copy_dests(d_pool, np.zeros((1, 1), dtype=np.bool_), np.zeros((2, 1), dtype=np.int64), 1)
+                     out_f, 0, dests, todo, 1)
+    copy_dests(d_pool, dests, todo, 1)
