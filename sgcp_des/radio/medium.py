@@ -566,7 +566,7 @@ class Medium:
                 pid[i] = self._profile_id(int(first[i]), int(count[i]), int(mcs[i]))
         return _Block(slots=np.array([s for s, _ in block], dtype=np.int64), tbs=tbs_all,
                       tb0=tb0, tx=tx, pid=pid, dst=f[4], si=si, fad_rows=fad_rows, f=f,
-                      sense=rows[:, _SENSE_FIELDS])
+                      sense=rows.take(_SENSE_FIELDS, axis=1))  # (not a fancy index: slower)
 
     def _physics(self, blk: _Block) -> _Resolved:
         """The compiled slot physics of the block (:func:`~sgcp_des.radio.physics.
