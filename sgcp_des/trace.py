@@ -267,6 +267,12 @@ class Table:
             self._rows.append(values)
             self.count += 1
 
+    def vocabulary(self, col: str) -> dict[str, int]:
+        """The live vocabulary of category column ``col`` (name -> code; codes are only ever
+        added, by :meth:`code_of` and :meth:`category_lut`): for lookups, never to be
+        changed by the caller."""
+        return self._vocab[col]
+
     def code_of(self, col: str, value: str) -> int:
         """The category code of ``value`` in column ``col`` (added to the vocabulary)."""
         vocab = self._vocab[col]

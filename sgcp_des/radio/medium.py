@@ -112,8 +112,9 @@ class _Block:
     dst: np.ndarray  # destination radio, physics.DST_BROADCAST, or -1 (absent)
     si: np.ndarray  # (n,) slot position b of each TB
     fad_rows: np.ndarray  # (n,) row of the TB's transmitter among its slot's transmitters
-    f: np.ndarray  # (12, n) per TB: tx, first subchannel, count, mcs, dst, msg_id, bytes, retx,
-    # priority, slot, rri_slots, reserved_next
+    f: np.ndarray  # (13, n) per TB: tx, first subchannel, count, mcs, dst, msg_id, bytes, retx,
+    # priority, slot, rri_slots, reserved_next, msg_type code of the transmissions table (-1:
+    # none yet)
     sense: np.ndarray  # (n, 7) the fields the sensing database logs (its TB_FIELDS)
 
 
@@ -170,6 +171,10 @@ class Medium:
         #: the trace rows of resolved blocks, written to the tables in large batches
         self._tx_rows = ColumnBuffer(sinks["transmissions"], TRACE_BUFFER_ROWS)
         self._rx_rows = ColumnBuffer(sinks["receptions"], TRACE_BUFFER_ROWS)
+        #: the transmissions table's msg_type codes, looked up by the block gather (-1: a type
+        #: not coded yet, which the trace codes as before: :meth:`_trace`)
+        self._tx_types: dict[str, int] = (sinks["transmissions"].vocabulary("msg_type")
+                                          if self._tx_rows.enabled else {})
         self._cause_codes: np.ndarray | None = None
         trace_kernels.warm_up()
         self.sensing = sensing
@@ -553,10 +558,11 @@ class Medium:
             bounds.append(len(tbs_all))
         tb0 = np.array(bounds, dtype=np.int64)
         rof = self.registry.radio_of_node
+        tcode = self._tx_types.get
         rows = np.array([(t.tx, t.subch_first, t.subch_count, t.mcs,
                           physics.DST_BROADCAST if (d := (p := t.packet).dst) == BROADCAST
                           else rof.get(d, -1), p.msg_id, t.tb_bytes, t.retx, p.priority,
-                          t.slot, t.rri_slots, t.reserved_next)
+                          t.slot, t.rri_slots, t.reserved_next, tcode(p.msg_type, -1))
                          for t in tbs_all], dtype=np.int64)
         f = rows.T.copy()
         tx, first, count, mcs = f[0], f[1], f[2], f[3]
@@ -627,13 +633,16 @@ class Medium:
         all_warm = (int(slots[0]) + 1) * slot_us >= warm
         nodes = self.registry.node_arr
         # category codes in each sink's vocabulary: one lookup per TB, none per pair
-        types = [t.packet.msg_type for t in tbs]
+        types = [t.packet.msg_type for t in tbs] if rxb.enabled else []
         if txb.enabled:
             tab = txb.table
+            tcodes = blk.f[12]  # looked up by the gather; a type not coded yet: as before
+            if int(tcodes.min()) < 0:
+                tcodes = tab.category_lut("msg_type", [t.packet.msg_type for t in tbs])
             pos = txb.reserve(len(tbs))
             c = txb.cols  # (after reserve, which may grow them)
             txb.commit(trace_kernels.tx_rows(
-                slots, blk.si, blk.f, nodes, tab.category_lut("msg_type", types), slot_us, warm,
+                slots, blk.si, blk.f, nodes, tcodes, slot_us, warm,
                 all_warm, c["t_us"], c["slot"], c["tx"], c["msg_id"], c["msg_type"],
                 c["subch_first"], c["subch_count"], c["tb_bytes"], c["mcs"], c["retx"], pos))
         if rxb.enabled and res.pi.size:

@@ -73,8 +73,9 @@ def warm_up() -> None:
     i64, i32, i16 = (np.zeros(1, dtype=d) for d in (np.int64, np.int32, np.int16))
     f32 = np.zeros(1, dtype=np.float32)
     f = np.zeros((8, 1), dtype=np.int64)
-    tx_rows(i64, i64, f, i64, i16, 1, 0, True, i64, i32, i32, i64, i16, i16, i16, i64, i16,
-            i16, 0)
+    for codes in (i16, f[0]):  # codes looked up by the medium's gather (int64) or made here
+        tx_rows(i64, i64, f, i64, codes, 1, 0, True, i64, i32, i32, i64, i16, i16, i16, i64,
+                i16, i16, 0)
     rx_rows(read_only(np.zeros(1, dtype=np.int64)), i64, i64, f, i64, i16, i16,
             read_only(np.zeros(1, dtype=np.int64)), read_only(np.zeros(1)), read_only(np.zeros(1)),
             read_only(np.ones(1, dtype=np.bool_)), read_only(np.zeros(1, dtype=np.int8)), 1, 0,
