@@ -734,10 +734,12 @@ def test_drop_cause_index_by_hand():
     assert [DROP_CAUSES[i] for i in got] == ["delivered", "node_left"]
 
 
-def test_message_rows_filled_ahead_of_commits_survive_a_write(monkeypatch):
+@pytest.mark.parametrize("many", [False, True])
+def test_message_rows_filled_ahead_of_commits_survive_a_write(monkeypatch, many):
     """Rows of several messages filled at once (the one-pass slots) and committed one by
-    one, the buffer written in between (a small buffer): the same rows and order as
-    writing each message alone."""
+    one (or in one ``commit_many``), the buffer written in between (a small buffer): the
+    same rows and order as writing each message alone, and with ``commit_many`` the same
+    table chunks (the buffer written at the same message) as one commit each."""
     from sgcp_des.radio import message_rows
     from sgcp_des.radio.message_rows import DROP_CAUSES, MessageRows, drop_cause_index
 
@@ -745,6 +747,9 @@ def test_message_rows_filled_ahead_of_commits_survive_a_write(monkeypatch):
     ref_t = TraceSinks("full")["messages"]
     buf_t = TraceSinks("full")["messages"]
     rows = MessageRows(buf_t)
+    each_t = TraceSinks("full")["messages"]
+    each = MessageRows(each_t)  # with commit_many: one commit per message, for the chunks
+    writes = count = 0
     rng = np.random.default_rng(5)
     lut = ref_t.category_lut("drop_cause", DROP_CAUSES)
     k = 0
@@ -765,15 +770,30 @@ def test_message_rows_filled_ahead_of_commits_survive_a_write(monkeypatch):
             rows.dst[pos:pos + n], rows.t[pos:pos + n], rows.fail[pos:pos + n] = dst, t, fail
             pos += n
         rows.fill(sum(g[1].size for g in group))
+        if many:
+            done = [(p, dst.size) for p, dst, _t, _f in group if dst.size]
+            rows.commit_many([p for p, _ in done], [""] * len(done), [c for _, c in done])
+            each.reserve(sum(g[1].size for g in group))
+            for p, dst, t, fail in group:
+                n, e = dst.size, each.reserve(dst.size)
+                each.dst[e:e + n], each.t[e:e + n], each.fail[e:e + n] = dst, t, fail
+                each.fill(n)
+                if n:
+                    each.commit(p, "", n)
+            assert buf_t.count == each_t.count  # written up to the same message
+            writes += buf_t.count > count
+            count = buf_t.count
         for p, dst, t, fail in group:
             if dst.size:
-                rows.commit(p, "", dst.size)
+                if not many:
+                    rows.commit(p, "", dst.size)
                 ref_t.extend(msg_id=p.msg_id, msg_type=p.msg_type, src=p.src, dst=dst,
                              bytes=p.size_bytes, t_created_us=p.t_created_us,
                              t_delivered_us=t, cycle=p.cycle,
                              late=np.isfinite(t) & (t > p.deadline_us),
                              deadline_us=p.deadline_us,
                              drop_cause=lut[drop_cause_index("", np.isfinite(t), fail)])
+    assert writes > 1 or not many
     a, b = buf_t.frame(), ref_t.frame()
     assert len(a) == len(b) > 0
     assert a.astype(str).equals(b.astype(str))
