@@ -19,7 +19,7 @@ import numpy as np
 from ..units import ms_to_slots
 from .mode2 import SpsState, draw_reselection_counter
 from .reservations import PlannedTB
-from .types import BROADCAST, Packet
+from .types import BROADCAST, TB, Packet
 from .ue_mac import MacContext, MacMessage, PacketIntake, TxPath, UeMac
 from .ue_mac_selection import Reevaluation, Selector
 
@@ -46,6 +46,10 @@ class SpsFlow:
         #: (slot, subch_first, subch_count) of every reservation taken, in order (for tests
         #: and analysis of reselection behaviour)
         self.history: list[tuple[int, int, int]] = []
+        #: the packet size last seen and its ``PacketIntake.segments`` at the broadcast MCS
+        #: (a flow's packets mostly keep one size: the one-pass case skips the lookup)
+        self._seg_size = -1
+        self._seg: tuple[int, tuple[int, ...]] = (0, ())
 
     @property
     def node_id(self) -> int:
@@ -58,8 +62,21 @@ class SpsFlow:
         return self._node
 
     def submit(self, packet: Packet) -> None:
-        """Transmit ``packet`` on the flow's next reserved occasion (see the module doc)."""
-        self._sched.submit(self, packet)
+        """Transmit ``packet`` on the flow's next reserved occasion (see the module doc): the
+        common case in one pass (:meth:`SpsScheduler._on_occasion`), else the general path
+        (:meth:`SpsScheduler.submit`)."""
+        sched = self._sched
+        ctx = sched.ctx
+        node = self._node
+        if self.closed or ctx.nodes.get(node.node_id) is not node:
+            sched.submit(self, packet)  # drops (node left) or raises (closed)
+            return
+        stats = ctx.stats
+        stats["packets"] += 1
+        stats["packets_sps"] += 1
+        if packet.dst == BROADCAST and sched._on_occasion(self, node, packet):
+            return
+        sched.general(self, node, packet)
 
     def close(self) -> None:
         """Stop the flow (its reservation is released; queued TBs stay on the air)."""
@@ -100,6 +117,12 @@ class SpsScheduler:
         stats["packets_sps"] += 1
         if packet.dst == BROADCAST and self._on_occasion(flow, node, packet):
             return
+        self.general(flow, node, packet)
+
+    def general(self, flow: SpsFlow, node: UeMac, packet: Packet) -> None:
+        """:meth:`submit` past the checks, the counters and the one-pass case: size or
+        latency reselection, congestion control, blind copies, re-evaluation, segments."""
+        ctx = self.ctx
         m2 = ctx.scenario.mode2
         mcs, unicast, dst_idx = self.intake.mcs_for(node, packet)
         L_need, seg_bytes = self.intake.segments(mcs, packet.size_bytes)
@@ -143,29 +166,68 @@ class SpsScheduler:
         occasion of an active reservation without copies, that occasion free of the node's
         other TBs, in time and put on the air at once (no check at ``m - T3`` pending, no
         congestion control). Returns False, having changed nothing, in any other case (the
-        general path then decides); the steps and their order are the general path's."""
+        general path then decides); the steps and their order are the general path's, with
+        :meth:`SpsState.next_occasion`, :meth:`SpsState.signalled`,
+        :meth:`PacketIntake.new_msg`, the counter step of :meth:`SpsState.on_transmission`
+        and :meth:`TxPath.submit_first` written out (one call per TB instead of ten)."""
         st = flow.state
         if not st.active or st.rtx or self._cc:
             return False
-        ctx = self.ctx
-        L_need, seg_bytes = self.intake.segments(self._bmcs, packet.size_bytes)
-        if L_need > st.subch_count or len(seg_bytes) != 1:
+        size = packet.size_bytes
+        if size == flow._seg_size:
+            L_need, seg_bytes = flow._seg
+        else:
+            L_need, seg_bytes = flow._seg = self.intake.segments(self._bmcs, size)
+            flow._seg_size = size
+        count = st.subch_count
+        if L_need > count or len(seg_bytes) != 1:
             return False
+        ctx = self.ctx
         slot_us = ctx.slot_us
         n = int(ctx.env.now) // slot_us
-        occ = st.next_occasion(n)
-        if occ > int(packet.deadline_us) // slot_us - 1 or occ in node.planned:
+        # SpsState.next_occasion(n)
+        last_used = st.last_used
+        s = n if n > last_used else last_used + 1
+        occ = st.slot
+        rri = st.rri_slots
+        if s > occ:
+            occ += -(-(s - occ) // rri) * rri
+        planned = node.planned
+        if occ > int(packet.deadline_us) // slot_us - 1 or occ in planned:
             return False
-        signalled = st.signalled(occ)
+        # SpsState.signalled(occ)
+        signalled = st.announced and last_used >= 0 and occ == last_used + rri
         if (ctx.preempt if signalled else ctx.reeval) and occ - ctx.t3 > n:
             return False
-        msg = self.intake.new_msg(node, packet, self._bmcs, False, -1, seg_bytes)
-        msg.harq_max = 0
-        m2 = ctx.scenario.mode2
-        reserved_next = st.on_transmission(occ, node.rng, m2.p_keep, m2.reselection_min,
-                                           m2.reselection_max)
-        self.tx.submit_first(msg, occ, st.subch_first, st.subch_count, st.rri_slots,
-                             reserved_next)
+        # PacketIntake.new_msg (harq_max 0: no HARQ on SB-SPS)
+        intake = self.intake
+        intake._serial += 1
+        msg = MacMessage(packet, node, False, -1, self._bmcs, seg_bytes, 0,
+                         int(packet.t_created_us) >= ctx.warmup_us and intake.traced,
+                         intake._serial, [], [], [False], [])
+        ctx.msgs[packet] = msg
+        node.msgs.add(packet)
+        # SpsState.on_transmission
+        if st.counter > 1:
+            st.last_used = occ
+            st.counter -= 1
+            st.announced = True
+            reserved_next = True
+        else:
+            m2 = ctx.scenario.mode2
+            reserved_next = st.on_transmission(occ, node.rng, m2.p_keep, m2.reselection_min,
+                                               m2.reselection_max)
+        # TxPath.submit_first: _account, then _send
+        tx = self.tx
+        rx = tx.rx
+        rx.ensure_dests(msg)
+        planned[occ] = (count, int(packet.priority))
+        msg.outstanding = 1
+        msg.sent[0] = True
+        ctx.stats["tbs"] += 1
+        tb = TB(node.idx, occ, st.subch_first, count, self._bmcs, seg_bytes[0], packet, 0, 1,
+                0, rri, reserved_next, (), ())
+        ctx.medium.submit(tb, not ctx.lazy_ok or bool(rx.receivers))
         return True
 
     def _occasion(self, flow: SpsFlow, msg: MacMessage, L_need: int, n: int,

@@ -191,13 +191,6 @@ class TxPath:
         self._send(msg, slot, int(first), count, seg, retx, int(rri_slots), bool(reserved_next),
                    (), ())
 
-    def submit_first(self, msg: MacMessage, slot: int, first: int, count: int, rri_slots: int,
-                     reserved_next: bool) -> None:
-        """:meth:`submit_tb` of the first transmission of a single-TB broadcast (segment 0,
-        the arguments already ints: the SB-SPS common case, without the conversions)."""
-        self._account(msg, slot, count, 0, 0)
-        self._send(msg, slot, first, count, 0, 0, rri_slots, reserved_next, (), ())
-
     def book(self, p: PlannedTB) -> None:
         """Account a TB whose resource is selected: the node's planned slots, the message's
         outstanding TBs, the TB counter."""

@@ -49,6 +49,7 @@ class BeaconsMethod(Method):
         self.generated = 0
         self._bytes = self.sc.traffic.beacon_bytes
         self._cycle_us = self.sim.cycle_us
+        self._new_id = self.sidelink.new_msg_id
 
     def _has_radio(self, snap: Snapshot, i: int) -> bool:
         return self.sc.traffic.beacon_senders == "all" or bool(snap.is_cav[i])
@@ -100,9 +101,8 @@ class BeaconsMethod(Method):
             return
         now = int(self.env.now)
         period = self.period_us
-        pkt = Packet(self.sidelink.new_msg_id(), "beacon", vid, BROADCAST, self._bytes, now,
-                     now + period, None, now // self._cycle_us)
-        flow.submit(pkt)
+        flow.submit(Packet(self._new_id(), "beacon", vid, BROADCAST, self._bytes, now,
+                           now + period, None, now // self._cycle_us))
         self.generated += 1
         timer.arm(period)
 
