@@ -196,6 +196,16 @@ class SpsState:
         out = np.concatenate([occ] + [occ + d for d, _ in self.rtx])
         return np.sort(out[(out >= first) & (out <= last)])
 
+    def reserved_list(self, first: int, last: int) -> list[int]:
+        """:meth:`reserved_between` as a list of ints (the occasions alone, without copies,
+        need no array)."""
+        if self.rtx:
+            return [int(s) for s in self.reserved_between(first, last)]
+        if not self.active or last < first:
+            return []
+        s0 = self.next_occasion(first)
+        return list(range(s0, int(last) + 1, self.rri_slots)) if s0 <= last else []
+
     def next_occasion(self, from_slot: int) -> int:
         """First reserved occasion at or after ``from_slot`` that is not used yet (-1 if no
         active reservation)."""

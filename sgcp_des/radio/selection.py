@@ -184,17 +184,12 @@ def select_candidates(db: SensingDatabase, radio: int, n_slot_now: int, n_subch_
                                                rsrp_threshold_list)
 
     # ---- steps 5-7 (5a included) in one compiled pass over the radio's history
-    if periods_slots is None:
-        periods = [p_tx] if p_tx > 0 else []
-    else:
-        periods = [int(p) for p in periods_slots if int(p) > 0]
-    own_any_row, own_tags = db.own_view(radio)
-    e_int, e_rtx, rsrp_row, n_e, ann = db.log_view(radio)
+    periods = db.periods_array((p_tx,) if periods_slots is None else tuple(periods_slots))
+    own_any_row, own_tags, e_int, e_rtx, rsrp_row, n_e, ann = db.selection_view(int(radio))
     mask, th, steps, reset = select_mask(
-        own_any_row, own_tags, np.asarray(periods, dtype=np.int64), e_int, e_rtx, rsrp_row,
-        n_e, ann, db.tags, n, n - db.window_slots, n - db.t_proc0, K, t1, t2, p_tx, n_j, L,
-        th_rx, use_margin, th0, float(rsrp_step_db), float(x_needed), in_pool, busy,
-        db.rri_max)
+        own_any_row, own_tags, periods, e_int, e_rtx, rsrp_row, n_e, ann, db.tags, n,
+        n - db.window_slots, n - db.t_proc0, K, t1, t2, p_tx, n_j, L, th_rx, use_margin, th0,
+        float(rsrp_step_db), float(x_needed), in_pool, busy, db.rri_max)
     return CandidateSet(mask=mask, slot0=n + t1, n_subch=L, threshold_dbm=float(th),
                         steps=int(steps), n_total=total, reset_unmonitored=bool(reset), n_slot=n,
                         pool=pool)
@@ -337,8 +332,13 @@ def choose(mask: np.ndarray, rng: np.random.Generator, n: int = 1,
         rows, starts = np.divmod(np.sort(pick), m.shape[1])
         return rows.astype(np.int64), starts.astype(np.int64)
     weights, left = row_counts(m)
+    k = min(n, left)
+    if k == 1:  # the common case (one resource): no list, no sort
+        r = int(pick_row(weights, rng.random()))
+        s = int(nth_candidate(m, r, rng.integers(int(weights[r]))))
+        return np.full(1, r, np.int64), np.full(1, s, np.int64)
     picks: list[tuple[int, int]] = []
-    for _ in range(min(n, left)):
+    for _ in range(k):
         r = int(pick_row(weights, rng.random()))
         # the row's k-th candidate, k uniform among its weights[r] candidates
         picks.append((r, int(nth_candidate(m, r, rng.integers(int(weights[r]))))))

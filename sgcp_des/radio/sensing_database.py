@@ -167,6 +167,7 @@ class SensingDatabase:
         #: (float32, read-only arrays)
         self.threshold_vectors: dict[tuple[tuple[float, ...] | None, int] | None,
                                      np.ndarray] = {}
+        self._periods: dict[tuple[int, ...], np.ndarray] = {}  # periods_array
         self._alloc(max(1, int(capacity)))
         sensing_kernels.warm_up(self.n_subch)
 
@@ -504,6 +505,28 @@ class SensingDatabase:
         own_valid = self.own_tags[v] == m
         unmon = own_valid & (self.own_subch[v, row].sum(axis=1) > 0)
         return m, rsrp, rri, unmon
+
+    def selection_view(self, radio: int) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                  np.ndarray, np.ndarray, int, np.ndarray]:
+        """:meth:`own_view` and :meth:`log_view` of ``radio`` in one call (what
+        :func:`~sgcp_des.radio.selection.select_candidates` hands to its kernel): ``(own_any
+        row, own-ring tags, entries, announced, rsrp row, entries in use, entries with
+        announced resources)``."""
+        if self._unsorted:
+            self._compact(0)
+        row = self._row_of[radio]
+        return (self._own_any[row], self.own_tags, self._e_int, self._e_rtx, self._e_rsrp[row],
+                self._n_e, self._ann)
+
+    def periods_array(self, periods: tuple[int, ...]) -> np.ndarray:
+        """The reservation periods (slots) ``periods`` with the non-positive ones left out, as
+        the int64 array the selection kernel takes (one per distinct tuple, shared: never
+        written)."""
+        arr = self._periods.get(periods)
+        if arr is None:
+            arr = self._periods[periods] = np.asarray(
+                [int(p) for p in periods if int(p) > 0], dtype=np.int64)
+        return arr
 
     def own_view(self, radio: int) -> tuple[np.ndarray, np.ndarray]:
         """``(own_any row, own-ring tags)`` of ``radio``: ring row ``v`` holds a slot it

@@ -109,20 +109,27 @@ class GrantScheduler:
         qi = 0
         live = 0  # msgs[:live] are final or lost (for good: neither state is ever undone)
         n_msgs = len(msgs)
+        slot_us = ctx.slot_us
+        planned = node.planned
+        tbb = ctx.phy.tb_bytes
+        mcs0 = int(msgs[0].mcs)
+        # only a unicast TB gets a NACK (Harq.on_nack): a grant of broadcasts has no HARQ
+        harq = any(m.unicast for m in msgs)
         for slot, first, count in res:
             if slot > last:
                 break
-            t_dec = slot * ctx.slot_us - half
+            t_dec = slot * slot_us - half
             if t_dec > env.now:
                 yield env.timeout(t_dec - int(env.now))
             while live < n_msgs and (msgs[live].finalized or msgs[live].lost):
                 live += 1
             if live == n_msgs:
                 break
-            if slot < ctx.now_slot() or slot in node.planned:
+            if slot < int(env.now) // slot_us or slot in planned:
                 continue
-            cap = int(ctx.phy.tb_bytes(msgs[0].mcs, count))
-            pick, seg, retx = self.harq.grant_pick(msgs, slot, cap)
+            cap = int(tbb(mcs0, count))
+            pick, seg, retx = (self.harq.grant_pick(msgs, slot, cap) if harq
+                               else (None, -1, 0))
             if pick is None:
                 pick, seg, qi = self._next_new(queue, qi, cap)
             if pick is None:
@@ -132,7 +139,7 @@ class GrantScheduler:
                 continue
             if retx:
                 ctx.stats["tbs_retx_harq"] += 1
-            self.tx.submit_tb(pick, slot, first, count, seg, retx)
+            self.tx.put(pick, slot, first, count, seg, retx)
         self._close(msgs)
 
     @staticmethod

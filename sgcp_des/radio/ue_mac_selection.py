@@ -14,7 +14,7 @@ the TB goes to the medium (TS 38.321 5.22.1.2).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from functools import partial
 from typing import TYPE_CHECKING
 
@@ -45,16 +45,30 @@ class Selector:
 
     def __init__(self, ctx: MacContext) -> None:
         self.ctx = ctx
+        m2 = ctx.scenario.mode2
+        # the selection's constants (Mode2Config), read once
+        self._th_dbm = m2.rsrp_threshold_dbm
+        self._step_db = m2.rsrp_step_db
+        self._ratio = m2.min_candidate_ratio
+        #: the pool's reservation periods (slots), None: each flow's own RRI (sps_periods)
+        self._pool_periods = (tuple(ms_to_slots(p, ctx.mu) for p in m2.reservation_periods_ms)
+                              if m2.reservation_periods_ms else None)
 
     def busy_slots(self, node: UeMac, first: int, last: int,
                    skip_flow: SpsFlow | None = None) -> np.ndarray:
         """Slots in ``[first, last]`` where ``node`` already transmits or has an SPS
         occasion reserved."""
+        return np.asarray(self._busy_list(node, first, last, skip_flow), dtype=np.int64)
+
+    @staticmethod
+    def _busy_list(node: UeMac, first: int, last: int,
+                   skip_flow: SpsFlow | None) -> list[int]:
+        """:meth:`busy_slots` as a list."""
         out = [s for s in node.planned if first <= s <= last]
         for f in node.flows:
             if f is not skip_flow and not f.closed:
-                out.extend(int(s) for s in f.state.reserved_between(first, last))
-        return np.asarray(out, dtype=np.int64)
+                out.extend(f.state.reserved_list(first, last))
+        return out
 
     def cr_allows(self, node: UeMac, priority: int,
                   slots_subch: list[tuple[int, int]]) -> bool:
@@ -77,7 +91,7 @@ class Selector:
         return bool(cr[p] <= limit)
 
     def pick(self, node: UeMac, n: int, L: int, t1: int, t2: int, count: int,
-             rri: int = 0, c_resel: int = 1, periods: list[int] | None = None,
+             rri: int = 0, c_resel: int = 1, periods: Sequence[int] | None = None,
              skip_flow: SpsFlow | None = None,
              exclude: np.ndarray | None = None,
              *, prio: int) -> tuple[np.ndarray, np.ndarray]:
@@ -117,15 +131,14 @@ class Selector:
         return cs
 
     def candidates(self, node: UeMac, n: int, L: int, t1: int, t2: int, rri: int,
-                   c_resel: int, periods: list[int] | None, busy: np.ndarray,
+                   c_resel: int, periods: Sequence[int] | None, busy: np.ndarray,
                    prio: int) -> CandidateSet:
         """S_A of ``node`` in slot ``n`` (TS 38.214 8.1.4 steps 4-7, TX priority ``prio``)."""
-        m2 = self.ctx.scenario.mode2
-        return select_candidates(self.ctx.sensing, node.idx, n, L, t1, t2, rri,
-                                 m2.rsrp_threshold_dbm, rsrp_step_db=m2.rsrp_step_db,
-                                 min_candidate_ratio=m2.min_candidate_ratio, c_resel=c_resel,
+        return select_candidates(self.ctx.sensing, node.idx, n, L, t1, t2, rri, self._th_dbm,
+                                 rsrp_step_db=self._step_db, min_candidate_ratio=self._ratio,
+                                 c_resel=c_resel,
                                  periods_slots=periods if periods is not None else (
-                                     [rri] if rri > 0 else self.ctx.dyn_periods),
+                                     (rri,) if rri > 0 else self.ctx.dyn_periods),
                                  busy_slots=busy, prio_tx=prio)
 
     def pick_chains(self, node: UeMac, n: int, L: int, t2: int, n_seg: int, copies: int,
@@ -162,12 +175,11 @@ class Selector:
             return RESERVATION_SPAN_SLOTS
         return min(RESERVATION_SPAN_SLOTS, flow.state.rri_slots - 1)
 
-    def sps_periods(self, flow: SpsFlow) -> list[int]:
+    def sps_periods(self, flow: SpsFlow) -> Sequence[int]:
         """Reservation periods (slots) projecting the unmonitored slots of an SPS selection:
         the pool's list, or the flow's own RRI."""
-        m2 = self.ctx.scenario.mode2
-        return ([ms_to_slots(p, self.ctx.mu) for p in m2.reservation_periods_ms]
-                if m2.reservation_periods_ms else [flow.state.rri_slots])
+        pool = self._pool_periods
+        return pool if pool is not None else (flow.state.rri_slots,)
 
 
 class Reevaluation:
@@ -254,9 +266,9 @@ class Reevaluation:
         if t2 < ctx.t1:
             return
         own = {q.slot for q in ps}
-        busy = np.asarray([b for b in self.sel.busy_slots(msg.node, n + ctx.t1, n + t2,
+        busy = np.asarray([b for b in self.sel._busy_list(msg.node, n + ctx.t1, n + t2,
                                                           p0.flow)
-                           if int(b) not in own], dtype=np.int64)
+                           if b not in own], dtype=np.int64)
         cs = self.sel.candidates(msg.node, n, L, ctx.t1, t2, rri, c_resel, periods, busy,
                                  prio)
         res = [(q.slot, q.first) for q in ps]
@@ -271,7 +283,8 @@ class Reevaluation:
             if flag and self._move(q, cs, busy):
                 ctx.stats[f"{kind}_reselections"] += 1
 
-    def _check_params(self, p: PlannedTB, n: int) -> tuple[int, int, int, int, list[int]]:
+    def _check_params(self, p: PlannedTB, n: int) -> tuple[int, int, int, int,
+                                                          Sequence[int]]:
         """``(L, T2, P_rsvp_TX, C_resel, periods)`` of the selection a check repeats in slot
         ``n``: the SPS flow's reservation, or a dynamic TB's window up to its deadline."""
         ctx = self.ctx
