@@ -91,6 +91,10 @@ def _threshold_vector(db: SensingDatabase, rsrp_threshold_dbm: float, prio_tx: i
     list) step 6 compares each SCI's margin ``RSRP - Th(prio_RX, prio_TX)`` (``th_rx[prio_RX]``,
     float32 dBm) with the common increment ``th0 = 0`` (every Th moves by the same 3 dB
     steps); otherwise its RSRP with ``th0 = rsrp_threshold_dbm``."""
+    if rsrp_threshold_list is None and not db.rsrp_threshold_list:  # one threshold
+        hit = db.threshold_vectors.get(None)
+        if hit is not None:
+            return hit, False, float(rsrp_threshold_dbm)
     th_list = db.rsrp_threshold_list if rsrp_threshold_list is None else rsrp_threshold_list
     per_pair = prio_tx is not None and len(th_list) > 0
     key = ((None if rsrp_threshold_list is None else tuple(th_list), int(prio_tx))
@@ -190,9 +194,7 @@ def select_candidates(db: SensingDatabase, radio: int, n_slot_now: int, n_subch_
         own_any_row, own_tags, periods, e_int, e_rtx, rsrp_row, n_e, ann, db.tags, n,
         n - db.window_slots, n - db.t_proc0, K, t1, t2, p_tx, n_j, L, th_rx, use_margin, th0,
         float(rsrp_step_db), float(x_needed), in_pool, busy, db.rri_max)
-    return CandidateSet(mask=mask, slot0=n + t1, n_subch=L, threshold_dbm=float(th),
-                        steps=int(steps), n_total=total, reset_unmonitored=bool(reset), n_slot=n,
-                        pool=pool)
+    return CandidateSet(mask, n + t1, L, float(th), int(steps), total, bool(reset), n, pool)
 
 
 _EMPTY = np.zeros(0, dtype=np.int64)
