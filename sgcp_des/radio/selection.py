@@ -338,7 +338,7 @@ def choose(mask: np.ndarray, rng: np.random.Generator, n: int = 1,
     if k == 1:  # the common case (one resource): no list, no sort
         r = int(pick_row(weights, rng.random()))
         s = int(nth_candidate(m, r, rng.integers(int(weights[r]))))
-        return np.full(1, r, np.int64), np.full(1, s, np.int64)
+        return np.array((r,), np.int64), np.array((s,), np.int64)
     picks: list[tuple[int, int]] = []
     for _ in range(k):
         r = int(pick_row(weights, rng.random()))
