@@ -64,12 +64,12 @@ class SpsFlow:
     def submit(self, packet: Packet) -> None:
         """Transmit ``packet`` on the flow's next reserved occasion (see the module doc): the
         common case in one pass (:meth:`SpsScheduler._on_occasion`), else the general path
-        (:meth:`SpsScheduler.submit`)."""
+        (:meth:`SpsScheduler.general`)."""
         sched = self._sched
         ctx = sched.ctx
         node = self._node
         if self.closed or ctx.nodes.get(node.node_id) is not node:
-            sched.submit(self, packet)  # drops (node left) or raises (closed)
+            sched.refuse(self)
             return
         stats = ctx.stats
         stats["packets"] += 1
@@ -103,25 +103,20 @@ class SpsScheduler:
         node.flows.append(flow)
         return flow
 
-    def submit(self, flow: SpsFlow, packet: Packet) -> None:
-        """``packet`` of ``flow`` on the flow's next occasion (module doc)."""
+    def refuse(self, flow: SpsFlow) -> None:
+        """A packet of ``flow`` whose node left (dropped, counted) or that is closed
+        (ValueError): :meth:`SpsFlow.submit`'s checks, in this order."""
         ctx = self.ctx
         node = flow._node
         if ctx.nodes.get(node.node_id) is not node:  # the node left: drop, count
             ctx.stats["dropped_on_leave"] += 1
             return
-        if flow.closed:
-            raise ValueError(f"SPS flow of node {flow.node_id} is closed")
-        stats = ctx.stats
-        stats["packets"] += 1
-        stats["packets_sps"] += 1
-        if packet.dst == BROADCAST and self._on_occasion(flow, node, packet):
-            return
-        self.general(flow, node, packet)
+        raise ValueError(f"SPS flow of node {flow.node_id} is closed")
 
     def general(self, flow: SpsFlow, node: UeMac, packet: Packet) -> None:
-        """:meth:`submit` past the checks, the counters and the one-pass case: size or
-        latency reselection, congestion control, blind copies, re-evaluation, segments."""
+        """A packet of ``flow`` past :meth:`SpsFlow.submit`'s checks, counters and one-pass
+        case: size or latency reselection, congestion control, blind copies, re-evaluation,
+        segments (module doc)."""
         ctx = self.ctx
         m2 = ctx.scenario.mode2
         mcs, unicast, dst_idx = self.intake.mcs_for(node, packet)
@@ -162,14 +157,15 @@ class SpsScheduler:
             self._extra_segments(msg, n, last, occ)
 
     def _on_occasion(self, flow: SpsFlow, node: UeMac, packet: Packet) -> bool:
-        """The common case of :meth:`submit` in one pass: a single-TB broadcast on the next
+        """The common case of :meth:`SpsFlow.submit` in one pass: a single-TB broadcast on the next
         occasion of an active reservation without copies, that occasion free of the node's
         other TBs, in time and put on the air at once (no check at ``m - T3`` pending, no
         congestion control). Returns False, having changed nothing, in any other case (the
         general path then decides); the steps and their order are the general path's, with
         :meth:`SpsState.next_occasion`, :meth:`SpsState.signalled`,
         :meth:`PacketIntake.new_msg`, the counter step of :meth:`SpsState.on_transmission`
-        and :meth:`TxPath.submit_first` written out (one call per TB instead of ten)."""
+        and ``TxPath._account`` + ``TxPath._send`` written out (one call per TB instead of
+        ten)."""
         st = flow.state
         if not st.active or st.rtx or self._cc:
             return False
@@ -217,7 +213,7 @@ class SpsScheduler:
             m2 = ctx.scenario.mode2
             reserved_next = st.on_transmission(occ, node.rng, m2.p_keep, m2.reselection_min,
                                                m2.reselection_max)
-        # TxPath.submit_first: _account, then _send
+        # TxPath._account, then TxPath._send
         tx = self.tx
         rx = tx.rx
         rx.ensure_dests(msg)
