@@ -193,23 +193,10 @@ class TxPath:
 
     def put(self, msg: MacMessage, slot: int, first: int, count: int, seg: int,
             retx: int) -> None:
-        """:meth:`submit_tb` of a TB without a reservation, the arguments already ints (the
-        granted resources' path): :meth:`_account` and :meth:`_send` written out."""
-        if not msg.first_tx_done:
-            self.rx.ensure_dests(msg)
-        msg.node.planned[slot] = (count, int(msg.packet.priority))
-        msg.outstanding += 1
-        if retx == 0:
-            msg.sent[seg] = True
-        ctx = self.ctx
-        ctx.stats["tbs"] += 1
-        seg_bytes = msg.seg_bytes
-        tb = TB(msg.node.idx, slot, first, count, msg.mcs, int(seg_bytes[seg]), msg.packet,
-                seg, len(seg_bytes), retx, 0, False, (), ())
-        if ctx.lazy_ok and not (msg.unicast or msg.granted or self.rx.receivers):
-            ctx.medium.submit(tb, False)
-        else:
-            ctx.medium.submit(tb)
+        """:meth:`submit_tb` of a TB without a reservation whose arguments are already ints
+        (the granted resources' path): no conversions."""
+        self._account(msg, slot, count, seg, retx)
+        self._send(msg, slot, first, count, seg, retx, 0, False, (), ())
 
     def book(self, p: PlannedTB) -> None:
         """Account a TB whose resource is selected: the node's planned slots, the message's
