@@ -91,6 +91,10 @@ def _threshold_vector(db: SensingDatabase, rsrp_threshold_dbm: float, prio_tx: i
     list) step 6 compares each SCI's margin ``RSRP - Th(prio_RX, prio_TX)`` (``th_rx[prio_RX]``,
     float32 dBm) with the common increment ``th0 = 0`` (every Th moves by the same 3 dB
     steps); otherwise its RSRP with ``th0 = rsrp_threshold_dbm``."""
+    if rsrp_threshold_list is None and not db.rsrp_threshold_list:  # one threshold
+        hit = db.threshold_vectors.get(None)
+        if hit is not None:
+            return hit, False, float(rsrp_threshold_dbm)
     th_list = db.rsrp_threshold_list if rsrp_threshold_list is None else rsrp_threshold_list
     per_pair = prio_tx is not None and len(th_list) > 0
     key = ((None if rsrp_threshold_list is None else tuple(th_list), int(prio_tx))
@@ -184,20 +188,13 @@ def select_candidates(db: SensingDatabase, radio: int, n_slot_now: int, n_subch_
                                                rsrp_threshold_list)
 
     # ---- steps 5-7 (5a included) in one compiled pass over the radio's history
-    if periods_slots is None:
-        periods = [p_tx] if p_tx > 0 else []
-    else:
-        periods = [int(p) for p in periods_slots if int(p) > 0]
-    own_any_row, own_tags = db.own_view(radio)
-    e_int, e_rtx, rsrp_row, n_e, ann = db.log_view(radio)
+    periods = db.periods_array((p_tx,) if periods_slots is None else tuple(periods_slots))
+    own_any_row, own_tags, e_int, e_rtx, rsrp_row, n_e, ann = db.selection_view(int(radio))
     mask, th, steps, reset = select_mask(
-        own_any_row, own_tags, np.asarray(periods, dtype=np.int64), e_int, e_rtx, rsrp_row,
-        n_e, ann, db.tags, n, n - db.window_slots, n - db.t_proc0, K, t1, t2, p_tx, n_j, L,
-        th_rx, use_margin, th0, float(rsrp_step_db), float(x_needed), in_pool, busy,
-        db.rri_max)
-    return CandidateSet(mask=mask, slot0=n + t1, n_subch=L, threshold_dbm=float(th),
-                        steps=int(steps), n_total=total, reset_unmonitored=bool(reset), n_slot=n,
-                        pool=pool)
+        own_any_row, own_tags, periods, e_int, e_rtx, rsrp_row, n_e, ann, db.tags, n,
+        n - db.window_slots, n - db.t_proc0, K, t1, t2, p_tx, n_j, L, th_rx, use_margin, th0,
+        float(rsrp_step_db), float(x_needed), in_pool, busy, db.rri_max)
+    return CandidateSet(mask, n + t1, L, float(th), int(steps), total, bool(reset), n, pool)
 
 
 _EMPTY = np.zeros(0, dtype=np.int64)
@@ -337,8 +334,13 @@ def choose(mask: np.ndarray, rng: np.random.Generator, n: int = 1,
         rows, starts = np.divmod(np.sort(pick), m.shape[1])
         return rows.astype(np.int64), starts.astype(np.int64)
     weights, left = row_counts(m)
+    k = min(n, left)
+    if k == 1:  # the common case (one resource): no list, no sort
+        r = int(pick_row(weights, rng.random()))
+        s = int(nth_candidate(m, r, rng.integers(int(weights[r]))))
+        return np.array((r,), np.int64), np.array((s,), np.int64)
     picks: list[tuple[int, int]] = []
-    for _ in range(min(n, left)):
+    for _ in range(k):
         r = int(pick_row(weights, rng.random()))
         # the row's k-th candidate, k uniform among its weights[r] candidates
         picks.append((r, int(nth_candidate(m, r, rng.integers(int(weights[r]))))))
