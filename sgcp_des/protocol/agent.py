@@ -446,21 +446,32 @@ class CavAgent:
         nbs = [nb for nb in st.neighbours.values() if nb.vid in st.heard
                and _dist(nb.xy, fr.xy) <= reach]
         ids = np.array([st.vid] + [nb.vid for nb in nbs], dtype=np.int64)
-        # positions extrapolated from the last beacon with its velocity
-        xy = np.vstack([fr.xy] + [nb.xy + nb.v * (cs.cycle - nb.cycle) * age_s for nb in nbs])
+        # positions extrapolated from the last beacon with its velocity (row-wise the same
+        # floats as nb.xy + nb.v * (cycle - nb.cycle) * age_s)
         vel = np.vstack([fr.v] + [nb.v for nb in nbs])
+        xy = vel.copy()
+        xy[0] = fr.xy
+        if nbs:
+            ages = np.array([cs.cycle - nb.cycle for nb in nbs], dtype=float)
+            xy[1:] = (np.vstack([nb.xy for nb in nbs])
+                      + vel[1:] * ages[:, None] * age_s)
         own_cells = fr.sens_cells
         cell_lists = [own_cells] + [nb.cells for nb in nbs]
         req_lists = [self.region(q, p.r_req_m) for q in xy]
         sens_lists = [self.region(q, p.r_sens_m) for q in xy]
         cells = sorted_unique(np.concatenate(cell_lists + req_lists))
         n, c = len(ids), len(cells)
+        # every row's cells placed at once (densities, then sensing and requirement masks):
+        # (row, position in the universe) pairs of one search
+        lists = cell_lists + sens_lists + req_lists
+        pos = np.searchsorted(cells, np.concatenate(lists))
+        rows = _rows_of(lists)
+        k = sum(len(a) for a in cell_lists)
         rho = np.zeros((n, c))
-        # every row's cells placed at once: (row, position in the universe) pairs
-        rho[_rows_of(cell_lists), np.searchsorted(cells, np.concatenate(cell_lists))] = (
-            np.concatenate([fr.rho_of(own_cells)] + [nb.rho for nb in nbs]))
-        sens = _mask_of(cells, sens_lists)
-        req = _mask_of(cells, req_lists)
+        rho[rows[:k], pos[:k]] = np.concatenate([fr.rho_of(own_cells)] + [nb.rho for nb in nbs])
+        masks = np.zeros((2 * n, c), dtype=bool)
+        masks[rows[k:] - n, pos[k:]] = True
+        sens, req = masks[:n], masks[n:]
         labels = np.array([st.cluster] + [nb.cluster for nb in nbs], dtype=np.int64)
         sizes = {int(nb.vid): nb.cluster_size for nb in nbs if nb.role == "leader"}
         return LocalGame(ids, xy, vel, cells, rho, sens, req, labels, sizes)

@@ -54,6 +54,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..perception.utility import Utility as ExpUtility
+from . import coalition_kernels
 from .arrays import sorted_unique
 
 #: the perception utility f(rho) (vectorised): points/m^2 -> utility
@@ -154,8 +156,9 @@ def beta(i: int, members, x: np.ndarray, v: np.ndarray, t_stab_s: float, r_sens:
 
 def _beta(i: int, s: np.ndarray, x: np.ndarray, v: np.ndarray, t_stab_s: float,
           r_sens: float, cells_within: CellsWithin, cells: np.ndarray,
-          req: np.ndarray) -> float:
-    """:func:`beta` over ``s`` (sorted unique, without i)."""
+          req: np.ndarray, cells_increasing: bool | None = None) -> float:
+    """:func:`beta` over ``s`` (sorted unique, without i); ``cells_increasing``: whether
+    ``cells`` is strictly increasing, when the caller knows."""
     if s.size == 0:
         return 0.0
     pred = sorted_unique(np.asarray(cells_within(_predicted(i, s, x, v, t_stab_s),
@@ -163,15 +166,18 @@ def _beta(i: int, s: np.ndarray, x: np.ndarray, v: np.ndarray, t_stab_s: float,
     if pred.size == 0:
         return 0.0
     req_cells = np.asarray(cells, dtype=np.int64)[req[s].any(axis=0)]
-    return float(_count_in(pred, req_cells) / pred.size)
+    return float(_count_in(pred, req_cells, cells_increasing) / pred.size)
 
 
-def _count_in(values: np.ndarray, pool: np.ndarray) -> int:
+def _count_in(values: np.ndarray, pool: np.ndarray, increasing: bool | None = None) -> int:
     """How many of ``values`` are in ``pool`` (``np.isin(values, pool).sum()``; by binary
-    search when ``pool`` is strictly increasing, as a sorted cell universe is)."""
+    search when ``pool`` is strictly increasing, as a sorted cell universe is;
+    ``increasing``: whether it is, when the caller knows)."""
     if pool.size == 0 or values.size == 0:
         return 0
-    if pool.size > 1 and not bool(np.all(pool[1:] > pool[:-1])):
+    if increasing is None:
+        increasing = pool.size < 2 or bool(np.all(pool[1:] > pool[:-1]))
+    if not increasing:
         return int(np.isin(values, pool).sum())
     pos = np.minimum(np.searchsorted(pool, values), pool.size - 1)
     return int(np.count_nonzero(pool[pos] == values))
@@ -319,25 +325,47 @@ class _Game:
     cells_within: CellsWithin | None
     cells: np.ndarray
     neighbour_dist: float
-    #: f(rho) of every vehicle and cell (f is elementwise: the same values as f of any rows)
-    f_rho: np.ndarray
+    #: f(rho) of every vehicle and cell (f is elementwise: the same values as f of any
+    #: rows); None with the compiled terms (which take f of the rows they read)
+    f_rho: np.ndarray | None
+    #: (f_max, rho0) when f is the exponential utility (compiled terms), else None
+    exp_f: tuple[float, float] | None
+    #: whether ``cells`` is strictly increasing (a sorted universe)
+    cells_increasing: bool
 
     @classmethod
     def of(cls, x, v, rho, sens, req, f: Utility, n_max, t_stab_s, r_sens,
            cells_within: CellsWithin | None, cells, neighbour_dist) -> _Game:
-        r = np.asarray(rho, float)
-        return cls(np.asarray(x, float), np.asarray(v, float), r, np.asarray(sens, bool),
-                   np.asarray(req, bool), f, int(n_max), float(t_stab_s), float(r_sens),
-                   cells_within, np.asarray(cells, np.int64), float(neighbour_dist), f(r))
+        r = np.ascontiguousarray(np.asarray(rho, float))
+        c = np.asarray(cells, np.int64)
+        exp_f = exp_utility(f)
+        return cls(np.asarray(x, float), np.asarray(v, float), r,
+                   np.ascontiguousarray(np.asarray(sens, bool)),
+                   np.ascontiguousarray(np.asarray(req, bool)), f, int(n_max),
+                   float(t_stab_s), float(r_sens), cells_within, c, float(neighbour_dist),
+                   f(r) if exp_f is None else None, exp_f,
+                   c.size < 2 or bool(np.all(c[1:] > c[:-1])))
+
+    def _f_rho(self, rows: np.ndarray) -> np.ndarray:
+        """f(rho) of the vehicles ``rows`` (the others' rows left 0), (n, n_cells)."""
+        if self.f_rho is not None:
+            return self.f_rho
+        out = np.zeros_like(self.rho)
+        out[rows] = self.f(self.rho[rows])
+        return out
+
+    def scaled(self, i: int, s: np.ndarray, ve: float) -> float:
+        """Delta V_i(S) = beta_i V_i^early(S) of i joining ``s`` (sorted unique, without i)
+        from its V_i^early ``ve``."""
+        if ve == 0.0 or self.cells_within is None:
+            return ve
+        return _beta(i, s, self.x, self.v, self.t_stab_s, self.r_sens, self.cells_within,
+                     self.cells, self.req, self.cells_increasing) * ve
 
     def dv(self, i: int, members: np.ndarray) -> float:
         """:func:`delta_v` of i joining ``members`` (sorted unique local indices)."""
         s = members[members != i]
-        ve = _v_early(i, s, self.rho, self.req, self.f, self.sens)
-        if ve == 0.0 or self.cells_within is None:
-            return ve
-        return _beta(i, s, self.x, self.v, self.t_stab_s, self.r_sens, self.cells_within,
-                     self.cells, self.req) * ve
+        return self.scaled(i, s, _v_early(i, s, self.rho, self.req, self.f, self.sens))
 
     def value(self, members: np.ndarray) -> float:
         """:func:`coalition_value` of ``members`` (sorted unique local indices) with
@@ -345,7 +373,38 @@ class _Game:
         m = members
         if m.size == 0:
             return 0.0
-        return float(np.sum(self.f(self.rho[m].sum(axis=0)) - self.f_rho[m].max(axis=0)))
+        return float(np.sum(self.f(self.rho[m].sum(axis=0)) - self._f_rho(m)[m].max(axis=0)))
+
+    def join_terms(self, i: int, groups: list[np.ndarray]
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(V_i^early(S), V(S), V(S + i))`` of each coalition ``S`` of ``groups`` (sorted
+        unique local indices, i not among them), three (len(groups),) arrays: in one
+        compiled call for the exponential utility (the same floats,
+        :mod:`~sgcp_des.protocol.coalition_kernels`), else by :func:`_v_early` and
+        :meth:`value`."""
+        if self.exp_f is not None:
+            bounds = np.zeros(len(groups) + 1, dtype=np.int64)
+            np.cumsum([len(s) for s in groups], out=bounds[1:])
+            flat = (np.concatenate(groups).astype(np.int64, copy=False) if groups
+                    else np.zeros(0, np.int64))
+            f_rho = self._f_rho(sorted_unique(np.append(flat, i)))
+            ve, v_s, v_si = coalition_kernels.join_terms(
+                int(i), flat, bounds, self.rho, f_rho, self.req, self.sens,
+                self.exp_f[0], self.exp_f[1])
+            return ve, v_s, v_si
+        ve = np.array([_v_early(i, s, self.rho, self.req, self.f, self.sens) for s in groups])
+        v_s = np.array([self.value(s) for s in groups])
+        v_si = np.array([self.value(_as_members(np.append(s, i))) for s in groups])
+        return ve, v_s, v_si
+
+
+def exp_utility(f: Utility) -> tuple[float, float] | None:
+    """``(f_max, rho0)`` when ``f`` is the exponential utility (:class:`~sgcp_des.
+    perception.utility.Utility` or its bound ``f``), else None."""
+    owner = getattr(f, "__self__", f)
+    if isinstance(owner, ExpUtility) and getattr(f, "__func__", ExpUtility.f) is ExpUtility.f:
+        return float(owner.f_max), float(owner.rho0)
+    return None
 
 
 def _candidates(g: _Game, i: int, labels: np.ndarray, acceptance: str, min_gain: float,
@@ -355,24 +414,28 @@ def _candidates(g: _Game, i: int, labels: np.ndarray, acceptance: str, min_gain:
     own = labels[i]
     s_i = np.flatnonzero(labels == own)
     rest = s_i[s_i != i]
+    targets: list[tuple[int, np.ndarray]] = []  # the neighbouring coalitions with room
+    for c in neighbouring_clusters(i, labels, g.x, g.neighbour_dist).tolist():
+        s = np.flatnonzero(labels == c)
+        size = s.size if sizes is None else max(s.size, int(sizes.get(int(c), s.size)))
+        if size + 1 <= g.n_max:
+            targets.append((int(c), s))
+    # row 0: i's own coalition without i (V(S_i minus i + i) = V(S_i))
+    ve, v_s, v_si = g.join_terms(i, [rest] + [s for _, s in targets])
     if acceptance == "potential":
-        stay = g.dv(i, rest) if rest.size else 0.0
-        loss = g.value(s_i) - g.value(rest)
+        stay = g.scaled(i, rest, float(ve[0])) if rest.size else 0.0
+        loss = float(v_si[0]) - float(v_s[0])
     else:
         stay, loss = 0.0, 0.0
     out = []
-    for c in neighbouring_clusters(i, labels, g.x, g.neighbour_dist):
-        s = np.flatnonzero(labels == c)
-        size = s.size if sizes is None else max(s.size, int(sizes.get(int(c), s.size)))
-        if size + 1 > g.n_max:
-            continue
-        dv = g.dv(i, s)
+    for k, (c, s) in enumerate(targets, start=1):
+        dv = g.scaled(i, s, float(ve[k]))
         if not dv > stay:
             continue
-        dphi = g.value(_as_members(np.append(s, i))) - g.value(s) - loss
+        dphi = float(v_si[k]) - float(v_s[k]) - loss
         if acceptance == "potential" and not dphi > min_gain:
             continue
-        out.append((dv, int(c), dphi))
+        out.append((dv, c, dphi))
     return out
 
 

@@ -441,3 +441,34 @@ class Sidelink:
     def on_block(self, block: BlockOutcome) -> None:
         """The medium resolved the slots of ``block`` (:meth:`on_slot` of each, in order)."""
         self._rx.on_block(block)
+
+    # ------------------------------------------------------------------ link estimates, batched
+    def link_sinr_db_many(self, srcs: list[int], dst: int, max_width: int) -> np.ndarray:
+        """:meth:`link_sinr_db` of every link ``srcs[k] -> dst`` at every TB width
+        ``1..max_width`` (row k, column w; column 0 and the rows of absent nodes NaN): the
+        same floats as one call per link and width (with ``la_estimator = mean`` the
+        arithmetic of :meth:`Medium.link_mean_sinr_db`, the link's interference EWMA, mean
+        gain and liveness read once per link instead of once per width)."""
+        W = int(max_width)
+        out = np.full((len(srcs), W + 1), np.nan)
+        nodes, med = self._ctx.nodes, self.medium
+        b = nodes.get(int(dst))
+        if b is None:
+            return out
+        mean = self._ctx.scenario.phy.la_estimator == "mean"
+        p_sub = [0.0] + [10.0 ** (med.tb_power_dbm(L) / 10.0) / L for L in range(1, W + 1)]
+        for k, src in enumerate(srcs):
+            a = nodes.get(int(src))
+            if a is None:
+                continue
+            if not mean:
+                out[k, 1:] = float(med.link_sinr_db(a.idx, b.idx))
+                continue
+            inn = med.link_interference_mw(a.idx, b.idx)
+            if not np.isfinite(inn) or not (med.is_alive(a.idx) and med.is_alive(b.idx)):
+                continue
+            gain = float(med.gains.mean_gain_lin[int(a.idx), int(b.idx)])
+            for L in range(1, W + 1):
+                s = p_sub[L] * gain
+                out[k, L] = float(10.0 * np.log10(s / inn)) if s > 0 else float("-inf")
+        return out

@@ -375,3 +375,42 @@ def test_count_in_equals_isin(values, pool, sort_pool):
     v = np.array(values, dtype=np.int64)
     p = np.array(sorted(set(pool)) if sort_pool else pool, dtype=np.int64)
     assert co._count_in(v, p) == int(np.isin(v, p).sum())
+
+
+def test_pairwise_sum_is_numpys_sum():
+    """The compiled sum of the coalition terms is numpy's pairwise summation, to the bit."""
+    from sgcp_des.protocol.coalition_kernels import pairwise_sum
+    rng = np.random.default_rng(11)
+    for n in [*range(0, 140), 255, 256, 257, 1000, 4099]:
+        a = rng.standard_normal(n) * 10.0 ** rng.uniform(-4, 4, n)
+        assert pairwise_sum(a, 0, n) == np.sum(a)
+
+
+def test_compiled_join_terms_equal_numpy_terms():
+    """V_i^early, V(S), V(S + i) of the compiled path (exponential utility) = the numpy
+    functions (the same utility behind a plain callable), to the bit, and so do the moves."""
+    from sgcp_des.perception.utility import Utility
+    u = Utility.from_threshold(1.0, 2.0, 0.05)
+    rng = np.random.default_rng(5)
+    for _ in range(60):
+        n, nc = int(rng.integers(2, 9)), int(rng.integers(1, 60))
+        rho = rng.uniform(0, 3, (n, nc)) * (rng.random((n, nc)) < 0.5)
+        req = rng.random((n, nc)) < 0.6
+        x, v = rng.uniform(0, 100, (n, 2)), rng.uniform(-10, 10, (n, 2))
+        labels = rng.integers(0, n, n)
+        cells = np.sort(rng.choice(10000, nc, replace=False))
+
+        def cw(xy, r, cells=cells):
+            return cells[: max(1, len(cells) // 2)]
+
+        args = (x, v, rho, rho > 0, req)
+        fast = co._Game.of(*args, u.f, 4, 2.0, 50.0, cw, cells, 80.0)
+        ref = co._Game.of(*args, lambda r: u.f(r), 4, 2.0, 50.0, cw, cells, 80.0)
+        assert fast.exp_f is not None and ref.exp_f is None
+        for i in range(n):
+            groups = [np.flatnonzero((labels == c) & (np.arange(n) != i)) for c in range(n)]
+            for a, b in zip(fast.join_terms(i, groups), ref.join_terms(i, groups), strict=True):
+                assert np.array_equal(a, b)
+            for acc in ("potential", "paper"):
+                assert (co._candidates(fast, i, labels, acc, 1e-9)
+                        == co._candidates(ref, i, labels, acc, 1e-9))

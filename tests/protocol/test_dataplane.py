@@ -303,3 +303,20 @@ def test_pack_pieces_match_the_loop_definition(counts, tb, n_tbs):
     sent = sum(p[2] for m in ref for p in m)
     cells = ref[-1][-1][0] + 1 if ref else 0
     assert dp.fit_counts(counts, tb, n_tbs, FMT) == (cells, sent)
+
+
+def test_batched_link_estimates_equal_one_query_each(sgcp_run):
+    """Sidelink.link_sinr_db_many (what PPS's planning links read) = link_sinr_db per link and
+    width, to the bit (NaN rows for nodes not on the sidelink)."""
+    sim, _, _ = sgcp_run
+    sl = sim.sidelink
+    ids = sl.node_ids() + [10**9]
+    W = sl.phy.n_subch
+    finite = 0
+    for rx in sl.node_ids():
+        got = sl.link_sinr_db_many(ids, rx, W)
+        ref = np.array([[np.nan] + [sl.link_sinr_db(m, rx, w) for w in range(1, W + 1)]
+                        for m in ids])
+        assert np.array_equal(got, ref, equal_nan=True)
+        finite += int(np.isfinite(got).sum())
+    assert finite > 0

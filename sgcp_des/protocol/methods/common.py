@@ -449,11 +449,15 @@ class CooperativeMethod(Method):
         # Sidelink.link_mcs at a fixed width: link adaptation on this same SINR estimate
         ray, top = bool(self.sc.channel.fast_fading), int(self.sc.phy.unicast_mcs_max)
         margins = [0.0] + [phy.la_margin_db(w, ray) for w in range(1, W + 1)]
-        for k, m in enumerate(np.asarray(ids).tolist()):
-            if m == rx or not sl.has_node(m):
+        srcs = np.asarray(ids).tolist()
+        # every link and width in one query (the same floats as Sidelink.link_sinr_db each)
+        sinrs = sl.link_sinr_db_many(srcs, rx, W).tolist()
+        for k, m in enumerate(srcs):
+            if m == rx:
                 continue
+            row = sinrs[k]  # NaN for a node not on the sidelink
             for w in range(1, W + 1):
-                sinr = sl.link_sinr_db(m, rx, w)
+                sinr = row[w]
                 if not np.isfinite(sinr):
                     break
                 mcs[k, w] = int(phy.la_mcs(sinr, margins[w], top, w))
