@@ -72,7 +72,7 @@ from .agent_state import (
     Neighbour,
 )
 from .arrays import same_array, sorted_unique
-from .coalition import elect_leader
+from .coalition import elect_leader, neighbouring_clusters
 from .dataplane import GrantSpec, LinkBudget
 from .messages import (
     ClusterUpdate,
@@ -458,21 +458,27 @@ class CavAgent:
         own_cells = fr.sens_cells
         cell_lists = [own_cells] + [nb.cells for nb in nbs]
         req_lists = [self.region(q, p.r_req_m) for q in xy]
-        sens_lists = [self.region(q, p.r_sens_m) for q in xy]
         cells = sorted_unique(np.concatenate(cell_lists + req_lists))
         n, c = len(ids), len(cells)
-        # every row's cells placed at once (densities, then sensing and requirement masks):
-        # (row, position in the universe) pairs of one search
-        lists = cell_lists + sens_lists + req_lists
+        labels = np.array([st.cluster] + [nb.cluster for nb in nbs], dtype=np.int64)
+        # the move of this CAV (Alg. 1) reads the rows of its own coalition and of the
+        # neighbouring ones only (coalition.best_move): the other rows stay empty
+        near = neighbouring_clusters(0, labels, xy, p.neighbour_dist_m)
+        used = np.flatnonzero((labels == labels[0]) | np.isin(labels, near)).tolist()
+        # the used rows' cells placed at once (densities, then sensing and requirement
+        # masks): (row, position in the universe) pairs of one search
+        lists = ([cell_lists[r] for r in used] + [self.region(xy[r], p.r_sens_m) for r in used]
+                 + [req_lists[r] for r in used])
         pos = np.searchsorted(cells, np.concatenate(lists))
-        rows = _rows_of(lists)
-        k = sum(len(a) for a in cell_lists)
+        rows = np.repeat(np.array(used + [r + n for r in used] + [r + 2 * n for r in used],
+                                  dtype=np.int64), [len(a) for a in lists])
+        k = sum(len(cell_lists[r]) for r in used)
         rho = np.zeros((n, c))
-        rho[rows[:k], pos[:k]] = np.concatenate([fr.rho_of(own_cells)] + [nb.rho for nb in nbs])
+        rho[rows[:k], pos[:k]] = np.concatenate(
+            [fr.rho_of(own_cells) if r == 0 else nbs[r - 1].rho for r in used])
         masks = np.zeros((2 * n, c), dtype=bool)
         masks[rows[k:] - n, pos[k:]] = True
         sens, req = masks[:n], masks[n:]
-        labels = np.array([st.cluster] + [nb.cluster for nb in nbs], dtype=np.int64)
         sizes = {int(nb.vid): nb.cluster_size for nb in nbs if nb.role == "leader"}
         return LocalGame(ids, xy, vel, cells, rho, sens, req, labels, sizes)
 
@@ -703,17 +709,21 @@ class CavAgent:
         rho = np.zeros((n, len(cells)))
         rho[0] = fr.rho_of(cells)
         nbs = [st.neighbours[m] for m in mem]
-        rows, pos, vals = _placed(cells, [nb.cells for nb in nbs], [nb.rho for nb in nbs])
-        rho[rows + 1, pos] = vals
         sens_lists = [self.region(q, p.r_sens_m) for q in xy]
-        rows, pos, _ = _placed(cells, sens_lists, None)
-        sens = np.zeros((n, len(cells)), dtype=bool)
-        sens[rows, pos] = True
         out = [nb for v, nb in st.neighbours.items()
                if v not in members and v != self.vid and nb.cycle == cs.cycle]
-        _, pos, vals = _placed(cells, [nb.cells for nb in out], [nb.rho for nb in out])
+        # the members' densities (rows 0..n-2), the sensing regions (n-1..2n-2) and the
+        # outsiders' densities (the rest) placed on the universe by one search
+        rows, pos, vals = _placed(
+            cells, [nb.cells for nb in nbs] + sens_lists + [nb.cells for nb in out],
+            [nb.rho for nb in nbs] + [np.zeros(len(c)) for c in sens_lists]
+            + [nb.rho for nb in out])
+        part = np.searchsorted(rows, [n - 1, 2 * n - 1])  # rows ascend: three runs
+        rho[rows[:part[0]] + 1, pos[:part[0]]] = vals[:part[0]]
+        sens = np.zeros((n, len(cells)), dtype=bool)
+        sens[rows[part[0]:part[1]] - (n - 1), pos[part[0]:part[1]]] = True
         others = np.zeros(len(cells))
-        np.maximum.at(others, pos, vals)
+        np.maximum.at(others, pos[part[1]:], vals[part[1]:])
         cs.inputs = ClusterInputs(ids, xy, cells, rho, sens, others,
                                   scheduling.upload_gains(0, rho, self.f))
         return cs.inputs
@@ -911,14 +921,6 @@ def _dist(a: np.ndarray, b: np.ndarray) -> float:
 def _rows_of(lists: list[np.ndarray]) -> np.ndarray:
     """Row index of every entry of ``np.concatenate(lists)`` (row k: ``lists[k]``)."""
     return np.repeat(np.arange(len(lists)), [len(a) for a in lists])
-
-
-def _mask_of(universe: np.ndarray, lists: list[np.ndarray]) -> np.ndarray:
-    """(len(lists), len(universe)) bool: row k marks the cells of ``lists[k]`` (all of them
-    in the sorted ``universe``)."""
-    out = np.zeros((len(lists), len(universe)), dtype=bool)
-    out[_rows_of(lists), np.searchsorted(universe, np.concatenate(lists))] = True
-    return out
 
 
 def _placed(universe: np.ndarray, lists: list[np.ndarray], values: list[np.ndarray] | None

@@ -161,8 +161,12 @@ def _beta(i: int, s: np.ndarray, x: np.ndarray, v: np.ndarray, t_stab_s: float,
     ``cells`` is strictly increasing, when the caller knows."""
     if s.size == 0:
         return 0.0
-    pred = sorted_unique(np.asarray(cells_within(_predicted(i, s, x, v, t_stab_s),
-                                             float(r_sens)), dtype=np.int64))
+    found = np.asarray(cells_within(_predicted(i, s, x, v, t_stab_s), float(r_sens)),
+                       dtype=np.int64)
+    if cells_increasing:  # both counts in one compiled pass (the same integers)
+        n_pred, n_in = coalition_kernels.beta_counts(found.reshape(-1), cells, req, s)
+        return 0.0 if n_pred == 0 else float(n_in / n_pred)
+    pred = sorted_unique(found)
     if pred.size == 0:
         return 0.0
     req_cells = np.asarray(cells, dtype=np.int64)[req[s].any(axis=0)]
@@ -326,7 +330,7 @@ class _Game:
     cells: np.ndarray
     neighbour_dist: float
     #: f(rho) of every vehicle and cell (f is elementwise: the same values as f of any
-    #: rows); None with the compiled terms (which take f of the rows they read)
+    #: rows); None with the compiled terms (which evaluate f where they read it)
     f_rho: np.ndarray | None
     #: (f_max, rho0) when f is the exponential utility (compiled terms), else None
     exp_f: tuple[float, float] | None
@@ -337,7 +341,7 @@ class _Game:
     def of(cls, x, v, rho, sens, req, f: Utility, n_max, t_stab_s, r_sens,
            cells_within: CellsWithin | None, cells, neighbour_dist) -> _Game:
         r = np.ascontiguousarray(np.asarray(rho, float))
-        c = np.asarray(cells, np.int64)
+        c = np.ascontiguousarray(np.asarray(cells, np.int64))
         exp_f = exp_utility(f)
         return cls(np.asarray(x, float), np.asarray(v, float), r,
                    np.ascontiguousarray(np.asarray(sens, bool)),
@@ -345,14 +349,6 @@ class _Game:
                    float(t_stab_s), float(r_sens), cells_within, c, float(neighbour_dist),
                    f(r) if exp_f is None else None, exp_f,
                    c.size < 2 or bool(np.all(c[1:] > c[:-1])))
-
-    def _f_rho(self, rows: np.ndarray) -> np.ndarray:
-        """f(rho) of the vehicles ``rows`` (the others' rows left 0), (n, n_cells)."""
-        if self.f_rho is not None:
-            return self.f_rho
-        out = np.zeros_like(self.rho)
-        out[rows] = self.f(self.rho[rows])
-        return out
 
     def scaled(self, i: int, s: np.ndarray, ve: float) -> float:
         """Delta V_i(S) = beta_i V_i^early(S) of i joining ``s`` (sorted unique, without i)
@@ -373,7 +369,8 @@ class _Game:
         m = members
         if m.size == 0:
             return 0.0
-        return float(np.sum(self.f(self.rho[m].sum(axis=0)) - self._f_rho(m)[m].max(axis=0)))
+        f_rho = self.f_rho[m] if self.f_rho is not None else self.f(self.rho[m])
+        return float(np.sum(self.f(self.rho[m].sum(axis=0)) - f_rho.max(axis=0)))
 
     def join_terms(self, i: int, groups: list[np.ndarray]
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -387,10 +384,9 @@ class _Game:
             np.cumsum([len(s) for s in groups], out=bounds[1:])
             flat = (np.concatenate(groups).astype(np.int64, copy=False) if groups
                     else np.zeros(0, np.int64))
-            f_rho = self._f_rho(sorted_unique(np.append(flat, i)))
             ve, v_s, v_si = coalition_kernels.join_terms(
-                int(i), flat, bounds, self.rho, f_rho, self.req, self.sens,
-                self.exp_f[0], self.exp_f[1])
+                int(i), flat, bounds, self.rho, self.req, self.sens, self.exp_f[0],
+                self.exp_f[1])
             return ve, v_s, v_si
         ve = np.array([_v_early(i, s, self.rho, self.req, self.f, self.sens) for s in groups])
         v_s = np.array([self.value(s) for s in groups])

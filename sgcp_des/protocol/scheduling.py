@@ -77,7 +77,7 @@ import numpy as np
 from numba import njit
 
 from .arrays import same_array, sorted_unique
-from .dataplane import LinkBudget
+from .dataplane import LinkBudget, _fit
 
 Utility = Callable[[np.ndarray], np.ndarray]
 
@@ -306,8 +306,20 @@ def _ranked(m: int, mask: np.ndarray, gains_m: np.ndarray, rho: np.ndarray,
             delay: DelayModel) -> tuple[np.ndarray, np.ndarray]:
     """Member m's cells of ``mask`` best gain first and their estimated points (what
     :func:`_fit_member` cuts; the same for every width it is asked about)."""
-    idx = _best_first(mask, gains_m)
-    return idx, delay.cell_points(rho[m, idx])
+    return _rank_cells(np.asarray(mask, bool), np.ascontiguousarray(gains_m, dtype=float),
+                       np.ascontiguousarray(rho[m], dtype=float), float(delay.cell_area_m2))
+
+
+@njit(cache=True)
+def _rank_cells(mask, gains_m, rho_m, area):
+    """:func:`_ranked` compiled: the cells of ``mask`` by a stable sort on -gain (as
+    :func:`_best_first`) and their points round(rho A) (as :meth:`DelayModel.cell_points`)."""
+    idx = np.flatnonzero(mask)
+    idx = idx[np.argsort(-gains_m[idx], kind="mergesort")]
+    pts = np.empty(idx.size, dtype=np.int64)
+    for q in range(idx.size):
+        pts[q] = np.int64(np.rint(rho_m[idx[q]] * area))
+    return idx, pts
 
 
 def _fit_member(m: int, mask: np.ndarray, ranked: tuple[np.ndarray, np.ndarray], width: int,
@@ -321,15 +333,28 @@ def _fit_member(m: int, mask: np.ndarray, ranked: tuple[np.ndarray, np.ndarray],
     if links is not None:
         if width > links.max_width or links.tb_bytes[m, width] <= 0:
             return None, 0.0
-        k, sent = links.fit(m, width, pts)
+        # LinkBudget.fit and the T^cp prefix in one compiled call
+        fmt = links.fmt
+        k, payload = _fit_room(pts, int(links.tb_bytes[m, width]) - fmt.header_bytes
+                               - fmt.fixed_bytes, int(fmt.per_cell_bytes),
+                               int(fmt.bytes_per_point), max(0, int(links.n_tbs)),
+                               delay.bytes_per_point, float(room_bytes))
     else:
-        k, sent = len(idx), int(pts.sum())
-    k, payload = _room_prefix(pts, k, sent, delay.bytes_per_point, float(room_bytes))
+        k, payload = _room_prefix(pts, len(idx), int(pts.sum()), delay.bytes_per_point,
+                                  float(room_bytes))
     if k == 0:
         return None, 0.0
     out = np.zeros_like(mask)
     out[idx[:k]] = True
     return out, float(payload)
+
+
+@njit(cache=True)
+def _fit_room(pts, room0, per_cell, bpp, n_tbs, bytes_per_point, room_bytes):
+    """:func:`~sgcp_des.protocol.dataplane.fit_counts` of ``pts`` (the arguments of its
+    kernel) followed by :func:`_room_prefix`."""
+    k, sent = _fit(pts, room0, per_cell, bpp, n_tbs)
+    return _room_prefix(pts, k, sent, bytes_per_point, room_bytes)
 
 
 @njit(cache=True)

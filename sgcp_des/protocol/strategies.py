@@ -35,7 +35,9 @@ class LocalGame:
     """The coalition game as one CAV sees it (index 0 = the CAV itself): vehicle ids,
     positions (m) and velocities (m/s), the cell universe, densities rho (points/m^2),
     sensing and requirement masks, cluster labels (= leader ids) and the cluster sizes the
-    leaders announced."""
+    leaders announced. The agent fills the densities and masks of the vehicles of its own
+    coalition and of the neighbouring ones (what Alg. 1's move reads); the other rows are
+    empty (the cell universe is all heard vehicles' cells and requirement regions)."""
 
     ids: np.ndarray
     xy: np.ndarray

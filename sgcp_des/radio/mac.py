@@ -447,8 +447,8 @@ class Sidelink:
         """:meth:`link_sinr_db` of every link ``srcs[k] -> dst`` at every TB width
         ``1..max_width`` (row k, column w; column 0 and the rows of absent nodes NaN): the
         same floats as one call per link and width (with ``la_estimator = mean`` the
-        arithmetic of :meth:`Medium.link_mean_sinr_db`, the link's interference EWMA, mean
-        gain and liveness read once per link instead of once per width)."""
+        arithmetic of :meth:`Medium.link_mean_sinr_db`, the link's interference EWMA and
+        mean gain read once per link instead of once per width)."""
         W = int(max_width)
         out = np.full((len(srcs), W + 1), np.nan)
         nodes, med = self._ctx.nodes, self.medium
@@ -465,9 +465,9 @@ class Sidelink:
                 out[k, 1:] = float(med.link_sinr_db(a.idx, b.idx))
                 continue
             inn = med.link_interference_mw(a.idx, b.idx)
-            if not np.isfinite(inn) or not (med.is_alive(a.idx) and med.is_alive(b.idx)):
+            if not np.isfinite(inn):  # (both radios are alive: their nodes are present)
                 continue
-            gain = float(med.gains.mean_gain_lin[int(a.idx), int(b.idx)])
+            gain = float(self.gains.mean_gain_lin[int(a.idx), int(b.idx)])
             for L in range(1, W + 1):
                 s = p_sub[L] * gain
                 out[k, L] = float(10.0 * np.log10(s / inn)) if s > 0 else float("-inf")

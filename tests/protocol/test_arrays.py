@@ -108,7 +108,7 @@ def test_assign_blocks_matches_its_reference(case):
 @given(st.lists(st.lists(st.integers(0, 60), unique=True, max_size=15), max_size=6),
        st.lists(st.integers(0, 60), unique=True, max_size=40))
 def test_cells_placed_on_a_universe_as_row_by_row(lists, universe):
-    """_placed / _mask_of: one pass over all rows = row by row with searchsorted."""
+    """_placed: one pass over all rows = row by row with searchsorted."""
     uni = np.array(sorted(universe), dtype=np.int64)
     rows = [np.array(sorted(c), dtype=np.int64) for c in lists]
     vals = [np.arange(len(c), dtype=float) + 0.5 for c in rows]
@@ -121,9 +121,6 @@ def test_cells_placed_on_a_universe_as_row_by_row(lists, universe):
     got = np.zeros_like(ref)
     got[r, pos] = val
     assert np.array_equal(got, ref)
-    inside = [c[np.isin(c, uni)] for c in rows]
-    if inside:
-        assert np.array_equal(agent._mask_of(uni, inside), ref > 0)
 
 
 def test_coalition_values_from_the_f_table_are_the_plain_ones():

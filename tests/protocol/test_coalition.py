@@ -414,3 +414,24 @@ def test_compiled_join_terms_equal_numpy_terms():
             for acc in ("potential", "paper"):
                 assert (co._candidates(fast, i, labels, acc, 1e-9)
                         == co._candidates(ref, i, labels, acc, 1e-9))
+
+
+def test_compiled_beta_counts_equal_numpy_counts():
+    """beta_i from the compiled counts (sorted universe) = the numpy path, also for
+    predicted cells that repeat or fall outside the universe."""
+    rng = np.random.default_rng(9)
+    for _ in range(200):
+        n, nc = int(rng.integers(2, 8)), int(rng.integers(1, 300))
+        cells = np.sort(rng.choice(5000, nc, replace=False))
+        req = rng.random((n, nc)) < 0.5
+        x, v = rng.uniform(0, 100, (n, 2)), rng.uniform(-10, 10, (n, 2))
+        pick = rng.choice(np.concatenate([cells, rng.integers(0, 5000, 50)]),
+                          int(rng.integers(0, 80)))
+        s = np.flatnonzero(rng.random(n) < 0.6)
+        s = s[s != 0]
+
+        def cw(xy, r, pick=pick):
+            return pick
+
+        assert (co._beta(0, s, x, v, 2.0, 50.0, cw, cells, req, True)
+                == co._beta(0, s, x, v, 2.0, 50.0, cw, cells, req, None))
