@@ -39,6 +39,7 @@ from ...radio.channel import noise_dbm
 from ...radio.types import BROADCAST, Packet
 from ...units import ms_to_us
 from .. import dataplane
+from .. import warm as protocol_warm
 from ..messages import Detections as DetectionsMsg
 from ..messages import Encoding, PointCloudSegment, seal
 from ..ratios import deadline_ratios
@@ -114,6 +115,7 @@ class CooperativeMethod(Method):
         self.ufmt = dataplane.UploadFormat.from_config(self.prot)
         self.geometry = lidar.LidarGeometry.from_config(self.pcfg)
         warm.warm_up(self.pcfg)
+        protocol_warm.warm_up()
         self._building_edges: lidar.BuildingEdges | None = None  # known once SUMO started
         self.cycle_us = sim.cycle_us
         self.deadline_off_us = ms_to_us(self.prot.t_deadline_ms)

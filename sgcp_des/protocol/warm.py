@@ -1,0 +1,26 @@
+"""Load the compiled protocol kernels before a run (numba, ``cache=True``): the coalition
+terms and stability counts of Alg. 1, PPS's cell ranking and grant fit, the upload packing.
+A run's CPU time then holds no compilation or cache load (as
+:func:`sgcp_des.perception.warm.warm_up` does for the perception kernels)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import coalition_kernels, dataplane, scheduling
+
+
+def warm_up() -> None:
+    """Call every protocol kernel once on a tiny input with the argument types of a run."""
+    rho = np.array([[0.0, 1.5, 0.25], [2.0, 0.0, 0.5]])
+    mask = np.array([[True, True, False], [False, True, True]])
+    cells = np.array([3, 7, 9], dtype=np.int64)
+    members = np.array([1], dtype=np.int64)
+    coalition_kernels.join_terms(0, members, np.array([0, 1], dtype=np.int64), rho, mask,
+                                 mask, 1.0, 0.7)
+    coalition_kernels.beta_counts(np.array([7, 8, 9], dtype=np.int64), cells, mask, members)
+    idx, pts = scheduling._rank_cells(mask[0].copy(), rho[0].copy(), rho[1].copy(), 4.0)
+    scheduling._fit_room(pts, 200, 8, 16, 4, 16, 1e6)
+    scheduling._room_prefix(pts, int(pts.size), int(pts.sum()), 16, 1e6)
+    dataplane.fit_counts(pts, 300, 4, dataplane.UploadFormat())
+    dataplane.pack_pieces(pts, 300, 4, dataplane.UploadFormat())
