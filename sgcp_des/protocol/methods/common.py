@@ -39,6 +39,7 @@ from ...radio.channel import noise_dbm
 from ...radio.types import BROADCAST, Packet
 from ...units import ms_to_us
 from .. import dataplane
+from .. import warm as protocol_warm
 from ..messages import Detections as DetectionsMsg
 from ..messages import Encoding, PointCloudSegment, seal
 from ..ratios import deadline_ratios
@@ -114,6 +115,7 @@ class CooperativeMethod(Method):
         self.ufmt = dataplane.UploadFormat.from_config(self.prot)
         self.geometry = lidar.LidarGeometry.from_config(self.pcfg)
         warm.warm_up(self.pcfg)
+        protocol_warm.warm_up()
         self._building_edges: lidar.BuildingEdges | None = None  # known once SUMO started
         self.cycle_us = sim.cycle_us
         self.deadline_off_us = ms_to_us(self.prot.t_deadline_ms)
@@ -449,11 +451,15 @@ class CooperativeMethod(Method):
         # Sidelink.link_mcs at a fixed width: link adaptation on this same SINR estimate
         ray, top = bool(self.sc.channel.fast_fading), int(self.sc.phy.unicast_mcs_max)
         margins = [0.0] + [phy.la_margin_db(w, ray) for w in range(1, W + 1)]
-        for k, m in enumerate(np.asarray(ids).tolist()):
-            if m == rx or not sl.has_node(m):
+        srcs = np.asarray(ids).tolist()
+        # every link and width in one query (the same floats as Sidelink.link_sinr_db each)
+        sinrs = sl.link_sinr_db_many(srcs, rx, W).tolist()
+        for k, m in enumerate(srcs):
+            if m == rx:
                 continue
+            row = sinrs[k]  # NaN for a node not on the sidelink
             for w in range(1, W + 1):
-                sinr = sl.link_sinr_db(m, rx, w)
+                sinr = row[w]
                 if not np.isfinite(sinr):
                     break
                 mcs[k, w] = int(phy.la_mcs(sinr, margins[w], top, w))
