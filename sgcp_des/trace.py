@@ -24,9 +24,10 @@ import dataclasses
 import shutil
 import tempfile
 import weakref
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -267,11 +268,10 @@ class Table:
             self._rows.append(values)
             self.count += 1
 
-    def vocabulary(self, col: str) -> dict[str, int]:
+    def vocabulary(self, col: str) -> Mapping[str, int]:
         """The live vocabulary of category column ``col`` (name -> code; codes are only ever
-        added, by :meth:`code_of` and :meth:`category_lut`): for lookups, never to be
-        changed by the caller."""
-        return self._vocab[col]
+        added, by :meth:`code_of` and :meth:`category_lut`), as a read-only view."""
+        return MappingProxyType(self._vocab[col])
 
     def code_of(self, col: str, value: str) -> int:
         """The category code of ``value`` in column ``col`` (added to the vocabulary)."""
@@ -549,8 +549,9 @@ class ColumnBuffer:
     storage types: category columns as int16 codes) and written to it by one
     :meth:`Table.extend_chunks` (a chunk per commit) per ``rows`` rows, before any read of
     the table (it is the table's pending writer, :meth:`Table.add_pending`), and as soon as
-    the rows held would make the table spill; each :meth:`commit` becomes one chunk of the
-    table, so that its chunks, spills and row groups are those of one extend per commit.
+    the rows held would make the table spill, or when a :meth:`reserve` would not fit in the
+    buffers; each :meth:`commit` becomes one chunk of the table, so that its chunks, spills
+    and row groups are those of one extend per commit.
 
     A writer fills ``cols[c][pos:pos + n]`` (``pos`` from :meth:`reserve`) and then calls
     :meth:`commit` with how many rows it wrote. It must be the table's only writer besides

@@ -398,9 +398,13 @@ def exp_utility(f: Utility) -> tuple[float, float] | None:
     """``(f_max, rho0)`` when ``f`` is the exponential utility (:class:`~sgcp_des.
     perception.utility.Utility` or its bound ``f``), else None."""
     owner = getattr(f, "__self__", f)
-    if isinstance(owner, ExpUtility) and getattr(f, "__func__", ExpUtility.f) is ExpUtility.f:
-        return float(owner.f_max), float(owner.rho0)
-    return None
+    if not isinstance(owner, ExpUtility) or type(owner).f is not ExpUtility.f:
+        return None  # a subclass with its own f is not the exponential utility
+    if owner is f and type(owner).__call__ is not ExpUtility.__call__:
+        return None
+    if owner is not f and getattr(f, "__func__", None) is not ExpUtility.f:
+        return None
+    return float(owner.f_max), float(owner.rho0)
 
 
 def _candidates(g: _Game, i: int, labels: np.ndarray, acceptance: str, min_gain: float,

@@ -10,9 +10,13 @@ _v_early` and :meth:`~sgcp_des.protocol.coalition._Game.value` in the same order
 results equal the numpy ones to the bit:
 
 * f per element as numpy's ``f_max * -expm1(-maximum(rho, 0) / rho0)`` (the same libm
-  ``expm1``);
-* a sum over vehicles (``a.sum(axis=0)`` of a (k, n) array) adds the rows in order, except
-  for a single column, which numpy reduces pairwise (:func:`_column_sum`);
+  ``expm1``; on CPUs with AVX512-SKX numpy takes Intel SVML's ``expm1``, whose last bits
+  may differ: there the two paths agree only to rounding);
+* a sum over vehicles (``a.sum(axis=0)`` of a (k, n) array) adds the rows in order when
+  ``a`` is C-ordered (``rho[members]``, in V(S)), except for a single column, which numpy
+  reduces pairwise; the masked columns ``rho[s][:, mask]`` of V_i^early come out F-ordered,
+  and numpy reduces each of them pairwise (:func:`_column_sum`; the two differ in the last
+  bits from 8 vehicles on);
 * a sum over cells is numpy's pairwise summation of a contiguous row (:func:`pairwise_sum`:
   eight running partial sums per block of at most 128, halves above).
 """
@@ -146,14 +150,9 @@ def _v_early(i, s, rho, req, sens, f_max, rho0, cols, base, terms, scratch):
     if m == 0:
         return 0.0
     for q in range(m):
-        g = cols[q]
-        if m == 1:
-            b = _column_sum(rho, s, g, scratch)
-        else:
-            b = rho[s[0], g]
-            for k in range(1, s.shape[0]):
-                b += rho[s[k], g]
-        base[q] = b
+        # rho[s][:, mask] is laid out vehicle axis fastest (F order), so numpy reduces every
+        # column pairwise (differs from adding the rows in order from 8 vehicles on)
+        base[q] = _column_sum(rho, s, cols[q], scratch)
     for q in range(m):
         g = cols[q]
         r = rho[i, g]

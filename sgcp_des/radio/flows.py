@@ -48,7 +48,7 @@ class SpsFlow:
         self.history: list[tuple[int, int, int]] = []
         #: the packet size last seen and its ``PacketIntake.segments`` at the broadcast MCS
         #: (a flow's packets mostly keep one size: the one-pass case skips the lookup)
-        self._seg_size = -1
+        self._seg_size: int | None = None
         self._seg: tuple[int, tuple[int, ...]] = (0, ())
 
     @property
@@ -157,15 +157,17 @@ class SpsScheduler:
             self._extra_segments(msg, n, last, occ)
 
     def _on_occasion(self, flow: SpsFlow, node: UeMac, packet: Packet) -> bool:
-        """The common case of :meth:`SpsFlow.submit` in one pass: a single-TB broadcast on the next
-        occasion of an active reservation without copies, that occasion free of the node's
-        other TBs, in time and put on the air at once (no check at ``m - T3`` pending, no
-        congestion control). Returns False, having changed nothing, in any other case (the
-        general path then decides); the steps and their order are the general path's, with
+        """The common case of :meth:`SpsFlow.submit` in one pass: a single-TB broadcast on
+        the next occasion of an active reservation without copies, that occasion free of the
+        node's other TBs, in time and put on the air at once (no check at ``m - T3`` pending,
+        no congestion control). Returns False in any other case, having changed nothing but
+        the flow's cached segments of the packet's size (the general path then decides).
+        The steps and their order are the general path's, with
         :meth:`SpsState.next_occasion`, :meth:`SpsState.signalled`,
         :meth:`PacketIntake.new_msg`, the counter step of :meth:`SpsState.on_transmission`
         and ``TxPath._account`` + ``TxPath._send`` written out (one call per TB instead of
-        ten)."""
+        ten). Those methods stay the reference: ``tests/unit/test_mac_fast_paths.py`` checks
+        this pass against the general path, every table of a run (messages included)."""
         st = flow.state
         if not st.active or st.rtx or self._cc:
             return False

@@ -444,7 +444,7 @@ class Sidelink:
 
     # ------------------------------------------------------------------ link estimates, batched
     def link_sinr_db_many(self, srcs: list[int], dst: int, max_width: int) -> np.ndarray:
-        """:meth:`link_sinr_db` of every link ``srcs[k] -> dst`` at every TB width
+        """:meth:`link_sinr_db` (dB) of every link ``srcs[k] -> dst`` at every TB width
         ``1..max_width`` (row k, column w; column 0 and the rows of absent nodes NaN): the
         same floats as one call per link and width (with ``la_estimator = mean`` the
         arithmetic of :meth:`Medium.link_mean_sinr_db`, the link's interference EWMA and

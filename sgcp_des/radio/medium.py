@@ -63,6 +63,7 @@ the receiver cannot know in advance, is estimated from measurements.
 from __future__ import annotations
 
 import heapq
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -173,7 +174,7 @@ class Medium:
         self._rx_rows = ColumnBuffer(sinks["receptions"], TRACE_BUFFER_ROWS)
         #: the transmissions table's msg_type codes, looked up by the block gather (-1: a type
         #: not coded yet, which the trace codes as before: :meth:`_trace`)
-        self._tx_types: dict[str, int] = (sinks["transmissions"].vocabulary("msg_type")
+        self._tx_types: Mapping[str, int] = (sinks["transmissions"].vocabulary("msg_type")
                                           if self._tx_rows.enabled else {})
         self._cause_codes: np.ndarray | None = None
         trace_kernels.warm_up()
@@ -597,7 +598,8 @@ class Medium:
             self._threads > 1 and n * m >= PARALLEL_MIN_PAIRS, self._threads)
         # the pair arrays go to the trace uncopied and to the listener as slices: read-only
         # (the slices of a read-only array are)
-        read_only(pint), read_only(pflt), read_only(pcode)
+        for arr in (pint, pflt, pcode):
+            read_only(arr)
         return _Resolved(total=total, rssi_mw=rssi, rsrp_dbm=rsrp, sci_ok=sci_loc,
                          pi=pint[0, :q], local=pint[1, :q], rx=pint[3, :q],
                          sinr_db=pflt[0, :q],

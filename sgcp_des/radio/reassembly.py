@@ -100,11 +100,14 @@ class Reassembly:
 
     def _copy_dests(self) -> None:
         """Copy the traced destinations of the pool rows waiting for them from the matrix
-        they were fixed with (one gather for all)."""
+        they were fixed with (one compiled copy; :meth:`_block_broadcast` does the same copy
+        inside its pass)."""
         if not self._n_todo:
             return
         mat = self._dests
         assert mat is not None  # rows wait only while their matrix is the current one
+        # the compiled copy has no bounds checks: keep the numpy version's failure loud
+        assert mat.shape[1] <= self._pool_d.shape[1]
         copy_dests(self._pool_d, mat, self._todo, self._n_todo)
         self._n_todo = 0
 
@@ -187,6 +190,7 @@ class Reassembly:
         n_todo = self._n_todo  # the pool rows' destinations are copied by the pass first
         dests = self._dests if n_todo else _NO_DESTS
         assert dests is not None  # rows wait only while their matrix is the current one
+        assert not n_todo or dests.shape[1] <= self._pool_d.shape[1]  # no bounds checks there
         k = block_broadcasts(block.slots, self.ctx.slot_us, block.tb0, block.bounds,
                              block.pair_tb, block.rx, block.delivered, block.cause, per_tb,
                              pool_t, self._pool_f, self._pool_d, self.ctx.registry.node_arr,

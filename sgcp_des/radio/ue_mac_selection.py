@@ -58,10 +58,10 @@ class Selector:
                    skip_flow: SpsFlow | None = None) -> np.ndarray:
         """Slots in ``[first, last]`` where ``node`` already transmits or has an SPS
         occasion reserved."""
-        return np.asarray(self._busy_list(node, first, last, skip_flow), dtype=np.int64)
+        return np.asarray(self.busy_list(node, first, last, skip_flow), dtype=np.int64)
 
     @staticmethod
-    def _busy_list(node: UeMac, first: int, last: int,
+    def busy_list(node: UeMac, first: int, last: int,
                    skip_flow: SpsFlow | None) -> list[int]:
         """:meth:`busy_slots` as a list."""
         out = [s for s in node.planned if first <= s <= last]
@@ -266,7 +266,7 @@ class Reevaluation:
         if t2 < ctx.t1:
             return
         own = {q.slot for q in ps}
-        busy = np.asarray([b for b in self.sel._busy_list(msg.node, n + ctx.t1, n + t2,
+        busy = np.asarray([b for b in self.sel.busy_list(msg.node, n + ctx.t1, n + t2,
                                                           p0.flow)
                            if b not in own], dtype=np.int64)
         cs = self.sel.candidates(msg.node, n, L, ctx.t1, t2, rri, c_resel, periods, busy,

@@ -386,18 +386,31 @@ def test_pairwise_sum_is_numpys_sum():
         assert pairwise_sum(a, 0, n) == np.sum(a)
 
 
+def _numpy_expm1_is_svml() -> bool:
+    """numpy's float64 ``expm1`` is Intel SVML's on AVX512-SKX CPUs (the kernels call the C
+    library's, so the last bits may differ there)."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__
+    except ImportError:  # pragma: no cover - numpy < 2
+        return False
+    return bool(__cpu_features__.get("AVX512_SKX"))
+
+
+@pytest.mark.skipif(_numpy_expm1_is_svml(), reason="numpy's expm1 is SVML's on this CPU")
 def test_compiled_join_terms_equal_numpy_terms():
     """V_i^early, V(S), V(S + i) of the compiled path (exponential utility) = the numpy
-    functions (the same utility behind a plain callable), to the bit, and so do the moves."""
+    functions (the same utility behind a plain callable), to the bit, and so do the moves.
+    Coalitions of up to 24 vehicles (numpy sums a masked column of 8 or more pairwise, not
+    row by row) and up to 300 cells (pairwise blocks of 128 and halves above)."""
     from sgcp_des.perception.utility import Utility
     u = Utility.from_threshold(1.0, 2.0, 0.05)
     rng = np.random.default_rng(5)
     for _ in range(60):
-        n, nc = int(rng.integers(2, 9)), int(rng.integers(1, 60))
+        n, nc = int(rng.integers(2, 25)), int(rng.integers(1, 300))
         rho = rng.uniform(0, 3, (n, nc)) * (rng.random((n, nc)) < 0.5)
         req = rng.random((n, nc)) < 0.6
         x, v = rng.uniform(0, 100, (n, 2)), rng.uniform(-10, 10, (n, 2))
-        labels = rng.integers(0, n, n)
+        labels = rng.integers(0, int(rng.integers(1, n + 1)), n)  # few labels: big groups
         cells = np.sort(rng.choice(10000, nc, replace=False))
 
         def cw(xy, r, cells=cells):

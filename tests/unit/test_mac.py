@@ -306,6 +306,26 @@ def test_packets_of_removed_node_are_dropped_and_counted():
     assert len(rows) == 2 and rows.t_delivered_us.isna().all()
 
 
+
+def test_sps_submit_of_a_closed_flow_or_a_departed_node():
+    """A closed flow of a present node refuses the packet (ValueError) before any counter
+    moves; a packet of a departed node's flow is dropped and counted only as such."""
+    env, sl, _ = make()
+    flow = sl.open_sps(1, 300, 100.0)
+    flow.close()
+    before = dict(sl.stats)
+    with pytest.raises(ValueError):
+        flow.submit(pkt(sl, 1, BROADCAST, 300, msg_type="beacon"))
+    assert dict(sl.stats) == before
+    flow2 = sl.open_sps(2, 300, 100.0)
+    sl.remove_node(2)
+    before = dict(sl.stats)
+    flow2.submit(pkt(sl, 2, BROADCAST, 300, msg_type="beacon"))
+    changed = {k: v - before.get(k, 0) for k, v in sl.stats.items() if v != before.get(k, 0)}
+    assert changed == {"dropped_on_leave": 1}
+    env.run(until=200_000)
+    assert sl.medium.sent == []
+
 def test_deadline_drop():
     env, sl, _ = make()
     sl.send(pkt(sl, 1, BROADCAST, 300, budget_us=SLOT))  # ends before n + T1
