@@ -4,6 +4,7 @@ grant."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -305,11 +306,16 @@ def test_pack_pieces_match_the_loop_definition(counts, tb, n_tbs):
     assert dp.fit_counts(counts, tb, n_tbs, FMT) == (cells, sent)
 
 
-def test_batched_link_estimates_equal_one_query_each(sgcp_run):
+@pytest.mark.parametrize("estimator", ["mean", "last"])
+def test_batched_link_estimates_equal_one_query_each(sgcp_run, monkeypatch, estimator):
     """Sidelink.link_sinr_db_many (what PPS's planning links read) = link_sinr_db per link and
-    width, to the bit (NaN rows for nodes not on the sidelink)."""
+    width, to the bit (NaN rows for nodes not on the sidelink), for both link-adaptation
+    estimators (both read the scenario's ``phy.la_estimator`` when asked)."""
     sim, _, _ = sgcp_run
     sl = sim.sidelink
+    sc = sl._ctx.scenario
+    monkeypatch.setattr(sl._ctx, "scenario", dataclasses.replace(
+        sc, phy=dataclasses.replace(sc.phy, la_estimator=estimator)))
     ids = sl.node_ids() + [10**9]
     W = sl.phy.n_subch
     finite = 0

@@ -307,6 +307,65 @@ def test_packets_of_removed_node_are_dropped_and_counted():
 
 
 
+
+def _sps_submissions(monkeypatch, one_pass: bool):
+    """(TB fields, MacMessage fields at submission) of every TB of an SB-SPS beacon flow
+    over 12 periods, with the one pass on or off (the general path for every packet)."""
+    import dataclasses
+
+    from sgcp_des.radio.flows import SpsScheduler
+    from sgcp_des.radio.ue_mac import MacMessage
+    taken = [0]
+    with monkeypatch.context() as mp:
+        if one_pass:
+            one = SpsScheduler._on_occasion
+
+            def counted(self, flow, node, packet):
+                done = one(self, flow, node, packet)
+                taken[0] += done
+                return done
+
+            mp.setattr(SpsScheduler, "_on_occasion", counted)
+        else:
+            mp.setattr(SpsScheduler, "_on_occasion", lambda self, flow, node, packet: False)
+        env, sl, _ = make(scenario_from_dict({"mode2": {"p_keep": 0.5}}))
+        seen = []
+        medium = sl.medium
+        submit = medium.submit
+
+        def spy(tb, urgent=True):
+            msg = sl._ctx.msgs[tb.packet]
+            fields = {f.name: getattr(msg, f.name) for f in dataclasses.fields(MacMessage)
+                      if f.name not in ("packet", "node")}
+            tbf = {f.name: getattr(tb, f.name) for f in dataclasses.fields(tb)
+                   if f.name not in ("packet", "tb_id")}
+            seen.append((tbf, fields, msg.node.node_id, tb.packet.msg_id, bool(urgent)))
+            return submit(tb, urgent)
+
+        medium.submit = spy
+        flow = sl.open_sps(1, 300, 100.0)
+
+        def app():
+            yield env.timeout(777)
+            for k in range(12):
+                flow.submit(pkt(sl, 1, BROADCAST, 300 if k != 5 else 280,
+                                t0=int(env.now), msg_type="beacon"))
+                yield env.timeout(100_000)
+
+        env.process(app())
+        env.run(until=12 * 100_000 + 1000)
+        return seen, dict(sl.stats), taken[0]
+
+
+def test_sps_one_pass_builds_the_general_paths_messages_and_tbs(monkeypatch):
+    """The SB-SPS one pass (SpsScheduler._on_occasion writes out new_msg, the counter step,
+    _account and _send) hands the medium the same TBs, with the same message state (serial,
+    HARQ budget, traced flag, segments ...), as the general path, field by field."""
+    fast, stats_fast, taken = _sps_submissions(monkeypatch, True)
+    slow, stats_slow, none = _sps_submissions(monkeypatch, False)
+    assert taken >= 6 and none == 0  # most packets took the one pass; none in the reference
+    assert len(fast) == 12 and fast == slow and stats_fast == stats_slow
+
 def test_sps_submit_of_a_closed_flow_or_a_departed_node():
     """A closed flow of a present node refuses the packet (ValueError) before any counter
     moves; a packet of a departed node's flow is dropped and counted only as such."""
