@@ -415,3 +415,39 @@ def test_pps_skips_member_without_rate():
     s = sc.pps(0, [1, 2, 3], rho, others, req_c, sens, f, rho_th=RHO_TH, budget=3,
                subchannels=np.arange(5), links=links, delay=dm)
     assert s.members.size == 0  # members 1 and 2 have no usable rate, member 3 S_3 = 0
+
+
+@settings(max_examples=80, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(0, 60), levels=st.integers(1, 6),
+       area=st.sampled_from([0.04, 0.25, 1.0, 2.5]))
+def test_compiled_cell_ranking_is_best_first_and_cell_points(seed, n, levels, area):
+    """PPS's compiled ranking (`_rank_cells`) = `_best_first` (stable on -gain: ties by
+    cell index; gains drawn from a few levels so ties occur) and `DelayModel.cell_points`
+    of the ranked cells."""
+    rng = np.random.default_rng(seed)
+    mask = rng.random(n) < 0.6
+    gains = rng.integers(0, levels, n) * 0.125
+    rho = rng.uniform(0, 40, (2, n)) * (rng.random((2, n)) < 0.8)
+    delay = sc.DelayModel(cell_area_m2=area, t_budget_s=0.1)
+    idx, pts = sc._ranked(1, mask, gains, rho, delay)
+    ref = sc._best_first(mask, gains)
+    assert np.array_equal(idx, ref)
+    assert np.array_equal(pts, delay.cell_points(rho[1, ref])) and pts.dtype == np.int64
+
+
+@settings(max_examples=80, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(0, 40), tb_bytes=st.integers(0, 3000),
+       n_tbs=st.integers(0, 5), room=st.floats(0.0, 2e5))
+def test_compiled_grant_fit_is_fit_counts_then_room_prefix(seed, n, tb_bytes, n_tbs, room):
+    """`_fit_room` = `dataplane.fit_counts` (cells and points a grant of ``n_tbs`` TBs of
+    ``tb_bytes`` carries) followed by `_room_prefix` (the T^cp prefix), as `_fit_member`
+    did them before."""
+    rng = np.random.default_rng(seed)
+    pts = rng.integers(0, 60, n).astype(np.int64)
+    fmt = dp.UploadFormat()
+    k, sent = dp.fit_counts(pts, tb_bytes, n_tbs, fmt)
+    ref = sc._room_prefix(pts, k, sent, 16, float(room))
+    got = sc._fit_room(pts, tb_bytes - fmt.header_bytes - fmt.fixed_bytes,
+                       int(fmt.per_cell_bytes), int(fmt.bytes_per_point), max(0, n_tbs), 16,
+                       float(room))
+    assert tuple(int(x) for x in got) == tuple(int(x) for x in ref)
