@@ -446,29 +446,19 @@ class Sidelink:
     def link_sinr_db_many(self, srcs: list[int], dst: int, max_width: int) -> np.ndarray:
         """:meth:`link_sinr_db` (dB) of every link ``srcs[k] -> dst`` at every TB width
         ``1..max_width`` (row k, column w; column 0 and the rows of absent nodes NaN): the
-        same floats as one call per link and width (with ``la_estimator = mean`` the
-        arithmetic of :meth:`Medium.link_mean_sinr_db`, the link's interference EWMA and
-        mean gain read once per link instead of once per width)."""
+        same floats as one call per link and width, the link's estimate read once per link
+        (:meth:`Medium.link_mean_sinr_db_widths` with ``la_estimator = mean``)."""
         W = int(max_width)
         out = np.full((len(srcs), W + 1), np.nan)
         nodes, med = self._ctx.nodes, self.medium
         b = nodes.get(int(dst))
-        if b is None:
+        if b is None or W < 1:
             return out
         mean = self._ctx.scenario.phy.la_estimator == "mean"
-        p_sub = [0.0] + [10.0 ** (med.tb_power_dbm(L) / 10.0) / L for L in range(1, W + 1)]
         for k, src in enumerate(srcs):
             a = nodes.get(int(src))
             if a is None:
                 continue
-            if not mean:
-                out[k, 1:] = float(med.link_sinr_db(a.idx, b.idx))
-                continue
-            inn = med.link_interference_mw(a.idx, b.idx)
-            if not np.isfinite(inn):  # (both radios are alive: their nodes are present)
-                continue
-            gain = float(self.gains.mean_gain_lin[int(a.idx), int(b.idx)])
-            for L in range(1, W + 1):
-                s = p_sub[L] * gain
-                out[k, L] = float(10.0 * np.log10(s / inn)) if s > 0 else float("-inf")
+            out[k, 1:] = (med.link_mean_sinr_db_widths(a.idx, b.idx, W) if mean
+                          else float(med.link_sinr_db(a.idx, b.idx)))
         return out

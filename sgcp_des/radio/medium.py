@@ -116,7 +116,7 @@ class _Block:
     f: np.ndarray  # (13, n) per TB: tx, first subchannel, count, mcs, dst, msg_id, bytes, retx,
     # priority, slot, rri_slots, reserved_next, msg_type code of the transmissions table (-1:
     # none yet)
-    sense: np.ndarray  # (n, 7) the fields the sensing database logs (its TB_FIELDS)
+    rows: np.ndarray  # (n, 13) the per-TB rows ``f`` is the transpose of
 
 
 @dataclass(slots=True)
@@ -355,13 +355,23 @@ class Medium:
         ``G_mean`` the mean gain (no fading) and the measured interference-plus-noise EWMA
         (:meth:`link_interference_mw`); NaN if the link was never measured or a radio is
         absent."""
+        return self.link_mean_sinr_db_widths(tx_idx, rx_idx, int(n_subch), int(n_subch))[0]
+
+    def link_mean_sinr_db_widths(self, tx_idx: int, rx_idx: int, max_width: int,
+                                 min_width: int = 1) -> list[float]:
+        """:meth:`link_mean_sinr_db` (dB) of TBs of ``min_width .. max_width`` subchannels,
+        the link's interference EWMA and mean gain read once (all NaN if the link was never
+        measured or a radio is absent)."""
+        widths = range(int(min_width), int(max_width) + 1)
         inn = self.link_interference_mw(tx_idx, rx_idx)
         if not np.isfinite(inn) or not (self.is_alive(tx_idx) and self.is_alive(rx_idx)):
-            return float("nan")
-        L = int(n_subch)
-        p_sub = 10.0 ** (self.tb_power_dbm(L) / 10.0) / L
-        s = p_sub * float(self.gains.mean_gain_lin[int(tx_idx), int(rx_idx)])
-        return float(10.0 * np.log10(s / inn)) if s > 0 else float("-inf")
+            return [float("nan")] * len(widths)
+        gain = float(self.gains.mean_gain_lin[int(tx_idx), int(rx_idx)])
+        out = []
+        for L in widths:
+            s = 10.0 ** (self.tb_power_dbm(L) / 10.0) / L * gain
+            out.append(float(10.0 * np.log10(s / inn)) if s > 0 else float("-inf"))
+        return out
 
     # ------------------------------------------------------------------ transmission
     def _tb_power_uncached(self, n_subch: int) -> float:
@@ -573,7 +583,7 @@ class Medium:
                 pid[i] = self._profile_id(int(first[i]), int(count[i]), int(mcs[i]))
         return _Block(slots=np.array([s for s, _ in block], dtype=np.int64), tbs=tbs_all,
                       tb0=tb0, tx=tx, pid=pid, dst=f[4], si=si, fad_rows=fad_rows, f=f,
-                      sense=rows.take(_SENSE_FIELDS, axis=1))  # (not a fancy index: slower)
+                      rows=rows)
 
     def _physics(self, blk: _Block) -> _Resolved:
         """The compiled slot physics of the block (:func:`~sgcp_des.radio.physics.
@@ -617,7 +627,9 @@ class Medium:
                                   self._noise_mw)
         else:
             sensing.record_batch(blk.slots, blk.tbs, blk.si, self._alive_idx, res.rsrp_dbm,
-                                 res.sci_ok, res.rssi_mw, rssi_linear=True, fields=blk.sense)
+                                 res.sci_ok, res.rssi_mw, rssi_linear=True,
+                                 fields=blk.rows.take(_SENSE_FIELDS, axis=1))  # not a fancy
+            # index: take is faster
 
     def _trace(self, blk: _Block, res: _Resolved) -> None:
         """One transmissions row per TB (t_us = slot start) and one receptions row per

@@ -179,6 +179,11 @@ class MediumPort(Protocol):
         """Mean SINR (dB) of a TB of ``n_subch`` subchannels on the link (link adaptation)."""
         ...
 
+    def link_mean_sinr_db_widths(self, tx_idx: int, rx_idx: int, max_width: int,
+                                 min_width: int = 1) -> list[float]:
+        """:meth:`link_mean_sinr_db` of every width ``min_width .. max_width``."""
+        ...
+
     def link_interference_mw(self, tx_idx: int, rx_idx: int) -> float:
         """EWMA of the interference plus noise per subchannel (mW) on the link; NaN if never
         measured."""
