@@ -249,6 +249,7 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain
     culling = cull_mw > 0.0
     fad = np.ones((nt_max if fast_fading else 0, K, W))
     g = np.empty((nt_max, W))
+    pg = np.empty(W)  # a TB's p_sub G per column (_tb_powers' scratch)
     keep = np.ones((nt_max, W), dtype=np.bool_)
     prx = np.empty((nt_max, K, W))
     tot = np.empty((K, W))
@@ -272,7 +273,7 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain
                          rej)
         for j in range(nt):
             _tb_powers(j, tx[a + j], pid[a + j], fad_row[a + j], fast_fading, culling, cull_mw,
-                       gain, rx, p_sub, emis, fad, g, keep, prx)
+                       gain, rx, p_sub, emis, fad, g, pg, keep, prx)
         hd = is_tx_b[b, c0:c1]
         _slot_totals(nt, prx, keep, culling, keep_total, noise32, hd, b, c0, total, rssi, tot,
                      tot_c, acc)
@@ -282,7 +283,7 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain
             _tb_sums(prx[j], keep[j], tot_c, first[p], count[p], noise_mw, beta[p], eesm,
                      sci_on, sci_thr, acc)
             _tb_outcomes(i, j, c0, tx[i], dst[i], p_sub[p], count[p], beta[p], thr[p], eesm,
-                         sens_mw, re_per_subch, keep_total, sci_on, hd, rx, g[j], acc, dist,
+                         sens_mw, re_per_subch, keep_total, hd, rx, g[j], acc, dist,
                          col_of, listening, lcum, off, rsrp[i], sci_loc[i], pint, pflt, pcode)
 
 
@@ -303,12 +304,12 @@ def _slot_fading(a, nt, tx, fad_row, node, fkey, slot, rx_nodes, fad, C2, C3, O,
 
 @njit(cache=True, error_model="numpy")
 def _tb_powers(j, tx_i, p, fr, fast_fading, culling, cull_mw, gain, rx, p_sub, emis, fad, g,
-               keep, prx):
+               pg, keep, prx):
     """TB ``j`` of the slot (transmitter radio ``tx_i``, profile ``p``, fading row ``fr``) at
     the receiver radios ``rx``: mean gains into ``g[j]`` (linear), whether it counts in the
     culled totals (``p_sub G >= cull``) into ``keep[j]``, and its received power per
     subchannel and column into ``prx[j]`` (:func:`received_power_mw`, mW; ``F = 1`` without
-    fast fading: ``1 x = x`` exactly)."""
+    fast fading: ``1 x = x`` exactly); ``pg`` scratch of ``rx.size`` (``p_sub G``)."""
     W = rx.size
     K = emis.shape[1]
     ps = p_sub[p]
@@ -316,7 +317,6 @@ def _tb_powers(j, tx_i, p, fr, fast_fading, culling, cull_mw, gain, rx, p_sub, e
     gj = g[j]
     for w in range(W):
         gj[w] = grow[rx[w]]
-    pg = np.empty(W)
     for w in range(W):
         pg[w] = ps * gj[w]
     if culling:
@@ -455,7 +455,7 @@ def _interference(total_mw, s, kept, noise_mw):
 
 @njit(cache=True, error_model="numpy")
 def _tb_outcomes(i, j, c0, tx_i, dst_i, p_sub_p, L, beta_p, thr_p, eesm, sens_mw, re_per_subch,
-                 keep_total, sci_on, hd, rx, g_j, acc, dist, col_of, listening, lcum, off,
+                 keep_total, hd, rx, g_j, acc, dist, col_of, listening, lcum, off,
                  rsrp_i, sci_loc_i, pint, pflt, pcode):
     """TB ``i`` (``j`` within its slot) at each column ``c0 + w``: decoded-SCI flag and
     PSSCH-RSRP (dBm) for sensing, and for its evaluated pairs the effective SINR, cause and
