@@ -55,6 +55,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from ..radio.types import read_only
+
 ID_BYTES = 4
 POS_BYTES = 8
 VEL_BYTES = 4
@@ -213,10 +215,10 @@ def _array_field() -> Any:
 
 def seal(a: np.ndarray) -> np.ndarray:
     """``a`` made read-only, for arrays a sender builds once and shares between messages
-    (a message keeps a sealed array, or a read-only view of one, without copying it). The
-    caller promises never to make it writeable again."""
-    a.setflags(write=False)
-    return a
+    (a message keeps a sealed array, or a read-only view of one, without copying it; the
+    caller promises never to make it writeable again: the radio's
+    :func:`~sgcp_des.radio.types.read_only`)."""
+    return read_only(a)
 
 
 def _sealed(a: np.ndarray) -> bool:
