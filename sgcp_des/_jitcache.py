@@ -60,29 +60,38 @@ def _jit_disabled() -> bool:
     return flag not in ("", "0")
 
 
-def source_hash(pkg_dir: Path = _PKG_DIR) -> str:
-    """16 hex digits of SHA-256 over the relative path and bytes of every ``.py`` file under
-    ``pkg_dir`` (sorted; ``__pycache__`` skipped). About 3 ms for the package's ~1 MB."""
-    h = hashlib.sha256()
+def source_digest(pkg_dir: Path = _PKG_DIR) -> str:
+    """SHA-256 (hex) over the relative path and bytes of every ``.py`` file under
+    ``pkg_dir`` (``__pycache__`` skipped), in sorted path order (component by component, as
+    ``sorted()`` of the paths orders them). Also the code version of runs
+    (:mod:`sgcp_des.experiments.codeversion`). About 3 ms for the package's ~1 MB."""
+    files: list[tuple[tuple[str, ...], str]] = []
     for dirpath, dirnames, filenames in os.walk(pkg_dir):
-        dirnames[:] = sorted(d for d in dirnames if d != "__pycache__")
-        for name in sorted(filenames):
+        dirnames[:] = [d for d in dirnames if d != "__pycache__"]
+        for name in filenames:
             # editors' lock and backup files (".#agent.py", a dangling link while a buffer
-            # has unsaved edits) are not sources; a file gone since the walk is skipped
-            if not name.endswith(".py") or name.startswith("."):
+            # has unsaved edits) are not sources
+            if name.endswith(".py") and not name.startswith("."):
+                path = os.path.join(dirpath, name)
+                rel = os.path.relpath(path, pkg_dir).replace(os.sep, "/")
+                files.append((tuple(rel.split("/")), path))
+    h = hashlib.sha256()
+    for parts, path in sorted(files):
+        try:
+            if not os.path.isfile(path):
                 continue
-            path = os.path.join(dirpath, name)
-            rel = os.path.relpath(path, pkg_dir).replace(os.sep, "/")
-            try:
-                if not os.path.isfile(path):
-                    continue
-                with open(path, "rb") as fh:
-                    data = fh.read()
-            except OSError:
-                continue
-            h.update(f"{rel}\0{len(data)}\0".encode())
-            h.update(data)
-    return h.hexdigest()[:16]
+            with open(path, "rb") as fh:
+                data = fh.read()
+        except OSError:  # a file gone since the walk
+            continue
+        h.update(f"{'/'.join(parts)}\0{len(data)}\0".encode())
+        h.update(data)
+    return h.hexdigest()
+
+
+def source_hash(pkg_dir: Path = _PKG_DIR) -> str:
+    """The first 16 hex digits of :func:`source_digest` (the cache's version directory)."""
+    return source_digest(pkg_dir)[:16]
 
 
 def cache_root(environ: dict[str, str] | os._Environ[str], pkg_dir: Path = _PKG_DIR) -> Path:

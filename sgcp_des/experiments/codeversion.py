@@ -10,9 +10,9 @@ order); an edit anywhere in the simulator, even a comment, is a new code version
 from __future__ import annotations
 
 import functools
-import hashlib
 from pathlib import Path
 
+from .._jitcache import source_digest
 from .._version import __version__
 
 #: hex digits of the source hash kept in the code version
@@ -23,15 +23,9 @@ PACKAGE_DIR = Path(__file__).resolve().parents[1]
 
 def source_hash(package_dir: Path = PACKAGE_DIR) -> str:
     """SHA-256 (hex) over the relative path and bytes of every ``.py`` file under
-    ``package_dir`` (``__pycache__`` excluded), in sorted path order."""
-    h = hashlib.sha256()
-    files = sorted(p for p in package_dir.rglob("*.py") if "__pycache__" not in p.parts)
-    for p in files:
-        rel = p.relative_to(package_dir).as_posix()
-        data = p.read_bytes()
-        h.update(f"{rel}\0{len(data)}\0".encode())
-        h.update(data)
-    return h.hexdigest()
+    ``package_dir`` (``__pycache__`` and editors' dot files excluded), in sorted path order:
+    :func:`sgcp_des._jitcache.source_digest`, which also keys the numba cache."""
+    return source_digest(package_dir)
 
 
 @functools.lru_cache(maxsize=1)
