@@ -19,14 +19,26 @@ def test_collector_settings_apply_inside_and_are_restored():
     assert gc.get_freeze_count() == frozen
 
 
+def _tracked(obj) -> bool:
+    """Whether ``obj`` is in one of the collector's generations (not frozen)."""
+    return any(o is obj for o in gc.get_objects())
+
+
 def test_a_callers_own_freeze_is_kept():
+    """Nothing is frozen or unfrozen for a caller that froze objects itself. (Checked on
+    objects, not on ``gc.get_freeze_count()`` alone: frozen objects that die of their
+    reference count leave the frozen set, whatever an earlier test left behind.)"""
     keep = [object() for _ in range(10)]
     gc.freeze()
     try:
         frozen = gc.get_freeze_count()
+        probe: list[int] = []  # made after the caller's freeze: collectable
+        assert not _tracked(keep) and _tracked(probe)
         with collector_for_run():
-            assert gc.get_freeze_count() == frozen
-        assert gc.get_freeze_count() == frozen
+            assert _tracked(probe) and not _tracked(keep)
+            assert gc.get_freeze_count() <= frozen  # no freeze of its own
+        assert _tracked(probe) and not _tracked(keep)  # the caller's freeze kept
+        assert 0 < gc.get_freeze_count() <= frozen
     finally:
         gc.unfreeze()
     del keep
