@@ -63,7 +63,7 @@ the receiver cannot know in advance, is estimated from measurements.
 from __future__ import annotations
 
 import heapq
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -79,13 +79,11 @@ from .phy import Phy
 from .registry import RADIO_REUSE_HOLD_US as RADIO_REUSE_HOLD_US
 from .registry import RadioRegistry
 from .slot_interfaces import MeanGains, PerSlotSensing, SensingSink
-from .types import BROADCAST, CAUSES, TB, BlockOutcome, SlotListener, SlotOutcome, read_only
+from .types import BROADCAST, CAUSES, TB, BlockOutcome, SlotListener, SlotOutcome
 
 _CAUSE_NAMES = np.array(CAUSES, dtype=object)
-#: the rows of :attr:`_Block.f` that make the sensing database's per-TB fields, in the order
-#: of :data:`~sgcp_des.radio.sensing_kernels.TB_FIELDS` (tx, first, count, priority, slot,
-#: rri_slots, reserved_next)
-_SENSE_FIELDS = np.array([0, 1, 2, 8, 9, 10, 11])
+#: msg_type codes handed to the trace kernels when the block's rows hold them
+_ROW_CODES = np.zeros(0, dtype=np.int16)
 
 #: Largest number of TBs resolved in one vectorized block (bounds the (TB x radio x
 #: subchannel) arrays: 256 x 400 x 10 doubles = 8 MB).
@@ -108,34 +106,25 @@ class _Block:
     slots: np.ndarray  # (B,) slot indices, ascending
     tbs: list[TB]
     tb0: np.ndarray  # (B+1,)
-    tx: np.ndarray  # (n,) transmitter radio
-    pid: np.ndarray  # (n,) TB profile (Medium._profile)
-    dst: np.ndarray  # destination radio, physics.DST_BROADCAST, or -1 (absent)
-    si: np.ndarray  # (n,) slot position b of each TB
-    fad_rows: np.ndarray  # (n,) row of the TB's transmitter among its slot's transmitters
-    f: np.ndarray  # (13, n) per TB: tx, first subchannel, count, mcs, dst, msg_id, bytes, retx,
-    # priority, slot, rri_slots, reserved_next, msg_type code of the transmissions table (-1:
-    # none yet)
-    rows: np.ndarray  # (n, 13) the per-TB rows ``f`` is the transpose of
+    rows: np.ndarray  # (n, physics.N_ROW) int64 per TB: tx radio, first subchannel, count,
+    # priority, slot, rri_slots, reserved_next (the sensing log's fields), MCS, destination
+    # radio (physics.DST_BROADCAST, -1: absent), msg_id, bytes, retx, msg_type codes of the
+    # transmissions and receptions tables (-1: none yet) (physics.ROW_TX ...)
+    tbx: np.ndarray  # (3, n) written by the kernel: fading row of the TB's transmitter among
+    # its slot's transmitters, slot position b, profile id (Medium._profile_id)
 
 
 @dataclass(slots=True)
 class _Resolved:
-    """What :func:`~sgcp_des.radio.physics.resolve_block` writes (its doc has the units)."""
+    """What :func:`~sgcp_des.radio.physics.resolve_rows` computed (its doc has the units)."""
 
+    out: BlockOutcome  # the pair arrays (read-only)
     total: np.ndarray  # (B, m, K) slot totals, mW; empty unless a PerSlotSensing asks
     rssi_mw: np.ndarray  # (B, m, K) float32 S-RSSI
     rsrp_dbm: np.ndarray  # (n, m)
     sci_ok: np.ndarray  # (n, m)
-    pi: np.ndarray  # evaluated pairs: TB, its index in its slot, receiver radio, SINR (dB),
-    local: np.ndarray  # cause, delivered, distance (m)
-    rx: np.ndarray
-    sinr_db: np.ndarray
-    cause: np.ndarray
-    delivered: np.ndarray
-    dist_m: np.ndarray
-    bounds: np.ndarray  # (B+1,) int64 first pair of each slot
     max_dist_m: float  # largest pair distance (-inf: no pair)
+    flags: int  # bit 0 / 1: a TB's transmissions / receptions msg_type code is not known
 
 
 class Medium:
@@ -176,6 +165,11 @@ class Medium:
         #: not coded yet, which the trace codes as before: :meth:`_trace`)
         self._tx_types: Mapping[str, int] = (sinks["transmissions"].vocabulary("msg_type")
                                           if self._tx_rows.enabled else {})
+        self._rx_types: Mapping[str, int] = (sinks["receptions"].vocabulary("msg_type")
+                                          if self._rx_rows.enabled else {})
+        #: the listener and its on_block (None: it takes slots), looked up once per listener
+        self._on_block: tuple[SlotListener | None, Callable[[BlockOutcome], None] | None] = (
+            None, None)
         self._cause_codes: np.ndarray | None = None
         trace_kernels.warm_up()
         self.sensing = sensing
@@ -193,6 +187,9 @@ class Medium:
         self._cull_mw = self._noise_mw * 10.0 ** (-cull / 10.0) if cull > 0 else 0.0
         self._sens_mw = float(units.dbm_to_mw(self.ch.sensitivity_dbm))
         self._sci_thr_lin = float(10.0 ** (phy.sci_threshold_db / 10.0))
+        self._eesm = phy.cfg.esm == "eesm"
+        self._sci_on = bool(phy.sci_decoding)
+        self._re_per_subch = int(phy.subch_prbs * 12)  # resource elements of a subchannel
         self._warmup_us = units.s_to_us(scenario.sim.warmup_s)
         self._report_range_m = scenario.sim.report_range_m
         self._ewma_w = float(scenario.phy.la_ewma_weight)
@@ -210,6 +207,7 @@ class Medium:
         self._alive = np.zeros(0, dtype=bool)
         self._last_sinr = np.full((0, 0), np.nan)
         self._link_in_mw = np.full((0, 0), np.nan)
+        self._links_flat = (self._last_sinr.reshape(-1), self._link_in_mw.reshape(-1))
         self._alive_idx = np.zeros(0, dtype=np.int64)
         self._col_of = np.zeros(0, dtype=np.int64)
         self._listen_cols = np.zeros(0, dtype=bool)  # listening of the kernel's columns
@@ -250,6 +248,8 @@ class Medium:
         lin[:old, :old] = self._link_in_mw
         self._listening, self._alive, self._last_sinr = listening, alive, last
         self._link_in_mw = lin
+        #: their flat views, which the slot kernel updates
+        self._links_flat = (last.reshape(-1), lin.reshape(-1))
         self._cap = cap
 
     def add_radio(self, node_id: int, xy, height_m: float, listening: bool = True) -> int:
@@ -538,19 +538,19 @@ class Medium:
         ``on_block`` when it has one, else its ``on_slot`` per slot)."""
         blk = self._gather(block)
         res = self._physics(blk)
-        self.tbs_total += blk.tx.size
-        self.busy_slots += blk.slots.size
-        self.pairs_evaluated += int(res.pi.size)
+        bo = res.out
+        self.tbs_total += len(blk.tbs)
+        self.busy_slots += len(block)
+        self.pairs_evaluated += bo.pair_tb.size
         self.resolve_blocks += 1
         self._trace(blk, res)
         self._sense(blk, res)
-        bo = BlockOutcome(slots=blk.slots, tbs=blk.tbs, tb0=blk.tb0,
-                          bounds=res.bounds, pair_tb=res.pi,
-                          tb_index=res.local, rx=res.rx, sinr_db=res.sinr_db,
-                          delivered=res.delivered, cause=res.cause, distance_m=res.dist_m)
         listener = self.listener
         if listener is not None:
-            on_block = getattr(listener, "on_block", None)
+            known, on_block = self._on_block
+            if known is not listener:
+                on_block = getattr(listener, "on_block", None)
+                self._on_block = (listener, on_block)
             if on_block is not None:
                 on_block(bo)
             else:
@@ -559,62 +559,74 @@ class Medium:
         return bo
 
     def _gather(self, block: list[tuple[int, list[TB]]]) -> _Block:
-        """One Python pass over the TBs of ``block`` into per-TB arrays (one comprehension,
-        one conversion, which also reads the fields the sensing database logs); their profile
-        ids, fading rows (:func:`~sgcp_des.radio.physics.block_rows`) and slot positions."""
-        tbs_all: list[TB] = []
-        bounds = [0]
-        for _, tbs in block:
-            tbs_all += tbs
-            bounds.append(len(tbs_all))
-        tb0 = np.array(bounds, dtype=np.int64)
+        """One Python pass over the TBs of ``block`` into per-TB rows (one comprehension, one
+        conversion; the fields the sensing log and the trace read, with the msg_type codes
+        of the trace tables' live vocabularies: a type not coded yet is coded by the trace as
+        before, :meth:`_trace`)."""
+        if len(block) == 1:  # the usual case (a slot's own event): its list as it is
+            slot, tbs_all = block[0]
+            tb0 = np.array((0, len(tbs_all)), dtype=np.int64)
+            slots = np.array((slot,), dtype=np.int64)
+        else:
+            tbs_all = []
+            bounds = [0]
+            for _, tbs in block:
+                tbs_all += tbs
+                bounds.append(len(tbs_all))
+            tb0 = np.array(bounds, dtype=np.int64)
+            slots = np.array([s for s, _ in block], dtype=np.int64)
         rof = self.registry.radio_of_node
-        tcode = self._tx_types.get
-        rows = np.array([(t.tx, t.subch_first, t.subch_count, t.mcs,
-                          physics.DST_BROADCAST if (d := (p := t.packet).dst) == BROADCAST
-                          else rof.get(d, -1), p.msg_id, t.tb_bytes, t.retx, p.priority,
-                          t.slot, t.rri_slots, t.reserved_next, tcode(p.msg_type, -1))
+        tcode, rcode = self._tx_types.get, self._rx_types.get
+        rows = np.array([(t.tx, t.subch_first, t.subch_count, (p := t.packet).priority, t.slot,
+                          t.rri_slots, t.reserved_next, t.mcs,
+                          physics.DST_BROADCAST if (d := p.dst) == BROADCAST
+                          else rof.get(d, -1), p.msg_id, t.tb_bytes, t.retx,
+                          tcode(y := p.msg_type, -1), rcode(y, -1))
                          for t in tbs_all], dtype=np.int64)
-        f = rows.T.copy()
-        tx, first, count, mcs = f[0], f[1], f[2], f[3]
-        fad_rows, si, pid, unknown = physics.block_rows(tb0, f, self._pid_lut)
-        if unknown:
-            for i in np.flatnonzero(pid < 0).tolist():
-                pid[i] = self._profile_id(int(first[i]), int(count[i]), int(mcs[i]))
-        return _Block(slots=np.array([s for s, _ in block], dtype=np.int64), tbs=tbs_all,
-                      tb0=tb0, tx=tx, pid=pid, dst=f[4], si=si, fad_rows=fad_rows, f=f,
-                      rows=rows)
+        return _Block(slots=slots, tbs=tbs_all, tb0=tb0, rows=rows,
+                      tbx=np.empty((3, rows.shape[0]), dtype=np.int64))
 
     def _physics(self, blk: _Block) -> _Resolved:
         """The compiled slot physics of the block (:func:`~sgcp_des.radio.physics.
-        resolve_block`, which computes the fading gains it needs and also updates the link
-        estimates)."""
-        phy = self.phy
+        resolve_rows`, which also makes the per-TB indices, computes the fading gains it
+        needs and updates the link estimates); a TB profile not made yet is made first."""
         alive = self._alive_idx
         m = alive.size
-        n = blk.tx.size
-        K = phy.n_subch
+        rows = blk.rows
+        n = rows.shape[0]
         keep_total = isinstance(self.sensing, PerSlotSensing)
-        out = physics.block_outputs(blk.slots.size, n, m, K, keep_total)
+        out = physics.block_outputs(blk.slots.size, n, m, self.phy.n_subch, keep_total)
         total, rssi, rsrp, sci_loc, pint, pflt, pcode, bounds = out
-        q, dmax = physics.resolve_block(
-            blk.tb0, blk.tx, blk.pid, blk.fad_rows, self._fast_fading, self.fading_key,
-            blk.slots, self.registry.node_arr, self.gains.mean_gain_lin,
-            self.gains.distance_m, alive, self._col_of, self._listen_cols, blk.dst,
-            self._p_sub, self._p_emis, self._p_first, self._p_count, self._p_beta, self._p_thr,
-            phy.cfg.esm == "eesm", self._sens_mw, self._cull_mw, self._noise_mw,
-            bool(phy.sci_decoding), self._sci_thr_lin, phy.subch_prbs * 12, keep_total, *out,
-            self._last_sinr.reshape(-1), self._link_in_mw.reshape(-1), self._cap, self._ewma_w,
-            self._threads > 1 and n * m >= PARALLEL_MIN_PAIRS, self._threads)
+        gains = self.gains
+        last, inn = self._links_flat
+        while True:
+            q, dmax, flags = physics.resolve_rows(
+                blk.tb0, rows, self._pid_lut, blk.tbx, self._fast_fading, self.fading_key,
+                blk.slots, self.registry.node_arr, gains.mean_gain_lin, gains.distance_m,
+                alive, self._col_of, self._listen_cols, self._p_sub, self._p_emis,
+                self._p_first, self._p_count, self._p_beta, self._p_thr, self._eesm,
+                self._sens_mw, self._cull_mw, self._noise_mw, self._sci_on, self._sci_thr_lin,
+                self._re_per_subch, keep_total, *out, last, inn, self._cap, self._ewma_w,
+                self._threads > 1 and n * m >= PARALLEL_MIN_PAIRS, self._threads)
+            if q >= 0:
+                break
+            pid = blk.tbx[2]  # profiles not made yet (the kernel did nothing else): made in
+            # TB order, then the block again
+            for i in np.flatnonzero(pid < 0).tolist():
+                r = rows[i]
+                pid[i] = self._profile_id(int(r[physics.ROW_FIRST]), int(r[physics.ROW_COUNT]),
+                                          int(r[physics.ROW_MCS]))
         # the pair arrays go to the trace uncopied and to the listener as slices: read-only
         # (the slices of a read-only array are)
-        for arr in (pint, pflt, pcode):
-            read_only(arr)
-        return _Resolved(total=total, rssi_mw=rssi, rsrp_dbm=rsrp, sci_ok=sci_loc,
-                         pi=pint[0, :q], local=pint[1, :q], rx=pint[3, :q],
-                         sinr_db=pflt[0, :q],
-                         cause=pcode[0, :q], delivered=pcode[1, :q].view(np.bool_),
-                         dist_m=pflt[2, :q], bounds=bounds, max_dist_m=float(dmax))
+        pint.setflags(write=False)
+        pflt.setflags(write=False)
+        pcode.setflags(write=False)
+        bo = BlockOutcome(slots=blk.slots, tbs=blk.tbs, tb0=blk.tb0, bounds=bounds,
+                          pair_tb=pint[0, :q], tb_index=pint[1, :q], rx=pint[3, :q],
+                          sinr_db=pflt[0, :q], delivered=pcode[1, :q].view(np.bool_),
+                          cause=pcode[0, :q], distance_m=pflt[2, :q])
+        return _Resolved(out=bo, total=total, rssi_mw=rssi, rsrp_dbm=rsrp, sci_ok=sci_loc,
+                         max_dist_m=dmax, flags=flags)
 
     def _sense(self, blk: _Block, res: _Resolved) -> None:
         """Hand the sensed values of the block to the sensing sink, if any."""
@@ -625,11 +637,9 @@ class Medium:
             sensing.record_totals(blk.slots, blk.tbs, blk.tb0, self._alive_idx, self._cap,
                                   res.rsrp_dbm, res.sci_ok, res.total, res.rssi_mw,
                                   self._noise_mw)
-        else:
-            sensing.record_batch(blk.slots, blk.tbs, blk.si, self._alive_idx, res.rsrp_dbm,
-                                 res.sci_ok, res.rssi_mw, rssi_linear=True,
-                                 fields=blk.rows.take(_SENSE_FIELDS, axis=1))  # not a fancy
-            # index: take is faster
+        else:  # the rows' first columns are the log's fields (physics.ROW_TX ...)
+            sensing.record_batch(blk.slots, blk.tbs, blk.tbx[1], self._alive_idx, res.rsrp_dbm,
+                                 res.sci_ok, res.rssi_mw, rssi_linear=True, fields=blk.rows)
 
     def _trace(self, blk: _Block, res: _Resolved) -> None:
         """One transmissions row per TB (t_us = slot start) and one receptions row per
@@ -646,41 +656,43 @@ class Medium:
             return
         all_warm = (int(slots[0]) + 1) * slot_us >= warm
         nodes = self.registry.node_arr
-        # category codes in each sink's vocabulary: one lookup per TB, none per pair
-        types = [t.packet.msg_type for t in tbs] if rxb.enabled else []
+        si = blk.tbx[1]
+        bo = res.out
+        # category codes in each sink's vocabulary: looked up by the gather, one per TB, none
+        # per pair; a type not coded yet (flags) is coded here as before
         if txb.enabled:
-            tab = txb.table
-            tcodes = blk.f[12]  # looked up by the gather; a type not coded yet: as before
-            if int(tcodes.min()) < 0:
-                tcodes = tab.category_lut("msg_type", [t.packet.msg_type for t in tbs])
+            tcodes = _ROW_CODES
+            if res.flags & 1:
+                tcodes = txb.table.category_lut("msg_type", [t.packet.msg_type for t in tbs])
             pos = txb.reserve(len(tbs))
             c = txb.cols  # (after reserve, which may grow them)
             txb.commit(trace_kernels.tx_rows(
-                slots, blk.si, blk.f, nodes, tcodes, slot_us, warm,
+                slots, si, blk.rows, nodes, tcodes, slot_us, warm,
                 all_warm, c["t_us"], c["slot"], c["tx"], c["msg_id"], c["msg_type"],
                 c["subch_first"], c["subch_count"], c["tb_bytes"], c["mcs"], c["retx"], pos))
-        if rxb.enabled and res.pi.size:
+        pairs = bo.pair_tb.size
+        if rxb.enabled and pairs:
             rtab = rxb.table
             every = all_warm and res.max_dist_m <= self._report_range_m
-            codes = rtab.known_codes("msg_type", types)
-            if codes is None:  # a new type: coded only if the block has rows for it, as before
-                if not (every or self._any_rows(blk, res, all_warm)):
+            codes = _ROW_CODES
+            if res.flags & 2:  # a new type: coded only if the block has rows for it, as before
+                if not (every or self._any_rows(blk, bo, all_warm)):
                     return
-                codes = rtab.category_lut("msg_type", types)
-            pos = rxb.reserve(res.pi.size)
+                codes = rtab.category_lut("msg_type", [t.packet.msg_type for t in tbs])
+            pos = rxb.reserve(pairs)
             c = rxb.cols
             rxb.commit(trace_kernels.rx_rows(
-                res.pi, blk.si, slots, blk.f, nodes, codes, self._cause_lut(rtab), res.rx,
-                res.dist_m, res.sinr_db, res.delivered, res.cause, slot_us, warm,
+                bo.pair_tb, si, slots, blk.rows, nodes, codes, self._cause_lut(rtab), bo.rx,
+                bo.distance_m, bo.sinr_db, bo.delivered, bo.cause, slot_us, warm,
                 self._report_range_m, every, c["t_us"], c["slot"], c["tx"], c["rx"],
                 c["msg_id"], c["msg_type"], c["distance_m"], c["sinr_db"], c["delivered"],
                 c["cause"], pos))
 
-    def _any_rows(self, blk: _Block, res: _Resolved, all_warm: bool) -> bool:
+    def _any_rows(self, blk: _Block, bo: BlockOutcome, all_warm: bool) -> bool:
         """Whether some pair of the block is within the reporting range and warm."""
-        mask = res.dist_m <= self._report_range_m
+        mask = bo.distance_m <= self._report_range_m
         if not all_warm:
-            mask &= ((blk.slots + 1) * self.slot_us >= self._warmup_us)[blk.si][res.pi]
+            mask &= ((blk.slots + 1) * self.slot_us >= self._warmup_us)[blk.tbx[1]][bo.pair_tb]
         return bool(mask.any())
 
     def _cause_lut(self, rtab: Table) -> np.ndarray:

@@ -16,7 +16,9 @@ compiled pass (numba, ``cache=True``); a slot of a few TBs costs microseconds in
 hundred numpy calls of an array formulation. It writes into arrays the caller allocates
 (:func:`block_outputs`), so a call returns no new arrays. The pass is split into named steps
 (the transmitters of each slot, the position of every evaluated pair from prefix counts, the
-per-slot steps of :func:`_columns`, the link estimates); a large block can run its columns on
+per-slot steps of :func:`_columns`, the link estimates); :func:`resolve_rows` is the medium's
+entry: it reads the block as the medium gathered it (one int64 row per TB) and makes the
+per-TB indices itself, so a block is one compiled call; a large block can run its columns on
 numba's threads, one contiguous range per thread, with results that do not depend on the
 thread count (nothing is summed across columns, no pair counter is shared). With
 ``NUMBA_DISABLE_JIT=1`` the same code runs as plain Python (slow, for debugging).
@@ -164,22 +166,29 @@ def _transmitters(tb0, tx, col_of, m):
     return is_tx_b
 
 
+#: Columns of the medium's per-TB rows (``rows[i]``, int64; :func:`resolve_rows`): the first
+#: seven are the sensing log's fields in the order of
+#: :data:`~sgcp_des.radio.sensing_kernels.TB_FIELDS`, so the rows are its ``fields`` as they
+#: are; then MCS, destination (radio, :data:`DST_BROADCAST` or -1), msg_id, bytes, HARQ
+#: retransmission index and the msg_type codes of the transmissions and receptions tables
+#: (-1: not coded yet, or no table)
+(ROW_TX, ROW_FIRST, ROW_COUNT, ROW_PRIO, ROW_SLOT, ROW_RRI, ROW_RESERVED, ROW_MCS, ROW_DST,
+ ROW_MSG, ROW_BYTES, ROW_RETX, ROW_TX_TYPE, ROW_RX_TYPE) = range(14)
+N_ROW = 14
+
+
 @njit(cache=True)
-def block_rows(tb0, f, pid_lut):
-    """Per TB of a block (``f`` rows: transmitter, first subchannel, count, MCS): the row of
-    its transmitter among the distinct transmitters of its slot (the TBs of one radio in a
-    slot share its channel, so they share a row of fading gains: in the order the TBs come
-    when they all differ, else in ascending radio order), its slot's position b and its
-    profile id from ``pid_lut[first, count, mcs]`` (-1: not yet known); and the number of
-    unknown profiles."""
-    tx = f[0]
-    n = tx.size
-    rows = np.empty(n, dtype=np.int64)
-    si = np.empty(n, dtype=np.int64)
-    pid = np.empty(n, dtype=np.int64)
+def _tb_rows(tb0, tx, rows, pid_lut, fad_row, si, pid):
+    """Per TB of a block (``rows``: :data:`ROW_TX` ...; ``tx`` their transmitters): the row
+    of its transmitter among the distinct transmitters of its slot into ``fad_row`` (the TBs
+    of one radio in a slot share its channel, so they share a row of fading gains: in the
+    order the TBs come when they all differ, else in ascending radio order), its slot's
+    position b into ``si`` and its profile id ``pid_lut[first, count, mcs]`` into ``pid``
+    (-1: not yet known); returns the number of unknown profiles."""
+    n = rows.shape[0]
     unknown = 0
     for i in range(n):
-        pid[i] = pid_lut[f[1, i], f[2, i], f[3, i]]
+        pid[i] = pid_lut[rows[i, ROW_FIRST], rows[i, ROW_COUNT], rows[i, ROW_MCS]]
         unknown += pid[i] < 0
     for b in range(tb0.size - 1):
         a, z = tb0[b], tb0[b + 1]
@@ -191,12 +200,12 @@ def block_rows(tb0, f, pid_lut):
                     distinct = False
         if distinct:
             for i in range(a, z):
-                rows[i] = i - a
+                fad_row[i] = i - a
             continue
         u = np.unique(tx[a:z])
         for i in range(a, z):
-            rows[i] = np.searchsorted(u, tx[i])
-    return rows, si, pid, unknown
+            fad_row[i] = np.searchsorted(u, tx[i])
+    return unknown
 
 
 @njit(cache=True)
@@ -586,6 +595,42 @@ def resolve_block(tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain, d
     return q, dmax
 
 
+
+@njit(cache=True)
+def resolve_rows(tb0, rows, pid_lut, tbx, fast_fading, fkey, slots, node, gain, dist, alive,
+                 col_of, listening, p_sub, emis, first, count, beta, thr, eesm, sens_mw,
+                 cull_mw, noise_mw, sci_on, sci_thr, re_per_subch, keep_total, total, rssi,
+                 rsrp, sci_loc, pint, pflt, pcode, bounds, link_sinr, link_inn, link_cap,
+                 link_weight, parallel, threads):
+    """:func:`resolve_block` of a block given as the medium's per-TB ``rows`` (n, N_ROW)
+    (:data:`ROW_TX` ...), in one compiled call: first each TB's fading row, slot position
+    and profile id into ``tbx`` (3, n) (:func:`_tb_rows`), then the slot physics with the
+    rows' transmitters and destinations. Returns ``(n_pairs, max_distance_m, flags)``:
+    ``n_pairs`` -1 when a TB's profile is not in ``pid_lut`` yet (nothing else was done:
+    make the profiles and call again); ``flags`` bit 0: some TB's transmissions msg_type
+    code is unknown (< 0), bit 1: its receptions code. Other arguments and outputs as in
+    :func:`resolve_block`."""
+    n = rows.shape[0]
+    tx = np.empty(n, dtype=np.int64)
+    dst = np.empty(n, dtype=np.int64)
+    flags = 0
+    for i in range(n):
+        tx[i] = rows[i, ROW_TX]
+        dst[i] = rows[i, ROW_DST]
+        if rows[i, ROW_TX_TYPE] < 0:
+            flags |= 1
+        if rows[i, ROW_RX_TYPE] < 0:
+            flags |= 2
+    fad_row, si, pid = tbx[0], tbx[1], tbx[2]
+    if _tb_rows(tb0, tx, rows, pid_lut, fad_row, si, pid):
+        return -1, 0.0, flags
+    q, dmax = resolve_block(tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain, dist,
+                            alive, col_of, listening, dst, p_sub, emis, first, count, beta, thr,
+                            eesm, sens_mw, cull_mw, noise_mw, sci_on, sci_thr, re_per_subch,
+                            keep_total, total, rssi, rsrp, sci_loc, pint, pflt, pcode, bounds,
+                            link_sinr, link_inn, link_cap, link_weight, parallel, threads)
+    return q, dmax, flags
+
 def thread_count() -> int:
     """Threads the parallel kernels may use (numba's, ``NUMBA_NUM_THREADS``; 1 without the
     JIT)."""
@@ -616,19 +661,20 @@ def block_outputs(n_slots: int, n_tbs: int, m: int, n_subch: int,
 
 
 def warm_up(n_subch: int) -> None:
-    """Load (or compile, the first time) :func:`resolve_block` for the medium's argument types
+    """Load (or compile, the first time) :func:`resolve_rows` for the medium's argument types
     with a one-TB, one-radio block, so that the first busy slot of a run costs what the others
     do."""
     i1 = np.zeros(1, dtype=np.int64)
     f1 = np.ones(1)
     g = np.ones((1, 1))
-    block_rows(np.array([0, 1], dtype=np.int64), np.zeros((8, 1), dtype=np.int64),
-               np.zeros((1, 1, 1), dtype=np.int64))
+    rows = np.zeros((1, N_ROW), dtype=np.int64)
+    rows[0, ROW_COUNT] = 1
+    rows[0, ROW_DST] = DST_BROADCAST
+    lut = np.zeros((1, 2, 1), dtype=np.int64)
     for parallel in (False, True):
-        resolve_block(np.array([0, 1], dtype=np.int64), i1, i1, i1, True,
-                      np.zeros(2, dtype=np.uint64), i1, i1, g, g, i1, i1,
-                      np.ones(1, dtype=np.bool_), np.full(1, DST_BROADCAST),
-                      f1, np.ones((1, n_subch)), i1, np.ones(1, dtype=np.int64), f1, f1, False,
-                      0.0, 0.0, 1.0, True, 1.0, 1, False,
-                      *block_outputs(1, 1, 1, n_subch, False),
-                      np.full(1, np.nan), np.full(1, np.nan), 1, 0.5, parallel, 2)
+        resolve_rows(np.array([0, 1], dtype=np.int64), rows, lut,
+                     np.zeros((3, 1), dtype=np.int64), True, np.zeros(2, dtype=np.uint64), i1,
+                     i1, g, g, i1, i1, np.ones(1, dtype=np.bool_), f1, np.ones((1, n_subch)),
+                     i1, np.ones(1, dtype=np.int64), f1, f1, False, 0.0, 0.0, 1.0, True, 1.0,
+                     1, False, *block_outputs(1, 1, 1, n_subch, False), np.full(1, np.nan),
+                     np.full(1, np.nan), 1, 0.5, parallel, 2)

@@ -125,6 +125,8 @@ class SensingDatabase:
         self.noise_mw = _noise_mw(scenario, phy)
         a_cr, _ = cr_window_slots(self.mu)
         self.own_slots = max(self.window_slots, a_cr)
+        #: the shortest ring: a recording call spanning more slots is split
+        self._span = min(self.window_slots, self.rssi_slots, self.own_slots)
         self.cbr_rssi_threshold_dbm = float(m2.cbr_rssi_threshold_dbm)
         #: the CBR threshold as the least busy float32 S-RSSI, mW (busy_threshold_mw)
         self._busy_mw = busy_threshold_mw(self.cbr_rssi_threshold_dbm)
@@ -382,17 +384,18 @@ class SensingDatabase:
         subchannel k in ``slots[b]``; NaN for transmitting radios. Radios unknown to the
         database are ignored. Every TB is logged with the RSRP of every radio that decoded
         it (see the class doc); a TB's transmitter marks its slot as transmitted (not
-        monitored) with the TB's subchannels and priority. ``fields`` (optional, (n, 7)
-        int64): the TBs' attributes of :data:`~sgcp_des.radio.sensing_kernels.TB_FIELDS`
-        when the caller already holds them (the medium gathers them with its own), else
-        read from ``tbs``.
+        monitored) with the TB's subchannels and priority. ``fields`` (optional, (n, >= 7)
+        int64): the TBs' attributes of :data:`~sgcp_des.radio.sensing_kernels.TB_FIELDS` in
+        its first seven columns (further ones are not read) when the caller already holds
+        them (the medium's per-TB rows), else read from ``tbs``.
         """
         slots = np.asarray(slots, dtype=np.int64)
         B = slots.size
         if B == 0:
             return
-        span = min(self.window_slots, self.rssi_slots, self.own_slots)
-        if int(slots[-1] - slots[0]) >= span:  # more than one ring turn: split
+        s0, s1 = int(slots[0]), int(slots[-1])
+        span = self._span
+        if s1 - s0 >= span:  # more than one ring turn: split
             cut = int(np.searchsorted(slots, slots[0] + span))
             ti = np.asarray(tb_slot, dtype=np.int64)
             k = int(np.searchsorted(ti, cut))
@@ -408,9 +411,10 @@ class SensingDatabase:
             src = np.asarray(rssi_dbm, dtype=np.float32)
         else:
             src = np.power(np.float32(10.0), np.asarray(rssi_dbm, np.float32) / np.float32(10.0))
-        if slots[0] < self._last_slot:
+        if s0 < self._last_slot:
             self._unsorted = True
-        self._last_slot = max(self._last_slot, int(slots[-1]))
+        if s1 > self._last_slot:
+            self._last_slot = s1
         n = len(tbs)
         # one row per TB (sensing_kernels.TB_FIELDS), read attribute by attribute in C
         if fields is None:

@@ -69,9 +69,9 @@ class SensingSink(Protocol):
         the slot kernel computes it only where the SCI was decoded, all that Mode 2 sensing
         reads; the per-slot recorder gets every value); ``sci_ok`` (n, m) decoded SCI;
         ``rssi_dbm`` (B, m, K) the S-RSSI (the medium passes float32 mW with ``rssi_linear=True``;
-        NaN where the radio transmits); ``fields`` (n, 7) int64, when given, the TBs'
-        ``tx, subch_first, subch_count, packet.priority, slot, rri_slots, reserved_next``
-        (the medium gathers them with its own per-TB fields)."""
+        NaN where the radio transmits); ``fields`` (n, >= 7) int64, when given, the TBs'
+        ``tx, subch_first, subch_count, packet.priority, slot, rri_slots, reserved_next`` in
+        its first seven columns (the medium passes its per-TB rows, which begin with them)."""
         ...
 
 

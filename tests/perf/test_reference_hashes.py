@@ -98,14 +98,14 @@ def test_each_kernel_compiles_once_at_setup() -> None:
     no compilation (or cache load) lands inside ``sim.run()``."""
     from sgcp_des.radio import gain_kernels, physics, sensing_kernels
 
-    kernels = (physics.resolve_block, sensing_kernels.log_tbs, sensing_kernels.record_block,
+    kernels = (physics.resolve_rows, sensing_kernels.log_tbs, sensing_kernels.record_block,
                sensing_kernels.select_mask, sensing_kernels.busy_rows,
                sensing_kernels.reservation_block, sensing_kernels.candidate_mask,
                sensing_kernels.unmonitored_rows, sensing_kernels.pick_row,
                gain_kernels.evolve_shadowing)
     path, sets = CASES["highway-eesm-inband"]
     sim = Simulation(load_scenario(path, dict(sets, **{"sim.progress": False})))
-    if not hasattr(physics.resolve_block, "signatures"):
+    if not hasattr(physics.resolve_rows, "signatures"):
         pytest.skip("NUMBA_DISABLE_JIT=1: nothing is compiled")
     before = [len(k.signatures) for k in kernels]
     sim.run()

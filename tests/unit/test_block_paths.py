@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from sgcp_des.config import load_scenario
 from sgcp_des.radio import mac as mac_module
 from sgcp_des.radio import medium as medium_module
-from sgcp_des.radio import trace_kernels
+from sgcp_des.radio import physics, trace_kernels
 from sgcp_des.radio.reassembly_kernels import (
     FINAL,
     TRACED,
@@ -135,6 +135,21 @@ def _tx_reference(slots, si, f, node_of, codes, slot_us, warm_us):
             "mcs": f[3][keep], "retx": f[7][keep]}
 
 
+def _medium_rows(f, codes, rng):
+    """The medium's per-TB rows (physics.ROW_TX ...) of the fields ``f`` (rows: tx, first,
+    count, MCS, destination, msg_id, bytes, retx) with ``codes`` in both msg_type columns;
+    the columns the trace does not read random."""
+    n = f.shape[1]
+    rows = rng.integers(-5, 50, (n, physics.N_ROW)).astype(np.int64)
+    for j, col in enumerate((physics.ROW_TX, physics.ROW_FIRST, physics.ROW_COUNT,
+                             physics.ROW_MCS, physics.ROW_DST, physics.ROW_MSG,
+                             physics.ROW_BYTES, physics.ROW_RETX)):
+        rows[:, col] = f[j]
+    rows[:, physics.ROW_TX_TYPE] = codes
+    rows[:, physics.ROW_RX_TYPE] = codes
+    return rows
+
+
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 30), every=st.booleans())
 def test_trace_row_kernels_match_numpy(seed, n, every):
@@ -150,12 +165,19 @@ def test_trace_row_kernels_match_numpy(seed, n, every):
         ("t_us", np.int64), ("slot", np.int32), ("tx", np.int32), ("msg_id", np.int64),
         ("msg_type", np.int16), ("subch_first", np.int16), ("subch_count", np.int16),
         ("tb_bytes", np.int64), ("mcs", np.int16), ("retx", np.int16))}
-    k = trace_kernels.tx_rows(slots, si, f, node_of, codes, slot_us, warm_us, every,
-                              *buf.values(), 0)
+    rows = _medium_rows(f, codes, rng)
     ref = _tx_reference(slots, si, f, node_of, codes, slot_us, warm_us)
-    assert k == ref["t_us"].size
-    for c, v in ref.items():
-        np.testing.assert_array_equal(buf[c][:k], v.astype(buf[c].dtype))
+    other = rows.copy()  # codes given: the rows' own columns are not read
+    other[:, physics.ROW_TX_TYPE] = other[:, physics.ROW_RX_TYPE] = -7
+    # the codes given, or (an empty array) read from the rows' own column
+    variants = ((codes, other), (np.zeros(0, dtype=np.int16), rows))
+    for codes_in, rows in variants:
+        buf = {c: np.zeros(n, dtype=a.dtype) for c, a in buf.items()}
+        k = trace_kernels.tx_rows(slots, si, rows, node_of, codes_in, slot_us, warm_us, every,
+                                  *buf.values(), 0)
+        assert k == ref["t_us"].size
+        for c, v in ref.items():
+            np.testing.assert_array_equal(buf[c][:k], v.astype(buf[c].dtype))
     # receptions: random pairs, a reporting range and the warm-up
     p = int(rng.integers(0, 60))
     pi = np.sort(rng.integers(0, n, p)).astype(np.int64)
@@ -170,16 +192,18 @@ def test_trace_row_kernels_match_numpy(seed, n, every):
         ("t_us", np.int64), ("slot", np.int32), ("tx", np.int32), ("rx", np.int32),
         ("msg_id", np.int64), ("msg_type", np.int16), ("distance_m", np.float32),
         ("sinr_db", np.float32), ("delivered", np.bool_), ("cause", np.int16))}
-    k = trace_kernels.rx_rows(pi, si, slots, f, node_of, codes, lut, prx, dist, sinr, ok,
-                              cause, slot_us, warm_us, range_m, every, *out.values(), 0)
     s = slots[si[pi]]
     keep = (dist <= range_m) & ((s + 1) * slot_us >= warm_us)
     ref = {"t_us": (s + 1) * slot_us, "slot": s, "tx": node_of[f[0][pi]],
            "rx": node_of[prx], "msg_id": f[5][pi], "msg_type": codes[pi],
            "distance_m": dist, "sinr_db": sinr, "delivered": ok, "cause": lut[cause]}
-    assert k == int(keep.sum())
-    for c, v in ref.items():
-        np.testing.assert_array_equal(out[c][:k], v[keep].astype(out[c].dtype))
+    for codes_in, rows in variants:
+        out = {c: np.zeros(p, dtype=a.dtype) for c, a in out.items()}
+        k = trace_kernels.rx_rows(pi, si, slots, rows, node_of, codes_in, lut, prx, dist, sinr,
+                                  ok, cause, slot_us, warm_us, range_m, every, *out.values(), 0)
+        assert k == int(keep.sum())
+        for c, v in ref.items():
+            np.testing.assert_array_equal(out[c][:k], v[keep].astype(out[c].dtype))
 
 
 def _blocks(seed: int, count: int):

@@ -1,0 +1,168 @@
+"""The medium's one-call block path: :func:`physics.resolve_rows` (per-TB indices made in the
+kernel from the gathered rows) against :func:`physics.resolve_block` with the indices made by
+plain Python, and the gathered rows against the TB attributes the sensing log and the trace
+read."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sgcp_des.config import load_scenario
+from sgcp_des.radio import physics
+from sgcp_des.radio import sensing_database as sdb
+from sgcp_des.sim import Simulation
+
+ROOT = Path(__file__).resolve().parents[2]
+K = 6
+MCS = 4
+
+
+def _block(seed: int):
+    """A random block: rows (with repeated transmitters within a slot), a profile table of
+    every (first, count, MCS) with some ids missing, and the rest of resolve_block's inputs."""
+    rng = np.random.default_rng(seed)
+    cap = int(rng.integers(3, 9))
+    alive = np.sort(rng.choice(cap, int(rng.integers(2, cap + 1)), replace=False))
+    col = np.full(cap, -1, dtype=np.int64)
+    col[alive] = np.arange(alive.size)
+    per = rng.integers(1, 5, int(rng.integers(1, 4)))
+    tb0 = np.concatenate([[0], np.cumsum(per)]).astype(np.int64)
+    n = int(tb0[-1])
+    rows = np.zeros((n, physics.N_ROW), dtype=np.int64)
+    rows[:, physics.ROW_TX] = rng.choice(alive, n)  # repeats: shared fading rows
+    first = rng.integers(0, K, n)
+    rows[:, physics.ROW_FIRST] = first
+    rows[:, physics.ROW_COUNT] = [int(rng.integers(1, K - f + 1)) for f in first]
+    rows[:, physics.ROW_MCS] = rng.integers(0, MCS, n)
+    rows[:, physics.ROW_DST] = np.where(rng.random(n) < 0.7, physics.DST_BROADCAST,
+                                        rng.choice(alive, n))
+    rows[:, physics.ROW_TX_TYPE] = rng.integers(-1, 3, n)
+    rows[:, physics.ROW_RX_TYPE] = rng.integers(-1, 3, n)
+    lut = np.full((K, K + 1, MCS), -1, dtype=np.int64)
+    n_prof = K * (K + 1) * MCS
+    lut.reshape(-1)[:] = rng.permutation(n_prof)
+    emis = rng.uniform(0, 1e-3, (n_prof, K))
+    p_first = np.zeros(n_prof, dtype=np.int64)
+    p_count = np.ones(n_prof, dtype=np.int64)
+    for f in range(K):
+        for c in range(1, K + 1 - f):
+            for m in range(MCS):
+                p = lut[f, c, m]
+                emis[p, f:f + c] = 1.0
+                p_first[p], p_count[p] = f, c
+    slots = np.sort(rng.choice(10**6, per.size, replace=False)).astype(np.int64)
+    node = rng.choice(10**5, cap, replace=False).astype(np.int64)
+    rest = (True, rng.integers(0, 2**32, 2).astype(np.uint64), slots, node,
+            10 ** rng.uniform(-12, -7, (cap, cap)), rng.uniform(1, 500, (cap, cap)), alive, col,
+            rng.random(alive.size) < 0.8)
+    prof = (rng.uniform(1, 50, n_prof), emis, p_first, p_count, rng.uniform(1, 3, n_prof),
+            10 ** rng.uniform(-0.5, 1.0, n_prof))
+    scalars = (False, 1e-10, 1e-9, 1e-11, True, 0.8, 120, False)
+    return tb0, rows, lut, rest, prof, scalars
+
+
+def _indices(tb0, rows, lut):
+    """Per TB its fading row (TB order when a slot's transmitters differ, else the rank of
+    its transmitter among the slot's), slot position and profile id, by plain Python."""
+    n = rows.shape[0]
+    fad, si, pid = (np.zeros(n, dtype=np.int64) for _ in range(3))
+    for b in range(tb0.size - 1):
+        txs = rows[tb0[b]:tb0[b + 1], physics.ROW_TX].tolist()
+        for j, t in enumerate(txs):
+            i = int(tb0[b]) + j
+            si[i] = b
+            fad[i] = j if len(set(txs)) == len(txs) else sorted(set(txs)).index(t)
+            r = rows[i]
+            pid[i] = lut[r[physics.ROW_FIRST], r[physics.ROW_COUNT], r[physics.ROW_MCS]]
+    return fad, si, pid
+
+
+def _outputs(tb0, n, m, cap):
+    return (physics.block_outputs(tb0.size - 1, n, m, K, False),
+            (np.full(cap * cap, np.nan), np.full(cap * cap, np.nan)))
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_resolve_rows_is_resolve_block_of_the_rows(seed):
+    tb0, rows, lut, rest, prof, scalars = _block(seed)
+    n, alive, cap = rows.shape[0], rest[6], rest[4].shape[0]
+    fad, si, pid = _indices(tb0, rows, lut)
+    out_a, links_a = _outputs(tb0, n, alive.size, cap)
+    q_a, d_a = physics.resolve_block(tb0, rows[:, physics.ROW_TX].copy(), pid, fad, *rest,
+                                     rows[:, physics.ROW_DST].copy(), *prof, *scalars, *out_a,
+                                     *links_a, cap, 0.5, False, 1)
+    out_b, links_b = _outputs(tb0, n, alive.size, cap)
+    tbx = np.full((3, n), -9, dtype=np.int64)
+    q_b, d_b, flags = physics.resolve_rows(tb0, rows, lut, tbx, *rest, *prof, *scalars, *out_b,
+                                           *links_b, cap, 0.5, False, 1)
+    assert (q_b, d_b) == (q_a, d_a)
+    np.testing.assert_array_equal(tbx, np.stack([fad, si, pid]))
+    for j, (a, b) in enumerate(zip(out_a, out_b, strict=True)):
+        if j >= 4:  # pair arrays: only the pairs are written
+            a, b = a[..., :q_a], b[..., :q_a]
+        np.testing.assert_array_equal(a, b)
+    for a, b in zip(links_a, links_b, strict=True):
+        np.testing.assert_array_equal(a, b)
+    want = (int((rows[:, physics.ROW_TX_TYPE] < 0).any())
+            | 2 * int((rows[:, physics.ROW_RX_TYPE] < 0).any()))
+    assert flags == want
+
+
+def test_resolve_rows_stops_at_an_unknown_profile():
+    tb0, rows, lut, rest, prof, scalars = _block(7)
+    n, alive, cap = rows.shape[0], rest[6], rest[4].shape[0]
+    r = rows[-1]
+    lut[r[physics.ROW_FIRST], r[physics.ROW_COUNT], r[physics.ROW_MCS]] = -1
+    out, links = _outputs(tb0, n, alive.size, cap)
+    out[4][:] = -5
+    tbx = np.zeros((3, n), dtype=np.int64)
+    q, _, _ = physics.resolve_rows(tb0, rows, lut, tbx, *rest, *prof, *scalars, *out, *links,
+                                   cap, 0.5, False, 1)
+    assert q == -1
+    assert tbx[2, -1] == -1
+    assert (out[4] == -5).all() and np.isnan(links[0]).all()  # nothing else was done
+
+
+def test_gathered_rows_are_the_fields_the_log_and_trace_read(monkeypatch):
+    """Every recording call of a run gets rows whose first seven columns are the TBs'
+    :data:`TB_FIELDS` (what the log reads from the TBs without them) and whose msg_type
+    codes are the trace tables' codes of the TBs' types (or -1)."""
+    seen = []
+    orig = sdb.SensingDatabase.record_batch
+
+    def record_batch(self, slots, tbs, tb_slot, cols, rsrp, sci_ok, rssi, rssi_linear=False,
+                     fields=None):
+        assert fields is not None and fields.shape == (len(tbs), physics.N_ROW)
+        ref = np.array([sdb._TB_FIELDS(t) for t in tbs], dtype=np.int64)
+        np.testing.assert_array_equal(fields[:, :7], ref)
+        seen.append([(t.packet.msg_type, int(f[physics.ROW_TX_TYPE]),
+                      int(f[physics.ROW_RX_TYPE]), int(f[physics.ROW_MCS]), t.mcs)
+                     for t, f in zip(tbs, fields, strict=True)])
+        return orig(self, slots, tbs, tb_slot, cols, rsrp, sci_ok, rssi, rssi_linear, fields)
+
+    monkeypatch.setattr(sdb.SensingDatabase, "record_batch", record_batch)
+    sim = Simulation(load_scenario(ROOT / "scenarios" / "highway.toml", {
+        "mobility.road_length_m": 600.0, "mobility.density_per_km": 60.0,
+        "sim.duration_s": 0.3, "sim.warmup_s": 0.1, "sim.trace_level": "full",
+        "sim.progress": False}))
+    try:
+        sim.run()
+        voc = [sim.sinks[t].vocabulary("msg_type") for t in ("transmissions", "receptions")]
+    finally:
+        sim.close()
+    assert seen
+    for call in seen:
+        for msg_type, tcode, rcode, mcs, want_mcs in call:
+            assert mcs == want_mcs
+            assert tcode in (-1, voc[0].get(msg_type)) and rcode in (-1, voc[1].get(msg_type))
+    assert any(t >= 0 for call in seen for _, t, _, _, _ in call)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(pytest.main([__file__, "-q"]))
