@@ -564,22 +564,26 @@ class ColumnBuffer:
         self._rows = int(rows)
         self._n = 0
         self._sizes: list[int] = []  # rows of each commit held
-        self.cols = self._new(self._rows if self.enabled else 0)
+        self.cols: dict[str, np.ndarray] = {}
+        self._size = 0  # length of the column buffers
+        self._renew(self._rows if self.enabled else 0)
         if self.enabled:
             table.add_pending(self.write)
 
-    def _new(self, size: int) -> dict[str, np.ndarray]:
-        return {c: np.empty(size, dtype=dt) for c, dt in self._dtypes.items()}
+    def _renew(self, size: int) -> None:
+        """New column buffers of ``size`` rows."""
+        self.cols = {c: np.empty(size, dtype=dt) for c, dt in self._dtypes.items()}
+        self._size = size
 
     def reserve(self, n: int) -> int:
         """Room for ``n`` more rows; returns the first row they go to. When the buffers are
         too short, the rows held go to the table first (the chunks of their commits, as
         they would later) instead of being copied into longer buffers."""
         n = int(n)
-        if self._n + n > next(iter(self.cols.values())).size:
+        if self._n + n > self._size:
             self.write()
-            if n > next(iter(self.cols.values())).size:
-                self.cols = self._new(max(n, self._rows))
+            if n > self._size:
+                self._renew(max(n, self._rows))
         return self._n
 
     def commit(self, n: int) -> None:
@@ -603,7 +607,7 @@ class ColumnBuffer:
         self._n, self._sizes = 0, []
         if 2 * n >= self._rows:  # hand the buffers over, start new ones
             cols = {c: a[:n] for c, a in self.cols.items()}
-            self.cols = self._new(self._rows)
+            self._renew(self._rows)
         else:  # a few rows (a read mid-run): copies, the buffers stay
             cols = {c: a[:n].copy() for c, a in self.cols.items()}
         self.table.extend_chunks(cols, sizes)
