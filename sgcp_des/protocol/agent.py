@@ -96,6 +96,7 @@ from .strategies import (
 
 #: SimPy priority of a phase boundary: after NORMAL (1) and URGENT (0) events of its instant
 _BOUNDARY = 2
+_BOUNDARY_PRIORITY = EventPriority(_BOUNDARY)  # the enum member, looked up once
 
 
 class AgentIO(Protocol):
@@ -179,7 +180,7 @@ class _Boundary(simpy.events.Event):
         super().__init__(env)
         self._ok = True
         self._value = None
-        env.schedule(self, EventPriority(_BOUNDARY), max(0, int(delay)))
+        env.schedule(self, _BOUNDARY_PRIORITY, max(0, int(delay)))
 
 
 class CavAgent:
@@ -463,8 +464,9 @@ class CavAgent:
         labels = np.array([st.cluster] + [nb.cluster for nb in nbs], dtype=np.int64)
         # the move of this CAV (Alg. 1) reads the rows of its own coalition and of the
         # neighbouring ones only (coalition.best_move): the other rows stay empty
-        near = neighbouring_clusters(0, labels, xy, p.neighbour_dist_m)
-        used = np.flatnonzero((labels == labels[0]) | np.isin(labels, near)).tolist()
+        near = set(neighbouring_clusters(0, labels, xy, p.neighbour_dist_m).tolist())
+        near.add(int(labels[0]))
+        used = [r for r, lab in enumerate(labels.tolist()) if lab in near]
         # the used rows' cells placed at once (densities, then sensing and requirement
         # masks): (row, position in the universe) pairs of one search
         lists = ([cell_lists[r] for r in used] + [self.region(xy[r], p.r_sens_m) for r in used]
@@ -742,7 +744,7 @@ class CavAgent:
             nb = self.state.neighbours.get(ld)
             if (ld < self.vid and nb is not None
                     and _dist(nb.xy, inp.xy[0]) <= 2 * self.p.comm_range_m):
-                claimed.update(int(k) for k in claim.subchannels)
+                claimed.update(claim.subchannels.tolist())
         cur_local = None
         if (current is not None and same_array(current.ids, inp.ids)
                 and same_array(current.cells, inp.cells)):
@@ -845,9 +847,16 @@ class _LocalSchedule:
         self.cells = cells
         self.rho = rho
         self.mcs = mcs  # planned MCS per (local vehicle, grant width)
+        self._fused: np.ndarray | None = None
 
     def fused_row(self) -> np.ndarray:
-        return scheduling.fused_density(0, self.schedule, self.rho)
+        """The leader's rho_hat under this schedule (read-only; computed once: the claims
+        and the next cycle's beacon read it)."""
+        if self._fused is None:
+            out = scheduling.fused_density(0, self.schedule, self.rho)
+            out.flags.writeable = False
+            self._fused = out
+        return self._fused
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, _LocalSchedule):

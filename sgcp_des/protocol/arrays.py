@@ -12,7 +12,8 @@ def sorted_unique(a: np.ndarray) -> np.ndarray:
     a few thousand cell ids NumPy's hash-based unique costs several times a sort. The
     sort is the stable one (a merge of runs): the protocol's unions concatenate sorted
     region lists, which it merges in a fraction of a quicksort's time."""
-    s = np.sort(np.asarray(a), axis=None, kind="stable")
+    s = np.asarray(a).flatten()  # a copy, sorted in place: np.sort(axis=None) without
+    s.sort(kind="stable")  # its dispatch (the same algorithm on the same array)
     if s.size < 2:
         return s
     keep = np.empty(s.size, dtype=bool)

@@ -239,3 +239,45 @@ class LinkBudget:
         """``(cells, points)`` of ``counts`` (cells in priority order) vehicle ``n`` sends at
         ``width`` (:func:`fit_counts`)."""
         return fit_counts(counts, int(self.tb_bytes[n, int(width)]), self.n_tbs, self.fmt)
+
+
+def link_adaptation_table(phy) -> tuple[np.ndarray, np.ndarray]:
+    """``(thr_db, tb_bytes)`` (n_mcs, K + 1) of ``phy``: the decoding threshold (dB) and the
+    TB bytes of every MCS and width (column 0: +inf and 0, never used), the tables
+    :func:`planned_links` reads."""
+    K = int(phy.n_subch)
+    thr = np.full((int(phy.max_mcs) + 1, K + 1), np.inf)
+    thr[:, 1:] = phy.threshold_db(np.arange(int(phy.max_mcs) + 1)[:, None],
+                                  np.arange(1, K + 1)[None, :])
+    return thr, np.ascontiguousarray(phy.tb_bytes_table, dtype=np.int64)
+
+
+@njit(cache=True)
+def planned_links(sinr_db, margins_db, skip, thr_db, tb_table, top, default_mcs):
+    """Link adaptation of every link k (row of ``sinr_db``, dB, column w: a TB of w
+    subchannels; column 0 unused) at every width: ``(mcs, tb_bytes)`` (n, W + 1) int64.
+
+    Per link and width, what :meth:`Phy.la_mcs` and :meth:`Phy.tb_bytes` give one call at a
+    time: the highest MCS <= ``top`` whose threshold ``thr_db[m, w]`` is <= ``sinr - margin``
+    (thresholds need not be monotone in MCS: scanned down; 0 when none is) and its TB bytes.
+    A link stops at its first width whose SINR is not finite (no estimate: the rest keep
+    ``default_mcs`` and 0 bytes); a row with ``skip[k]`` (the receiver itself) too."""
+    n, w1 = sinr_db.shape
+    mcs = np.full((n, w1), default_mcs, dtype=np.int64)
+    tb = np.zeros((n, w1), dtype=np.int64)
+    for k in range(n):
+        if skip[k]:
+            continue
+        for w in range(1, w1):
+            sinr = sinr_db[k, w]
+            if not np.isfinite(sinr):
+                break
+            target = sinr - margins_db[w]
+            m = top
+            while m >= 0 and not thr_db[m, w] <= target:
+                m -= 1
+            if m < 0:
+                m = 0
+            mcs[k, w] = m
+            tb[k, w] = tb_table[m, w]
+    return mcs, tb

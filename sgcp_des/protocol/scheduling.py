@@ -499,7 +499,10 @@ def perception_scores(leader: int, members: np.ndarray, rho: np.ndarray, sens: n
     """S_m (n_members,) and the per-cell gains (n_members, n_cells) of Alg. 3:
     gain_m,g = f(rho_m,g + rho_h,g) - f(rho_h,g) on G_m = G_m^sens cap G_cand, 0 elsewhere
     (``gains_all``: :func:`upload_gains` of ``rho``, when already computed)."""
-    m = np.asarray(members, dtype=np.int64)
+    m: np.ndarray | slice = np.asarray(members, dtype=np.int64)
+    ml = m.tolist()
+    if ml and ml == list(range(ml[0], ml[0] + len(ml))):
+        m = slice(ml[0], ml[0] + len(ml))  # consecutive rows (PPS's members): views
     g_m = np.asarray(sens, bool)[m] & cand[None, :] & (rho[m] > 0)
     if gains_all is None:
         base = np.asarray(rho[leader], dtype=float)
@@ -534,8 +537,8 @@ def pps(leader: int, members, rho: np.ndarray, rho_hat_others: np.ndarray,
     scheduled members than B_h) widens grants: one subchannel at a time to the first member,
     in score order, whose cells were cut by its grant, while that adds points. Blocks are
     contiguous (:func:`assign_blocks`)."""
-    ms = np.array([m for m in sorted_unique(np.asarray(members, np.int64)) if m != leader],
-                  dtype=np.int64)
+    ms = sorted_unique(np.asarray(members, np.int64))
+    ms = ms[ms != leader]
     cand = candidate_cells(leader, rho, rho_hat_others, req_cluster, rho_th)
     if ms.size == 0 or not cand.any():
         return Schedule.empty(leader)
@@ -609,8 +612,8 @@ def initial_schedule(leader: int, members, x: np.ndarray, rho: np.ndarray, sens:
     """a_h^(0) of Alg. 2 (distance-based heuristic): the B_h members nearest to the leader
     (ties by index) upload all their sensing cells inside G_Sh^req, cut like PPS (best gain
     first) to their grants and to T^cp."""
-    ms = np.array([m for m in sorted_unique(np.asarray(members, np.int64)) if m != leader],
-                  dtype=np.int64)
+    ms = sorted_unique(np.asarray(members, np.int64))
+    ms = ms[ms != leader]
     if ms.size == 0:
         return Schedule.empty(leader)
     d = np.linalg.norm(x[ms] - x[leader], axis=1)

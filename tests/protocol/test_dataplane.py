@@ -326,3 +326,45 @@ def test_batched_link_estimates_equal_one_query_each(sgcp_run, monkeypatch, esti
         assert np.array_equal(got, ref, equal_nan=True)
         finite += int(np.isfinite(got).sum())
     assert finite > 0
+
+
+def _la_loop(phy, sinr_db, margins, skip, top, default):
+    """planned_links by its definition: Phy.la_mcs and Phy.tb_bytes one link and width at a
+    time, a link stopping at its first width without a finite SINR."""
+    n, w1 = sinr_db.shape
+    mcs = np.full((n, w1), default, dtype=np.int64)
+    tb = np.zeros((n, w1), dtype=np.int64)
+    for k in range(n):
+        if skip[k]:
+            continue
+        for w in range(1, w1):
+            s = float(sinr_db[k, w])
+            if not np.isfinite(s):
+                break
+            mcs[k, w] = phy.la_mcs(s, float(margins[w]), top, w)
+            tb[k, w] = phy.tb_bytes(int(mcs[k, w]), w)
+    return mcs, tb
+
+
+@pytest.mark.parametrize("phy_set", [{}, {"phy.mcs_table": "qam256"},
+                                     {"phy.threshold_model": "wilab"},
+                                     {"phy.threshold_model": "fixed"}])
+def test_planned_links_equal_link_adaptation_per_link_and_width(phy_set):
+    phy = Phy(load_scenario(None, phy_set).phy)
+    rng = np.random.default_rng(5)
+    K = phy.n_subch
+    thr, tb_table = dp.link_adaptation_table(phy)
+    for W in (1, 3, K):
+        sinr = rng.uniform(-15.0, 45.0, size=(40, W + 1))
+        sinr[rng.random(sinr.shape) < 0.1] = np.nan
+        sinr[3, 1:] = np.inf
+        sinr[4, -1] = -np.inf
+        # SINRs exactly at a threshold plus the margin (the comparison is <=)
+        margins = np.concatenate([[0.0], rng.uniform(0.0, 10.0, W)])
+        sinr[5, 1:] = thr[7, 1:W + 1] + margins[1:]
+        skip = rng.random(40) < 0.1
+        for top in (0, 15, phy.max_mcs):
+            got = dp.planned_links(sinr, margins, skip, thr, tb_table, top, 11)
+            ref = _la_loop(phy, sinr, margins, skip, top, 11)
+            assert np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1])
+            assert (got[1] > 0).any() or top == 0

@@ -138,6 +138,8 @@ class CooperativeMethod(Method):
         self._det_parts: list[dict[str, np.ndarray]] = []
         self._gt_parts: list[dict[str, np.ndarray]] = []
         self._fusion_ms: list[float] = []
+        #: link adaptation tables per grant width (:meth:`_la_tables`)
+        self._la_cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     # ------------------------------------------------------------------ vehicles
 
@@ -448,23 +450,29 @@ class CooperativeMethod(Method):
         tb = np.zeros((len(ids), W + 1), dtype=np.int64)
         if not sl.has_node(rx):
             return self.link_budget(mcs, tb)
-        # Sidelink.link_mcs at a fixed width: link adaptation on this same SINR estimate
-        ray, top = bool(self.sc.channel.fast_fading), int(self.sc.phy.unicast_mcs_max)
-        margins = [0.0] + [phy.la_margin_db(w, ray) for w in range(1, W + 1)]
-        srcs = np.asarray(ids).tolist()
+        # Sidelink.link_mcs at a fixed width: link adaptation on this same SINR estimate,
         # every link and width in one query (the same floats as Sidelink.link_sinr_db each)
-        sinrs = sl.link_sinr_db_many(srcs, rx, W).tolist()
-        for k, m in enumerate(srcs):
-            if m == rx:
-                continue
-            row = sinrs[k]  # NaN for a node not on the sidelink
-            for w in range(1, W + 1):
-                sinr = row[w]
-                if not np.isfinite(sinr):
-                    break
-                mcs[k, w] = int(phy.la_mcs(sinr, margins[w], top, w))
-                tb[k, w] = phy.tb_bytes(int(mcs[k, w]), w)
+        # and one compiled pass (the same MCS and bytes as Phy.la_mcs / tb_bytes each)
+        thr, tb_table, margins = self._la_tables(W)
+        srcs = np.asarray(ids, dtype=np.int64)
+        sinrs = sl.link_sinr_db_many(srcs.tolist(), rx, W)  # NaN: node not on the sidelink
+        top = min(int(self.sc.phy.unicast_mcs_max), int(phy.max_mcs))
+        mcs, tb = dataplane.planned_links(sinrs, margins, srcs == rx, thr, tb_table, top,
+                                          int(self.sc.phy.la_default_mcs))
         return self.link_budget(mcs, tb)
+
+    def _la_tables(self, max_width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The link-adaptation tables of this run's PHY (:func:`dataplane.
+        link_adaptation_table`) and the margins (dB) of widths 0..``max_width`` (0 unused),
+        made once per run and width."""
+        hit = self._la_cache.get(max_width)
+        if hit is None:
+            phy, ray = self.sidelink.phy, bool(self.sc.channel.fast_fading)
+            thr, tb = dataplane.link_adaptation_table(phy)
+            margins = np.array([0.0] + [phy.la_margin_db(w, ray)
+                                        for w in range(1, max_width + 1)])
+            hit = self._la_cache[max_width] = (thr, tb, margins)
+        return hit
 
     def link_budget(self, mcs: np.ndarray, tb_bytes: np.ndarray) -> dataplane.LinkBudget:
         """A :class:`dataplane.LinkBudget` over this run's upload window and HARQ reserve."""
@@ -515,13 +523,18 @@ class CooperativeMethod(Method):
         piece_points = seal(k.astype(np.int64))
         bounds = piece_bounds.tolist()
         make = PointCloudSegment.of_sealed
+        # the fields of :meth:`packet` for each segment, positional (tens per upload)
+        enc, new_id, cycle = self.enc, self.sidelink.new_msg_id, ctx.cycle
+        kind = PointCloudSegment.MSG_TYPE
         sent_bytes = 0
         for seg, sub in enumerate(segments):
             p0, p1 = bounds[seg], bounds[seg + 1]
-            msg = make(src, dst, ctx.cycle, now, cluster, piece_cells[p0:p1],
+            msg = make(src, dst, cycle, now, cluster, piece_cells[p0:p1],
                        piece_points[p0:p1], seg, n_msgs, sub.size_bytes)
-            packets.append(self.packet(msg, deadline_us, payload=(msg, sub)))
-            sent_bytes += packets[-1].size_bytes
+            size = msg.size_bytes(enc)
+            packets.append(Packet(new_id(), kind, src, dst, size, now, deadline_us,
+                                  (msg, sub), cycle, 2))
+            sent_bytes += size
         self.stats["upload_bytes_sent"] += sent_bytes
         sent = int(ends[-1])
         self.sidelink.send_on_grant(packets, grant.resources(), mcs=grant.mcs)
