@@ -281,3 +281,62 @@ def planned_links(sinr_db, margins_db, skip, thr_db, tb_table, top, default_mcs)
             mcs[k, w] = m
             tb[k, w] = tb_table[m, w]
     return mcs, tb
+
+
+@njit(cache=True)
+def points_by_cell(point_cell, cells):
+    """The points of each cell of ``cells`` (any order, repeats allowed): ``(counts, offsets,
+    index)`` with ``index[offsets[j]:offsets[j] + counts[j]]`` the indices of the points whose
+    ``point_cell`` is ``cells[j]``, ascending. The same indices as ``order[lo[j]:hi[j]]`` of a
+    stable ``argsort(point_cell)`` searched for ``cells[j]`` on both sides, without sorting
+    the points (one binary search of each point among the distinct cells asked)."""
+    k = cells.size
+    uniq = np.unique(cells)
+    nu = uniq.size
+    n = point_cell.size
+    which = np.full(n, -1, dtype=np.int64)
+    per = np.zeros(nu + 1, dtype=np.int64)
+    for i in range(n):
+        u = np.searchsorted(uniq, point_cell[i])
+        if u < nu and uniq[u] == point_cell[i]:
+            which[i] = u
+            per[u + 1] += 1
+    for u in range(nu):
+        per[u + 1] += per[u]  # per[u]: first point of distinct cell u in ``grouped``
+    grouped = np.empty(per[nu], dtype=np.int64)
+    fill = per[:nu].copy()
+    for i in range(n):
+        u = which[i]
+        if u >= 0:
+            grouped[fill[u]] = i
+            fill[u] += 1
+    counts = np.empty(k, dtype=np.int64)
+    first = np.empty(k, dtype=np.int64)
+    for j in range(k):
+        u = np.searchsorted(uniq, cells[j])
+        counts[j] = per[u + 1] - per[u]
+        first[j] = per[u]
+    offsets = np.zeros(k, dtype=np.int64)
+    total = 0
+    for j in range(k):
+        offsets[j] = total
+        total += counts[j]
+    index = np.empty(total, dtype=np.int64)
+    for j in range(k):
+        index[offsets[j]:offsets[j] + counts[j]] = grouped[first[j]:first[j] + counts[j]]
+    return counts, offsets, index
+
+
+@njit(cache=True)
+def piece_points(index, offsets, pos, start, k):
+    """The points of pieces ``(cell pos[q], its points start[q] .. start[q] + k[q] - 1)`` in
+    piece order (:func:`pack_pieces`'s pieces; ``index``, ``offsets``: :func:`points_by_cell`
+    of the cells)."""
+    out = np.empty(k.sum(), dtype=np.int64)
+    o = 0
+    for q in range(pos.size):
+        a = offsets[pos[q]] + start[q]
+        for t in range(k[q]):
+            out[o] = index[a + t]
+            o += 1
+    return out

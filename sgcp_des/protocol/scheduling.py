@@ -384,11 +384,18 @@ def subchannel_preference(n_subchannels: int, claimed_higher: Iterable[int] = ()
     previous round by a conflicting leader of higher priority (``claimed_higher``), among
     them its own previous claims first, then by lowest index; subchannels in
     ``unavailable`` (e.g. reserved by others' SB-SPS) are left out."""
-    hi = set(int(k) for k in claimed_higher)
-    own = set(int(k) for k in own_previous)
-    bad = set(int(k) for k in unavailable)
+    hi = set(map(int, claimed_higher))
+    own = set(map(int, own_previous))
+    bad = set(map(int, unavailable))
     ks = [k for k in range(int(n_subchannels)) if k not in bad]
-    return np.array(sorted(ks, key=lambda k: (k in hi, k not in own, k)), dtype=np.int64)
+    if not hi and not own:
+        return np.array(ks, dtype=np.int64)
+    # the sort by (k in hi, k not in own, k) as four ascending runs (ks ascends)
+    free = [k for k in ks if k not in hi]
+    taken = [k for k in ks if k in hi]
+    return np.array([k for k in free if k in own] + [k for k in free if k not in own]
+                    + [k for k in taken if k in own] + [k for k in taken if k not in own],
+                    dtype=np.int64)
 
 
 def assign_subchannels(members_in_order: Iterable[int], preference: np.ndarray,

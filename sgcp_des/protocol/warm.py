@@ -1,6 +1,6 @@
 """Load the compiled protocol kernels before a run (numba, ``cache=True``): the coalition
 terms and stability counts of Alg. 1, PPS's cell ranking and grant fit, the link
-adaptation of the planning links, the upload packing. A run's CPU time then holds no
+adaptation of the planning links, the upload packing and gathering. A run's CPU time then holds no
 compilation or cache load (as :func:`sgcp_des.perception.warm.warm_up` does for the
 perception kernels)."""
 
@@ -25,5 +25,10 @@ def warm_up() -> None:
     scheduling._room_prefix(pts, int(pts.size), int(pts.sum()), 16, 1e6)
     dataplane.fit_counts(pts, 300, 4, dataplane.UploadFormat())
     dataplane.pack_pieces(pts, 300, 4, dataplane.UploadFormat())
+    asked = cells[::-1].copy()
+    counts, offsets, index = dataplane.points_by_cell(cells, asked)
+    asked.flags.writeable = False  # a Grant's cells (messages hold read-only arrays)
+    dataplane.points_by_cell(cells, asked)
+    dataplane.piece_points(index, offsets, offsets, offsets, counts)
     dataplane.planned_links(rho, rho[0].copy(), np.zeros(2, dtype=bool), rho,
                             rho.astype(np.int64), 1, 0)

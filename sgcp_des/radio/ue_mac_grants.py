@@ -128,8 +128,9 @@ class GrantScheduler:
             if slot < int(env.now) // slot_us or slot in planned:
                 continue
             cap = int(tbb(mcs0, count))
-            pick, seg, retx = (self.harq.grant_pick(msgs, slot, cap) if harq
-                               else (None, -1, 0))
+            # msgs[:live] are final or lost: grant_pick skips them, so they are not scanned
+            pick, seg, retx = (self.harq.grant_pick(msgs[live:] if live else msgs, slot, cap)
+                               if harq else (None, -1, 0))
             if pick is None:
                 pick, seg, qi = self._next_new(queue, qi, cap)
             if pick is None:

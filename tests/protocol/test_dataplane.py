@@ -368,3 +368,42 @@ def test_planned_links_equal_link_adaptation_per_link_and_width(phy_set):
             ref = _la_loop(phy, sinr, margins, skip, top, 11)
             assert np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1])
             assert (got[1] > 0).any() or top == 0
+
+
+def test_points_by_cell_and_piece_points_equal_the_stable_sort():
+    """points_by_cell = the runs of a stable argsort by cell, searched per asked cell (repeats
+    and cells without points included); piece_points gathers pack_pieces' pieces from it."""
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        point_cell = rng.integers(0, 30, size=int(rng.integers(1, 400))).astype(np.int64)
+        cells = rng.integers(0, 40, size=int(rng.integers(1, 25))).astype(np.int64)
+        order = np.argsort(point_cell, kind="stable")
+        lo = np.searchsorted(point_cell[order], cells, side="left")
+        hi = np.searchsorted(point_cell[order], cells, side="right")
+        counts, offsets, index = dp.points_by_cell(point_cell, cells)
+        assert counts.tolist() == (hi - lo).tolist()
+        for j in range(len(cells)):
+            got = index[offsets[j]:offsets[j] + counts[j]]
+            assert got.tolist() == order[lo[j]:hi[j]].tolist()
+        _, pos, start, k = dp.pack_pieces(counts, int(rng.integers(60, 400)), 3, FMT)
+        ends = np.cumsum(k)
+        ref = (order[np.repeat(lo[pos] + start - (ends - k), k) + np.arange(int(ends[-1]))]
+               if len(k) else np.zeros(0, dtype=np.int64))
+        assert dp.piece_points(index, offsets, pos, start, k).tolist() == ref.tolist()
+
+
+def test_upload_kernels_are_loaded_before_the_run():
+    """protocol.warm covers the argument types of a run (a Grant's read-only cells too): no
+    compilation or cache load of the data plane's kernels inside ``sim.run()``."""
+    if not hasattr(dp.points_by_cell, "signatures"):
+        pytest.skip("NUMBA_DISABLE_JIT=1: nothing is compiled")
+    kernels = (dp.points_by_cell, dp.piece_points, dp.planned_links, dp._pack)
+    sc = load_scenario(None, {"mobility.kind": "static", "mobility.positions": GROUP,
+                              "sim.method": "sgcp", "sim.duration_s": 1.0,
+                              "sim.warmup_s": 0.5, "sim.progress": False})
+    sim = Simulation(sc)
+    before = [len(k.signatures) for k in kernels]
+    res = sim.run()
+    sim.close()
+    assert res.metrics["protocol"]["uploads_sent"] > 0
+    assert min(before) >= 1 and [len(k.signatures) for k in kernels] == before

@@ -451,3 +451,17 @@ def test_compiled_grant_fit_is_fit_counts_then_room_prefix(seed, n, tb_bytes, n_
                        int(fmt.per_cell_bytes), int(fmt.bytes_per_point), max(0, n_tbs), 16,
                        float(room))
     assert tuple(int(x) for x in got) == tuple(int(x) for x in ref)
+
+
+def test_subchannel_preference_is_the_sort_by_its_key():
+    """The four runs equal the definition: sorted by (claimed by a higher leader, not own
+    previous, index), unavailable ones left out."""
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        n = int(rng.integers(0, 12))
+        hi, own, bad = ([int(k) for k in rng.choice(14, size=int(rng.integers(0, 6)))]
+                        for _ in range(3))
+        ref = sorted((k for k in range(n) if k not in bad),
+                     key=lambda k: (k in hi, k not in own, k))
+        got = sc.subchannel_preference(n, hi, np.array(own, dtype=np.int64), bad)
+        assert got.dtype == np.int64 and got.tolist() == ref

@@ -499,11 +499,10 @@ class CooperativeMethod(Method):
         if len(cells) == 0 or len(cloud) == 0:
             self.stats["upload_links_empty"] += 1
             return 0
-        order = np.argsort(cloud.cell, kind="stable")
-        sorted_cells = cloud.cell[order]
-        lo = np.searchsorted(sorted_cells, cells, side="left")
-        hi = np.searchsorted(sorted_cells, cells, side="right")
-        msg_of, pos, start, k = dataplane.pack_pieces(hi - lo, plan.tb_bytes, plan.n_tbs,
+        # each cell's points in index order (what a stable sort by cell groups together)
+        counts, offsets, index = dataplane.points_by_cell(
+            np.ascontiguousarray(cloud.cell, dtype=np.int64), cells)
+        msg_of, pos, start, k = dataplane.pack_pieces(counts, plan.tb_bytes, plan.n_tbs,
                                                       self.ufmt)
         if len(k) == 0:
             self.stats["upload_links_empty"] += 1
@@ -511,11 +510,11 @@ class CooperativeMethod(Method):
         n_msgs = int(msg_of[-1]) + 1
         # the points of every piece in message order, then cut at the message boundaries
         ends = np.cumsum(k)
-        flat = np.repeat(lo[pos] + start - (ends - k), k) + np.arange(int(ends[-1]))
-        piece_bounds = np.searchsorted(msg_of, np.arange(n_msgs + 1))
+        piece_bounds = msg_of.searchsorted(np.arange(n_msgs + 1))
         point_bounds = np.concatenate([[0], ends])[piece_bounds]
-        segments = payload.encode_segments(cloud.take(order[flat]), point_bounds,
-                                           self.pcfg)
+        segments = payload.encode_segments(
+            cloud.take(dataplane.piece_points(index, offsets, pos, start, k)), point_bounds,
+            self.pcfg)
         now = int(self.env.now)
         packets = []
         # the messages share read-only slices of two int64 arrays (no copy per message)
