@@ -328,7 +328,7 @@ def points_by_cell(point_cell, cells):
 
 
 @njit(cache=True)
-def piece_points(index, offsets, pos, start, k):
+def gather_pieces(index, offsets, pos, start, k):
     """The points of pieces ``(cell pos[q], its points start[q] .. start[q] + k[q] - 1)`` in
     piece order (:func:`pack_pieces`'s pieces; ``index``, ``offsets``: :func:`points_by_cell`
     of the cells)."""

@@ -506,8 +506,9 @@ def perception_scores(leader: int, members: np.ndarray, rho: np.ndarray, sens: n
     """S_m (n_members,) and the per-cell gains (n_members, n_cells) of Alg. 3:
     gain_m,g = f(rho_m,g + rho_h,g) - f(rho_h,g) on G_m = G_m^sens cap G_cand, 0 elsewhere
     (``gains_all``: :func:`upload_gains` of ``rho``, when already computed)."""
-    m: np.ndarray | slice = np.asarray(members, dtype=np.int64)
-    ml = m.tolist()
+    arr = np.asarray(members, dtype=np.int64)
+    ml = arr.tolist()
+    m: np.ndarray | slice = arr
     if ml and ml == list(range(ml[0], ml[0] + len(ml))):
         m = slice(ml[0], ml[0] + len(ml))  # consecutive rows (PPS's members): views
     g_m = np.asarray(sens, bool)[m] & cand[None, :] & (rho[m] > 0)

@@ -29,6 +29,6 @@ def warm_up() -> None:
     counts, offsets, index = dataplane.points_by_cell(cells, asked)
     asked.flags.writeable = False  # a Grant's cells (messages hold read-only arrays)
     dataplane.points_by_cell(cells, asked)
-    dataplane.piece_points(index, offsets, offsets, offsets, counts)
+    dataplane.gather_pieces(index, offsets, offsets, offsets, counts)
     dataplane.planned_links(rho, rho[0].copy(), np.zeros(2, dtype=bool), rho,
                             rho.astype(np.int64), 1, 0)

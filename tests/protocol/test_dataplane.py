@@ -370,9 +370,9 @@ def test_planned_links_equal_link_adaptation_per_link_and_width(phy_set):
             assert (got[1] > 0).any() or top == 0
 
 
-def test_points_by_cell_and_piece_points_equal_the_stable_sort():
+def test_points_by_cell_and_gather_pieces_equal_the_stable_sort():
     """points_by_cell = the runs of a stable argsort by cell, searched per asked cell (repeats
-    and cells without points included); piece_points gathers pack_pieces' pieces from it."""
+    and cells without points included); gather_pieces gathers pack_pieces' pieces from it."""
     rng = np.random.default_rng(11)
     for _ in range(200):
         point_cell = rng.integers(0, 30, size=int(rng.integers(1, 400))).astype(np.int64)
@@ -389,7 +389,7 @@ def test_points_by_cell_and_piece_points_equal_the_stable_sort():
         ends = np.cumsum(k)
         ref = (order[np.repeat(lo[pos] + start - (ends - k), k) + np.arange(int(ends[-1]))]
                if len(k) else np.zeros(0, dtype=np.int64))
-        assert dp.piece_points(index, offsets, pos, start, k).tolist() == ref.tolist()
+        assert dp.gather_pieces(index, offsets, pos, start, k).tolist() == ref.tolist()
 
 
 def test_upload_kernels_are_loaded_before_the_run():
@@ -397,7 +397,7 @@ def test_upload_kernels_are_loaded_before_the_run():
     compilation or cache load of the data plane's kernels inside ``sim.run()``."""
     if not hasattr(dp.points_by_cell, "signatures"):
         pytest.skip("NUMBA_DISABLE_JIT=1: nothing is compiled")
-    kernels = (dp.points_by_cell, dp.piece_points, dp.planned_links, dp._pack)
+    kernels = (dp.points_by_cell, dp.gather_pieces, dp.planned_links, dp._pack)
     sc = load_scenario(None, {"mobility.kind": "static", "mobility.positions": GROUP,
                               "sim.method": "sgcp", "sim.duration_s": 1.0,
                               "sim.warmup_s": 0.5, "sim.progress": False})

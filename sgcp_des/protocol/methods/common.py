@@ -513,7 +513,7 @@ class CooperativeMethod(Method):
         piece_bounds = msg_of.searchsorted(np.arange(n_msgs + 1))
         point_bounds = np.concatenate([[0], ends])[piece_bounds]
         segments = payload.encode_segments(
-            cloud.take(dataplane.piece_points(index, offsets, pos, start, k)), point_bounds,
+            cloud.take(dataplane.gather_pieces(index, offsets, pos, start, k)), point_bounds,
             self.pcfg)
         now = int(self.env.now)
         packets = []
