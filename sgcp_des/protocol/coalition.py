@@ -140,7 +140,10 @@ def _predicted(i: int, s: np.ndarray, x: np.ndarray, v: np.ndarray,
     """:func:`predicted_position` over ``s`` (sorted unique, without i)."""
     if s.size == 0:
         return np.asarray(x[i], dtype=float).copy()
-    return np.asarray(x[i], dtype=float) + (v[i] - v[s].mean(axis=0)) * float(t_stab_s)
+    # the mean over s as np.mean computes it (add.reduce over the rows, then / count), without
+    # its argument handling
+    vbar = np.add.reduce(np.asarray(v[s], dtype=float), axis=0) / s.size
+    return np.asarray(x[i], dtype=float) + (v[i] - vbar) * float(t_stab_s)
 
 
 def beta(i: int, members, x: np.ndarray, v: np.ndarray, t_stab_s: float, r_sens: float,

@@ -448,3 +448,14 @@ def test_compiled_beta_counts_equal_numpy_counts():
 
         assert (co._beta(0, s, x, v, 2.0, 50.0, cw, cells, req, True)
                 == co._beta(0, s, x, v, 2.0, 50.0, cw, cells, req, None))
+
+
+def test_predicted_position_mean_is_numpy_mean_to_the_bit():
+    """_predicted's mean velocity over S equals np.mean(axis=0) bit for bit."""
+    rng = np.random.default_rng(2)
+    for _ in range(200):
+        n = int(rng.integers(2, 40))
+        x, v = rng.normal(0, 300, (n, 2)), rng.normal(0, 20, (n, 2))
+        s = np.sort(rng.choice(np.arange(1, n), size=int(rng.integers(1, n)), replace=False))
+        ref = np.asarray(x[0], dtype=float) + (v[0] - v[s].mean(axis=0)) * 2.5
+        assert co._predicted(0, s, x, v, 2.5).tobytes() == ref.tobytes()
