@@ -239,3 +239,104 @@ class LinkBudget:
         """``(cells, points)`` of ``counts`` (cells in priority order) vehicle ``n`` sends at
         ``width`` (:func:`fit_counts`)."""
         return fit_counts(counts, int(self.tb_bytes[n, int(width)]), self.n_tbs, self.fmt)
+
+
+def link_adaptation_table(phy) -> tuple[np.ndarray, np.ndarray]:
+    """``(thr_db, tb_bytes)`` (n_mcs, K + 1) of ``phy``: the decoding threshold (dB) and the
+    TB bytes of every MCS and width (column 0: +inf and 0, never used), the tables
+    :func:`planned_links` reads."""
+    K = int(phy.n_subch)
+    thr = np.full((int(phy.max_mcs) + 1, K + 1), np.inf)
+    thr[:, 1:] = phy.threshold_db(np.arange(int(phy.max_mcs) + 1)[:, None],
+                                  np.arange(1, K + 1)[None, :])
+    return thr, np.ascontiguousarray(phy.tb_bytes_table, dtype=np.int64)
+
+
+@njit(cache=True)
+def planned_links(sinr_db, margins_db, skip, thr_db, tb_table, top, default_mcs):
+    """Link adaptation of every link k (row of ``sinr_db``, dB, column w: a TB of w
+    subchannels; column 0 unused) at every width: ``(mcs, tb_bytes)`` (n, W + 1) int64.
+
+    Per link and width, what :meth:`Phy.la_mcs` and :meth:`Phy.tb_bytes` give one call at a
+    time: the highest MCS <= ``top`` whose threshold ``thr_db[m, w]`` is <= ``sinr - margin``
+    (thresholds need not be monotone in MCS: scanned down; 0 when none is) and its TB bytes.
+    A link stops at its first width whose SINR is not finite (no estimate: the rest keep
+    ``default_mcs`` and 0 bytes); a row with ``skip[k]`` (the receiver itself) too."""
+    n, w1 = sinr_db.shape
+    mcs = np.full((n, w1), default_mcs, dtype=np.int64)
+    tb = np.zeros((n, w1), dtype=np.int64)
+    for k in range(n):
+        if skip[k]:
+            continue
+        for w in range(1, w1):
+            sinr = sinr_db[k, w]
+            if not np.isfinite(sinr):
+                break
+            target = sinr - margins_db[w]
+            m = top
+            while m >= 0 and not thr_db[m, w] <= target:
+                m -= 1
+            if m < 0:
+                m = 0
+            mcs[k, w] = m
+            tb[k, w] = tb_table[m, w]
+    return mcs, tb
+
+
+@njit(cache=True)
+def points_by_cell(point_cell, cells):
+    """The points of each cell of ``cells`` (any order, repeats allowed): ``(counts, offsets,
+    index)`` with ``index[offsets[j]:offsets[j] + counts[j]]`` the indices of the points whose
+    ``point_cell`` is ``cells[j]``, ascending. The same indices as ``order[lo[j]:hi[j]]`` of a
+    stable ``argsort(point_cell)`` searched for ``cells[j]`` on both sides, without sorting
+    the points (one binary search of each point among the distinct cells asked)."""
+    k = cells.size
+    uniq = np.unique(cells)
+    nu = uniq.size
+    n = point_cell.size
+    which = np.full(n, -1, dtype=np.int64)
+    per = np.zeros(nu + 1, dtype=np.int64)
+    for i in range(n):
+        u = np.searchsorted(uniq, point_cell[i])
+        if u < nu and uniq[u] == point_cell[i]:
+            which[i] = u
+            per[u + 1] += 1
+    for u in range(nu):
+        per[u + 1] += per[u]  # per[u]: first point of distinct cell u in ``grouped``
+    grouped = np.empty(per[nu], dtype=np.int64)
+    fill = per[:nu].copy()
+    for i in range(n):
+        u = which[i]
+        if u >= 0:
+            grouped[fill[u]] = i
+            fill[u] += 1
+    counts = np.empty(k, dtype=np.int64)
+    first = np.empty(k, dtype=np.int64)
+    for j in range(k):
+        u = np.searchsorted(uniq, cells[j])
+        counts[j] = per[u + 1] - per[u]
+        first[j] = per[u]
+    offsets = np.zeros(k, dtype=np.int64)
+    total = 0
+    for j in range(k):
+        offsets[j] = total
+        total += counts[j]
+    index = np.empty(total, dtype=np.int64)
+    for j in range(k):
+        index[offsets[j]:offsets[j] + counts[j]] = grouped[first[j]:first[j] + counts[j]]
+    return counts, offsets, index
+
+
+@njit(cache=True)
+def gather_pieces(index, offsets, pos, start, k):
+    """The points of pieces ``(cell pos[q], its points start[q] .. start[q] + k[q] - 1)`` in
+    piece order (:func:`pack_pieces`'s pieces; ``index``, ``offsets``: :func:`points_by_cell`
+    of the cells)."""
+    out = np.empty(k.sum(), dtype=np.int64)
+    o = 0
+    for q in range(pos.size):
+        a = offsets[pos[q]] + start[q]
+        for t in range(k[q]):
+            out[o] = index[a + t]
+            o += 1
+    return out
