@@ -96,7 +96,7 @@ from .strategies import (
 
 #: SimPy priority of a phase boundary: after NORMAL (1) and URGENT (0) events of its instant
 _BOUNDARY = 2
-_BOUNDARY_PRIORITY = EventPriority(_BOUNDARY)  # the enum member, looked up once
+_BOUNDARY_PRIORITY = EventPriority(_BOUNDARY)  # simpy's priority type, made once
 
 
 class AgentIO(Protocol):

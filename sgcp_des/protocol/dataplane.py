@@ -30,12 +30,16 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
 from scipy.stats import nbinom
 
 from .messages import CELL_COUNT_BYTES, CELL_ID_BYTES, CELLSET_HEADER_BYTES, ID_BYTES, SEG_BYTES
+
+if TYPE_CHECKING:
+    from ..radio.phy import Phy
 
 
 @dataclass(frozen=True, slots=True)
@@ -241,7 +245,7 @@ class LinkBudget:
         return fit_counts(counts, int(self.tb_bytes[n, int(width)]), self.n_tbs, self.fmt)
 
 
-def link_adaptation_table(phy) -> tuple[np.ndarray, np.ndarray]:
+def link_adaptation_table(phy: Phy) -> tuple[np.ndarray, np.ndarray]:
     """``(thr_db, tb_bytes)`` (n_mcs, K + 1) of ``phy``: the decoding threshold (dB) and the
     TB bytes of every MCS and width (column 0: +inf and 0, never used), the tables
     :func:`planned_links` reads."""

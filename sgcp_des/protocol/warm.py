@@ -29,6 +29,8 @@ def warm_up() -> None:
     counts, offsets, index = dataplane.points_by_cell(cells, asked)
     asked.flags.writeable = False  # a Grant's cells (messages hold read-only arrays)
     dataplane.points_by_cell(cells, asked)
-    dataplane.gather_pieces(index, offsets, offsets, offsets, counts)
+    # one piece per cell holding all its points (pack_pieces' layout: cell position, first point)
+    dataplane.gather_pieces(index, offsets, np.arange(counts.size, dtype=np.int64),
+                            np.zeros(counts.size, dtype=np.int64), counts)
     dataplane.planned_links(rho, rho[0].copy(), np.zeros(2, dtype=bool), rho,
                             rho.astype(np.int64), 1, 0)

@@ -548,6 +548,7 @@ class Medium:
         listener = self.listener
         if listener is not None:
             known, on_block = self._on_block
+            # per listener object: a listener that gains or loses on_block later is not seen
             if known is not listener:
                 on_block = getattr(listener, "on_block", None)
                 self._on_block = (listener, on_block)

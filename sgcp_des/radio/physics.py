@@ -542,7 +542,7 @@ def resolve_block(tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain, d
     Inputs per TB i: transmitter radio ``tx``, profile ``pid`` (a row of the profile tables:
     power per subchannel ``p_sub`` (mW), emission profile ``emis`` (rows, K), own subchannels
     ``first .. first+count-1``, EESM ``beta``, decoding threshold ``thr`` (linear)), the row
-    of its transmitter among its slot's distinct ones ``fad_row`` (:func:`block_rows`),
+    of its transmitter among its slot's distinct ones ``fad_row`` (made by :func:`resolve_rows`),
     destination radio ``dst`` (``DST_BROADCAST`` for broadcast, -1 for an
     absent one). Per radio: ``alive`` (m,) radio indices of the columns, ``col_of`` (cap,)
     their column (-1 absent), ``listening`` (m,), ``node`` (cap,) the node id of each radio
@@ -593,7 +593,6 @@ def resolve_block(tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain, d
     update_links(pint[0, :q], pint[2, :q], tx, alive, pflt[0, :q], pflt[1, :q], pcode[0, :q],
                  HALF_DUPLEX, link_cap, link_sinr, link_inn, link_weight)
     return q, dmax
-
 
 
 @njit(cache=True)

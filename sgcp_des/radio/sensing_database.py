@@ -387,7 +387,8 @@ class SensingDatabase:
         monitored) with the TB's subchannels and priority. ``fields`` (optional, (n, >= 7)
         int64): the TBs' attributes of :data:`~sgcp_des.radio.sensing_kernels.TB_FIELDS` in
         its first seven columns (further ones are not read) when the caller already holds
-        them (the medium's per-TB rows), else read from ``tbs``.
+        them (the medium's per-TB rows: read during the call, never written or kept), else
+        read from ``tbs``.
         """
         slots = np.asarray(slots, dtype=np.int64)
         B = slots.size

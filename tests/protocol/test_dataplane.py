@@ -6,6 +6,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +21,8 @@ from sgcp_des.protocol import dataplane as dp
 from sgcp_des.protocol.messages import Grant, PointCloudSegment
 from sgcp_des.radio.phy import Phy
 from sgcp_des.sim import Simulation
+
+ROOT = Path(__file__).resolve().parents[2]
 
 FMT = dp.UploadFormat()  # header 40 + 14 fixed + 4 per cell + 16 per point
 
@@ -407,3 +413,34 @@ def test_upload_kernels_are_loaded_before_the_run():
     sim.close()
     assert res.metrics["protocol"]["uploads_sent"] > 0
     assert min(before) >= 1 and [len(k.signatures) for k in kernels] == before
+
+
+_WARM_ALL = """
+from sgcp_des.config import PerceptionConfig
+from sgcp_des.perception import box_kernels, detector, grid, shape
+from sgcp_des.perception import warm as perception_warm
+from sgcp_des.protocol import warm as protocol_warm
+from sgcp_des.radio import (gain_kernels, physics, reassembly_kernels, sensing_kernels,
+                            trace_kernels)
+
+protocol_warm.warm_up()
+perception_warm.warm_up(PerceptionConfig())
+detector.warm_up(PerceptionConfig())
+for mod in (shape, grid, box_kernels, gain_kernels, reassembly_kernels, trace_kernels):
+    mod.warm_up()
+physics.warm_up(10)
+sensing_kernels.warm_up(10)
+print("ok")
+"""
+
+
+def test_every_warm_up_runs_in_plain_python() -> None:
+    """The warm-ups call the kernels on tiny inputs; without the JIT (no compilation, but
+    numpy's bounds checks) each of them must run: an out-of-range index in a warm-up input
+    would otherwise go unnoticed (numba does not check bounds) and break every run under
+    ``NUMBA_DISABLE_JIT=1``."""
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    res = subprocess.run([sys.executable, "-c", _WARM_ALL], capture_output=True, text=True,
+                         env=env, cwd=ROOT)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.strip().splitlines()[-1] == "ok"

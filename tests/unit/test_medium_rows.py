@@ -104,7 +104,7 @@ def test_resolve_rows_is_resolve_block_of_the_rows(seed):
     assert (q_b, d_b) == (q_a, d_a)
     np.testing.assert_array_equal(tbx, np.stack([fad, si, pid]))
     for j, (a, b) in enumerate(zip(out_a, out_b, strict=True)):
-        if j >= 4:  # pair arrays: only the pairs are written
+        if 4 <= j < 7:  # pair arrays: only the pairs are written (7: the slot bounds, whole)
             a, b = a[..., :q_a], b[..., :q_a]
         np.testing.assert_array_equal(a, b)
     for a, b in zip(links_a, links_b, strict=True):
