@@ -245,10 +245,10 @@ class CavAgent:
         """A message (any type) from ``src`` of cycle ``cycle`` arrived: ``src`` is alive and
         in range."""
         if src != self.vid:
-            heard, src, cycle = self.state.heard, int(src), int(cycle)
+            heard = self.state.heard
             last = heard.get(src)
-            if last is None or last < cycle:
-                heard[src] = max(-1, cycle)
+            if last is None or last < cycle:  # (converted only when stored)
+                heard[int(src)] = max(-1, int(cycle))
 
     def receive(self, msg: Message, t_us: int, deadline_us: int) -> None:
         """A control message arrived at ``t_us`` (its sender's deadline ``deadline_us``)."""
@@ -894,13 +894,19 @@ class _PlanMemo:
 def neighbour_of(msg: StatusBeacon, q: DensityQuantizer) -> Neighbour:
     """What a receiver records of beacon ``msg`` (densities decoded with ``q``): one frozen
     record per broadcast, shared by all its receivers (it depends on the message alone)."""
+    out: Neighbour
+    memo = msg._memo  # the memo's hit read here: one call per receiver less
+    hit = memo.get("neighbour") if memo is not None else None
+    if hit is not None and (hit[0] is q or hit[0] == q):
+        out = hit[1]
+        return out
 
     def record() -> Neighbour:
         got = msg.received(q)
         return Neighbour(msg.src, msg.cycle, got.xy, got.v, msg.role, msg.cluster,
                          msg.cells, got.rho, msg.cluster_size, got.members)
 
-    out: Neighbour = msg._memoised("neighbour", q, record)
+    out = msg._memoised("neighbour", q, record)
     return out
 
 

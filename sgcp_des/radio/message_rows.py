@@ -1,10 +1,10 @@
 """The MAC's rows of the messages table: drop causes and a buffered writer (no SimPy).
 
 One row per (message, destination) when the message is final (:mod:`~sgcp_des.radio.mac`).
-Broadcast rows are buffered and written many messages per :meth:`Table.extend` call: the
-sink's cost per call, not per row, dominated a message's cost. The buffer never hides a row
-and never reorders one: the table calls :meth:`MessageRows.write` before any read or spill
-(``Table.add_pending``), and a unicast row writes the buffer before it is added. Category
+Rows are buffered and written many messages per :meth:`Table.extend` call: the sink's cost
+per call, not per row, dominated a message's cost (a unicast message is a message of one row,
+to its destination). The buffer never hides a row and never reorders one: the table calls
+:meth:`MessageRows.write` before any read or spill (``Table.add_pending``). Category
 codes are assigned in the order writing each message at once assigns them (a batch is
 written in runs of one message type, each coded by the sink after its pending rows).
 """
@@ -72,7 +72,31 @@ class MessageRows:
         table.add_pending(self.write)
 
     def unicast(self, p: Packet, t_done: float, drop: str, fail_dst: int) -> None:
-        """The row of a unicast message (``t_done``: delivery time, us, NaN if never)."""
+        """The row of a unicast message (``t_done``: delivery time, us, NaN if never; the
+        last radio loss cause ``fail_dst`` at its destination, -1: none): buffered as a
+        message of one row to ``p.dst``, the row the sink would get from
+        :meth:`unicast_now` (its ``drop_cause`` is the same function of the three)."""
+        end = self._end
+        if end != self._pos or (drop and drop not in _DROP_INDEX):
+            # rows filled ahead of their commit (a unicast row must not go before them) or a
+            # reason outside DROP_CAUSES (coded by the sink): written as before
+            self.unicast_now(p, t_done, drop, fail_dst)
+            return
+        if end >= self.dst.size:
+            self.reserve(1)
+        self.dst[end] = p.dst
+        self.t[end] = t_done
+        self.fail[end] = fail_dst
+        self._end = end + 1
+        self._pk.append(p)
+        self._n.append(1)
+        self._drop.append(drop)
+        self._pos = end + 1
+        if self._pos >= ROW_BUFFER_ROWS:
+            self.write()
+
+    def unicast_now(self, p: Packet, t_done: float, drop: str, fail_dst: int) -> None:
+        """:meth:`unicast` written to the sink now, as one row (after the buffered rows)."""
         self.write()  # rows stay in finalisation order
         done = t_done == t_done and abs(t_done) != math.inf  # finite, without numpy
         late = bool(done and t_done > p.deadline_us)

@@ -12,7 +12,8 @@ A unicast TB that fails at its destination is handed to the HARQ entity (``on_na
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from bisect import bisect_left
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -34,6 +35,15 @@ Receiver = Callable[[Packet, int], None]
 
 _NO_GOT = np.zeros((0, 0), dtype=bool)  # single-segment broadcasts keep no segment mask
 _NO_DESTS = np.zeros((0, 0), dtype=bool)  # no destination matrix (no pool row waits for one)
+
+
+def tb_bounds(pair_tb: list[int], n_tb: int) -> list[int]:
+    """``[k]``: the first pair of TB ``k`` (``n_tb + 1`` entries, the last the pair count) of
+    the TB-major pair list ``pair_tb`` (each pair's TB, ascending): ``np.searchsorted(pair_tb,
+    np.arange(n_tb + 1))`` without numpy on a block's few pairs."""
+    if n_tb == 1 and (not pair_tb or pair_tb[-1] == 0):  # every pair is TB 0's
+        return [0, len(pair_tb)]
+    return [bisect_left(pair_tb, k) for k in range(n_tb + 1)]
 
 
 def _one_slot_block(out: SlotOutcome) -> BlockOutcome:
@@ -127,16 +137,17 @@ class Reassembly:
         if not self.receivers and self._block_broadcast(block):
             return
         tb_pairs: list[int] | None = None
+        pair_lists: list[list] = []  # the pair arrays as lists, made once per block
         tb0, slots, tbs = block.tb0.tolist(), block.slots.tolist(), block.tbs
         for b, slot in enumerate(slots):
             if not self.receivers:  # (callbacks may have changed that)
                 self.on_slot(block.outcome(b))
                 continue
             if tb_pairs is None:
-                tb_pairs = np.searchsorted(block.pair_tb, np.arange(len(tbs) + 1)).tolist()
+                tb_pairs = tb_bounds(block.pair_tb.tolist(), len(tbs))
             a, z = tb0[b], tb0[b + 1]
             self._slot_pairs(slot, tbs[a:z], block.rx, block.delivered, block.cause,
-                             tb_pairs[a:z + 1])
+                             tb_pairs[a:z + 1], pair_lists)
 
     def _block_broadcast(self, block: BlockOutcome) -> bool:
         """The per-TB path of every slot of the block in one pass
@@ -232,10 +243,12 @@ class Reassembly:
         self._slot_pairs(slot, tbs, rx_all, ok_all, cause_all, bounds)
 
     def _slot_pairs(self, slot: int, tbs: list[TB], rx_all: np.ndarray, ok_all: np.ndarray,
-                    cause_all: np.ndarray, bounds: list[int]) -> None:
+                    cause_all: np.ndarray, bounds: list[int],
+                    pair_lists: list[list] | None = None) -> None:
         """The general path of :meth:`on_slot`: the pairs of the slot's TB ``i`` are
         ``bounds[i] .. bounds[i+1]-1`` of the pair arrays (receiver radio, delivered, loss
-        cause)."""
+        cause). ``pair_lists``: empty, or the three arrays as lists (filled here when a
+        unicast TB needs them: the slots of one block share them)."""
         t_end = (slot + 1) * self.ctx.slot_us
         finals: list[MacMessage] = []
         node_of, msgs = self.ctx.node_of_idx, self.ctx.msgs
@@ -250,9 +263,16 @@ class Reassembly:
             a, b = bounds[i], bounds[i + 1]
             if not msg.unicast:
                 self.rx_broadcast(msg, tb, rx_all[a:b], ok_all[a:b], cause_all[a:b], t_end)
-            elif self.rx_unicast(msg, tb, self._at_dst(msg, rx_all, ok_all, cause_all, a, b),
-                                 t_end):
-                self.on_nack(msg, tb)
+            else:
+                # a unicast TB's few pairs are read as Python values (no numpy scalars)
+                if not pair_lists:
+                    if pair_lists is None:
+                        pair_lists = []
+                    pair_lists += (rx_all.tolist(), ok_all.tolist(), cause_all.tolist())
+                rx_l, ok_l, cause_l = pair_lists
+                if self.rx_unicast(msg, tb, self._at_dst(msg, rx_l, ok_l, cause_l, a, b),
+                                   t_end):
+                    self.on_nack(msg, tb)
             if msg.outstanding == 0 and not msg.more:
                 finals.append(msg)
         for msg in finals:
@@ -260,12 +280,13 @@ class Reassembly:
                 self.finalize(msg)
 
     @staticmethod
-    def _at_dst(msg: MacMessage, rx: np.ndarray, ok: np.ndarray, cause: np.ndarray, a: int,
-                b: int) -> bool:
+    def _at_dst(msg: MacMessage, rx: Sequence[int], ok: Sequence[bool], cause: Sequence[int],
+                a: int, b: int) -> bool:
         """Whether the pairs ``a .. b - 1`` of a unicast TB of ``msg`` delivered it at its
         destination; for a traced message, the radio cause of the last failed pair there is
         kept (``fail_dst``) for the ``drop_cause`` of its row. A unicast TB is evaluated at
-        its destination only, so there are at most a few pairs: plain Python on them."""
+        its destination only, so there are at most a few pairs: plain Python on them (the
+        pair arrays, or the same as lists)."""
         dst = msg.dst_idx
         if b == a + 1:  # the usual case: the one pair at the destination's radio
             if rx[a] != dst:
@@ -277,12 +298,12 @@ class Reassembly:
             return False
         got = False
         last_bad = -1
-        for j, r in enumerate(rx[a:b].tolist()):
-            if r == dst:
-                if ok[a + j]:
+        for j in range(a, b):
+            if rx[j] == dst:
+                if ok[j]:
                     got = True
                 else:
-                    last_bad = a + j
+                    last_bad = j
         if last_bad >= 0 and msg.traced:
             msg.fail_dst = int(cause[last_bad])
         return got
@@ -297,16 +318,19 @@ class Reassembly:
         """A unicast TB was resolved (``at_dst``: received at the destination): ACK (segment
         received; the packet delivered once all are) or NACK; returns True on a NACK the
         HARQ entity has to answer."""
+        acked = msg.acked
         seg = int(tb.seg)
-        if msg.acked[seg] or msg.lost:
+        if acked[seg] or msg.lost:
             return False
-        if msg.dst_idx >= 0 and at_dst:  # ACK
-            msg.acked[seg] = True
-            if all(msg.acked):
+        if at_dst and msg.dst_idx >= 0:  # ACK
+            acked[seg] = True
+            if all(acked):
                 msg.t_done = float(t_end)
                 msg.more = False
                 self.ctx.stats["delivered_unicast"] += 1
-                self.deliver(msg.dst_idx, msg.packet, t_end)
+                cb = self.receivers.get(msg.dst_idx)  # as deliver(), one call less
+                if cb is not None:
+                    cb(msg.packet, t_end)
             return False
         return True  # NACK (or no feedback)
 

@@ -570,13 +570,11 @@ class CooperativeMethod(Method):
         ctx = self.ctxs.get(packet.cycle)
         if kind == "point_cloud":
             msg, cloud = packet.payload
-            if ctx is None or ctx.closed or t_us > packet.deadline_us or vid not in ctx.frames:
-                self.stats["uploads_late"] += 1
+            stats = self.stats
+            if (ctx is None or ctx.closed or t_us > packet.deadline_us
+                    or (fr := ctx.frames.get(vid)) is None or vid in ctx.fused):
+                stats["uploads_late"] += 1
                 return
-            if vid in ctx.fused:
-                self.stats["uploads_late"] += 1
-                return
-            fr = ctx.frames[vid]
             if isinstance(cloud, payload.EncodedCloud) and cloud.sliced:
                 # decoded with the consecutive segments of its upload, at the fusion
                 n_points = cloud.n_points
@@ -585,8 +583,8 @@ class CooperativeMethod(Method):
                 n_points = len(cloud)
             fr.uploads.append(cloud)
             fr.upload_cells.append(msg.cells)
-            self.stats["uploads_received"] += 1
-            self.stats["upload_points_received"] += n_points
+            stats["uploads_received"] += 1
+            stats["upload_points_received"] += n_points
         elif kind == "detections":
             _, dets = packet.payload
             if ctx is None or ctx.closed or vid not in ctx.frames:
