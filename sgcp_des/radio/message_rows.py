@@ -185,7 +185,7 @@ class MessageRows:
 
     def _extend(self, pk: list[Packet], n: list[int], drop: list[str], dst: np.ndarray,
                 t: np.ndarray, fail: np.ndarray) -> None:
-        """One extend for broadcast messages of one type (scalars broadcast by the sink: the
+        """One extend for buffered messages of one type (scalars broadcast by the sink: the
         message type becomes one category code, given after the sink's pending rows)."""
         p = pk[0]
         lut = self._lut
@@ -198,22 +198,18 @@ class MessageRows:
                               cycle=int(p.cycle), late=np.isfinite(t) & (t > p.deadline_us),
                               deadline_us=int(p.deadline_us), drop_cause=codes)
             return
-        # each per-message column: one repeat of its values by the messages' row counts
-        counts = np.array(n, dtype=np.int64)
-
-        def rep(values: list[int]) -> np.ndarray:
-            return np.repeat(np.asarray(values, dtype=np.int64), counts)
-
+        # the per-message columns: one repeat, by the messages' row counts, of a (column,
+        # message) array built in one pass over the messages (each column a contiguous row)
+        per_msg = np.array([(q.msg_id, q.src, q.size_bytes, q.t_created_us, q.cycle,
+                             q.deadline_us, _DROP_INDEX[d] if d else -1)
+                            for q, d in zip(pk, drop, strict=True)], dtype=np.int64)
+        msg_id, src, size, created, cycle, deadline, reason = np.repeat(
+            per_msg.T, np.array(n, dtype=np.int64), axis=1)
         delivered = np.isfinite(t)
         # drop_cause_index of every message at once: its reason, else the radio cause
-        reason = rep([_DROP_INDEX[d] if d else -1 for d in drop])
         lost = np.where(reason >= 0, reason, _RADIO_DROP[fail])
         codes = lut[np.where(delivered, _DROP_INDEX["delivered"], lost)]
-        deadline = rep([q.deadline_us for q in pk])
-        self.table.extend(msg_id=rep([q.msg_id for q in pk]), msg_type=str(p.msg_type),
-                          src=rep([q.src for q in pk]), dst=dst,
-                          bytes=rep([q.size_bytes for q in pk]),
-                          t_created_us=rep([q.t_created_us for q in pk]),
-                          t_delivered_us=t, cycle=rep([q.cycle for q in pk]),
+        self.table.extend(msg_id=msg_id, msg_type=str(p.msg_type), src=src, dst=dst,
+                          bytes=size, t_created_us=created, t_delivered_us=t, cycle=cycle,
                           late=delivered & (t > deadline), deadline_us=deadline,
                           drop_cause=codes)

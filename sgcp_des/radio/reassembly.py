@@ -12,8 +12,8 @@ A unicast TB that fails at its destination is handed to the HARQ entity (``on_na
 
 from __future__ import annotations
 
-from bisect import bisect_left
 from collections.abc import Callable, Sequence
+from itertools import accumulate
 
 import numpy as np
 
@@ -43,7 +43,10 @@ def tb_bounds(pair_tb: list[int], n_tb: int) -> list[int]:
     np.arange(n_tb + 1))`` without numpy on a block's few pairs."""
     if n_tb == 1 and (not pair_tb or pair_tb[-1] == 0):  # every pair is TB 0's
         return [0, len(pair_tb)]
-    return [bisect_left(pair_tb, k) for k in range(n_tb + 1)]
+    ends = [0] * (n_tb + 1)  # pairs per TB, then their running sums (a pass, no bisection)
+    for k in pair_tb:
+        ends[k + 1] += 1
+    return list(accumulate(ends))
 
 
 def _one_slot_block(out: SlotOutcome) -> BlockOutcome:
