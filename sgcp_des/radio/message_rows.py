@@ -1,12 +1,13 @@
 """The MAC's rows of the messages table: drop causes and a buffered writer (no SimPy).
 
 One row per (message, destination) when the message is final (:mod:`~sgcp_des.radio.mac`).
-Rows are buffered and written many messages per :meth:`Table.extend` call: the sink's cost
-per call, not per row, dominated a message's cost (a unicast message is a message of one row,
-to its destination). The buffer never hides a row and never reorders one: the table calls
-:meth:`MessageRows.write` before any read or spill (``Table.add_pending``). Category
-codes are assigned in the order writing each message at once assigns them (a batch is
-written in runs of one message type, each coded by the sink after its pending rows).
+Broadcast rows are buffered and written many messages per :meth:`Table.extend` call: the
+sink's cost per call, not per row, dominated a message's cost. The buffer never hides a row
+and never reorders one: the table calls :meth:`MessageRows.write` before any read or spill
+(``Table.add_pending``), and a unicast row writes the buffer before it is added. A batch is
+one extend, its message types given as their category codes; a batch with a type new to the
+table is written in runs of one type, each coded by the sink after its pending rows (the
+codes writing each message at once assigns).
 """
 
 from __future__ import annotations
@@ -72,31 +73,7 @@ class MessageRows:
         table.add_pending(self.write)
 
     def unicast(self, p: Packet, t_done: float, drop: str, fail_dst: int) -> None:
-        """The row of a unicast message (``t_done``: delivery time, us, NaN if never; the
-        last radio loss cause ``fail_dst`` at its destination, -1: none): buffered as a
-        message of one row to ``p.dst``, the row the sink would get from
-        :meth:`unicast_now` (its ``drop_cause`` is the same function of the three)."""
-        end = self._end
-        if end != self._pos or (drop and drop not in _DROP_INDEX):
-            # rows filled ahead of their commit (a unicast row must not go before them) or a
-            # reason outside DROP_CAUSES (coded by the sink): written as before
-            self.unicast_now(p, t_done, drop, fail_dst)
-            return
-        if end >= self.dst.size:
-            self.reserve(1)
-        self.dst[end] = p.dst
-        self.t[end] = t_done
-        self.fail[end] = fail_dst
-        self._end = end + 1
-        self._pk.append(p)
-        self._n.append(1)
-        self._drop.append(drop)
-        self._pos = end + 1
-        if self._pos >= ROW_BUFFER_ROWS:
-            self.write()
-
-    def unicast_now(self, p: Packet, t_done: float, drop: str, fail_dst: int) -> None:
-        """:meth:`unicast` written to the sink now, as one row (after the buffered rows)."""
+        """The row of a unicast message (``t_done``: delivery time, us, NaN if never)."""
         self.write()  # rows stay in finalisation order
         done = t_done == t_done and abs(t_done) != math.inf  # finite, without numpy
         late = bool(done and t_done > p.deadline_us)
@@ -162,7 +139,8 @@ class MessageRows:
         self.commit(p, drop, n)
 
     def write(self) -> None:
-        """Write the buffered broadcast rows, in order, one extend per run of one type."""
+        """Write the buffered broadcast rows, in order, in one extend (per run of one type
+        when a type is new to the table)."""
         pk = self._pk
         if not pk:
             return
@@ -175,21 +153,37 @@ class MessageRows:
         self._pos, self._end = 0, end - rows
         if self._lut is None:
             self._lut = self.table.category_lut("drop_cause", DROP_CAUSES)
+        vocab = self.table.vocabulary("msg_type")
+        type_code: dict[str, int] = {}
+        for q in pk:
+            if q.msg_type not in type_code:
+                code = vocab.get(q.msg_type)
+                if code is None:
+                    break
+                type_code[q.msg_type] = code
+        else:  # every type has its code: one extend
+            self._extend(pk, n, drop, dst, t, fail, type_code)
+            return
+        # a type new to the table: one extend per run of one type, each coded by the sink
+        # after its pending rows (the codes writing each message at once gives)
         start = r0 = 0
         for k in range(1, len(pk) + 1):
             if k == len(pk) or pk[k].msg_type != pk[start].msg_type:
                 r1 = r0 + sum(n[start:k])
                 self._extend(pk[start:k], n[start:k], drop[start:k], dst[r0:r1], t[r0:r1],
-                             fail[r0:r1])
+                             fail[r0:r1], None)
                 start, r0 = k, r1
 
     def _extend(self, pk: list[Packet], n: list[int], drop: list[str], dst: np.ndarray,
-                t: np.ndarray, fail: np.ndarray) -> None:
-        """One extend for buffered messages of one type (scalars broadcast by the sink: the
-        message type becomes one category code, given after the sink's pending rows)."""
+                t: np.ndarray, fail: np.ndarray, type_code: dict[str, int] | None) -> None:
+        """One extend for buffered messages (``n[i]`` rows each; scalars broadcast by the
+        sink): messages of one type (its name given, coded by the sink), or of the types
+        whose codes ``type_code`` holds (given as codes per row)."""
         p = pk[0]
         lut = self._lut
         assert lut is not None
+        if type_code is not None and len(type_code) == 1:
+            type_code = None  # one type: its name, one constant column
         if len(pk) == 1:
             codes = lut[drop_cause_index(drop[0], np.isfinite(t), fail)]
             self.table.extend(msg_id=int(p.msg_id), msg_type=str(p.msg_type), src=int(p.src),
@@ -200,16 +194,20 @@ class MessageRows:
             return
         # the per-message columns: one repeat, by the messages' row counts, of a (column,
         # message) array built in one pass over the messages (each column a contiguous row)
+        codes_of = type_code or {}
         per_msg = np.array([(q.msg_id, q.src, q.size_bytes, q.t_created_us, q.cycle,
-                             q.deadline_us, _DROP_INDEX[d] if d else -1)
+                             q.deadline_us, _DROP_INDEX[d] if d else -1,
+                             codes_of.get(q.msg_type, -1))
                             for q, d in zip(pk, drop, strict=True)], dtype=np.int64)
-        msg_id, src, size, created, cycle, deadline, reason = np.repeat(
+        msg_id, src, size, created, cycle, deadline, reason, type_codes = np.repeat(
             per_msg.T, np.array(n, dtype=np.int64), axis=1)
+        msg_type: str | np.ndarray = (str(p.msg_type) if type_code is None
+                                      else type_codes.astype(np.int16))
         delivered = np.isfinite(t)
         # drop_cause_index of every message at once: its reason, else the radio cause
         lost = np.where(reason >= 0, reason, _RADIO_DROP[fail])
         codes = lut[np.where(delivered, _DROP_INDEX["delivered"], lost)]
-        self.table.extend(msg_id=msg_id, msg_type=str(p.msg_type), src=src, dst=dst,
+        self.table.extend(msg_id=msg_id, msg_type=msg_type, src=src, dst=dst,
                           bytes=size, t_created_us=created, t_delivered_us=t, cycle=cycle,
                           late=delivered & (t > deadline), deadline_us=deadline,
                           drop_cause=codes)

@@ -1,6 +1,6 @@
 """The receive path's cheaper steps against the formulations they replace: a block's TB
-bounds, a unicast TB's destination test on lists, unicast message rows buffered with the
-broadcast ones, and the receiver-side memo hits of the protocol."""
+bounds, a unicast TB's destination test on lists, message-row batches of many types in one
+extend, and the receiver-side steps of the protocol (memo hits, ``hear``)."""
 
 from __future__ import annotations
 
@@ -50,76 +50,81 @@ def test_unicast_destination_test_on_lists_is_that_on_arrays(seed, n, dst, trace
     assert type(got[1][1]) is int
 
 
-def _drive(rows: MessageRows, table, seed: int, n_msgs: int, now: bool) -> None:
-    """Unicast and broadcast messages in a random order (types, drop reasons, delivery
-    times, loss causes), ``now``: unicast rows through :meth:`MessageRows.unicast_now`
-    (the reference), with reads of the table in between."""
+def _drive(rows: MessageRows, table, seed: int, n_msgs: int, types: list[str],
+           each: bool) -> None:
+    """Unicast and broadcast messages of ``types`` in a random order (drop reasons, delivery
+    times, loss causes) and reads of the table in between; ``each``: the buffer written
+    after every message (the reference: each message written at once)."""
     rng = np.random.default_rng(seed)
     for k in range(n_msgs):
-        typ = ["beacon", "point_cloud", "grant", "odd_type"][int(rng.integers(4))]
-        unicast = rng.random() < 0.6
+        typ = types[int(rng.integers(len(types)))]
+        unicast = rng.random() < 0.3
         p = Packet(msg_id=k, msg_type=typ, src=int(rng.integers(5)),
                    dst=int(rng.integers(5, 9)) if unicast else BROADCAST,
                    size_bytes=100 + k, t_created_us=1000 * k, deadline_us=1000 * k + 500,
-                   cycle=k // 10)
-        drop = ["", "", "", "deadline", "node_left", "end_of_run", "odd_reason"][
-            int(rng.integers(7))]
+                   cycle=k // 10 - 1)
+        drop = ["", "", "", "deadline", "node_left", "end_of_run"][int(rng.integers(6))]
         if unicast:
             t_done = [math.nan, float(1000 * k + 300), float(1000 * k + 800)][
                 int(rng.integers(3))]
-            fail = int(rng.integers(-1, 5))
-            (rows.unicast_now if now else rows.unicast)(p, t_done, drop, fail)
+            rows.unicast(p, t_done, drop, int(rng.integers(-1, 5)))
         else:
-            if drop == "odd_reason":
-                drop = ""
             n = int(rng.integers(0, 4))
             dst = np.arange(n, dtype=np.int64) + 10
             t = np.where(rng.random(n) < 0.5, 1000.0 * k + rng.integers(0, 900, n), np.nan)
-            fail_b = rng.integers(-1, 5, n).astype(np.int16)
             if n:
-                rows.broadcast(p, dst, t, drop, fail_b)
-        if rng.random() < 0.05:  # a read in the middle writes the buffer first
+                rows.broadcast(p, dst, t, drop, rng.integers(-1, 5, n).astype(np.int16))
+        if each:
+            rows.write()
+        if rng.random() < 0.03:  # a read in the middle writes the buffer first
             table.frame()
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
+@pytest.mark.parametrize("types", [["beacon", "point_cloud", "grant", "density_claim"],
+                                   ["beacon", "cam", "grant", "cpm"], ["beacon"]])
 @pytest.mark.parametrize("small", [False, True])
-def test_buffered_unicast_rows_are_the_rows_written_at_once(monkeypatch, seed, small):
-    """Unicast rows buffered as messages of one row: the same rows, order, dtypes and
-    values as writing each unicast row to the sink at once (the reference), with broadcast
-    rows, reads, reasons outside DROP_CAUSES and (``small``) a buffer written often."""
+def test_batched_rows_are_the_rows_of_writing_each_message_at_once(monkeypatch, seed, types,
+                                                                   small):
+    """A batch of several message types written in one extend (codes per row) or, with a
+    type new to the table (``cam``, ``cpm``), in runs of one type: the same rows, order,
+    dtypes, values and category vocabularies as writing every message at once, with
+    unicast rows, reads and (``small``) a buffer written often."""
     from sgcp_des.radio import message_rows
 
     if small:
         monkeypatch.setattr(message_rows, "ROW_BUFFER_ROWS", 4)
-    frames = []
-    for now in (True, False):
+    frames, vocabs = [], []
+    for each in (True, False):
         table = TraceSinks("full")["messages"]
         rows = MessageRows(table)
-        _drive(rows, table, seed, 300, now)
+        _drive(rows, table, seed, 300, types, each)
         frames.append(table.frame())
+        vocabs.append(table.categories("msg_type"))
     ref, got = frames
     assert len(ref) > 100
     assert list(got.dtypes) == list(ref.dtypes)
     assert got.astype(str).equals(ref.astype(str))
+    assert vocabs[0] == vocabs[1]
 
 
-def test_buffered_unicast_row_by_hand():
-    """One unicast row: delivered late, its drop cause ``delivered``; one lost at the
-    destination by a collision (cause 4), no MAC reason: ``collision``."""
+def test_mixed_batch_by_hand():
+    """Two broadcasts of two types and one with a drop reason, written in one extend: types,
+    destinations and drop causes row by row."""
     table = TraceSinks("full")["messages"]
     rows = MessageRows(table)
-    p = Packet(msg_id=1, msg_type="grant", src=2, dst=3, size_bytes=50, t_created_us=0,
-               deadline_us=100, cycle=0)
-    rows.unicast(p, 150.0, "", -1)
-    q = Packet(msg_id=2, msg_type="grant", src=2, dst=4, size_bytes=50, t_created_us=0,
-               deadline_us=100, cycle=0)
-    rows.unicast(q, math.nan, "", 4)
-    assert table.count == 0  # buffered
+    for k, typ in enumerate(("beacon", "density_claim", "beacon")):
+        p = Packet(msg_id=k, msg_type=typ, src=1, dst=BROADCAST, size_bytes=50,
+                   t_created_us=0, deadline_us=100, cycle=0)
+        rows.broadcast(p, np.array([10 + k, 20 + k]), np.array([50.0, np.nan]),
+                       "deadline" if k == 2 else "", np.array([-1, 4], dtype=np.int16))
     df = table.frame()
-    assert df["dst"].tolist() == [3, 4]
-    assert df["late"].tolist() == [True, False]
-    assert df["drop_cause"].astype(str).tolist() == ["delivered", "collision"]
+    assert df["msg_type"].astype(str).tolist() == ["beacon"] * 2 + ["density_claim"] * 2 + [
+        "beacon"] * 2
+    assert df["dst"].tolist() == [10, 20, 11, 21, 12, 22]
+    assert df["msg_id"].tolist() == [0, 0, 1, 1, 2, 2]
+    assert df["drop_cause"].astype(str).tolist() == ["delivered", "collision"] * 2 + [
+        "delivered", "deadline"]
     assert DROP_CAUSES[int(drop_cause_index("", np.array([False]), np.array([4]))[0])] == \
         "collision"
 
