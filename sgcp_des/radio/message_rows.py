@@ -192,15 +192,18 @@ class MessageRows:
                               cycle=int(p.cycle), late=np.isfinite(t) & (t > p.deadline_us),
                               deadline_us=int(p.deadline_us), drop_cause=codes)
             return
-        # the per-message columns: one repeat, by the messages' row counts, of a (column,
-        # message) array built in one pass over the messages (each column a contiguous row)
+        # the per-message columns: repeats, by the messages' row counts, of a (message,
+        # column) array built in one pass over the messages; the six columns the sink keeps
+        # are rows of one array of their own (the two read here only are not kept with them)
         codes_of = type_code or {}
         per_msg = np.array([(q.msg_id, q.src, q.size_bytes, q.t_created_us, q.cycle,
                              q.deadline_us, _DROP_INDEX[d] if d else -1,
                              codes_of.get(q.msg_type, -1))
                             for q, d in zip(pk, drop, strict=True)], dtype=np.int64)
-        msg_id, src, size, created, cycle, deadline, reason, type_codes = np.repeat(
-            per_msg.T, np.array(n, dtype=np.int64), axis=1)
+        counts = np.array(n, dtype=np.int64)
+        msg_id, src, size, created, cycle, deadline = np.repeat(per_msg[:, :6].T, counts,
+                                                                axis=1)
+        reason, type_codes = np.repeat(per_msg[:, 6:].T, counts, axis=1)
         msg_type: str | np.ndarray = (str(p.msg_type) if type_code is None
                                       else type_codes.astype(np.int16))
         delivered = np.isfinite(t)

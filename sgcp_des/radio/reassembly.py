@@ -161,10 +161,12 @@ class Reassembly:
         slot. Returns False, having changed nothing, otherwise."""
         tbs = block.tbs
         msgs = self.ctx.msgs
-        found = [msgs.get(tb.packet) for tb in tbs]
-        for msg in found:
+        found: list[MacMessage | None] = []
+        for tb in tbs:  # (nothing is changed before every TB is looked up)
+            msg = msgs.get(tb.packet)
             if msg is not None and not msg.finalized and (msg.unicast or msg.got is not None):
                 return False
+            found.append(msg)
         n = len(tbs)
         if self._per_tb.shape[1] < n:
             self._scratch_per_tb(2 * n)
@@ -214,11 +216,18 @@ class Reassembly:
             return True
         rows.fill(k)
         counts = self._counts_s[:len(block.tbs)].tolist()
-        self._free += [msg.row for _, msg in finals]
+        free = self._free
+        packets: list[Packet] = []  # the final messages with rows, their drops and counts
+        drops: list[str] = []
+        done: list[int] = []
+        for i, msg in finals:
+            free.append(msg.row)
+            if c := counts[i]:
+                packets.append(msg.packet)
+                drops.append(msg.drop)
+                done.append(c)
         if k:
-            done = [(msg, c) for i, msg in finals if (c := counts[i])]
-            rows.commit_many([m.packet for m, _ in done], [m.drop for m, _ in done],
-                             [c for _, c in done])
+            rows.commit_many(packets, drops, done)
         return True
 
     def on_slot(self, outcome: SlotOutcome) -> None:
