@@ -4,9 +4,10 @@ One row per (message, destination) when the message is final (:mod:`~sgcp_des.ra
 Broadcast rows are buffered and written many messages per :meth:`Table.extend` call: the
 sink's cost per call, not per row, dominated a message's cost. The buffer never hides a row
 and never reorders one: the table calls :meth:`MessageRows.write` before any read or spill
-(``Table.add_pending``), and a unicast row writes the buffer before it is added. Category
-codes are assigned in the order writing each message at once assigns them (a batch is
-written in runs of one message type, each coded by the sink after its pending rows).
+(``Table.add_pending``), and a unicast row writes the buffer before it is added. A batch is
+one extend, its message types given as their category codes; a batch with a type new to the
+table is written in runs of one type, each coded by the sink after its pending rows (the
+codes writing each message at once assigns).
 """
 
 from __future__ import annotations
@@ -138,7 +139,8 @@ class MessageRows:
         self.commit(p, drop, n)
 
     def write(self) -> None:
-        """Write the buffered broadcast rows, in order, one extend per run of one type."""
+        """Write the buffered broadcast rows, in order, in one extend (per run of one type
+        when a type is new to the table)."""
         pk = self._pk
         if not pk:
             return
@@ -151,21 +153,37 @@ class MessageRows:
         self._pos, self._end = 0, end - rows
         if self._lut is None:
             self._lut = self.table.category_lut("drop_cause", DROP_CAUSES)
+        vocab = self.table.vocabulary("msg_type")
+        type_code: dict[str, int] = {}
+        for q in pk:
+            if q.msg_type not in type_code:
+                code = vocab.get(q.msg_type)
+                if code is None:
+                    break
+                type_code[q.msg_type] = code
+        else:  # every type has its code: one extend
+            self._extend(pk, n, drop, dst, t, fail, type_code)
+            return
+        # a type new to the table: one extend per run of one type, each coded by the sink
+        # after its pending rows (the codes writing each message at once gives)
         start = r0 = 0
         for k in range(1, len(pk) + 1):
             if k == len(pk) or pk[k].msg_type != pk[start].msg_type:
                 r1 = r0 + sum(n[start:k])
                 self._extend(pk[start:k], n[start:k], drop[start:k], dst[r0:r1], t[r0:r1],
-                             fail[r0:r1])
+                             fail[r0:r1], None)
                 start, r0 = k, r1
 
     def _extend(self, pk: list[Packet], n: list[int], drop: list[str], dst: np.ndarray,
-                t: np.ndarray, fail: np.ndarray) -> None:
-        """One extend for broadcast messages of one type (scalars broadcast by the sink: the
-        message type becomes one category code, given after the sink's pending rows)."""
+                t: np.ndarray, fail: np.ndarray, type_code: dict[str, int] | None) -> None:
+        """One extend for buffered messages (``n[i]`` rows each; scalars broadcast by the
+        sink): messages of one type (its name given, coded by the sink), or of the types
+        whose codes ``type_code`` holds (given as codes per row)."""
         p = pk[0]
         lut = self._lut
         assert lut is not None
+        if type_code is not None and len(type_code) == 1:
+            type_code = None  # one type: its name, one constant column
         if len(pk) == 1:
             codes = lut[drop_cause_index(drop[0], np.isfinite(t), fail)]
             self.table.extend(msg_id=int(p.msg_id), msg_type=str(p.msg_type), src=int(p.src),
@@ -174,22 +192,25 @@ class MessageRows:
                               cycle=int(p.cycle), late=np.isfinite(t) & (t > p.deadline_us),
                               deadline_us=int(p.deadline_us), drop_cause=codes)
             return
-        # each per-message column: one repeat of its values by the messages' row counts
+        # the per-message columns: repeats, by the messages' row counts, of a (message,
+        # column) array built in one pass over the messages; the six columns the sink keeps
+        # are rows of one array of their own (the two read here only are not kept with them)
+        codes_of = type_code or {}
+        per_msg = np.array([(q.msg_id, q.src, q.size_bytes, q.t_created_us, q.cycle,
+                             q.deadline_us, _DROP_INDEX[d] if d else -1,
+                             codes_of.get(q.msg_type, -1))
+                            for q, d in zip(pk, drop, strict=True)], dtype=np.int64)
         counts = np.array(n, dtype=np.int64)
-
-        def rep(values: list[int]) -> np.ndarray:
-            return np.repeat(np.asarray(values, dtype=np.int64), counts)
-
+        msg_id, src, size, created, cycle, deadline = np.repeat(per_msg[:, :6].T, counts,
+                                                                axis=1)
+        reason, type_codes = np.repeat(per_msg[:, 6:].T, counts, axis=1)
+        msg_type: str | np.ndarray = (str(p.msg_type) if type_code is None
+                                      else type_codes.astype(np.int16))
         delivered = np.isfinite(t)
         # drop_cause_index of every message at once: its reason, else the radio cause
-        reason = rep([_DROP_INDEX[d] if d else -1 for d in drop])
         lost = np.where(reason >= 0, reason, _RADIO_DROP[fail])
         codes = lut[np.where(delivered, _DROP_INDEX["delivered"], lost)]
-        deadline = rep([q.deadline_us for q in pk])
-        self.table.extend(msg_id=rep([q.msg_id for q in pk]), msg_type=str(p.msg_type),
-                          src=rep([q.src for q in pk]), dst=dst,
-                          bytes=rep([q.size_bytes for q in pk]),
-                          t_created_us=rep([q.t_created_us for q in pk]),
-                          t_delivered_us=t, cycle=rep([q.cycle for q in pk]),
+        self.table.extend(msg_id=msg_id, msg_type=msg_type, src=src, dst=dst,
+                          bytes=size, t_created_us=created, t_delivered_us=t, cycle=cycle,
                           late=delivered & (t > deadline), deadline_us=deadline,
                           drop_cause=codes)
