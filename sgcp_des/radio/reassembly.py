@@ -37,6 +37,11 @@ _NO_GOT = np.zeros((0, 0), dtype=bool)  # single-segment broadcasts keep no segm
 _NO_DESTS = np.zeros((0, 0), dtype=bool)  # no destination matrix (no pool row waits for one)
 
 
+#: a block of at most this many pairs has its TB bounds counted and its pair arrays read as
+#: lists in Python; a larger one (a dense scene's broadcasts) is left to numpy
+FEW_PAIRS = 256
+
+
 def tb_bounds(pair_tb: list[int], n_tb: int) -> list[int]:
     """``[k]``: the first pair of TB ``k`` (``n_tb + 1`` entries, the last the pair count) of
     the TB-major pair list ``pair_tb`` (each pair's TB, ascending): ``np.searchsorted(pair_tb,
@@ -147,7 +152,9 @@ class Reassembly:
                 self.on_slot(block.outcome(b))
                 continue
             if tb_pairs is None:
-                tb_pairs = tb_bounds(block.pair_tb.tolist(), len(tbs))
+                pt = block.pair_tb
+                tb_pairs = (tb_bounds(pt.tolist(), len(tbs)) if pt.size <= FEW_PAIRS else
+                            np.searchsorted(pt, np.arange(len(tbs) + 1)).tolist())
             a, z = tb0[b], tb0[b + 1]
             self._slot_pairs(slot, tbs[a:z], block.rx, block.delivered, block.cause,
                              tb_pairs[a:z + 1], pair_lists)
@@ -276,14 +283,19 @@ class Reassembly:
             if not msg.unicast:
                 self.rx_broadcast(msg, tb, rx_all[a:b], ok_all[a:b], cause_all[a:b], t_end)
             else:
-                # a unicast TB's few pairs are read as Python values (no numpy scalars)
-                if not pair_lists:
-                    if pair_lists is None:
-                        pair_lists = []
-                    pair_lists += (rx_all.tolist(), ok_all.tolist(), cause_all.tolist())
-                rx_l, ok_l, cause_l = pair_lists
-                if self.rx_unicast(msg, tb, self._at_dst(msg, rx_l, ok_l, cause_l, a, b),
-                                   t_end):
+                # a unicast TB's few pairs are read as Python values (no numpy scalars): the
+                # pair arrays of a short block once (its slots share them), else the TB's own
+                if rx_all.size > FEW_PAIRS:
+                    at_dst = self._at_dst(msg, rx_all[a:b].tolist(), ok_all[a:b].tolist(),
+                                          cause_all[a:b].tolist(), 0, b - a)
+                else:
+                    if not pair_lists:
+                        if pair_lists is None:
+                            pair_lists = []
+                        pair_lists += (rx_all.tolist(), ok_all.tolist(), cause_all.tolist())
+                    rx_l, ok_l, cause_l = pair_lists
+                    at_dst = self._at_dst(msg, rx_l, ok_l, cause_l, a, b)
+                if self.rx_unicast(msg, tb, at_dst, t_end):
                     self.on_nack(msg, tb)
             if msg.outstanding == 0 and not msg.more:
                 finals.append(msg)

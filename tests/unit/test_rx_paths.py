@@ -174,3 +174,19 @@ def test_hear_keeps_the_latest_cycle_of_each_sender(events):
         _hear_reference(ref, 2, s, c)
     assert agent.state.heard == ref
     assert all(type(k) is int and type(v) is int for k, v in agent.state.heard.items())
+
+
+def test_large_blocks_take_the_numpy_bounds_and_the_tb_slices(monkeypatch) -> None:
+    """With every block counted as large (``FEW_PAIRS`` 0: the TB bounds by
+    ``np.searchsorted``, each unicast TB reading its own slice of the pair arrays) the SGCP
+    reference case gives its reference tables."""
+    import json
+
+    from sgcp_des.radio import reassembly
+    from tests.perf.test_reference_hashes import CASES, REF, run_hashes
+
+    ref = json.loads(REF.read_text()) if REF.exists() else {}
+    if "sgcp-intersection" not in ref:
+        pytest.skip("no reference hashes recorded")
+    monkeypatch.setattr(reassembly, "FEW_PAIRS", 0)
+    assert run_hashes(*CASES["sgcp-intersection"]) == ref["sgcp-intersection"]
