@@ -123,13 +123,16 @@ def test_unicast_destination_test_matches_the_numpy_steps(seed, n, dst, traced):
         fail_dst = -1
 
     Msg.traced = traced
-    msg = Msg()
-    got = Reassembly._at_dst(msg, rx, ok, cause, a, b)
     r, o, c = rx[a:b], ok[a:b], cause[a:b]
-    assert got == (dst >= 0 and bool(o[r == dst].any()))
     at_dst = ~o & (r == dst)
     expect = int(c[at_dst][-1]) if traced and at_dst.any() else -1
-    assert msg.fail_dst == expect
+    # on the pair arrays and on them as lists (as a block reads them), the same answers
+    for pairs in ((rx, ok, cause), (rx.tolist(), ok.tolist(), cause.tolist())):
+        msg = Msg()
+        got = Reassembly._at_dst(msg, *pairs, a, b)
+        assert got == (dst >= 0 and bool(o[r == dst].any()))
+        assert msg.fail_dst == expect
+        assert type(msg.fail_dst) is int
 
 
 def test_category_lut_assigns_codes_as_one_lookup_per_name():

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from sgcp_des.protocol.agent import CavAgent, neighbour_of
 from sgcp_des.protocol.messages import DensityQuantizer, StatusBeacon
 from sgcp_des.radio.message_rows import DROP_CAUSES, MessageRows, drop_cause_index
-from sgcp_des.radio.reassembly import Reassembly, tb_bounds
+from sgcp_des.radio.reassembly import tb_bounds
 from sgcp_des.radio.types import BROADCAST, Packet
 from sgcp_des.trace import TraceSinks
 
@@ -28,26 +28,6 @@ def test_tb_bounds_is_searchsorted(counts):
     pair_tb = np.repeat(np.arange(len(counts)), counts).astype(np.int64)
     want = np.searchsorted(pair_tb, np.arange(len(counts) + 1)).tolist()
     assert tb_bounds(pair_tb.tolist(), len(counts)) == want
-
-
-@settings(max_examples=100, deadline=None)
-@given(seed=st.integers(0, 2**31 - 1), n=st.integers(0, 6), dst=st.integers(-1, 4),
-       traced=st.booleans())
-def test_unicast_destination_test_on_lists_is_that_on_arrays(seed, n, dst, traced):
-    """:meth:`Reassembly._at_dst` on the pair lists gives what it gives on the arrays: the
-    same answer and the same ``fail_dst``."""
-    rng = np.random.default_rng(seed)
-    pad = int(rng.integers(0, 3))
-    rx = rng.integers(0, 5, n + 2 * pad).astype(np.int64)
-    ok = rng.random(n + 2 * pad) < 0.5
-    cause = rng.integers(1, 6, n + 2 * pad).astype(np.int8)
-    a, b = pad, pad + n
-    got = []
-    for args in ((rx, ok, cause), (rx.tolist(), ok.tolist(), cause.tolist())):
-        msg = SimpleNamespace(dst_idx=dst, fail_dst=-1, traced=traced)
-        got.append((Reassembly._at_dst(msg, *args, a, b), msg.fail_dst))
-    assert got[0] == got[1]
-    assert type(got[1][1]) is int
 
 
 def _drive(rows: MessageRows, table, seed: int, n_msgs: int, types: list[str],
