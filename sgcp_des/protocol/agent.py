@@ -904,9 +904,8 @@ def neighbour_of(msg: StatusBeacon, q: DensityQuantizer) -> Neighbour:
     """What a receiver records of beacon ``msg`` (densities decoded with ``q``): one frozen
     record per broadcast, shared by all its receivers (it depends on the message alone)."""
     out: Neighbour
-    memo = msg._memo  # the memo's hit read here: one call per receiver less
-    hit = memo.get("neighbour") if memo is not None else None
-    if hit is not None and (hit[0] is q or hit[0] == q):
+    hit = msg.memo_hit("neighbour", q)  # (every receiver but the first: no closure to build)
+    if hit is not None:
         out = hit[1]
         return out
 

@@ -247,13 +247,10 @@ class LinkBudget:
 
 def link_adaptation_table(phy: Phy) -> tuple[np.ndarray, np.ndarray]:
     """``(thr_db, tb_bytes)`` (n_mcs, K + 1) of ``phy``: the decoding threshold (dB) and the
-    TB bytes of every MCS and width (column 0: +inf and 0, never used), the tables
-    :func:`planned_links` reads."""
-    K = int(phy.n_subch)
-    thr = np.full((int(phy.max_mcs) + 1, K + 1), np.inf)
-    thr[:, 1:] = phy.threshold_db(np.arange(int(phy.max_mcs) + 1)[:, None],
-                                  np.arange(1, K + 1)[None, :])
-    return thr, np.ascontiguousarray(phy.tb_bytes_table, dtype=np.int64)
+    TB bytes of every MCS and width (column 0 unused), the tables :func:`planned_links`
+    reads (:attr:`Phy.threshold_db_table`, :attr:`Phy.tb_bytes_table`)."""
+    return (np.ascontiguousarray(phy.threshold_db_table),
+            np.ascontiguousarray(phy.tb_bytes_table, dtype=np.int64))
 
 
 @njit(cache=True)

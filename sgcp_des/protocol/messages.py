@@ -267,17 +267,27 @@ class Message:
         for name, dtype in self.ARRAYS.items():
             object.__setattr__(self, name, _frozen_array(getattr(self, name), dtype))
 
+    def memo_hit(self, name: str, q: DensityQuantizer) -> tuple[DensityQuantizer, Any] | None:
+        """The stored ``(quantiser, value)`` of :meth:`_memoised` ``name`` when it holds the
+        value for ``q``, else None (for a caller that would otherwise build ``compute`` in
+        vain)."""
+        memo = self._memo
+        hit = memo.get(name) if memo is not None else None
+        if hit is not None and (hit[0] is q or hit[0] == q):
+            return hit
+        return None
+
     def _memoised(self, name: str, q: DensityQuantizer, compute: Any) -> Any:
         """``compute()`` once per ``name`` and quantiser ``q``: a message is immutable and one
         object reaches all its receivers, so what they decode of it is computed once
         (read-only results)."""
+        hit = self.memo_hit(name, q)
+        if hit is not None:
+            return hit[1]
         memo = self._memo
         if memo is None:
             memo = {}
             object.__setattr__(self, "_memo", memo)
-        hit = memo.get(name)
-        if hit is not None and (hit[0] is q or hit[0] == q):
-            return hit[1]
         out = compute()
         memo[name] = (q, out)
         return out

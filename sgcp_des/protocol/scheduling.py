@@ -509,7 +509,8 @@ def perception_scores(leader: int, members: np.ndarray, rho: np.ndarray, sens: n
     arr = np.asarray(members, dtype=np.int64)
     ml = arr.tolist()
     m: np.ndarray | slice = arr
-    if ml and ml == list(range(ml[0], ml[0] + len(ml))):
+    if (arr.ndim == 1 and ml and 0 <= ml[0] and ml[-1] < rho.shape[0]
+            and ml == list(range(ml[0], ml[0] + len(ml)))):
         m = slice(ml[0], ml[0] + len(ml))  # consecutive rows (PPS's members): views
     g_m = np.asarray(sens, bool)[m] & cand[None, :] & (rho[m] > 0)
     if gains_all is None:

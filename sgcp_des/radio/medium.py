@@ -85,6 +85,11 @@ _CAUSE_NAMES = np.array(CAUSES, dtype=object)
 #: msg_type codes handed to the trace kernels when the block's rows hold them
 _ROW_CODES = np.zeros(0, dtype=np.int16)
 
+
+def _msg_types(tbs: list[TB]) -> list[str]:
+    """The TBs' message types, for a trace table to code (a type it has not coded yet)."""
+    return [t.packet.msg_type for t in tbs]
+
 #: Largest number of TBs resolved in one vectorized block (bounds the (TB x radio x
 #: subchannel) arrays: 256 x 400 x 10 doubles = 8 MB).
 MAX_BLOCK_TBS = 256
@@ -527,7 +532,7 @@ class Medium:
         self._p_sub[pid] = 10.0 ** (power_dbm / 10.0) / count
         self._p_count[pid] = int(np.count_nonzero(o))
         self._p_first[pid] = int(np.argmax(o))
-        self._p_beta[pid] = float(self.phy.esm_beta(mcs)) if self.phy.cfg.esm == "eesm" else 1.0
+        self._p_beta[pid] = float(self.phy.esm_beta(mcs)) if self._eesm else 1.0
         self._p_thr[pid] = self.phy.threshold_table_lin[mcs, self._p_count[pid]]
         self._pid_lut[first, count, mcs] = pid
         return pid
@@ -611,12 +616,12 @@ class Medium:
                 self._threads > 1 and n * m >= PARALLEL_MIN_PAIRS, self._threads)
             if q >= 0:
                 break
-            pid = blk.tbx[2]  # profiles not made yet (the kernel did nothing else): made in
-            # TB order, then the block again
-            for i in np.flatnonzero(pid < 0).tolist():
+            # profiles not made yet (the kernel did nothing else): made in TB order into the
+            # table the next call reads, then the block again
+            for i in np.flatnonzero(blk.tbx[2] < 0).tolist():
                 r = rows[i]
-                pid[i] = self._profile_id(int(r[physics.ROW_FIRST]), int(r[physics.ROW_COUNT]),
-                                          int(r[physics.ROW_MCS]))
+                self._profile_id(int(r[physics.ROW_FIRST]), int(r[physics.ROW_COUNT]),
+                                 int(r[physics.ROW_MCS]))
         # the pair arrays go to the trace uncopied and to the listener as slices: read-only
         # (the slices of a read-only array are)
         pint.setflags(write=False)
@@ -664,7 +669,7 @@ class Medium:
         if txb.enabled:
             tcodes = _ROW_CODES
             if res.flags & 1:
-                tcodes = txb.table.category_lut("msg_type", [t.packet.msg_type for t in tbs])
+                tcodes = txb.table.category_lut("msg_type", _msg_types(tbs))
             pos = txb.reserve(len(tbs))
             c = txb.cols  # (after reserve, which may grow them)
             txb.commit(trace_kernels.tx_rows(
@@ -679,7 +684,7 @@ class Medium:
             if res.flags & 2:  # a new type: coded only if the block has rows for it, as before
                 if not (every or self._any_rows(blk, bo, all_warm)):
                     return
-                codes = rtab.category_lut("msg_type", [t.packet.msg_type for t in tbs])
+                codes = rtab.category_lut("msg_type", _msg_types(tbs))
             pos = rxb.reserve(pairs)
             c = rxb.cols
             rxb.commit(trace_kernels.rx_rows(

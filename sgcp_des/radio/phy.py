@@ -291,6 +291,11 @@ class Phy:
         """(n_mcs, K + 1) table of :meth:`tb_bytes` (column 0 is zero)."""
         return self._tbs // 8
 
+    @property
+    def threshold_db_table(self) -> np.ndarray:
+        """(n_mcs, K + 1) table of :meth:`threshold_db` (column 0 unused), a copy."""
+        return self._thr_db.copy()
+
     def min_subchannels(self, mcs: int, payload_bytes: int) -> int:
         """Fewest subchannels whose TB carries ``payload_bytes`` at ``mcs`` (K if none does)."""
         row = self._tbs_bytes_rows[int(mcs)]  # non-decreasing in L (more REs)

@@ -172,9 +172,9 @@ def _transmitters(tb0, tx, col_of, m):
 #: are; then MCS, destination (radio, :data:`DST_BROADCAST` or -1), msg_id, bytes, HARQ
 #: retransmission index and the msg_type codes of the transmissions and receptions tables
 #: (-1: not coded yet, or no table)
-(ROW_TX, ROW_FIRST, ROW_COUNT, ROW_PRIO, ROW_SLOT, ROW_RRI, ROW_RESERVED, ROW_MCS, ROW_DST,
- ROW_MSG, ROW_BYTES, ROW_RETX, ROW_TX_TYPE, ROW_RX_TYPE) = range(14)
 N_ROW = 14
+(ROW_TX, ROW_FIRST, ROW_COUNT, ROW_PRIO, ROW_SLOT, ROW_RRI, ROW_RESERVED, ROW_MCS, ROW_DST,
+ ROW_MSG, ROW_BYTES, ROW_RETX, ROW_TX_TYPE, ROW_RX_TYPE) = range(N_ROW)
 
 
 @njit(cache=True)
@@ -629,6 +629,7 @@ def resolve_rows(tb0, rows, pid_lut, tbx, fast_fading, fkey, slots, node, gain, 
                             keep_total, total, rssi, rsrp, sci_loc, pint, pflt, pcode, bounds,
                             link_sinr, link_inn, link_cap, link_weight, parallel, threads)
     return q, dmax, flags
+
 
 def thread_count() -> int:
     """Threads the parallel kernels may use (numba's, ``NUMBA_NUM_THREADS``; 1 without the

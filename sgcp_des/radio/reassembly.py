@@ -54,6 +54,19 @@ def tb_bounds(pair_tb: list[int], n_tb: int) -> list[int]:
     return list(accumulate(ends))
 
 
+def _pair_values(rx: np.ndarray, ok: np.ndarray, cause: np.ndarray, a: int, b: int,
+                 shared: list[list]) -> tuple[list, list, list, int, int]:
+    """The pairs ``a .. b - 1`` of a unicast TB as Python values (no numpy scalars) and their
+    range in them: ``(rx, ok, cause, a', b')``. The pair arrays of a short block are listed
+    once into ``shared`` (empty until then; the block's slots share it), a larger block's
+    TB reads its own slice."""
+    if rx.size > FEW_PAIRS:
+        return rx[a:b].tolist(), ok[a:b].tolist(), cause[a:b].tolist(), 0, b - a
+    if not shared:
+        shared += (rx.tolist(), ok.tolist(), cause.tolist())
+    return shared[0], shared[1], shared[2], a, b
+
+
 def _one_slot_block(out: SlotOutcome) -> BlockOutcome:
     """``out`` as a block of one slot (its pairs in their order, TB ``tb_index[j]``)."""
     ti = np.asarray(out.tb_index, dtype=np.int64)
@@ -271,6 +284,7 @@ class Reassembly:
         t_end = (slot + 1) * self.ctx.slot_us
         finals: list[MacMessage] = []
         node_of, msgs = self.ctx.node_of_idx, self.ctx.msgs
+        shared: list[list] = [] if pair_lists is None else pair_lists
         for i, tb in enumerate(tbs):
             node = node_of.get(tb.tx)
             if node is not None:
@@ -282,21 +296,9 @@ class Reassembly:
             a, b = bounds[i], bounds[i + 1]
             if not msg.unicast:
                 self.rx_broadcast(msg, tb, rx_all[a:b], ok_all[a:b], cause_all[a:b], t_end)
-            else:
-                # a unicast TB's few pairs are read as Python values (no numpy scalars): the
-                # pair arrays of a short block once (its slots share them), else the TB's own
-                if rx_all.size > FEW_PAIRS:
-                    at_dst = self._at_dst(msg, rx_all[a:b].tolist(), ok_all[a:b].tolist(),
-                                          cause_all[a:b].tolist(), 0, b - a)
-                else:
-                    if not pair_lists:
-                        if pair_lists is None:
-                            pair_lists = []
-                        pair_lists += (rx_all.tolist(), ok_all.tolist(), cause_all.tolist())
-                    rx_l, ok_l, cause_l = pair_lists
-                    at_dst = self._at_dst(msg, rx_l, ok_l, cause_l, a, b)
-                if self.rx_unicast(msg, tb, at_dst, t_end):
-                    self.on_nack(msg, tb)
+            elif self.rx_unicast(msg, tb, self._at_dst(
+                    msg, *_pair_values(rx_all, ok_all, cause_all, a, b, shared)), t_end):
+                self.on_nack(msg, tb)
             if msg.outstanding == 0 and not msg.more:
                 finals.append(msg)
         for msg in finals:
@@ -332,12 +334,6 @@ class Reassembly:
             msg.fail_dst = int(cause[last_bad])
         return got
 
-    def deliver(self, idx: int, packet: Packet, t_us: int) -> None:
-        """Call the receive callback of radio ``idx``, if any."""
-        cb = self.receivers.get(int(idx))
-        if cb is not None:
-            cb(packet, t_us)
-
     def rx_unicast(self, msg: MacMessage, tb: TB, at_dst: bool, t_end: int) -> bool:
         """A unicast TB was resolved (``at_dst``: received at the destination): ACK (segment
         received; the packet delivered once all are) or NACK; returns True on a NACK the
@@ -352,7 +348,7 @@ class Reassembly:
                 msg.t_done = float(t_end)
                 msg.more = False
                 self.ctx.stats["delivered_unicast"] += 1
-                cb = self.receivers.get(msg.dst_idx)  # as deliver(), one call less
+                cb = self.receivers.get(msg.dst_idx)  # the destination's callback, if any
                 if cb is not None:
                     cb(msg.packet, t_end)
             return False

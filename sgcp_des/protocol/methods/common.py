@@ -522,19 +522,13 @@ class CooperativeMethod(Method):
         piece_points = seal(k.astype(np.int64))
         bounds = piece_bounds.tolist()
         make = PointCloudSegment.of_sealed
-        # the fields of :meth:`packet` for each segment (tens per upload)
-        enc, new_id, cycle = self.enc, self.sidelink.new_msg_id, ctx.cycle
-        kind = PointCloudSegment.MSG_TYPE
         sent_bytes = 0
         for seg, sub in enumerate(segments):
             p0, p1 = bounds[seg], bounds[seg + 1]
-            msg = make(src, dst, cycle, now, cluster, piece_cells[p0:p1],
+            msg = make(src, dst, ctx.cycle, now, cluster, piece_cells[p0:p1],
                        piece_points[p0:p1], seg, n_msgs, sub.size_bytes)
-            size = msg.size_bytes(enc)
-            packets.append(Packet(msg_id=new_id(), msg_type=kind, src=src, dst=dst,
-                                  size_bytes=size, t_created_us=now, deadline_us=deadline_us,
-                                  payload=(msg, sub), cycle=cycle, priority=2))
-            sent_bytes += size
+            packets.append(self.packet(msg, deadline_us, payload=(msg, sub)))
+            sent_bytes += packets[-1].size_bytes
         self.stats["upload_bytes_sent"] += sent_bytes
         sent = int(ends[-1])
         self.sidelink.send_on_grant(packets, grant.resources(), mcs=grant.mcs)
