@@ -106,6 +106,7 @@ def _simulate(path: Path, sets: dict) -> dict:
     source = getattr(sim.mobility, "warmup_source", None)
     med = sim.sidelink.medium.counters()
     sim.close()
+    sim.release_outputs(None)  # SUMO's own files (acosta: tripinfo, detectors) are not kept
     m = res.metrics
     return {"cpu_s": cpu, "wall_s": wall, "setup_cpu_s": setup_cpu, "setup_wall_s": setup_wall,
             "warmup_cpu_s": warm[0], "warmup_wall_s": warm[1], "warmup_source": source,

@@ -77,6 +77,7 @@ def measure(scenario: Path, duration: float, seed: int, p_loss: float) -> dict:
     sim.env.process(observer())
     res = sim.run()
     sim.close()
+    sim.release_outputs(None)
     sp = np.array(spells(samples) or [0])
     n = int(sum(sizes))
     return {"p": p_loss, "seed": seed, "vehicle_cycles": n,

@@ -327,7 +327,7 @@ class SumoMobility:
     def release_outputs(self, dest: Path | None) -> list[str]:
         """Move SUMO's redirected outputs into folder ``dest`` (created; None: delete them);
         return the names moved. Idempotent; call after :meth:`close` (SUMO flushes then)."""
-        folder, self.outputs.folder = self.outputs.folder, None
+        folder = self.outputs.take_folder()
         if folder is None or not folder.exists():
             return []
         moved = []
@@ -499,8 +499,9 @@ class SumoMobility:
             raise ScenarioError(f"{self.inputs.label}: SUMO warm-up failed "
                                 f"({show(' '.join(str(exc).split()))})") from None
         finally:
-            if plan.folder is not None:
-                shutil.rmtree(plan.folder, ignore_errors=True)
+            folder = plan.take_folder()
+            if folder is not None:
+                shutil.rmtree(folder, ignore_errors=True)
 
     def _subscribe_aoi(self) -> None:
         """Context subscription of position, angle and speed of the vehicles near the AOI."""

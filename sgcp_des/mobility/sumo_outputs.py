@@ -33,8 +33,10 @@ from __future__ import annotations
 import functools
 import os
 import re
+import shutil
 import subprocess
 import tempfile
+import weakref
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -129,6 +131,7 @@ class OutputPlan:
     args: list[str] = field(default_factory=list)
     redirected: dict[str, str] = field(default_factory=dict)
     _names: set[str] = field(default_factory=set)
+    _cleanup: weakref.finalize | None = field(default=None, repr=False, compare=False)
 
     def target(self, original: Path) -> Path:
         """The file in :attr:`folder` for the output the user named ``original``: the same
@@ -136,6 +139,10 @@ class OutputPlan:
         a fresh name when two different paths share a file name."""
         if self.folder is None:
             self.folder = Path(tempfile.mkdtemp(prefix="sgcp-des-sumo-"))
+            # a plan whose folder nobody takes (a Simulation dropped without
+            # release_outputs, a benchmark or notebook that never asks for SUMO's files)
+            # still removes it when it is collected or the interpreter exits
+            self._cleanup = weakref.finalize(self, shutil.rmtree, str(self.folder), True)
         key = os.path.normpath(original)
         if key in self.redirected:
             return self.folder / self.redirected[key]
@@ -148,6 +155,16 @@ class OutputPlan:
         self._names.add(name)
         self.redirected[key] = name
         return self.folder / name
+
+
+    def take_folder(self) -> Path | None:
+        """Hand the private folder (None: nothing was redirected) to the caller, who moves or
+        deletes its contents; the plan forgets it and no longer removes it itself."""
+        folder, self.folder = self.folder, None
+        if self._cleanup is not None:
+            self._cleanup.detach()
+            self._cleanup = None
+        return folder
 
 
 def _cfg_values(cfg_root: ET.Element) -> dict[str, str]:

@@ -224,6 +224,34 @@ def test_plain_configuration_needs_no_redirection(tmp_path: Path) -> None:
         shutil.rmtree(plan.folder)
 
 
+def test_unreleased_output_folder_goes_with_its_plan(tmp_path: Path) -> None:
+    """A plan whose folder nobody takes (a Simulation closed and dropped without
+    release_outputs) removes the folder when it is collected; a taken folder is the
+    taker's and stays."""
+    import gc
+    import shutil
+
+    (tmp_path / "c.sumocfg").write_text(
+        '<configuration><input><net-file value="n.net.xml"/></input>'
+        '<output><tripinfo value="t.xml"/></output></configuration>')
+    plan = plan_outputs(str(sumo_binary("sumo")), tmp_path / "c.sumocfg", [])
+    dropped = plan.folder
+    assert dropped is not None and dropped.is_dir()
+    (dropped / "t.xml").write_text("<tripinfos/>")  # as SUMO would have written it
+    del plan
+    gc.collect()
+    assert not dropped.exists()
+    plan = plan_outputs(str(sumo_binary("sumo")), tmp_path / "c.sumocfg", [])
+    taken = plan.take_folder()
+    assert taken is not None and plan.folder is None and plan.take_folder() is None
+    del plan
+    gc.collect()
+    try:
+        assert taken.is_dir()
+    finally:
+        shutil.rmtree(taken)
+
+
 def test_saved_states_without_prefix_stay_private(tmp_path: Path) -> None:
     (tmp_path / "c.sumocfg").write_text(
         '<configuration><input><net-file value="n.net.xml"/></input>'
