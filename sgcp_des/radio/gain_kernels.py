@@ -30,10 +30,13 @@ def evolve_shadowing(alive, move, shadow, normals, sigma, decorr_m):
 @njit(cache=True, inline="always")
 def _horizontal_distance_m(dx, dy, wrap_m):
     """``hypot(|dx|, dy)`` with ``|dx|`` wrapped on a ring of ``wrap_m`` m (0: no ring), in
-    the operations of the numpy formulation (``mod``, then ``min(dx, L - dx)``)."""
+    the operations of the numpy formulation (``mod``, then ``min(dx, L - dx)``). The ``mod``
+    only where ``|dx| >= L``: below it ``fmod`` returns its argument exactly, and the call
+    costs several ns per pair."""
     dx = abs(dx)
     if wrap_m > 0.0:
-        dx = dx % wrap_m  # fmod for dx >= 0, L > 0, as numpy's mod
+        if dx >= wrap_m:
+            dx = dx % wrap_m  # fmod for dx >= 0, L > 0, as numpy's mod
         dx = min(dx, wrap_m - dx)
     return np.hypot(dx, dy)
 
@@ -120,8 +123,14 @@ def _moved_rows(i_lo, i_hi, q, alive, move, shadow, normals, sigma, decorr_m, ev
     na = alive.size
     for i in range(i_lo, i_hi):
         gi = alive[i]
+        # row i's own terms read once: the compiler cannot hoist them itself past the
+        # stores into the (possibly aliasing, as far as it knows) output arrays
+        mi = move[i]
+        xi = pos[gi, 0] if refresh else 0.0
+        yi = pos[gi, 1] if refresh else 0.0
+        hi = h[gi] if refresh else 0.0
         for j in range(i + 1, na):
-            dm = move[i] + move[j]
+            dm = mi + move[j]
             if not dm > 0.0:
                 continue
             gj = alive[j]
@@ -133,18 +142,19 @@ def _moved_rows(i_lo, i_hi, q, alive, move, shadow, normals, sigma, decorr_m, ev
                 shadow[gj, gi] = s
                 q += 1
             if refresh:
-                _refresh_pair(gi, gj, s, pos, h, wrap_m, pl_slope, pl_fc_db, d_min_m,
-                              g_tx_db, g_rx_db, dist, gain, gain_lin)
+                _refresh_pair(gi, gj, xi, yi, hi, s, pos, h, wrap_m, pl_slope, pl_fc_db,
+                              d_min_m, g_tx_db, g_rx_db, dist, gain, gain_lin)
 
 
 @njit(cache=True, inline="always")
-def _refresh_pair(gi, gj, s, pos, h, wrap_m, pl_slope, pl_fc_db, d_min_m, g_tx_db, g_rx_db,
-                  dist, gain, gain_lin):
+def _refresh_pair(gi, gj, xi, yi, hi, s, pos, h, wrap_m, pl_slope, pl_fc_db, d_min_m, g_tx_db,
+                  g_rx_db, dist, gain, gain_lin):
     """Distance, mean gain and its linear value of the pair ``(gi, gj)`` with shadowing
     ``s`` (dB), written to ``[gi, gj]`` and ``[gj, gi]`` (see :func:`refresh_moved_pairs`;
-    the same bits either way round: ``|dx|``, ``dh^2`` and ``hypot`` are symmetric)."""
-    d2 = _horizontal_distance_m(pos[gi, 0] - pos[gj, 0], pos[gi, 1] - pos[gj, 1], wrap_m)
-    dh = h[gi] - h[gj]
+    the same bits either way round: ``|dx|``, ``dh^2`` and ``hypot`` are symmetric);
+    ``(xi, yi)`` and ``hi`` are ``pos[gi]`` and ``h[gi]`` (m)."""
+    d2 = _horizontal_distance_m(xi - pos[gj, 0], yi - pos[gj, 1], wrap_m)
+    dh = hi - h[gj]
     d3 = np.sqrt(d2 * d2 + dh * dh)
     pl = 32.4 + pl_slope * np.log10(max(d3, d_min_m)) + pl_fc_db
     g = -pl - s + g_tx_db + g_rx_db
@@ -163,10 +173,11 @@ def refresh_row(idx, others, pos, h, shadow, wrap_m, pl_slope, pl_fc_db, d_min_m
     """The pairs of radio ``idx`` with every radio of ``others`` (:func:`refresh_moved_pairs`
     without a shadowing update: a radio just added, its shadowing already drawn), and its
     own diagonal entries (distance 0, gain ``-inf``, linear 0)."""
+    xi, yi, hi = pos[idx, 0], pos[idx, 1], h[idx]
     for j in range(others.size):
         gj = others[j]
-        _refresh_pair(idx, gj, shadow[idx, gj], pos, h, wrap_m, pl_slope, pl_fc_db, d_min_m,
-                      g_tx_db, g_rx_db, dist, gain, gain_lin)
+        _refresh_pair(idx, gj, xi, yi, hi, shadow[idx, gj], pos, h, wrap_m, pl_slope,
+                      pl_fc_db, d_min_m, g_tx_db, g_rx_db, dist, gain, gain_lin)
     dist[idx, idx] = 0.0
     gain[idx, idx] = -np.inf
     gain_lin[idx, idx] = 0.0

@@ -258,11 +258,13 @@ def test_building_blockage_switch():
 
 @settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 1000), model=st.sampled_from(["umi-los", "highway-los"]),
-       wrap=st.booleans(), n=st.integers(2, 30))
-def test_symmetric_refresh_equals_the_full_block_bit_for_bit(seed, model, wrap, n) -> None:
+       wrap=st.booleans(), n=st.integers(2, 30), wide=st.booleans())
+def test_symmetric_refresh_equals_the_full_block_bit_for_bit(seed, model, wrap, n,
+                                                             wide) -> None:
     """The compiled one-pass refresh of the moved pairs (update) and the numpy upper-triangle
     refresh give every entry the full block computation gives (same draws, radios entering,
-    leaving, moving -- all or some, or none of them --, heights differing)."""
+    leaving, moving -- all or some, or none of them --, heights differing; ``wide``: spread
+    over three ring lengths, so that ``|dx|`` is often beyond one and is reduced by ``mod``)."""
     models = []
     for variant in ("compiled", "symmetric", "full"):
         g = GainModel(ChannelConfig(pathloss=model), RngStreams(seed), capacity=4,
@@ -273,7 +275,8 @@ def test_symmetric_refresh_equals_the_full_block_bit_for_bit(seed, model, wrap, 
             g._refresh_symmetric = lambda idx, g=g: g._refresh_block(idx, idx)
         rng = np.random.default_rng(seed)
         for i in range(n):
-            g.add(i, rng.uniform(0, 500, 2), float(rng.choice([1.5, 1.5, 3.0])))
+            g.add(i, rng.uniform(0, 1500 if wide else 500, 2),
+                  float(rng.choice([1.5, 1.5, 3.0])))
         g.remove(n // 2)
         alive = np.flatnonzero(g.alive)
         for step in range(4):
