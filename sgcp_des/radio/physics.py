@@ -55,7 +55,7 @@ import numpy as np
 from numba import njit, prange
 
 from . import fading
-from .link_kernels import update_links
+from .link_kernels import ewma_mw
 from .types import CAUSES
 
 OK, HALF_DUPLEX, OUT_OF_RANGE, PROPAGATION, COLLISION, SCI = (
@@ -235,9 +235,10 @@ def _pair_offsets(tb0, tx, dst, col_of, listening, lcum, bounds):
 def _columns(c0, c1, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain, dist, alive,
              col_of, is_tx_b, listening, lcum, off, dst, p_sub, emis, first, count, beta, thr,
              eesm, sens_mw, cull_mw, noise_mw, sci_on, sci_thr, re_per_subch, keep_total, total,
-             rssi, rsrp, sci_loc, pint, pflt, pcode):
+             rssi, rsrp, sci_loc, pint, pflt, pcode, link_sinr, link_inn, link_cap, link_weight):
     """Every slot of the block at columns ``c0 .. c1-1``: received powers, slot totals
-    (:func:`slot_power_mw`), S-RSSI, sensing values and the outcome of each evaluated pair.
+    (:func:`slot_power_mw`), S-RSSI, sensing values, the outcome of each evaluated pair and
+    its link estimates.
     Writes only these columns of the outputs (and their pairs), so column ranges can run in
     parallel with the same results.
 
@@ -293,7 +294,8 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain
                      sci_on, sci_thr, acc)
             _tb_outcomes(i, j, c0, tx[i], dst[i], p_sub[p], count[p], beta[p], thr[p], eesm,
                          sens_mw, re_per_subch, keep_total, hd, rx, g[j], acc, dist,
-                         col_of, listening, lcum, off, rsrp[i], sci_loc[i], pint, pflt, pcode)
+                         col_of, listening, lcum, off, rsrp[i], sci_loc[i], pint, pflt, pcode,
+                         link_sinr, link_inn, link_cap, link_weight)
 
 
 @njit(cache=True)
@@ -371,8 +373,15 @@ def _slot_totals(nt, prx, keep, culling, keep_total, noise32, hd, b, c0, total, 
         if keep_total:
             for w in range(W):
                 total[b, c0 + w, k] = t[w]
-        for w in range(W):
-            rssi[b, c0 + w, k] = np.nan if hd[w] else np.float32(t[w]) + noise32
+    # S-RSSI column by column: its K values are contiguous in the output
+    for w in range(W):
+        out = rssi[b, c0 + w]
+        if hd[w]:
+            for k in range(K):
+                out[k] = np.nan
+        else:
+            for k in range(K):
+                out[k] = np.float32(tot[k, w]) + noise32
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -465,11 +474,16 @@ def _interference(total_mw, s, kept, noise_mw):
 @njit(cache=True, error_model="numpy")
 def _tb_outcomes(i, j, c0, tx_i, dst_i, p_sub_p, L, beta_p, thr_p, eesm, sens_mw, re_per_subch,
                  keep_total, hd, rx, g_j, acc, dist, col_of, listening, lcum, off,
-                 rsrp_i, sci_loc_i, pint, pflt, pcode):
+                 rsrp_i, sci_loc_i, pint, pflt, pcode, link_sinr, link_inn, link_cap,
+                 link_weight):
     """TB ``i`` (``j`` within its slot) at each column ``c0 + w``: decoded-SCI flag and
     PSSCH-RSRP (dBm) for sensing, and for its evaluated pairs the effective SINR, cause and
     the pair's entries (:func:`effective_sinr_lin`, :func:`loss_cause`, from the sums of
-    :func:`_tb_sums` in ``acc``; ``g_j`` the TB's mean gains at the columns)."""
+    :func:`_tb_sums` in ``acc``; ``g_j`` the TB's mean gains at the columns), and the link
+    estimates of the pair's link (:func:`~sgcp_des.radio.link_kernels.update_links`' update,
+    but the half-duplex pairs, applied here: the columns run slot by slot and TB by TB, so
+    every link (one column) takes its pairs in pair order, also with column ranges on
+    several threads)."""
     s_sum, t_sum, t_alone, i_sum, sci_ok, sci_alone = acc[0], acc[1], acc[2], acc[3], acc[4], \
         acc[5]
     p_all = p_sub_p * L
@@ -503,31 +517,39 @@ def _tb_outcomes(i, j, c0, tx_i, dst_i, p_sub_p, L, beta_p, thr_p, eesm, sens_mw
         eff0 = effective_sinr_lin(t_alone[w], L, beta_p, eesm)
         cause = loss_cause(h, in_range, sci_ok[w] != 0.0, eff >= thr_p, sci_alone[w] != 0.0,
                            eff0 >= thr_p)
+        sinr_db = 10.0 * np.log10(eff)
+        inn = i_sum[w] / L
         pint[0, q] = i
         pint[1, q] = j
         pint[2, q] = c
         pint[3, q] = r
-        pflt[0, q] = 10.0 * np.log10(eff)
-        pflt[1, q] = i_sum[w] / L
+        pflt[0, q] = sinr_db
+        pflt[1, q] = inn
         pflt[2, q] = dist[tx_i, r]
         pcode[0, q] = cause
         pcode[1, q] = cause == OK
+        if cause != HALF_DUPLEX:
+            li = tx_i * link_cap + r
+            link_sinr[li] = sinr_db
+            link_inn[li] = ewma_mw(link_inn[li], inn, link_weight)
 
 
 @njit(cache=True, parallel=True)
 def _columns_parallel(parts, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain, dist,
                       alive, col_of, is_tx_b, listening, lcum, off, dst, p_sub, emis, first, count,
                       beta, thr, eesm, sens_mw, cull_mw, noise_mw, sci_on, sci_thr,
-                      re_per_subch, keep_total, total, rssi, rsrp, sci_loc, pint, pflt, pcode):
+                      re_per_subch, keep_total, total, rssi, rsrp, sci_loc, pint, pflt, pcode,
+                      link_sinr, link_inn, link_cap, link_weight):
     """:func:`_columns` over every column in ``parts`` contiguous ranges spread over numba's
-    threads (no shared accumulator: the results do not depend on the number of threads)."""
+    threads (no shared accumulator: the results do not depend on the number of threads; a
+    link's estimates are written by the thread of its receiver's column only)."""
     m = alive.size
     for part in prange(parts):
         _columns(part * m // parts, (part + 1) * m // parts, tb0, tx, pid, fad_row,
                  fast_fading, fkey, slots, node, gain, dist, alive, col_of, is_tx_b, listening,
                  lcum, off, dst, p_sub, emis, first, count, beta, thr, eesm, sens_mw, cull_mw,
                  noise_mw, sci_on, sci_thr, re_per_subch, keep_total, total, rssi, rsrp, sci_loc,
-                 pint, pflt, pcode)
+                 pint, pflt, pcode, link_sinr, link_inn, link_cap, link_weight)
 
 
 @njit(cache=True)
@@ -564,9 +586,10 @@ def resolve_block(tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain, d
     ``pint[:, q]`` its TB, the TB's index within its slot, column and receiver radio,
     ``pflt[:, q]`` its effective SINR (dB), mean interference plus noise on the TB's
     subchannels (mW) and distance (m), ``pcode[:, q]`` its cause and whether it was
-    delivered; ``bounds`` (B+1,) each slot's first pair. Then the link estimates
-    (``link_sinr``, ``link_inn``: flat ``link_cap``-square views) take every pair, in pair
-    order (:func:`~sgcp_des.radio.link_kernels.update_links`).
+    delivered; ``bounds`` (B+1,) each slot's first pair. The link estimates (``link_sinr``,
+    ``link_inn``: flat ``link_cap``-square views) take every pair, in pair order, as it is
+    evaluated (the update of :func:`~sgcp_des.radio.link_kernels.update_links`, without a
+    second pass over the pairs).
     """
     m = alive.size
     is_tx_b = _transmitters(tb0, tx, col_of, m)
@@ -580,18 +603,18 @@ def resolve_block(tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain, d
                           fkey, slots, node, gain, dist, alive, col_of, is_tx_b, listening, lcum,
                           off, dst, p_sub, emis, first, count, beta, thr, eesm, sens_mw,
                           cull_mw, noise_mw, sci_on, sci_thr, re_per_subch, keep_total, total,
-                          rssi, rsrp, sci_loc, pint, pflt, pcode)
+                          rssi, rsrp, sci_loc, pint, pflt, pcode, link_sinr, link_inn,
+                          link_cap, link_weight)
     else:
         _columns(0, m, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain, dist, alive,
                  col_of, is_tx_b, listening, lcum, off, dst, p_sub, emis, first, count, beta, thr,
                  eesm, sens_mw, cull_mw, noise_mw, sci_on, sci_thr, re_per_subch, keep_total,
-                 total, rssi, rsrp, sci_loc, pint, pflt, pcode)
+                 total, rssi, rsrp, sci_loc, pint, pflt, pcode, link_sinr, link_inn, link_cap,
+                 link_weight)
     q = off[tx.size]
     dmax = -np.inf
     for j in range(q):
         dmax = max(dmax, pflt[2, j])
-    update_links(pint[0, :q], pint[2, :q], tx, alive, pflt[0, :q], pflt[1, :q], pcode[0, :q],
-                 HALF_DUPLEX, link_cap, link_sinr, link_inn, link_weight)
     return q, dmax
 
 

@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sgcp_des.radio import fading, physics
+from sgcp_des.radio import fading, link_kernels, physics
 from sgcp_des.radio.types import CAUSES
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -211,6 +211,13 @@ def test_resolve_block_matches_brute_force(seed, cull, eesm, ff) -> None:
             want_links[int(tx[pi[j]]) * cap + int(rx[j])] = sinr_db[j]
     got = {int(k): links[0][k] for k in np.flatnonzero(~np.isnan(links[0]))}
     assert got == want_links
+    # ... bit for bit, with the EWMA of the interference, what one pass over the pairs in pair
+    # order (the separate update the kernel made before it fused it) gives
+    ref_links = (np.full(cap * cap, np.nan), np.full(cap * cap, np.nan))
+    link_kernels.update_links(pi, pr, tx, alive, sinr_db, inn, cause, physics.HALF_DUPLEX, cap,
+                              *ref_links, 0.5)
+    for a, b in zip(links, ref_links, strict=True):
+        np.testing.assert_array_equal(a, b)
     want = [(i, c) for (i, r), v in sorted(ref.items()) if v[3]
             for c in [int(np.flatnonzero(alive == r)[0])]]
     assert sorted(zip(pi.tolist(), pr.tolist(), strict=True)) == sorted(want)
