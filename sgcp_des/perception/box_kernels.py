@@ -339,6 +339,57 @@ def nms_packed(fl, cos_y, sin_y, iou_threshold):
 
 
 @njit(cache=True)
+def nms_groups(fl, cos_y, sin_y, part_start, part_len, part_ids, group_bounds, merge,
+               iou_threshold):
+    """:func:`nms_packed` of many groups of packed detections in one call. The columns of
+    ``fl`` (6, n) (with their heading cosines / sines (n,)) hold parts one after another,
+    part ``p`` at columns ``part_start[p]`` to ``part_start[p] + part_len[p]``; group ``g``
+    is the parts ``part_ids[group_bounds[g]:group_bounds[g + 1]]`` in that order (a part
+    may be in many groups). A group with ``merge[g]`` keeps :func:`nms_packed`'s columns of
+    its parts' union (gathered in group order: the same floats as that union packed by one
+    concatenation, so the same kept rows in the same order), one without keeps all its
+    columns. Returns the kept columns (of ``fl``) of all groups, group after group, and the
+    number kept per group."""
+    n_g = group_bounds.size - 1
+    total = 0
+    for t in range(part_ids.size):
+        total += part_len[part_ids[t]]
+    out = np.empty(total, dtype=np.int64)
+    counts = np.zeros(n_g, dtype=np.int64)
+    cols = np.empty(total, dtype=np.int64)
+    m = 0
+    for g in range(n_g):
+        k = 0
+        for t in range(group_bounds[g], group_bounds[g + 1]):
+            p = part_ids[t]
+            for q in range(part_len[p]):
+                cols[k] = part_start[p] + q
+                k += 1
+        if not merge[g]:
+            out[m:m + k] = cols[:k]
+            counts[g] = k
+            m += k
+            continue
+        if k == 0:
+            continue
+        sub = np.empty((6, k))
+        cs = np.empty(k)
+        sn = np.empty(k)
+        for q in range(k):
+            r = cols[q]
+            for f in range(6):
+                sub[f, q] = fl[f, r]
+            cs[q] = cos_y[r]
+            sn[q] = sin_y[r]
+        keep = nms_packed(sub, cs, sn, iou_threshold)
+        for q in range(keep.size):
+            out[m + q] = cols[keep[q]]
+        counts[g] = keep.size
+        m += keep.size
+    return out[:m], counts
+
+
+@njit(cache=True)
 def _pair_iou(a, b, ca, cb, cos_a, sin_a, cos_b, sin_b, i, j, vx, vy, ok, ang, idx, sx, sy,
               term):
     """Rotated BEV IoU of ``a[i]`` and ``b[j]`` (as numpy's ``iou_pairs``: clipped to [0, 1],
@@ -437,6 +488,9 @@ def warm_up() -> None:
     intersection_areas(b, b, c, c, cs, sn, cs, sn)
     nms_suppress(b, corners(b, cs, sn), cs, sn, 0.5)
     nms_packed(np.ascontiguousarray(np.vstack([b.T, [[0.9, 0.8]]])), cs, sn, 0.5)
+    z = np.zeros(1, dtype=np.int64)
+    nms_groups(np.ascontiguousarray(np.vstack([b.T, [[0.9, 0.8]]])), cs, sn, z, z + 2, z,
+               np.arange(2), np.ones(1, dtype=np.bool_), 0.5)
     i = np.zeros(2, dtype=np.int64)
     frame_pair_ious(i, i + 2, np.arange(2), b, b, c, c, cs, sn, cs, sn)
     greedy_true_positives(i, i, i + 1, i, np.ones(2), 2, 0.5)

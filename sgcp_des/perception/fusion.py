@@ -23,7 +23,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .box_kernels import corners, nms_packed, nms_suppress
+from .box_kernels import corners, nms_groups, nms_packed, nms_suppress
 from .detector import Detections
 from .lidar import PointCloud
 
@@ -117,3 +117,48 @@ def late_fusion(lists: Sequence[Detections], iou_threshold: float,
     keep = nms_packed(fl, np.cos(fl[2]), np.sin(fl[2]), float(iou_threshold))
     src = allx.source[keep] if source is None else np.full(len(keep), source, dtype=object)
     return Detections.from_packed(np.take(fl, keep, axis=1), np.take(it, keep, axis=1), src)
+
+
+def late_fusion_many(groups: Sequence[Sequence[Detections]], iou_threshold: float,
+                     ) -> tuple[Detections, np.ndarray]:
+    """What many egos hold at once: ``groups[k]`` with one list is held as it is, with more
+    it is merged by :func:`late_fusion` (own first, then received). Returns the rows of all
+    held lists, ego after ego, and the number of rows per ego: the same rows and labels as
+    ``Detections.concat`` of each group's result, bit for bit, unless at most one group
+    holds rows (then ``Detections.concat`` returns that list itself, whose columns need not
+    be float64; the caller keeps that path).
+
+    Every distinct list (a broadcast is one object shared by all its receivers) is packed
+    once, the headings' cosines and sines are taken once over all of them (numpy's
+    elementwise ufuncs: the same floats as over each merge), and the greedy NMS of every
+    merged group runs in one compiled call (:func:`~.box_kernels.nms_groups`)."""
+    index: dict[int, int] = {}
+    parts: list[Detections] = []
+    part_ids: list[int] = []
+    bounds = [0]
+    merge = np.zeros(len(groups), dtype=np.bool_)
+    for g, lists in enumerate(groups):
+        merge[g] = len(lists) > 1
+        for d in lists:
+            p = index.get(id(d))
+            if p is None:
+                p = index[id(d)] = len(parts)
+                parts.append(d)
+            part_ids.append(p)
+        bounds.append(len(part_ids))
+    n_rows = np.array([len(d) for d in parts], dtype=np.int64)
+    start = np.zeros(len(parts), dtype=np.int64)
+    if len(parts) > 1:
+        np.cumsum(n_rows[:-1], out=start[1:])
+    packs = [d.packed() for d in parts]
+    if packs:
+        fl = np.concatenate([f for f, _ in packs], axis=1)
+        it = np.concatenate([i for _, i in packs], axis=1)
+        src = np.concatenate([d.source for d in parts])
+    else:
+        fl, it, src = np.zeros((6, 0)), np.zeros((2, 0), dtype=np.int64), np.zeros(0, object)
+    keep, counts = nms_groups(fl, np.cos(fl[2]), np.sin(fl[2]), start, n_rows,
+                              np.array(part_ids, dtype=np.int64),
+                              np.array(bounds, dtype=np.int64), merge, float(iou_threshold))
+    return (Detections.from_packed(np.take(fl, keep, axis=1), np.take(it, keep, axis=1),
+                                   src[keep]), counts)

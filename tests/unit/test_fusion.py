@@ -12,6 +12,7 @@ from sgcp_des.perception.fusion import (
     early_fusion,
     fused_density,
     late_fusion,
+    late_fusion_many,
     late_utility,
     nms_keep,
     sum_densities,
@@ -145,3 +146,57 @@ def test_nms_keep_equals_the_all_pairs_reference(n, seed, thr):
             ref.append(order[i])
             alive &= ~(iou[i] > thr)
     assert list(nms_keep(boxes, scores, thr)) == ref
+
+
+def _noisy_views(rng, cars, n_lists):
+    """``n_lists`` detection lists of the same ``cars`` (x, y) with jittered boxes, a few
+    missed, a few ghosts, equal scores here and there (the stable order matters)."""
+    out = []
+    for k in range(n_lists):
+        rows = [[x + rng.normal(0, 0.4), y + rng.normal(0, 0.4), rng.normal(0, 0.2),
+                 4.5 + rng.normal(0, 0.2), 1.8 + rng.normal(0, 0.1),
+                 round(rng.uniform(0.1, 0.95), 1)]
+                for x, y in cars if rng.random() < 0.8]
+        rows += [[rng.uniform(-60, 60), rng.uniform(-60, 60), 0.0, 4.5, 1.8, 0.2]
+                 for _ in range(rng.integers(0, 3))]
+        d = dets(rows, source="late" if k else "own")
+        out.append(Detections(d.x, d.y, d.yaw, d.length, d.width, d.score,
+                              rng.integers(-1, 9, len(d)), rng.integers(0, 99, len(d)),
+                              d.source))
+    return out
+
+
+def test_late_fusion_many_equals_one_merge_per_ego():
+    """Many egos' held lists at once = each ego's late_fusion (or its own list when it has
+    received none), concatenated: the same floats, integers and labels in the same order,
+    with lists shared between egos (a broadcast) and empty lists."""
+    rng = np.random.default_rng(7)
+    cars = rng.uniform(-50, 50, (12, 2))
+    lists = _noisy_views(rng, cars, 9) + [dets([]), dets([])]
+    for trial in range(20):
+        groups = []
+        for _ in range(int(rng.integers(2, 8))):
+            k = int(rng.integers(0, 5))
+            pick = rng.choice(len(lists), size=k + 1, replace=False).tolist()
+            groups.append([lists[i] for i in pick])
+        if trial % 4 == 0:
+            groups.append([lists[0]])  # a list held as it is
+        iou = float(rng.choice([0.05, 0.1, 0.5]))
+        rows, counts = late_fusion_many(groups, iou)
+        ref = [late_fusion(g, iou) if len(g) > 1 else g[0] for g in groups]
+        assert counts.tolist() == [len(d) for d in ref]
+        want = Detections.concat(ref)
+        for name in ("x", "y", "yaw", "length", "width", "score"):
+            a, b = getattr(rows, name), np.asarray(getattr(want, name), dtype=np.float64)
+            assert a.tobytes() == b.tobytes(), name
+        for name in ("truth_id", "n_points"):
+            assert getattr(rows, name).tolist() == getattr(want, name).tolist()
+        assert rows.source.tolist() == want.source.tolist()
+    assert any(len(late_fusion(g, 0.1)) < sum(map(len, g)) for g in groups)  # NMS did cut
+
+
+def test_late_fusion_many_no_groups_and_empty_lists():
+    rows, counts = late_fusion_many([], 0.1)
+    assert len(rows) == 0 and counts.size == 0
+    rows, counts = late_fusion_many([[dets([])], [dets([]), dets([])]], 0.1)
+    assert len(rows) == 0 and counts.tolist() == [0, 0]

@@ -31,7 +31,7 @@ from ...perception.detector import (
     held_columns,
 )
 from ...perception.evaluation import evaluate_held
-from ...perception.fusion import late_fusion
+from ...perception.fusion import late_fusion, late_fusion_many
 from ...perception.grid import Boxes, Grid
 from ...perception.lidar import LidarFrame, PointCloud
 from ...perception.utility import Utility
@@ -618,16 +618,37 @@ class CooperativeMethod(Method):
             return base
         return late_fusion([base, *fr.received], self.pcfg.late_fusion_iou)
 
+    def _held_columns(self, ctx: CycleCtx) -> dict[str, np.ndarray] | None:
+        """:func:`held_columns` of what every CAV holds at the deadline (None when no CAV):
+        the lists of :meth:`held_detections` merged for all CAVs at once
+        (:func:`late_fusion_many`: each broadcast list packed once, one compiled NMS call),
+        the same rows as one :meth:`held_detections` per CAV. Those are kept where a
+        subclass holds something else, or where at most one CAV holds rows (the one list is
+        then the cycle's table as it is)."""
+        egos = [(vid, fr) for vid, fr in ctx.frames.items() if vid in self.cavs]
+        if not egos:
+            return None
+        if type(self).held_detections is CooperativeMethod.held_detections:
+            groups = []
+            for vid, fr in egos:  # own detections in this order (their draws: per CAV)
+                base = fr.result if fr.result is not None else self.own_detections(ctx, vid)
+                groups.append([base, *fr.received] if self.late_fusion and fr.received
+                              else [base])
+            rows, counts = late_fusion_many(groups, self.pcfg.late_fusion_iou)
+            if np.count_nonzero(counts) > 1:
+                ego_col = np.repeat(np.array([v for v, _ in egos], dtype=np.int64), counts)
+                return rows.columns(ctx.cycle, ego_col)
+        return held_columns(ctx.cycle, [(vid, self.held_detections(ctx, fr))
+                                        for vid, fr in egos])
+
     def _deadline(self, ctx: CycleCtx):
         # +1 us: deliveries at exactly the deadline (a slot ending there) are on time
         yield self.env.timeout(self.deadline_off_us + 1)
         ctx.closed = True
         if not ctx.measuring:
             return
-        held = [(vid, self.held_detections(ctx, fr)) for vid, fr in ctx.frames.items()
-                if vid in self.cavs]
-        if held:
-            cols = held_columns(ctx.cycle, held)
+        cols = self._held_columns(ctx)
+        if cols is not None:
             self._det_parts.append(cols)
             sink = self.sim.sinks["detections"]
             sink.extend(**{c: cols[c] for c in sink.columns})
