@@ -201,11 +201,26 @@ class Detections:
                         else np.asarray(ego, dtype=np.int64)),
                 "x": self.x, "y": self.y, "yaw": self.yaw,
                 "length": self.length, "width": self.width, "score": self.score,
-                "source": self.source.astype(str).astype(object), "truth_id": self.truth_id}
+                "source": _labels(self.source), "truth_id": self.truth_id}
 
     def to_frame(self, cycle: int, ego: int) -> pd.DataFrame:
         """:meth:`columns` as a table."""
         return pd.DataFrame(self.columns(cycle, ego))
+
+
+def _labels(source: np.ndarray) -> np.ndarray:
+    """``source.astype(str).astype(object)``: the labels as Python strings in an object
+    array. Labels that already are such strings (no trailing NUL, which the text dtype would
+    strip) are taken as they are: the round trip through a text array would make a new
+    string per row (a cycle's table has thousands of rows and three distinct labels)."""
+    if source.dtype == object:
+        vals = source.tolist()
+        if (set(map(type, vals)) <= {str}
+                and not any(v.endswith("\x00") for v in set(vals))):
+            out = np.empty(len(vals), dtype=object)
+            out[:] = vals
+            return out
+    return source.astype(str).astype(object)
 
 
 def held_columns(cycle: int, held: Sequence[tuple[int, Detections]],

@@ -155,3 +155,23 @@ def test_held_columns_equal_a_table_per_ego():
     pd.testing.assert_frame_equal(got.astype({"source": object}),
                                   want[list(DET_COLUMNS)].astype({"source": object}))
     assert list(frame_of([], DET_COLUMNS).columns) == list(DET_COLUMNS)
+
+
+@pytest.mark.parametrize("labels", [
+    np.array(["own", "late", "early", "late"], dtype=object),
+    np.array([np.str_("own"), "late"], dtype=object),   # numpy strings become str
+    np.array(["own\x00", "late"], dtype=object),        # a trailing NUL the text dtype drops
+    np.array([None, 3, "late"], dtype=object),           # not strings: their str()
+    np.array(["own", "late"]),                           # a text array
+    np.zeros(0, dtype=object),
+])
+def test_columns_source_labels_as_the_text_round_trip(labels):
+    """The ``source`` column is ``source.astype(str).astype(object)``: the same strings
+    (type and value) whichever labels the rows hold."""
+    n = len(labels)
+    d = Detections(np.zeros(n), np.zeros(n), np.zeros(n), np.ones(n), np.ones(n),
+                   np.full(n, 0.5), np.full(n, -1), np.zeros(n, dtype=np.int64), labels)
+    got = d.columns(0, 1)["source"]
+    want = labels.astype(str).astype(object)
+    assert got.dtype == want.dtype and got.shape == want.shape
+    assert [(type(v), v) for v in got.tolist()] == [(type(v), v) for v in want.tolist()]
