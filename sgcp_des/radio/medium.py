@@ -65,6 +65,7 @@ from __future__ import annotations
 import heapq
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import NoReturn
 
 import numpy as np
 import simpy
@@ -80,6 +81,7 @@ from .registry import RADIO_REUSE_HOLD_US as RADIO_REUSE_HOLD_US
 from .registry import RadioRegistry
 from .slot_interfaces import MeanGains, PerSlotSensing, SensingSink
 from .types import BROADCAST, CAUSES, TB, BlockOutcome, SlotListener, SlotOutcome
+from .wakeup import Call
 
 _CAUSE_NAMES = np.array(CAUSES, dtype=object)
 #: msg_type codes handed to the trace kernels when the block's rows hold them
@@ -199,6 +201,8 @@ class Medium:
         self._report_range_m = scenario.sim.report_range_m
         self._ewma_w = float(scenario.phy.la_ewma_weight)
         self._batch_slots = int(scenario.mac.resolve_batch_slots)
+        self._K = int(K)  # subchannels (submit's bound)
+        self._max_mcs = int(phy.max_mcs)
         self._slots: dict[int, list[TB]] = {}
         self._heap: list[int] = []  # pending slots (each once)
         self._evented: set[int] = set()  # pending slots with an end-of-slot event
@@ -400,20 +404,15 @@ class Medium:
         ``urgent``: a process awaits the outcome, so the slot is resolved by an event at its
         end; otherwise it may be resolved lazily (module doc; never when
         ``mac.resolve_batch_slots`` is 0)."""
-        cur = int(self.env.now) // self.slot_us
-        slot = tb.slot
-        if slot < cur:
-            raise ValueError(f"TB for slot {slot} submitted in slot {cur} (the past)")
-        K = self.phy.n_subch
-        if tb.subch_count < 1 or tb.subch_first < 0 or tb.subch_first + tb.subch_count > K:
-            raise ValueError(f"TB subchannels {tb.subch_first}+{tb.subch_count} outside 0..{K}")
-        if not (0 <= tb.tx < self.registry.issued and self._alive[tb.tx]):
-            raise ValueError(f"TB from radio {tb.tx}, which is not present")
-        if not 0 <= tb.mcs <= self.phy.max_mcs:
-            raise ValueError(f"TB MCS {tb.mcs} outside 0..{self.phy.max_mcs}")
-        tb.tb_id = self._next_tb_id
-        self._next_tb_id += 1
-        tb.power_dbm = self._power_of_l[tb.subch_count]  # tb_power_dbm (1 <= count <= K)
+        slot, first, count, tx = tb.slot, tb.subch_first, tb.subch_count, tb.tx
+        # one test for the valid case; _reject names the first failed check
+        if (slot < int(self.env.now) // self.slot_us or count < 1 or first < 0
+                or first + count > self._K or not 0 <= tx < self.registry.issued
+                or not self._alive[tx] or not 0 <= tb.mcs <= self._max_mcs):
+            self._reject(tb)
+        tb.tb_id = tb_id = self._next_tb_id
+        self._next_tb_id = tb_id + 1
+        tb.power_dbm = self._power_of_l[count]  # tb_power_dbm (1 <= count <= K)
         lst = self._slots.get(slot)
         if lst is None:
             lst = self._slots[slot] = []
@@ -423,21 +422,31 @@ class Medium:
             if slot not in self._evented:
                 self._evented.add(slot)
                 self.slot_events += 1
-                ev = self.env.timeout((slot + 1) * self.slot_us - int(self.env.now))
-                ev.callbacks.append(self._on_event)
+                Call(self.env, (slot + 1) * self.slot_us - int(self.env.now), self._on_event)
         else:
             at = (slot + self._batch_slots) * self.slot_us
             if self._timer_at < 0 or at < self._timer_at:
                 self._arm_timer(slot)
-        return tb.tb_id
+        return tb_id
+
+    def _reject(self, tb: TB) -> NoReturn:
+        """Raise the ValueError of the first check :meth:`submit` failed (in its order)."""
+        cur = int(self.env.now) // self.slot_us
+        if tb.slot < cur:
+            raise ValueError(f"TB for slot {tb.slot} submitted in slot {cur} (the past)")
+        K = self.phy.n_subch
+        if tb.subch_count < 1 or tb.subch_first < 0 or tb.subch_first + tb.subch_count > K:
+            raise ValueError(f"TB subchannels {tb.subch_first}+{tb.subch_count} outside 0..{K}")
+        if not (0 <= tb.tx < self.registry.issued and self._alive[tb.tx]):
+            raise ValueError(f"TB from radio {tb.tx}, which is not present")
+        raise ValueError(f"TB MCS {tb.mcs} outside 0..{self.phy.max_mcs}")
 
     def _arm_timer(self, first_slot: int) -> None:
         """Schedule the lazy flush ``resolve_batch_slots`` slots after ``first_slot`` starts."""
         at = (int(first_slot) + self._batch_slots) * self.slot_us
         self._timer_at = at
         self.slot_events += 1
-        ev = self.env.timeout(max(0, at - int(self.env.now)))
-        ev.callbacks.append(self._on_timer)
+        Call(self.env, max(0, at - int(self.env.now)), self._on_timer)
 
     def expedite(self) -> None:
         """Give every pending lazily resolved slot its end-of-slot event (called when a
@@ -446,8 +455,8 @@ class Medium:
             if lst and slot not in self._evented:
                 self._evented.add(slot)
                 self.slot_events += 1
-                ev = self.env.timeout(max(0, (slot + 1) * self.slot_us - int(self.env.now)))
-                ev.callbacks.append(self._on_event)
+                Call(self.env, max(0, (slot + 1) * self.slot_us - int(self.env.now)),
+                     self._on_event)
 
     def pending_slots(self) -> list[int]:
         """Slots holding TBs not yet resolved (sorted)."""

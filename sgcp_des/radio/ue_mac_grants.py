@@ -13,14 +13,15 @@ segment only goes on a resource that can carry it. Granted resources are not re-
 from __future__ import annotations
 
 from bisect import bisect_left
-from collections.abc import Generator
 from itertools import accumulate
-from typing import Any
+
+from simpy.events import URGENT
 
 from .harq import Harq
 from .reassembly import Reassembly
 from .types import Packet
 from .ue_mac import MacContext, MacMessage, PacketIntake, TxPath, UeMac
+from .wakeup import Rearmed
 
 Resource = tuple[int, int, int]
 
@@ -77,7 +78,7 @@ class GrantScheduler:
             msg.more = True
             msg.granted = True
             msgs.append(msg)
-        ctx.env.process(self._process(msgs, res))
+        self._start(msgs, res)
 
     def _capacities(self, mcs: int, res: list[Resource]) -> tuple[list[int], list[int]]:
         """Bytes per resource at ``mcs``, in order, resources carrying nothing left out, and
@@ -98,50 +99,10 @@ class GrantScheduler:
             return caps[:k] + [size - (cum[k - 1] if k else 0)]
         return caps + [size - cum[-1]] if caps else [size]
 
-    def _process(self, msgs: list[MacMessage], res: list[Resource]) -> Generator[Any, Any, None]:
-        """Decide each granted resource half a slot before it (see the module doc)."""
-        ctx = self.ctx
-        env = ctx.env
-        half = ctx.slot_us // 2
-        last = min(ctx.last_slot(m.packet) for m in msgs)
-        node = msgs[0].node
-        queue = [(m, j) for m in msgs for j in range(m.n_seg)]
-        qi = 0
-        live = 0  # msgs[:live] are final or lost (for good: neither state is ever undone)
-        n_msgs = len(msgs)
-        slot_us = ctx.slot_us
-        planned = node.planned
-        tbb = ctx.phy.tb_bytes
-        mcs0 = int(msgs[0].mcs)
-        # only a unicast TB gets a NACK (Harq.on_nack): a grant of broadcasts has no HARQ
-        harq = any(m.unicast for m in msgs)
-        for slot, first, count in res:
-            if slot > last:
-                break
-            t_dec = slot * slot_us - half
-            if t_dec > env.now:
-                yield env.timeout(t_dec - int(env.now))
-            while live < n_msgs and (msgs[live].finalized or msgs[live].lost):
-                live += 1
-            if live == n_msgs:
-                break
-            if slot < int(env.now) // slot_us or slot in planned:
-                continue
-            cap = int(tbb(mcs0, count))
-            # msgs[:live] are final or lost: grant_pick skips them, so they are not scanned
-            pick, seg, retx = (self.harq.grant_pick(msgs[live:] if live else msgs, slot, cap)
-                               if harq else (None, -1, 0))
-            if pick is None:
-                pick, seg, qi = self._next_new(queue, qi, cap)
-            if pick is None:
-                if qi >= len(queue) and not any(m.nacks for m in msgs) and all(
-                        m.outstanding == 0 for m in msgs):
-                    break  # all sent and resolved, nothing to retransmit
-                continue
-            if retx:
-                ctx.stats["tbs_retx_harq"] += 1
-            self.tx.put(pick, slot, first, count, seg, retx)
-        self._close(msgs)
+    def _start(self, msgs: list[MacMessage], res: list[Resource]) -> None:
+        """Decide the resources of the grant from an event at the current instant, as a
+        process started now would (:class:`_GrantRun`)."""
+        _GrantRun(self, msgs, res)
 
     @staticmethod
     def _next_new(queue: list[tuple[MacMessage, int]], qi: int,
@@ -169,3 +130,83 @@ class GrantScheduler:
             m.nacks.clear()
             if m.outstanding == 0 and not m.finalized:
                 self.rx.finalize(m)
+
+
+class _GrantRun:
+    """One grant's resources decided in slot order, each half a slot before it (module doc).
+
+    Driven by one :class:`~sgcp_des.radio.wakeup.Rearmed` event: its first firing is
+    scheduled as a SimPy process's start is (URGENT, now), every later one as that process's
+    timeout to the next decision time would be (NORMAL), so every event that touches the
+    model runs in the same order as with a process, without a generator resumed, a timeout
+    made per resource or a process-end event."""
+
+    __slots__ = ("sched", "msgs", "res", "i", "waited", "last", "queue", "qi", "live",
+                 "harq", "mcs0", "ev")
+
+    def __init__(self, sched: GrantScheduler, msgs: list[MacMessage],
+                 res: list[Resource]) -> None:
+        ctx = sched.ctx
+        self.sched = sched
+        self.msgs = msgs
+        self.res = res
+        self.i = 0  # next resource
+        self.waited = False  # the wake-up for res[i] has fired
+        self.last = min(ctx.last_slot(m.packet) for m in msgs)
+        self.queue = [(m, j) for m in msgs for j in range(m.n_seg)]
+        self.qi = 0
+        self.live = 0  # msgs[:live] are final or lost (for good: neither state is undone)
+        # only a unicast TB gets a NACK (Harq.on_nack): a grant of broadcasts has no HARQ
+        self.harq = any(m.unicast for m in msgs)
+        self.mcs0 = int(msgs[0].mcs)
+        self.ev = Rearmed(ctx.env, self._step)
+        self.ev.arm(0, URGENT)
+
+    def _step(self, _event: object) -> None:
+        """Decide the resources due now; re-arm for the next one or close the grant."""
+        sched = self.sched
+        ctx = sched.ctx
+        env = ctx.env
+        slot_us = ctx.slot_us
+        half = slot_us // 2
+        msgs, res, last = self.msgs, self.res, self.last
+        n_msgs = len(msgs)
+        planned = msgs[0].node.planned
+        tbb = ctx.phy.tb_bytes
+        i, waited = self.i, self.waited
+        while i < len(res):
+            slot, first, count = res[i]
+            if slot > last:
+                break
+            if not waited:
+                t_dec = slot * slot_us - half
+                if t_dec > env.now:
+                    self.i, self.waited = i, True
+                    self.ev.arm(t_dec - int(env.now))
+                    return
+            waited = False
+            i += 1
+            live = self.live
+            while live < n_msgs and (msgs[live].finalized or msgs[live].lost):
+                live += 1
+            self.live = live
+            if live == n_msgs:
+                break
+            if slot < int(env.now) // slot_us or slot in planned:
+                continue
+            cap = int(tbb(self.mcs0, count))
+            # msgs[:live] are final or lost: grant_pick skips them, so they are not scanned
+            pick, seg, retx = (sched.harq.grant_pick(msgs[live:] if live else msgs, slot, cap)
+                               if self.harq else (None, -1, 0))
+            if pick is None:
+                pick, seg, self.qi = sched._next_new(self.queue, self.qi, cap)
+            if pick is None:
+                if self.qi >= len(self.queue) and not any(m.nacks for m in msgs) and all(
+                        m.outstanding == 0 for m in msgs):
+                    break  # all sent and resolved, nothing to retransmit
+                continue
+            if retx:
+                ctx.stats["tbs_retx_harq"] += 1
+            sched.tx.put(pick, slot, first, count, seg, retx)
+        self.i = len(res)
+        sched._close(msgs)

@@ -14,9 +14,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sgcp_des.config import load_scenario
-from sgcp_des.protocol.methods.beacons import _Rearmed
 from sgcp_des.radio.flows import SpsScheduler
 from sgcp_des.radio.reassembly import Reassembly
+from sgcp_des.radio.wakeup import Rearmed
 from sgcp_des.sim import Simulation
 from sgcp_des.trace import TraceSinks
 
@@ -83,7 +83,7 @@ def test_rearmed_event_keeps_the_order_of_one_timeout_per_period():
                 def fire(ev):
                     log.append((int(env.now), tag))
                     ev.arm(period)
-                timer = _Rearmed(env, fire)
+                timer = Rearmed(env, fire)
                 log.append((int(env.now), tag))
                 timer.arm(period)
             else:

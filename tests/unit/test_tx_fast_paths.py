@@ -7,13 +7,16 @@ scan. (The SB-SPS one-pass case is checked against the general path, table by ta
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sgcp_des.radio import BROADCAST
 from sgcp_des.radio.harq import Harq
 from sgcp_des.radio.mode2 import SpsState
-from tests.unit.test_mac import make, pkt
+from sgcp_des.radio.ue_mac_grants import GrantScheduler
+from tests.unit.test_mac import make, pkt, scenario_from_dict
 
 
 @settings(max_examples=300, deadline=None)
@@ -111,3 +114,107 @@ def test_only_unicast_messages_get_nacks(monkeypatch) -> None:
     env.run(until=60 * sl.slot_us)
     assert seen and all(seen)
     assert sl.stats["tbs_retx_harq"] > 0  # the unicast packet did use its NACKs
+
+
+def _reference_grant_process(self, msgs, res):
+    """The grant's resources as one SimPy process (the round-7 ``GrantScheduler._process``,
+    kept here as the reference of :class:`~sgcp_des.radio.ue_mac_grants._GrantRun`)."""
+    ctx = self.ctx
+    env = ctx.env
+    half = ctx.slot_us // 2
+    last = min(ctx.last_slot(m.packet) for m in msgs)
+    node = msgs[0].node
+    queue = [(m, j) for m in msgs for j in range(m.n_seg)]
+    qi = 0
+    live = 0
+    n_msgs = len(msgs)
+    slot_us = ctx.slot_us
+    planned = node.planned
+    tbb = ctx.phy.tb_bytes
+    mcs0 = int(msgs[0].mcs)
+    harq = any(m.unicast for m in msgs)
+    for slot, first, count in res:
+        if slot > last:
+            break
+        t_dec = slot * slot_us - half
+        if t_dec > env.now:
+            yield env.timeout(t_dec - int(env.now))
+        while live < n_msgs and (msgs[live].finalized or msgs[live].lost):
+            live += 1
+        if live == n_msgs:
+            break
+        if slot < int(env.now) // slot_us or slot in planned:
+            continue
+        cap = int(tbb(mcs0, count))
+        pick, seg, retx = (self.harq.grant_pick(msgs[live:] if live else msgs, slot, cap)
+                           if harq else (None, -1, 0))
+        if pick is None:
+            pick, seg, qi = self._next_new(queue, qi, cap)
+        if pick is None:
+            if qi >= len(queue) and not any(m.nacks for m in msgs) and all(
+                    m.outstanding == 0 for m in msgs):
+                break
+            continue
+        if retx:
+            ctx.stats["tbs_retx_harq"] += 1
+        self.tx.put(pick, slot, first, count, seg, retx)
+    self._close(msgs)
+
+
+def _grant_traffic(monkeypatch, reference: bool, seed: int):
+    """Grants of three nodes (unicast with HARQ and broadcasts, overlapping and past
+    resources, resources shared by two nodes' grants) among a process that logs the MAC's
+    state at every decision instant, ties included: the TBs, their order, the log, the
+    counters and the message rows."""
+    if reference:
+        monkeypatch.setattr(GrantScheduler, "_start", lambda self, msgs, res: self.ctx.env.process(
+            _reference_grant_process(self, msgs, res)))
+    sc = scenario_from_dict({"mac": {"harq_feedback_slots": 2, "harq_max_retx": 2}})
+    env, sl, sinks = make(sc, nodes=((1, (0.0, 0.0)), (2, (50.0, 0.0)), (3, (90.0, 0.0))))
+    rng = np.random.default_rng(seed)
+    sl.medium.lose = lambda tb, rx: (tb.slot * 7919 + tb.tx * 31 + rx * 7 + seed) % 5 < 2
+    K = sl.phy.n_subch
+    slot_us = sl.slot_us
+    log = []
+
+    def watcher():
+        while True:  # every decision instant, scheduled before and after the grants' events
+            log.append((int(env.now), sl.stats["tbs"], sl.stats["tbs_retx_harq"],
+                        len(sl.medium.sent)))
+            yield env.timeout(slot_us // 2)
+
+    def sender(src):
+        for _ in range(5):
+            n = int(env.now) // slot_us
+            slots = sorted(set(rng.integers(n - 2, n + 40, int(rng.integers(1, 12))).tolist()))
+            grant = [(s, int(f), int(c)) for s in slots
+                     for f in [rng.integers(0, K)] for c in [rng.integers(1, K - f + 1)]]
+            dsts = [int(d) for d in rng.choice([BROADCAST, 1, 2, 3], int(rng.integers(1, 4)))]
+            pkts = [pkt(sl, src, BROADCAST if d == src else d, int(rng.integers(20, 3000)),
+                        t0=int(env.now), budget_us=int(rng.integers(5, 60)) * slot_us)
+                    for d in dsts]
+            sl.send_on_grant(pkts, grant, mcs=None if rng.random() < 0.5 else 9)
+            yield env.timeout(int(rng.integers(0, 25)) * slot_us // 2)
+
+    env.process(watcher())
+    for src in (1, 2, 3):
+        env.process(sender(src))
+    env.run(until=120 * slot_us)
+    tbs = [tuple(getattr(t, k) for k in t.__slots__ if k != "packet") + (t.packet.msg_id,)
+           for t in sl.medium.sent]
+    return tbs, log, dict(sl.stats), sinks["messages"].frame()
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_grant_run_is_the_grant_process(seed) -> None:
+    """:class:`_GrantRun` (one re-armed event per grant) against the process it replaced:
+    the same TBs in the same order, the same MAC state at every tied instant, the same
+    counters and message rows."""
+    with pytest.MonkeyPatch.context() as mp:
+        ref = _grant_traffic(mp, True, seed)
+    new = _grant_traffic(pytest.MonkeyPatch(), False, seed)
+    assert new[0] == ref[0] and new[0]
+    assert new[1] == ref[1]
+    assert new[2] == ref[2]
+    pd.testing.assert_frame_equal(new[3], ref[3], check_exact=True)

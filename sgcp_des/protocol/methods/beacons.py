@@ -3,38 +3,20 @@ SB-SPS (the usual Mode 2 PRR study: ``traffic.beacon_bytes`` every ``beacon_peri
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from functools import partial
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import simpy
-from simpy.events import NORMAL
 
 from ...radio.types import BROADCAST, Packet
+from ...radio.wakeup import Rearmed
 from ...units import ms_to_us
 from . import Method
 from .common import snapshot_rows
 
 if TYPE_CHECKING:
     from ...mobility import Snapshot
-
-
-class _Rearmed(simpy.Event):
-    """An event that calls ``fn(event)`` and is scheduled again by :meth:`arm` once
-    processed (SimPy's :meth:`~simpy.core.Environment.schedule`, one event id per arming as
-    a new timeout takes): a periodic callback without a new event object per period."""
-
-    def __init__(self, env: simpy.Environment, fn: Callable[[Any], None]) -> None:
-        super().__init__(env)
-        self._ok = True  # triggered, as a timeout is
-        self._value = None
-        self.fn = fn
-
-    def arm(self, delay: int) -> None:
-        """Call ``fn`` ``delay`` us from now (the event must have been processed)."""
-        self.callbacks = [self.fn]
-        self.env.schedule(self, NORMAL, delay)
 
 
 class BeaconsMethod(Method):
@@ -90,10 +72,10 @@ class BeaconsMethod(Method):
             flow = self.sidelink.open_sps(vid, tr.beacon_bytes, tr.beacon_period_ms)
         except simpy.Interrupt:
             return
-        timer = _Rearmed(self.env, partial(self._tick, vid, flow))
+        timer = Rearmed(self.env, partial(self._tick, vid, flow))
         self._tick(vid, flow, timer)
 
-    def _tick(self, vid: int, flow: Any, timer: _Rearmed) -> None:
+    def _tick(self, vid: int, flow: Any, timer: Rearmed) -> None:
         """Beacon of ``vid`` now on ``flow``; the next one a period later (``timer``, the
         event calling back). A vehicle that left has its flow closed
         (``Sidelink.remove_node``): its pending tick does nothing."""
