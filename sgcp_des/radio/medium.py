@@ -405,9 +405,10 @@ class Medium:
         end; otherwise it may be resolved lazily (module doc; never when
         ``mac.resolve_batch_slots`` is 0)."""
         slot, first, count, tx = tb.slot, tb.subch_first, tb.subch_count, tb.tx
-        # one test for the valid case; _reject names the first failed check
+        # one test for the valid case (only issued indices are ever alive, all below the
+        # capacity); _reject names the first failed check
         if (slot < int(self.env.now) // self.slot_us or count < 1 or first < 0
-                or first + count > self._K or not 0 <= tx < self.registry.issued
+                or first + count > self._K or not 0 <= tx < self._cap
                 or not self._alive[tx] or not 0 <= tb.mcs <= self._max_mcs):
             self._reject(tb)
         tb.tb_id = tb_id = self._next_tb_id

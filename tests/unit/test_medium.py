@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -575,3 +576,26 @@ def test_cause_precedence_half_duplex_then_range():
     _, cause, _, _ = _one_slot([(0, 0), (5000, 0), (10, 0)], [tb(0, 0, 0, 1), tb(2, 0, 0, 1)],
                                channel={"sensitivity_dbm": -60.0})
     assert cause[(0, 1)] == "out_of_range"  # beyond range beats the overlap
+
+
+@settings(max_examples=150, deadline=None)
+@given(slot=st.integers(0, 8), first=st.integers(-2, 12), count=st.integers(-1, 12),
+       tx=st.integers(-2, 6), mcs=st.integers(-2, 30))
+def test_submit_rejects_what_the_separate_checks_reject(slot, first, count, tx, mcs) -> None:
+    """:meth:`Medium.submit`'s one test accepts exactly the TBs its separate checks accept
+    (slot not past, subchannels in 0..K, a present radio, MCS in range) and names the first
+    failed one; radio 1 was removed, radio 3 never issued (capacity 4)."""
+    env, med, _, _ = build(positions=[(0.0, 0.0), (60.0, 0.0), (90.0, 0.0)])
+    med.remove_radio(1)
+    env.run(until=3 * med.slot_us + 7)
+    K, cur = med.phy.n_subch, 3
+    reasons = [slot < cur, count < 1 or first < 0 or first + count > K,
+               tx not in (0, 2), not 0 <= mcs <= med.phy.max_mcs]
+    words = ["(the past)", "subchannels", "not present", "MCS"]
+    t = tb(tx, slot, first, count, mcs)
+    if not any(reasons):
+        assert med.submit(t, urgent=False) == t.tb_id >= 0
+        return
+    with pytest.raises(ValueError, match=re.escape(words[reasons.index(True)])):
+        med.submit(t)
+    assert t.tb_id == -1 and not med.pending_slots()
