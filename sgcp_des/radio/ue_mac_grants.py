@@ -142,7 +142,7 @@ class _GrantRun:
     made per resource or a process-end event."""
 
     __slots__ = ("sched", "msgs", "res", "i", "waited", "last", "queue", "qi", "live",
-                 "harq", "mcs0", "ev")
+                 "harq", "mcs0")
 
     def __init__(self, sched: GrantScheduler, msgs: list[MacMessage],
                  res: list[Resource]) -> None:
@@ -159,11 +159,13 @@ class _GrantRun:
         # only a unicast TB gets a NACK (Harq.on_nack): a grant of broadcasts has no HARQ
         self.harq = any(m.unicast for m in msgs)
         self.mcs0 = int(msgs[0].mcs)
-        self.ev = Rearmed(ctx.env, self._step)
-        self.ev.arm(0, URGENT)
+        # the event holds the run (its callback), not the other way round: no reference cycle,
+        # so a finished run and its messages are freed at once, not by the cyclic collector
+        Rearmed(ctx.env, self._step).arm(0, URGENT)
 
-    def _step(self, _event: object) -> None:
-        """Decide the resources due now; re-arm for the next one or close the grant."""
+    def _step(self, event: Rearmed) -> None:
+        """Decide the resources due now; re-arm ``event`` for the next one or close the
+        grant."""
         sched = self.sched
         ctx = sched.ctx
         env = ctx.env
@@ -182,7 +184,7 @@ class _GrantRun:
                 t_dec = slot * slot_us - half
                 if t_dec > env.now:
                     self.i, self.waited = i, True
-                    self.ev.arm(t_dec - int(env.now))
+                    event.arm(t_dec - int(env.now))
                     return
             waited = False
             i += 1

@@ -6,6 +6,8 @@ scan. (The SB-SPS one-pass case is checked against the general path, table by ta
 
 from __future__ import annotations
 
+import gc
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -15,7 +17,7 @@ from hypothesis import strategies as st
 from sgcp_des.radio import BROADCAST
 from sgcp_des.radio.harq import Harq
 from sgcp_des.radio.mode2 import SpsState
-from sgcp_des.radio.ue_mac_grants import GrantScheduler
+from sgcp_des.radio.ue_mac_grants import GrantScheduler, _GrantRun
 from tests.unit.test_mac import make, pkt, scenario_from_dict
 
 
@@ -218,3 +220,21 @@ def test_grant_run_is_the_grant_process(seed) -> None:
     assert new[1] == ref[1]
     assert new[2] == ref[2]
     pd.testing.assert_frame_equal(new[3], ref[3], check_exact=True)
+
+
+def test_finished_grant_runs_are_freed_without_the_cyclic_collector() -> None:
+    """A grant run holds no reference cycle: once its last resource is decided, it (and so
+    its messages) is freed by reference counting, not left for the cyclic collector (which
+    made the SGCP scene's young-generation collections ~20x dearer)."""
+    env, sl, _ = make()
+    gc.disable()
+    try:
+        grant = [(s, 0, sl.phy.n_subch) for s in range(4, 30, 3)]
+        sl.send_on_grant([pkt(sl, 1, BROADCAST, 800), pkt(sl, 1, 2, 800)], grant)
+        env.run(until=2 * sl.slot_us)
+        assert any(isinstance(o, _GrantRun) for o in gc.get_objects())  # alive while it runs
+        env.run(until=60 * sl.slot_us)
+        assert sl.stats["tbs"] > 0
+        assert not any(isinstance(o, _GrantRun) for o in gc.get_objects())
+    finally:
+        gc.enable()
