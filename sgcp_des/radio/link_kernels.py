@@ -1,9 +1,13 @@
-"""Compiled update of the medium's per-link estimates (numba, ``cache=True``; plain Python
-with ``NUMBA_DISABLE_JIT=1``).
+"""The medium's per-link estimates (numba, ``cache=True``; plain Python with
+``NUMBA_DISABLE_JIT=1``).
 
 For unicast link adaptation the medium keeps, per (transmitter, receiver) radio pair, the last
 effective SINR measured on the link and an EWMA of the interference plus noise per subchannel
 on the link's own subchannels (:meth:`~sgcp_des.radio.medium.Medium.link_mean_sinr_db`).
+The slot kernel (:func:`~sgcp_des.radio.physics.resolve_block`) applies :func:`ewma_mw` to
+each pair as it evaluates it; :func:`update_links` is the reference pass over a block's
+evaluated pairs in pair order (the package no longer calls it; the tests compare the kernel's
+estimates with it).
 """
 
 from __future__ import annotations

@@ -16,18 +16,21 @@ compiled pass (numba, ``cache=True``); a slot of a few TBs costs microseconds in
 hundred numpy calls of an array formulation. It writes into arrays the caller allocates
 (:func:`block_outputs`), so a call returns no new arrays. The pass is split into named steps
 (the transmitters of each slot, the position of every evaluated pair from prefix counts, the
-per-slot steps of :func:`_columns`, the link estimates); :func:`resolve_rows` is the medium's
+per-slot steps of :func:`_columns`, which also update the link estimates);
+:func:`resolve_rows` is the medium's
 entry: it reads the block as the medium gathered it (one int64 row per TB) and makes the
 per-TB indices itself, so a block is one compiled call; a large block can run its columns on
 numba's threads, one contiguous range per thread, with results that do not depend on the
 thread count (nothing is summed across columns, no pair counter is shared). With
 ``NUMBA_DISABLE_JIT=1`` the same code runs as plain Python (slow, for debugging).
 
-Within a slot every step is a loop over the receivers (columns) of the range, innermost and
-contiguous in memory (scratch layouts (TB, subchannel, column)), so that the compiler turns
-the received powers, slot totals, S-RSSI and SINR sums into SIMD code; per-TB terms are
-hoisted out of it, and the hot loops create no array views and make no call that passes
-arrays (each would cost atomic reference counting per pair). Divisions use IEEE semantics
+Within a slot every step but the S-RSSI is a loop over the receivers (columns) of the range,
+innermost and contiguous in memory (scratch layouts (TB, subchannel, column)), so that the
+compiler turns the received powers, slot totals and SINR sums into SIMD code; per-TB terms
+are hoisted out of it, and the per-pair loops create no array views and make no call that
+passes arrays (each would cost atomic reference counting per pair). The S-RSSI is written
+column by column, its K values contiguous in the output (one view of ``rssi`` per slot and
+column). Divisions use IEEE semantics
 (``error_model="numpy"``: no zero-divisor test, which would keep the loops scalar; every
 divisor here is at least the noise power or a subchannel count, so no result changes).
 
@@ -245,7 +248,8 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain
     Slots are the outer loop (the scratch holds one slot); within a slot each step is a loop
     over the columns of the range, innermost and contiguous in the scratch layouts (TB or
     row, subchannel, column), so the compiler turns the powers, totals and SINR sums into
-    SIMD code: the fading gains of the slot's transmitters (:func:`_slot_fading`), each TB's
+    SIMD code (but the S-RSSI, written column by column, its K values contiguous in the
+    output): the fading gains of the slot's transmitters (:func:`_slot_fading`), each TB's
     mean gains and received powers (:func:`_tb_powers`), the slot totals and S-RSSI
     (:func:`_slot_totals`), each TB's sums over its subchannels (:func:`_tb_sums`) and its
     outcomes per column (:func:`_tb_outcomes`). Every element is computed by the expression
@@ -481,7 +485,7 @@ def _tb_outcomes(i, j, c0, tx_i, dst_i, p_sub_p, L, beta_p, thr_p, eesm, sens_mw
     the pair's entries (:func:`effective_sinr_lin`, :func:`loss_cause`, from the sums of
     :func:`_tb_sums` in ``acc``; ``g_j`` the TB's mean gains at the columns), and the link
     estimates of the pair's link (:func:`~sgcp_des.radio.link_kernels.update_links`' update,
-    but the half-duplex pairs, applied here: the columns run slot by slot and TB by TB, so
+    skipping the half-duplex pairs, applied here: the columns run slot by slot and TB by TB, so
     every link (one column) takes its pairs in pair order, also with column ranges on
     several threads)."""
     s_sum, t_sum, t_alone, i_sum, sci_ok, sci_alone = acc[0], acc[1], acc[2], acc[3], acc[4], \
@@ -628,10 +632,12 @@ def resolve_rows(tb0, rows, pid_lut, tbx, fast_fading, fkey, slots, node, gain, 
     (:data:`ROW_TX` ...), in one compiled call: first each TB's fading row, slot position
     and profile id into ``tbx`` (3, n) (:func:`_tb_rows`), then the slot physics with the
     rows' transmitters and destinations. Returns ``(n_pairs, max_distance_m, flags)``:
-    ``n_pairs`` -1 when a TB's profile is not in ``pid_lut`` yet (nothing else was done:
-    make the profiles and call again); ``flags`` bit 0: some TB's transmissions msg_type
-    code is unknown (< 0), bit 1: its receptions code. Other arguments and outputs as in
-    :func:`resolve_block`."""
+    ``n_pairs`` -1 when a TB's profile is not in ``pid_lut`` yet (returned before any output
+    or link estimate is touched, only ``tbx`` is: make the profiles and call again);
+    ``flags`` bit 0: some TB's transmissions msg_type code is unknown (< 0), bit 1: its
+    receptions code. Other arguments and outputs as in :func:`resolve_block`. The link
+    estimates are written during the pass, as each pair is evaluated (not after it): with
+    ``NUMBA_DISABLE_JIT=1`` an exception part-way through leaves them partly updated."""
     n = rows.shape[0]
     tx = np.empty(n, dtype=np.int64)
     dst = np.empty(n, dtype=np.int64)

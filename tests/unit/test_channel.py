@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from sgcp_des.config import ChannelConfig
@@ -259,6 +259,7 @@ def test_building_blockage_switch():
 @settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 1000), model=st.sampled_from(["umi-los", "highway-los"]),
        wrap=st.booleans(), n=st.integers(2, 30), wide=st.booleans())
+@example(seed=0, model="highway-los", wrap=True, n=30, wide=True)  # the ring's mod path, always
 def test_symmetric_refresh_equals_the_full_block_bit_for_bit(seed, model, wrap, n,
                                                              wide) -> None:
     """The compiled one-pass refresh of the moved pairs (update) and the numpy upper-triangle
@@ -289,6 +290,29 @@ def test_symmetric_refresh_equals_the_full_block_bit_for_bit(seed, model, wrap, 
     for other in models[1:]:
         for arr in ("mean_gain_db", "mean_gain_lin", "distance_m", "shadowing_db"):
             np.testing.assert_array_equal(getattr(models[0], arr), getattr(other, arr))
+
+
+def test_horizontal_distance_at_the_ring_edges_is_the_numpy_formulation() -> None:
+    """The compiled kernels' wrapped distance has the bits of the numpy formulation
+    (``np.mod``, ``np.minimum(dx, L - dx)``, ``np.hypot``) where its shortcut (no ``mod``
+    below ``|dx| < L``) could part from it: ``dx`` at, just below and just above ``L``, signed
+    zeros, multiples of ``L``, NaN and infinities; and without a ring (``L`` 0)."""
+    from sgcp_des.radio.gain_kernels import _horizontal_distance_m
+
+    for L in (500.0, 3.0, 0.1):
+        below, above = np.nextafter(L, 0.0), np.nextafter(L, np.inf)
+        edges = [0.0, -0.0, below, L, above, 2 * L, np.nextafter(2 * L, np.inf), 3 * L + 1e-9,
+                 7.3 * L, -below, -L, -above, -2 * L, 1e-300, 5e-324, 1e308, np.nan, -np.nan,
+                 np.inf, -np.inf]
+        for dx in edges:
+            for dy in (0.0, -0.0, 3.5, -1e-3):
+                with np.errstate(invalid="ignore"):
+                    adx = np.abs(np.float64(dx))
+                    want = np.hypot(np.minimum(np.mod(adx, L), L - np.mod(adx, L)), dy)
+                got = np.float64(_horizontal_distance_m(dx, dy, L))
+                assert got.tobytes() == want.tobytes(), (L, dx, dy, got, want)
+                no_ring = np.float64(_horizontal_distance_m(dx, dy, 0.0))
+                assert no_ring.tobytes() == np.hypot(np.abs(np.float64(dx)), dy).tobytes()
 
 
 @settings(max_examples=10, deadline=None)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from sgcp_des.radio import fading, link_kernels, physics
@@ -135,7 +135,16 @@ def brute(args):
     return out
 
 
-def random_block(seed: int, cull: float, eesm: bool, ff: bool):
+#: EWMA weight of the link estimates in these tests: not 1/2, with which the mean of two samples
+#: is the same whichever comes first
+LINK_WEIGHT = 0.3
+
+
+def random_block(seed: int, cull: float, eesm: bool, ff: bool, dup: bool = False):
+    """A random block of three slots of 1-3 TBs; ``dup``: the transmitters of a slot drawn
+    with replacement from two radios (one of them, sometimes, not among the columns), so
+    several TBs of one radio share a slot and its row of fading gains (``fad_row``: the rank
+    among the slot's sorted distinct transmitters, as :func:`physics._tb_rows` makes it)."""
     rng = np.random.default_rng(seed)
     K, cap = 6, 9
     alive = np.sort(rng.choice(cap, size=7, replace=False)).astype(np.int64)
@@ -157,6 +166,18 @@ def random_block(seed: int, cull: float, eesm: bool, ff: bool):
     # the profile tables hold one row per TB, in reverse order (pid maps TB i to row n-1-i)
     pid = np.arange(n - 1, -1, -1, dtype=np.int64)
     fad_row = np.arange(n, dtype=np.int64) - np.repeat(tb0[:-1], per)  # distinct transmitters
+    if dup:  # its own stream: the rest of the block is the one without ``dup``
+        rng_d = np.random.default_rng([seed, 1])
+        absent = np.setdiff1d(np.arange(cap), alive)
+        for b, k in enumerate(per):
+            a, z = tb0[b], tb0[b + 1]
+            pool = rng_d.choice(alive, size=2, replace=False)
+            if rng_d.random() < 0.3:
+                pool[1] = rng_d.choice(absent)
+            tx[a:z] = rng_d.choice(pool, size=k)
+            if k > 1 and b == int(np.argmax(per > 1)):  # at least one slot repeats a radio
+                tx[a + 1] = tx[a]
+            fad_row[a:z] = np.searchsorted(np.unique(tx[a:z]), tx[a:z])
     slots = np.sort(rng.choice(10**6, size=per.size, replace=False)).astype(np.int64)
     node = rng.choice(10**5, size=cap, replace=False).astype(np.int64)
     fkey = rng.integers(0, 2**32, size=2).astype(np.uint64)
@@ -176,21 +197,37 @@ def per_tb(args):
     return tuple(a)
 
 
+def initial_links(args):
+    """Link estimates (last SINR dB, EWMA mW; flat cap-square) as earlier blocks left them:
+    most links measured already (so the block updates existing estimates), some not (NaN:
+    the block's first sample starts them); a function of the block's node ids."""
+    cap = args[8].shape[0]
+    rng = np.random.default_rng(int(args[7].sum()))
+    sinr = rng.uniform(-5.0, 25.0, cap * cap)
+    inn = 10 ** rng.uniform(-12.0, -9.0, cap * cap)
+    none = rng.random(cap * cap) < 0.25
+    sinr[none] = np.nan
+    inn[none] = np.nan
+    return sinr, inn
+
+
 def resolve(args, parallel=False):
-    """Run :func:`physics.resolve_block` on fresh outputs; returns them and the pair count."""
+    """Run :func:`physics.resolve_block` on fresh outputs and :func:`initial_links`; returns
+    the outputs, the pair count, the largest distance and the links."""
     tb0, alive, emis = args[0], args[10], args[15]
     out = physics.block_outputs(tb0.size - 1, args[1].size, alive.size, emis.shape[1], True)
     cap = args[8].shape[0]
-    links = (np.full(cap * cap, np.nan), np.full(cap * cap, np.nan))
-    q, dmax = physics.resolve_block(*args, *out, *links, cap, 0.5, parallel, 2)
+    links = initial_links(args)
+    q, dmax = physics.resolve_block(*args, *out, *links, cap, LINK_WEIGHT, parallel, 2)
     return out, int(q), float(dmax), links
 
 
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 10_000), cull=st.sampled_from([0.0, 1e-9]), eesm=st.booleans(),
-       ff=st.booleans())
-def test_resolve_block_matches_brute_force(seed, cull, eesm, ff) -> None:
-    args = random_block(seed, cull, eesm, ff)
+       ff=st.booleans(), dup=st.booleans())
+@example(seed=7, cull=0.0, eesm=False, ff=True, dup=True)
+def test_resolve_block_matches_brute_force(seed, cull, eesm, ff, dup) -> None:
+    args = random_block(seed, cull, eesm, ff, dup)
     (total, rssi, rsrp, sci_loc, pint, pflt, pcode, bounds), q, dmax, links = resolve(args)
     pi, local, pr, rx = pint[0, :q], pint[1, :q], pint[2, :q], pint[3, :q]
     sinr_db, inn, dist = pflt[0, :q], pflt[1, :q], pflt[2, :q]
@@ -203,19 +240,20 @@ def test_resolve_block_matches_brute_force(seed, cull, eesm, ff) -> None:
     assert np.array_equal(bounds, np.searchsorted(pi, args[0]))
     assert np.array_equal(local, pi - args[0][np.searchsorted(args[0], pi, side="right") - 1])
     assert dmax == (dist.max() if q else -np.inf)
-    # the link estimates take every pair but the half-duplex ones, the newest last
+    # the link estimates take every pair but the half-duplex ones, the newest last; the
+    # others keep what earlier blocks left
     cap = args[8].shape[0]
-    want_links = {}
+    want_sinr = initial_links(args)[0]
     for j in range(q):
         if cause[j] != physics.HALF_DUPLEX:
-            want_links[int(tx[pi[j]]) * cap + int(rx[j])] = sinr_db[j]
-    got = {int(k): links[0][k] for k in np.flatnonzero(~np.isnan(links[0]))}
-    assert got == want_links
+            want_sinr[int(tx[pi[j]]) * cap + int(rx[j])] = sinr_db[j]
+    np.testing.assert_array_equal(links[0], want_sinr)
     # ... bit for bit, with the EWMA of the interference, what one pass over the pairs in pair
-    # order (the separate update the kernel made before it fused it) gives
-    ref_links = (np.full(cap * cap, np.nan), np.full(cap * cap, np.nan))
+    # order (the separate update the kernel made before it fused it) gives from the same
+    # estimates
+    ref_links = initial_links(args)
     link_kernels.update_links(pi, pr, tx, alive, sinr_db, inn, cause, physics.HALF_DUPLEX, cap,
-                              *ref_links, 0.5)
+                              *ref_links, LINK_WEIGHT)
     for a, b in zip(links, ref_links, strict=True):
         np.testing.assert_array_equal(a, b)
     want = [(i, c) for (i, r), v in sorted(ref.items()) if v[3]
@@ -251,10 +289,11 @@ def test_resolve_block_matches_brute_force(seed, cull, eesm, ff) -> None:
 
 
 @settings(max_examples=10, deadline=None)
-@given(seed=st.integers(0, 10_000), cull=st.sampled_from([0.0, 1e-9]), eesm=st.booleans())
-def test_parallel_kernel_gives_the_serial_results_bit_for_bit(seed, cull, eesm) -> None:
+@given(seed=st.integers(0, 10_000), cull=st.sampled_from([0.0, 1e-9]), eesm=st.booleans(),
+       dup=st.booleans())
+def test_parallel_kernel_gives_the_serial_results_bit_for_bit(seed, cull, eesm, dup) -> None:
     """Columns on numba's threads: every output identical to the one-thread pass."""
-    args = random_block(seed, cull, eesm, True)
+    args = random_block(seed, cull, eesm, True, dup)
     ser, q_s, d_s, links_s = resolve(args, False)
     par, q_p, d_p, links_p = resolve(args, True)
     assert (q_s, d_s) == (q_p, d_p)
@@ -303,8 +342,8 @@ def test_rsrp_of_undecoded_scis_is_left_out_for_the_sensing_database(seed, cull)
     tb0, alive, emis = args[0], args[10], args[15]
     out = physics.block_outputs(tb0.size - 1, args[1].size, alive.size, emis.shape[1], False)
     cap = args[8].shape[0]
-    links2 = (np.full(cap * cap, np.nan), np.full(cap * cap, np.nan))
-    q2, dmax2 = physics.resolve_block(*lean_args, *out, *links2, cap, 0.5, False, 2)
+    links2 = initial_links(args)
+    q2, dmax2 = physics.resolve_block(*lean_args, *out, *links2, cap, LINK_WEIGHT, False, 2)
     assert (int(q2), float(dmax2)) == (q, dmax)
     sci = full[3]
     np.testing.assert_array_equal(out[3], sci)
@@ -333,11 +372,12 @@ def _db(x):
         return float(10.0 * np.log10(np.float64(x)))
 
 
-def brute_bits(args, weight):
+def brute_bits(args, weight, links0):
     """Every output of :func:`physics.resolve_block` from the named equations, one (slot,
     column, subchannel) and one (TB, column) at a time in plain Python floats, in the
     documented expression order (products ``(F (p G)) E``, totals ``x_0 + (x_1 + ...)``, sums
-    over a TB's subchannels ascending); ``args`` with the profile tables in TB order."""
+    over a TB's subchannels ascending); ``args`` with the profile tables in TB order, the
+    link estimates updated from (copies of) ``links0``."""
     (tb0, tx, _pid, _fr, _ff, _key, _slots, _node, gain, dist, alive, _col, listening, dst,
      p_sub, emis, first, count, beta, thr, eesm, sens, cull, noise, sci_on, sci_thr, re,
      keep_total) = args
@@ -406,7 +446,7 @@ def brute_bits(args, weight):
                                   (cause, cause == physics.OK)))
     pairs.sort(key=lambda p: p[0])
     cap = gain.shape[0]
-    links = (np.full(cap * cap, np.nan), np.full(cap * cap, np.nan))
+    links = (links0[0].copy(), links0[1].copy())
     for _, (i, _j, _c, r), (sdb, inn, _d), (cause, _ok) in pairs:
         if cause != physics.HALF_DUPLEX:
             li = int(tx[i]) * cap + r
@@ -427,21 +467,27 @@ def same_bits(a, b) -> bool:
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10_000), cull=st.sampled_from([0.0, 1e-9]), eesm=st.booleans(),
        ff=st.booleans(), keep_total=st.booleans(), wide=st.booleans(),
-       parallel=st.booleans())
+       parallel=st.booleans(), dup=st.booleans())
+@example(seed=7, cull=0.0, eesm=False, ff=True, keep_total=True, wide=False, parallel=False,
+         dup=True)
+@example(seed=11, cull=1e-9, eesm=True, ff=True, keep_total=False, wide=True, parallel=True,
+         dup=True)
 def test_kernel_is_the_named_equations_bit_for_bit(seed, cull, eesm, ff, keep_total, wide,
-                                                   parallel) -> None:
+                                                   parallel, dup) -> None:
     """Every output element of the compiled kernel (serial or on threads) has the bits of a
     plain-Python evaluation of the equations in their documented order, with and without
     fast fading, culling, EESM and ``keep_total``, on blocks whose slots may straddle a
-    2^32-slot boundary of the fading counter (``wide``)."""
-    a = list(random_block(seed, cull, eesm, ff))
+    2^32-slot boundary of the fading counter (``wide``), with distinct transmitters in a
+    slot or (``dup``) several TBs of one radio (sharing its fading row; a link measured more
+    than once in a slot, in TB order), links measured in earlier blocks or not."""
+    a = list(random_block(seed, cull, eesm, ff, dup))
     a[27] = keep_total
     if wide:
         a[6] = a[6] + (2**32 - 500_000)
     args = tuple(a)
     out, q, dmax, links = resolve(args, parallel)
     total, rssi, rsrp, sci, pint, pflt, pcode, bounds = out
-    ref = brute_bits(per_tb(args), 0.5)
+    ref = brute_bits(per_tb(args), LINK_WEIGHT, initial_links(args))
     assert q == ref[4].shape[1]
     if keep_total:  # else not written
         assert same_bits(total, ref[0])
