@@ -343,13 +343,14 @@ def nms_groups(fl, cos_y, sin_y, part_start, part_len, part_ids, group_bounds, m
                iou_threshold):
     """:func:`nms_packed` of many groups of packed detections in one call. The columns of
     ``fl`` (6, n) (with their heading cosines / sines (n,)) hold parts one after another,
-    part ``p`` at columns ``part_start[p]`` to ``part_start[p] + part_len[p]``; group ``g``
+    part ``p`` at columns ``[part_start[p], part_start[p] + part_len[p])``; group ``g``
     is the parts ``part_ids[group_bounds[g]:group_bounds[g + 1]]`` in that order (a part
     may be in many groups). A group with ``merge[g]`` keeps :func:`nms_packed`'s columns of
     its parts' union (gathered in group order: the same floats as that union packed by one
     concatenation, so the same kept rows in the same order), one without keeps all its
-    columns. Returns the kept columns (of ``fl``) of all groups, group after group, and the
-    number kept per group."""
+    columns; ``iou_threshold`` is the BEV IoU (dimensionless) above which a box is
+    suppressed. Returns the kept columns (of ``fl``) of all groups, group after group, and
+    the number kept per group."""
     n_g = group_bounds.size - 1
     total = 0
     for t in range(part_ids.size):

@@ -217,9 +217,7 @@ def _labels(source: np.ndarray) -> np.ndarray:
         vals = source.tolist()
         if (set(map(type, vals)) <= {str}
                 and not any(v.endswith("\x00") for v in set(vals))):
-            out = np.empty(len(vals), dtype=object)
-            out[:] = vals
-            return out
+            return source.copy()  # the same str objects in a new array
     return source.astype(str).astype(object)
 
 

@@ -123,15 +123,22 @@ def late_fusion_many(groups: Sequence[Sequence[Detections]], iou_threshold: floa
                      ) -> tuple[Detections, np.ndarray]:
     """What many egos hold at once: ``groups[k]`` with one list is held as it is, with more
     it is merged by :func:`late_fusion` (own first, then received). Returns the rows of all
-    held lists, ego after ego, and the number of rows per ego: the same rows and labels as
-    ``Detections.concat`` of each group's result, bit for bit, unless at most one group
-    holds rows (then ``Detections.concat`` returns that list itself, whose columns need not
-    be float64; the caller keeps that path).
+    held lists, ego after ego, and the number of rows per ego: the same floats and integers
+    as ``Detections.concat`` of each group's result, bit for bit, and the same labels after
+    :meth:`Detections.columns` (the label array's dtype may differ where labels are text
+    arrays: here it is that of all distinct lists' labels), unless at most one group holds rows
+    (then ``Detections.concat`` returns that list itself, whose columns need not be float64;
+    the caller keeps that path).
 
     Every distinct list (a broadcast is one object shared by all its receivers) is packed
-    once, the headings' cosines and sines are taken once over all of them (numpy's
-    elementwise ufuncs: the same floats as over each merge), and the greedy NMS of every
-    merged group runs in one compiled call (:func:`~.box_kernels.nms_groups`)."""
+    once, the headings' cosines and sines are taken once over all of them, and the greedy
+    NMS of every merged group runs in one compiled call (:func:`~.box_kernels.nms_groups`).
+    Bit for bit rests on two machine facts, true here (numpy 2.4.6 on AVX2, numba 0.68)
+    and guarded by the bitwise unit test against :func:`late_fusion`: numpy's ``cos`` /
+    ``sin`` give the same bits for an element whatever its position and the array's length
+    (SIMD body or remainder loop), and :func:`~.box_kernels.nms_packed` compiled inside
+    ``nms_groups`` gives the same floats as its own dispatch (no ``fastmath``, numba's SVML
+    off)."""
     index: dict[int, int] = {}
     parts: list[Detections] = []
     part_ids: list[int] = []

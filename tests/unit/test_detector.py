@@ -157,12 +157,18 @@ def test_held_columns_equal_a_table_per_ego():
     assert list(frame_of([], DET_COLUMNS).columns) == list(DET_COLUMNS)
 
 
+class _Label(str):
+    """A str subclass (not a plain string: the labels' round trip makes it one)."""
+
+
 @pytest.mark.parametrize("labels", [
     np.array(["own", "late", "early", "late"], dtype=object),
     np.array([np.str_("own"), "late"], dtype=object),   # numpy strings become str
     np.array(["own\x00", "late"], dtype=object),        # a trailing NUL the text dtype drops
     np.array([None, 3, "late"], dtype=object),           # not strings: their str()
     np.array(["own", "late"]),                           # a text array
+    np.array([b"own", "late"], dtype=object),            # bytes among strings: their str()
+    np.array([_Label("own"), "late"], dtype=object),     # a str subclass becomes str
     np.zeros(0, dtype=object),
 ])
 def test_columns_source_labels_as_the_text_round_trip(labels):

@@ -166,24 +166,41 @@ def _noisy_views(rng, cars, n_lists):
     return out
 
 
+def _with_nan_rows(rng, d):
+    """``d`` with a NaN heading on one row and a NaN score on another (boxes the detector
+    never makes; the merge must still treat them as late_fusion does)."""
+    if len(d) < 2:
+        return d
+    yaw, score = d.yaw.copy(), d.score.copy()
+    i, j = rng.choice(len(d), size=2, replace=False)
+    yaw[i], score[j] = np.nan, np.nan
+    return Detections(d.x, d.y, yaw, d.length, d.width, score, d.truth_id, d.n_points,
+                      d.source)
+
+
 def test_late_fusion_many_equals_one_merge_per_ego():
     """Many egos' held lists at once = each ego's late_fusion (or its own list when it has
     received none), concatenated: the same floats, integers and labels in the same order,
-    with lists shared between egos (a broadcast) and empty lists."""
+    with lists shared between egos (a broadcast), a list twice in one group (a repeated
+    delivery), NaN headings and scores, and empty lists."""
     rng = np.random.default_rng(7)
     cars = rng.uniform(-50, 50, (12, 2))
-    lists = _noisy_views(rng, cars, 9) + [dets([]), dets([])]
-    for trial in range(20):
+    views = _noisy_views(rng, cars, 9)
+    lists = views + [_with_nan_rows(rng, d) for d in views[:3]] + [dets([]), dets([])]
+    repeated = cut = False
+    for trial in range(30):
         groups = []
         for _ in range(int(rng.integers(2, 8))):
             k = int(rng.integers(0, 5))
-            pick = rng.choice(len(lists), size=k + 1, replace=False).tolist()
+            pick = rng.choice(len(lists), size=k + 1, replace=trial % 2 == 1).tolist()
+            repeated |= len(set(pick)) < len(pick)
             groups.append([lists[i] for i in pick])
         if trial % 4 == 0:
             groups.append([lists[0]])  # a list held as it is
         iou = float(rng.choice([0.05, 0.1, 0.5]))
         rows, counts = late_fusion_many(groups, iou)
         ref = [late_fusion(g, iou) if len(g) > 1 else g[0] for g in groups]
+        cut |= any(len(r) < sum(map(len, g)) for r, g in zip(ref, groups, strict=True))
         assert counts.tolist() == [len(d) for d in ref]
         want = Detections.concat(ref)
         for name in ("x", "y", "yaw", "length", "width", "score"):
@@ -192,7 +209,7 @@ def test_late_fusion_many_equals_one_merge_per_ego():
         for name in ("truth_id", "n_points"):
             assert getattr(rows, name).tolist() == getattr(want, name).tolist()
         assert rows.source.tolist() == want.source.tolist()
-    assert any(len(late_fusion(g, 0.1)) < sum(map(len, g)) for g in groups)  # NMS did cut
+    assert repeated and cut  # a list twice in a group; NMS did merge boxes (at its iou)
 
 
 def test_late_fusion_many_no_groups_and_empty_lists():

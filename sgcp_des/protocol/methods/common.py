@@ -610,36 +610,46 @@ class CooperativeMethod(Method):
 
     # ------------------------------------------------------------------ deadline
 
-    def held_detections(self, ctx: CycleCtx, fr: CavFrame) -> Detections:
-        """What the ego holds at the deadline: its own or fused result, merged with the
-        received lists when the method uses late fusion."""
+    def held_lists(self, ctx: CycleCtx, fr: CavFrame) -> list[Detections]:
+        """The lists the ego holds at the deadline: its own or fused result, then the
+        received lists when the method uses late fusion (one list: held as it is, more:
+        merged by :func:`late_fusion`, :func:`merge_held`). The one place of that choice
+        for :meth:`held_detections` and :meth:`_held_columns`."""
         base = fr.result if fr.result is not None else self.own_detections(ctx, fr.vid)
         if not self.late_fusion or not fr.received:
-            return base
-        return late_fusion([base, *fr.received], self.pcfg.late_fusion_iou)
+            return [base]
+        return [base, *fr.received]
+
+    def held_detections(self, ctx: CycleCtx, fr: CavFrame) -> Detections:
+        """What the ego holds at the deadline: its own or fused result, merged with the
+        received lists when the method uses late fusion (:meth:`held_lists`)."""
+        return merge_held(self.held_lists(ctx, fr), self.pcfg.late_fusion_iou)
 
     def _held_columns(self, ctx: CycleCtx) -> dict[str, np.ndarray] | None:
         """:func:`held_columns` of what every CAV holds at the deadline (None when no CAV):
-        the lists of :meth:`held_detections` merged for all CAVs at once
-        (:func:`late_fusion_many`: each broadcast list packed once, one compiled NMS call),
-        the same rows as one :meth:`held_detections` per CAV. Those are kept where a
-        subclass holds something else, or where at most one CAV holds rows (the one list is
-        then the cycle's table as it is)."""
+        the lists of :meth:`held_lists` merged for all CAVs at once (:func:`late_fusion_many`:
+        each broadcast list packed once, one compiled NMS call), the same rows as one
+        :meth:`held_detections` per CAV. That per-CAV path is kept where
+        :meth:`held_detections` is not this module's (a subclass, a patched class or an
+        instance attribute holds something else), and where at most one CAV holds rows
+        (its list is then the cycle's table as it is, its dtypes as built)."""
         egos = [(vid, fr) for vid, fr in ctx.frames.items() if vid in self.cavs]
         if not egos:
             return None
-        if type(self).held_detections is CooperativeMethod.held_detections:
-            groups = []
-            for vid, fr in egos:  # own detections in this order (their draws: per CAV)
-                base = fr.result if fr.result is not None else self.own_detections(ctx, vid)
-                groups.append([base, *fr.received] if self.late_fusion and fr.received
-                              else [base])
-            rows, counts = late_fusion_many(groups, self.pcfg.late_fusion_iou)
-            if np.count_nonzero(counts) > 1:
-                ego_col = np.repeat(np.array([v for v, _ in egos], dtype=np.int64), counts)
-                return rows.columns(ctx.cycle, ego_col)
-        return held_columns(ctx.cycle, [(vid, self.held_detections(ctx, fr))
-                                        for vid, fr in egos])
+        if type(self).held_detections is not _HELD or "held_detections" in vars(self):
+            return held_columns(ctx.cycle, [(vid, self.held_detections(ctx, fr))
+                                            for vid, fr in egos])
+        iou = self.pcfg.late_fusion_iou
+        # own detections in CAV order (their draws: per CAV)
+        groups = [self.held_lists(ctx, fr) for _, fr in egos]
+        rows, counts = late_fusion_many(groups, iou)
+        holding = np.flatnonzero(counts).tolist()
+        if len(holding) > 1:
+            ego_col = np.repeat(np.array([v for v, _ in egos], dtype=np.int64), counts)
+            return rows.columns(ctx.cycle, ego_col)
+        # the CAVs without rows add nothing to the table: merge the one holder's lists only
+        return held_columns(ctx.cycle, [(egos[g][0], merge_held(groups[g], iou))
+                                        for g in holding])
 
     def _deadline(self, ctx: CycleCtx):
         # +1 us: deliveries at exactly the deadline (a slot ending there) are on time
@@ -670,6 +680,18 @@ class CooperativeMethod(Method):
                                 "p99": float(np.percentile(self._fusion_ms, 99))}
         out["protocol"] = {k: float(v) for k, v in s.items()}
         return out
+
+
+#: the base class's own ``held_detections``: ``_held_columns`` merges all CAVs at once only
+#: when that is what ``self.held_detections`` resolves to (not a subclass's, a patch's or an
+#: instance attribute's)
+_HELD = CooperativeMethod.held_detections
+
+
+def merge_held(lists: list[Detections], iou_threshold: float) -> Detections:
+    """What an ego holds of its :meth:`~CooperativeMethod.held_lists`: one list as it is,
+    more merged by :func:`late_fusion` (``iou_threshold``: BEV IoU, dimensionless)."""
+    return late_fusion(lists, iou_threshold) if len(lists) > 1 else lists[0]
 
 
 def _region_key(xy: np.ndarray, radius_m: float) -> tuple[float, float, float]:
