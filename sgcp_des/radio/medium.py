@@ -431,16 +431,19 @@ class Medium:
         return tb_id
 
     def _reject(self, tb: TB) -> NoReturn:
-        """Raise the ValueError of the first check :meth:`submit` failed (in its order)."""
+        """Raise the ValueError of the first check :meth:`submit` failed (its checks, on its
+        bounds, in its order); an AssertionError if none did (the two disagree)."""
         cur = int(self.env.now) // self.slot_us
         if tb.slot < cur:
             raise ValueError(f"TB for slot {tb.slot} submitted in slot {cur} (the past)")
-        K = self.phy.n_subch
+        K = self._K
         if tb.subch_count < 1 or tb.subch_first < 0 or tb.subch_first + tb.subch_count > K:
             raise ValueError(f"TB subchannels {tb.subch_first}+{tb.subch_count} outside 0..{K}")
-        if not (0 <= tb.tx < self.registry.issued and self._alive[tb.tx]):
+        if not (0 <= tb.tx < self._cap and self._alive[tb.tx]):
             raise ValueError(f"TB from radio {tb.tx}, which is not present")
-        raise ValueError(f"TB MCS {tb.mcs} outside 0..{self.phy.max_mcs}")
+        if not 0 <= tb.mcs <= self._max_mcs:
+            raise ValueError(f"TB MCS {tb.mcs} outside 0..{self._max_mcs}")
+        raise AssertionError("Medium.submit: its one test and _reject disagree")
 
     def _arm_timer(self, first_slot: int) -> None:
         """Schedule the lazy flush ``resolve_batch_slots`` slots after ``first_slot`` starts."""

@@ -21,7 +21,7 @@ from .harq import Harq
 from .reassembly import Reassembly
 from .types import Packet
 from .ue_mac import MacContext, MacMessage, PacketIntake, TxPath, UeMac
-from .wakeup import Rearmed
+from .wakeup import Rearmed, fail_as_process
 
 Resource = tuple[int, int, int]
 
@@ -139,29 +139,41 @@ class _GrantRun:
     scheduled as a SimPy process's start is (URGENT, now), every later one as that process's
     timeout to the next decision time would be (NORMAL), so every event that touches the
     model runs in the same order as with a process, without a generator resumed, a timeout
-    made per resource or a process-end event."""
+    made per resource or a process-end event. An exception of a wake-up surfaces as the
+    process's failure did (:func:`~sgcp_des.radio.wakeup.fail_as_process`)."""
 
     __slots__ = ("sched", "msgs", "res", "i", "waited", "last", "queue", "qi", "live",
                  "harq", "mcs0")
 
     def __init__(self, sched: GrantScheduler, msgs: list[MacMessage],
                  res: list[Resource]) -> None:
-        ctx = sched.ctx
         self.sched = sched
         self.msgs = msgs
         self.res = res
         self.i = 0  # next resource
         self.waited = False  # the wake-up for res[i] has fired
-        self.last = min(ctx.last_slot(m.packet) for m in msgs)
-        self.queue = [(m, j) for m in msgs for j in range(m.n_seg)]
         self.qi = 0
         self.live = 0  # msgs[:live] are final or lost (for good: neither state is undone)
-        # only a unicast TB gets a NACK (Harq.on_nack): a grant of broadcasts has no HARQ
-        self.harq = any(m.unicast for m in msgs)
-        self.mcs0 = int(msgs[0].mcs)
         # the event holds the run (its callback), not the other way round: no reference cycle,
         # so a finished run and its messages are freed at once, not by the cyclic collector
-        Rearmed(ctx.env, self._step).arm(0, URGENT)
+        Rearmed(sched.ctx.env, self._begin).arm(0, URGENT)
+
+    def _begin(self, event: Rearmed) -> None:
+        """The first wake-up (the process's start): the grant's fixed fields, computed here
+        as the process did (an error in them fails like the process did, not the caller of
+        :meth:`GrantScheduler.send`), then :meth:`_step`, which handles every later one."""
+        msgs = self.msgs
+        try:
+            self.last = min(self.sched.ctx.last_slot(m.packet) for m in msgs)
+            self.queue = [(m, j) for m in msgs for j in range(m.n_seg)]
+            self.mcs0 = int(msgs[0].mcs)
+            # only a unicast TB gets a NACK (Harq.on_nack): a grant of broadcasts has no HARQ
+            self.harq = any(m.unicast for m in msgs)
+        except Exception as e:
+            fail_as_process(event.env, e)
+            return
+        event.fn = self._step
+        self._step(event)
 
     def _step(self, event: Rearmed) -> None:
         """Decide the resources due now; re-arm ``event`` for the next one or close the
@@ -169,46 +181,52 @@ class _GrantRun:
         sched = self.sched
         ctx = sched.ctx
         env = ctx.env
-        slot_us = ctx.slot_us
-        half = slot_us // 2
-        msgs, res, last = self.msgs, self.res, self.last
-        n_msgs = len(msgs)
-        planned = msgs[0].node.planned
-        tbb = ctx.phy.tb_bytes
-        i, waited = self.i, self.waited
-        while i < len(res):
-            slot, first, count = res[i]
-            if slot > last:
-                break
-            if not waited:
-                t_dec = slot * slot_us - half
-                if t_dec > env.now:
-                    self.i, self.waited = i, True
-                    event.arm(t_dec - int(env.now))
-                    return
-            waited = False
-            i += 1
-            live = self.live
-            while live < n_msgs and (msgs[live].finalized or msgs[live].lost):
-                live += 1
-            self.live = live
-            if live == n_msgs:
-                break
-            if slot < int(env.now) // slot_us or slot in planned:
-                continue
-            cap = int(tbb(self.mcs0, count))
-            # msgs[:live] are final or lost: grant_pick skips them, so they are not scanned
-            pick, seg, retx = (sched.harq.grant_pick(msgs[live:] if live else msgs, slot, cap)
-                               if self.harq else (None, -1, 0))
-            if pick is None:
-                pick, seg, self.qi = sched._next_new(self.queue, self.qi, cap)
-            if pick is None:
-                if self.qi >= len(self.queue) and not any(m.nacks for m in msgs) and all(
-                        m.outstanding == 0 for m in msgs):
-                    break  # all sent and resolved, nothing to retransmit
-                continue
-            if retx:
-                ctx.stats["tbs_retx_harq"] += 1
-            sched.tx.put(pick, slot, first, count, seg, retx)
-        self.i = len(res)
-        sched._close(msgs)
+        # the body's exceptions (tx.put -> Medium.submit, HARQ, finalize) fail as the
+        # generator's failed its process (free on 3.11 when nothing raises)
+        try:
+            slot_us = ctx.slot_us
+            half = slot_us // 2
+            msgs, res, last = self.msgs, self.res, self.last
+            n_msgs = len(msgs)
+            planned = msgs[0].node.planned
+            tbb = ctx.phy.tb_bytes
+            i, waited = self.i, self.waited
+            while i < len(res):
+                slot, first, count = res[i]
+                if slot > last:
+                    break
+                if not waited:
+                    t_dec = slot * slot_us - half
+                    if t_dec > env.now:
+                        self.i, self.waited = i, True
+                        event.arm(t_dec - int(env.now))
+                        return
+                waited = False
+                i += 1
+                live = self.live
+                while live < n_msgs and (msgs[live].finalized or msgs[live].lost):
+                    live += 1
+                self.live = live
+                if live == n_msgs:
+                    break
+                if slot < int(env.now) // slot_us or slot in planned:
+                    continue
+                cap = int(tbb(self.mcs0, count))
+                # msgs[:live] are final or lost: grant_pick skips them, so they are not scanned
+                pick, seg, retx = (sched.harq.grant_pick(msgs[live:] if live else msgs, slot,
+                                                         cap)
+                                   if self.harq else (None, -1, 0))
+                if pick is None:
+                    pick, seg, self.qi = sched._next_new(self.queue, self.qi, cap)
+                if pick is None:
+                    if self.qi >= len(self.queue) and not any(m.nacks for m in msgs) and all(
+                            m.outstanding == 0 for m in msgs):
+                        break  # all sent and resolved, nothing to retransmit
+                    continue
+                if retx:
+                    ctx.stats["tbs_retx_harq"] += 1
+                sched.tx.put(pick, slot, first, count, seg, retx)
+            self.i = len(res)
+            sched._close(msgs)
+        except Exception as e:
+            fail_as_process(env, e)

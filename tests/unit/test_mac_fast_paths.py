@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from sgcp_des.config import load_scenario
 from sgcp_des.radio.flows import SpsScheduler
 from sgcp_des.radio.reassembly import Reassembly
-from sgcp_des.radio.wakeup import Rearmed
+from sgcp_des.radio.wakeup import Call, Rearmed
 from sgcp_des.sim import Simulation
 from sgcp_des.trace import TraceSinks
 
@@ -102,6 +102,40 @@ def test_rearmed_event_keeps_the_order_of_one_timeout_per_period():
 
     a, b = run(True), run(False)
     assert a == b and len(a) > 100
+
+
+def test_call_and_rearmed_schedule_as_timeouts_and_reject_a_negative_delay():
+    """:class:`Call` and :meth:`Rearmed.arm` against ``env.timeout``: the same order among
+    timeouts at tied instants, and a negative delay refused with Timeout's ValueError,
+    nothing scheduled."""
+
+    def run(mine: bool) -> list[tuple[int, str]]:
+        env = simpy.Environment()
+        log: list[tuple[int, str]] = []
+
+        def cb(tag: str):
+            return lambda ev: log.append((int(env.now), tag))
+
+        for k, d in enumerate([5, 0, 5, 3, 0, 5]):
+            if mine and k % 2:
+                if k % 4 == 1:
+                    Call(env, d, cb(f"e{k}"))
+                else:
+                    Rearmed(env, cb(f"e{k}")).arm(d)
+            else:
+                env.timeout(d).callbacks.append(cb(f"e{k}"))
+        env.run()
+        return log
+
+    assert run(True) == run(False) and len(run(True)) == 6
+    env = simpy.Environment()
+    with pytest.raises(ValueError) as want:
+        env.timeout(-1)
+    for make_event in (lambda: Call(env, -1, print), lambda: Rearmed(env, print).arm(-1)):
+        with pytest.raises(ValueError) as got:
+            make_event()
+        assert str(got.value) == str(want.value) == "Negative delay -1"
+    assert env.peek() == float("inf")  # nothing scheduled
 
 
 @settings(max_examples=80, deadline=None)

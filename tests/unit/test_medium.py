@@ -9,7 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import simpy
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from sgcp_des.config import ChannelConfig, PhyConfig, Scenario, SimConfig
@@ -581,6 +581,21 @@ def test_cause_precedence_half_duplex_then_range():
 @settings(max_examples=150, deadline=None)
 @given(slot=st.integers(0, 8), first=st.integers(-2, 12), count=st.integers(-1, 12),
        tx=st.integers(-2, 6), mcs=st.integers(-2, 30))
+# the edges (cur = 3, K = 10, max MCS 28): valid ones, then one past each bound, a radio below
+# the capacity never issued (3) and a removed one (1)
+@example(slot=3, first=0, count=10, tx=2, mcs=0)
+@example(slot=3, first=9, count=1, tx=0, mcs=28)
+@example(slot=8, first=4, count=6, tx=2, mcs=28)
+@example(slot=2, first=0, count=1, tx=0, mcs=0)
+@example(slot=3, first=9, count=2, tx=0, mcs=0)
+@example(slot=3, first=0, count=0, tx=0, mcs=0)
+@example(slot=3, first=-1, count=2, tx=0, mcs=0)
+@example(slot=3, first=0, count=1, tx=3, mcs=0)
+@example(slot=3, first=0, count=1, tx=1, mcs=0)
+@example(slot=3, first=0, count=1, tx=4, mcs=0)
+@example(slot=3, first=0, count=1, tx=-1, mcs=0)
+@example(slot=3, first=0, count=1, tx=2, mcs=29)
+@example(slot=3, first=0, count=1, tx=2, mcs=-1)
 def test_submit_rejects_what_the_separate_checks_reject(slot, first, count, tx, mcs) -> None:
     """:meth:`Medium.submit`'s one test accepts exactly the TBs its separate checks accept
     (slot not past, subchannels in 0..K, a present radio, MCS in range) and names the first
@@ -589,11 +604,14 @@ def test_submit_rejects_what_the_separate_checks_reject(slot, first, count, tx, 
     med.remove_radio(1)
     env.run(until=3 * med.slot_us + 7)
     K, cur = med.phy.n_subch, 3
+    assert (K, med.phy.max_mcs, med.registry.issued, med._cap) == (10, 28, 3, 4)  # @examples
     reasons = [slot < cur, count < 1 or first < 0 or first + count > K,
                tx not in (0, 2), not 0 <= mcs <= med.phy.max_mcs]
     words = ["(the past)", "subchannels", "not present", "MCS"]
     t = tb(tx, slot, first, count, mcs)
     if not any(reasons):
+        with pytest.raises(AssertionError, match="disagree"):
+            med._reject(t)  # no check fails: _reject does not invent a reason
         assert med.submit(t, urgent=False) == t.tb_id >= 0
         return
     with pytest.raises(ValueError, match=re.escape(words[reasons.index(True)])):

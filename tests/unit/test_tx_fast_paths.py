@@ -163,14 +163,19 @@ def _reference_grant_process(self, msgs, res):
     self._close(msgs)
 
 
-def _grant_traffic(monkeypatch, reference: bool, seed: int):
+def _use_reference_grant_process(mp: pytest.MonkeyPatch) -> None:
+    """Grants decided by :func:`_reference_grant_process` (through ``mp``)."""
+    mp.setattr(GrantScheduler, "_start", lambda self, msgs, res: self.ctx.env.process(
+        _reference_grant_process(self, msgs, res)))
+
+
+def _grant_traffic(seed: int, reference: pytest.MonkeyPatch | None = None):
     """Grants of three nodes (unicast with HARQ and broadcasts, overlapping and past
     resources, resources shared by two nodes' grants) among a process that logs the MAC's
     state at every decision instant, ties included: the TBs, their order, the log, the
-    counters and the message rows."""
-    if reference:
-        monkeypatch.setattr(GrantScheduler, "_start", lambda self, msgs, res: self.ctx.env.process(
-            _reference_grant_process(self, msgs, res)))
+    counters and the message rows. ``reference``: the reference process patched in by it."""
+    if reference is not None:
+        _use_reference_grant_process(reference)
     sc = scenario_from_dict({"mac": {"harq_feedback_slots": 2, "harq_max_retx": 2}})
     env, sl, sinks = make(sc, nodes=((1, (0.0, 0.0)), (2, (50.0, 0.0)), (3, (90.0, 0.0))))
     rng = np.random.default_rng(seed)
@@ -214,8 +219,8 @@ def test_grant_run_is_the_grant_process(seed) -> None:
     the same TBs in the same order, the same MAC state at every tied instant, the same
     counters and message rows."""
     with pytest.MonkeyPatch.context() as mp:
-        ref = _grant_traffic(mp, True, seed)
-    new = _grant_traffic(pytest.MonkeyPatch(), False, seed)
+        ref = _grant_traffic(seed, reference=mp)
+    new = _grant_traffic(seed)
     assert new[0] == ref[0] and new[0]
     assert new[1] == ref[1]
     assert new[2] == ref[2]
@@ -225,16 +230,88 @@ def test_grant_run_is_the_grant_process(seed) -> None:
 def test_finished_grant_runs_are_freed_without_the_cyclic_collector() -> None:
     """A grant run holds no reference cycle: once its last resource is decided, it (and so
     its messages) is freed by reference counting, not left for the cyclic collector (which
-    made the SGCP scene's young-generation collections ~20x dearer)."""
+    made the SGCP scene's young-generation collections ~20x dearer). Only this test's runs
+    are counted (an earlier test's unfinished grant stays in cyclic garbage until collected)."""
     env, sl, _ = make()
+
+    def runs() -> int:
+        return sum(1 for o in gc.get_objects()
+                   if isinstance(o, _GrantRun) and o.sched is sl._grants)
+
+    gc.collect()
     gc.disable()
     try:
         grant = [(s, 0, sl.phy.n_subch) for s in range(4, 30, 3)]
         sl.send_on_grant([pkt(sl, 1, BROADCAST, 800), pkt(sl, 1, 2, 800)], grant)
         env.run(until=2 * sl.slot_us)
-        assert any(isinstance(o, _GrantRun) for o in gc.get_objects())  # alive while it runs
+        assert runs() == 1  # alive while it runs
         env.run(until=60 * sl.slot_us)
         assert sl.stats["tbs"] > 0
-        assert not any(isinstance(o, _GrantRun) for o in gc.get_objects())
+        assert runs() == 0
     finally:
         gc.enable()
+
+
+def _failing_grant(reference: bool, where: str):
+    """A grant whose decision raises (``where``: the first ``tx.put``, the third, or the
+    grant's deadline at its first wake-up) among NORMAL events queued for that instant
+    before its wake-up, between its wake-up and the failure, and one just after: the events
+    that ran, the exception leaving ``env.run``, its ``__cause__`` and the injected one, and
+    the time."""
+    with pytest.MonkeyPatch.context() as mp:
+        if reference:
+            _use_reference_grant_process(mp)
+        env, sl, _ = make()
+        injected = []
+
+        def fail(*args, **kwargs):
+            injected.append(ValueError(f"injected at {int(env.now)}"))
+            raise injected[-1]
+
+        if where == "last_slot":
+            mp.setattr(sl._ctx, "last_slot", fail)
+        else:
+            calls = []
+            put = sl._tx.put
+
+            def put_or_fail(*args):
+                calls.append(args)
+                if len(calls) == (1 if where == "put1" else 3):
+                    fail()
+                put(*args)
+
+            mp.setattr(sl._tx, "put", put_or_fail)
+        half = sl.slot_us // 2
+        slots = [4, 5, 7, 8, 9]
+        t_fail = 0 if where == "last_slot" else (slots[0 if where == "put1" else 2]
+                                                  * sl.slot_us - half)
+        log = []
+        for tag, t in (("a", t_fail), ("b", t_fail), ("later", t_fail + 1)):
+            env.timeout(t).callbacks.append(lambda ev, tag=tag: log.append((int(env.now), tag)))
+        sl.send_on_grant([pkt(sl, 1, BROADCAST, 800), pkt(sl, 1, 2, 800),
+                          pkt(sl, 1, BROADCAST, 800)], [(s, 0, sl.phy.n_subch) for s in slots])
+        env.timeout(t_fail).callbacks.append(lambda ev: log.append((int(env.now), "c")))
+        if t_fail:  # "d" queued after the grant's wake-up for t_fail, before the failure
+            env.timeout(t_fail - 1).callbacks.append(lambda ev: env.timeout(1).callbacks.append(
+                lambda ev: log.append((int(env.now), "d"))))
+        with pytest.raises(Exception) as info:
+            env.run(until=60 * sl.slot_us)
+        exc = info.value
+        return (log, type(exc), exc.args, type(exc.__cause__), exc.__cause__ is injected[-1],
+                len(injected), int(env.now), sl.stats["tbs"])
+
+
+@pytest.mark.parametrize("where", ["put1", "put3", "last_slot"])
+def test_a_failing_grant_fails_as_the_grant_process_did(where) -> None:
+    """An exception in a grant's decision (e.g. ``Medium.submit``'s ValueError via
+    ``tx.put``) surfaces as it did from the process :class:`_GrantRun` replaced: after the
+    NORMAL events already queued for that instant, as SimPy's copy with the original as
+    ``__cause__``, at the same time."""
+    ref = _failing_grant(True, where)
+    new = _failing_grant(False, where)
+    assert new == ref
+    log, typ, _, cause, is_injected, n_injected, now, _ = new
+    # the events queued before the failure at its instant ran, the one after it did not
+    want = ["a", "b", "c"] if where == "last_slot" else ["a", "b", "c", "d"]
+    assert [tag for _, tag in log] == want and {t for t, _ in log} == {now}
+    assert typ is ValueError and cause is ValueError and is_injected and n_injected == 1
