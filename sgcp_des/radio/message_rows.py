@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from .reassembly_kernels import message_columns
 from .types import CAUSES, Packet
 
 #: ``messages.drop_cause``: why a (message, destination) row was not delivered. ``delivered``
@@ -192,25 +193,27 @@ class MessageRows:
                               cycle=int(p.cycle), late=np.isfinite(t) & (t > p.deadline_us),
                               deadline_us=int(p.deadline_us), drop_cause=codes)
             return
-        # the per-message columns: repeats, by the messages' row counts, of a (message,
-        # column) array built in one pass over the messages; the six columns the sink keeps
-        # are rows of one array of their own (the two read here only are not kept with them)
+        # the per-message columns: a (message, column) array built in one pass over the
+        # messages, repeated by the messages' row counts in one compiled pass; the six
+        # columns the sink keeps are rows of one array of their own
         codes_of = type_code or {}
         per_msg = np.array([(q.msg_id, q.src, q.size_bytes, q.t_created_us, q.cycle,
                              q.deadline_us, _DROP_INDEX[d] if d else -1,
                              codes_of.get(q.msg_type, -1))
                             for q, d in zip(pk, drop, strict=True)], dtype=np.int64)
         counts = np.array(n, dtype=np.int64)
-        msg_id, src, size, created, cycle, deadline = np.repeat(per_msg[:, :6].T, counts,
-                                                                axis=1)
-        reason, type_codes = np.repeat(per_msg[:, 6:].T, counts, axis=1)
-        msg_type: str | np.ndarray = (str(p.msg_type) if type_code is None
-                                      else type_codes.astype(np.int16))
-        delivered = np.isfinite(t)
-        # drop_cause_index of every message at once: its reason, else the radio cause
-        lost = np.where(reason >= 0, reason, _RADIO_DROP[fail])
-        codes = lut[np.where(delivered, _DROP_INDEX["delivered"], lost)]
+        rows = t.size
+        assert int(counts.sum()) == rows == dst.size == fail.size  # (no bounds checks there)
+        ints = np.empty((6, rows), dtype=np.int64)
+        type_codes = np.empty(rows if type_code is not None else 0, dtype=np.int16)
+        codes = np.empty(rows, dtype=np.int16)
+        late = np.empty(rows, dtype=bool)
+        # drop_cause_index of every message at once (its reason, else the radio cause) and
+        # the repeats, in one compiled pass
+        message_columns(per_msg, counts, t, fail, _RADIO_DROP, _DROP_INDEX["delivered"], lut,
+                        ints, type_codes, codes, late)
+        msg_id, src, size, created, cycle, deadline = ints
+        msg_type: str | np.ndarray = str(p.msg_type) if type_code is None else type_codes
         self.table.extend(msg_id=msg_id, msg_type=msg_type, src=src, dst=dst,
                           bytes=size, t_created_us=created, t_delivered_us=t, cycle=cycle,
-                          late=delivered & (t > deadline), deadline_us=deadline,
-                          drop_cause=codes)
+                          late=late, deadline_us=deadline, drop_cause=codes)

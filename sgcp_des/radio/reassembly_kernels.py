@@ -83,6 +83,44 @@ def copy_dests(d_pool, dests, todo, k):
             row[c] = src[c]
 
 
+@njit(cache=True)
+def message_columns(per_msg, counts, t, fail, radio_drop, delivered, lut, ints, type_codes,
+                    codes, late):
+    """The per-row columns of buffered broadcast messages in one pass (instead of a
+    ``np.repeat`` per group of columns and a chain of ``where`` and gathers): message ``m``
+    has the next ``counts[m]`` rows, in order. ``per_msg[m]``: (msg_id, src, bytes,
+    t_created_us, cycle, deadline_us, MAC drop reason as an index into DROP_CAUSES (-1:
+    none), msg_type code); row ``j`` gets ``ints[c, j] = per_msg[m, c]`` for the first six,
+    ``type_codes[j]`` the type code (when ``type_codes`` is not empty), ``codes[j]`` the
+    drop cause code ``lut[...]`` of :func:`~sgcp_des.radio.message_rows.drop_cause_index`
+    (``delivered`` when ``t[j]`` (us) is finite, else the reason, else ``radio_drop`` of the
+    radio cause ``fail[j]``, -1: its last entry) and ``late[j]``: ``t[j]`` finite and after
+    the deadline (compared as float64)."""
+    j = 0
+    with_types = type_codes.size > 0
+    n_rd = radio_drop.size
+    for m in range(counts.size):
+        reason = per_msg[m, 6]
+        deadline = per_msg[m, 5]
+        for _ in range(counts[m]):
+            for c in range(6):
+                ints[c, j] = per_msg[m, c]
+            if with_types:
+                type_codes[j] = per_msg[m, 7]
+            tj = t[j]
+            if np.isfinite(tj):
+                codes[j] = lut[delivered]
+                late[j] = tj > np.float64(deadline)
+            else:
+                if reason >= 0:
+                    codes[j] = lut[reason]
+                else:
+                    f = np.int64(fail[j])
+                    codes[j] = lut[radio_drop[f + n_rd if f < 0 else f]]
+                late[j] = False
+            j += 1
+
+
 #: flags of a TB in :func:`block_broadcasts`: its message is traced / final after it
 TRACED, FINAL = 1, 2
 
@@ -153,3 +191,8 @@ def warm_up() -> None:
                      np.zeros((3, 1), dtype=np.int64), t_pool, f_pool, d_pool, one, out_d, out_t,
                      out_f, 0, dests, todo, 1)
     copy_dests(d_pool, dests, todo, 1)
+    i16 = np.zeros(1, dtype=np.int16)
+    for types in (i16, i16[:0]):  # (buffer slices: contiguous, writable)
+        message_columns(np.zeros((1, 8), dtype=np.int64), one, np.zeros(1), i16, one, 0, i16,
+                        np.zeros((6, 1), dtype=np.int64), types, i16.copy(),
+                        np.zeros(1, dtype=np.bool_))

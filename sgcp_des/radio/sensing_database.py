@@ -24,6 +24,7 @@ from .sensing_kernels import (
     DEAD,
     TB_FIELDS,
     busy_cells,
+    gather_columns,
     log_tbs,
     prune_announced,
     record_block,
@@ -316,11 +317,10 @@ class SensingDatabase:
             e_int[:k] = self._e_int[keep]
             e_rtx[:k] = self._e_rtx[keep]
             self._e_int, self._e_rtx = e_int, e_rtx
-        # row by row: a fancy-indexed copy of the whole kept block would be a third
-        # (cap x kept) array alive at the peak; take's output is buffered (mode "raise"), so
-        # a row may be its own output
-        for r in range(e_rsrp.shape[0]):
-            np.take(self._e_rsrp[r], keep, out=e_rsrp[r, :k])
+        # row by row in one compiled pass: a fancy-indexed copy of the whole kept block
+        # would be a third (cap x kept) array alive at the peak; in place only while the
+        # kept entries are in order (each entry is read before a write reaches it)
+        gather_columns(self._e_rsrp, keep, e_rsrp)
         self._e_rsrp = e_rsrp
         self._ann = np.sort(new_of[self._ann])
         self._n_e = int(keep.size)

@@ -158,6 +158,19 @@ def prune_announced(e_rtx, ann, first_slot):
 
 
 @njit(cache=True)
+def gather_columns(src, keep, dst):
+    """``dst[r, i] = src[r, keep[i]]`` for every row ``r`` and ``i < keep.size`` (the log's
+    compaction, one row after the other). ``dst`` may be ``src`` when ``keep`` is strictly
+    ascending: then ``keep[i] >= i``, and entry ``i`` is read before any write reaches it."""
+    k = keep.size
+    for r in range(src.shape[0]):
+        a = src[r]
+        b = dst[r]
+        for i in range(k):
+            b[i] = a[keep[i]]
+
+
+@njit(cache=True)
 def record_block(slots, tags, own_tags, own_subch, own_any, rssi_tags, rssi_mw, cv, rows,
                  rssi_src, tb_slot, fields, row_of_radio, ann, e0, batch, rtx_slot, rtx_first,
                  rsrp_dbm, sci_ok, e_int, e_rtx, e_rsrp):
@@ -697,6 +710,7 @@ def warm_up(n_subch: int) -> None:
     record_rings(i1, i1.copy(), i1.copy(), own, np.zeros((1, 1), dtype=np.bool_), i1.copy(),
                  rssi, i1, i1, rssi.copy(), i1, fields, i1)
     prune_announced(e_rtx, i1, 0)
+    gather_columns(e_rsrp, i1[:0], e_rsrp)
     rtx = np.full((1, 2), DEAD, dtype=np.int64)
     record_block(i1, i1.copy(), i1.copy(), own, np.zeros((1, 1), dtype=np.bool_), i1.copy(),
                  rssi, i1, i1, rssi.copy(), i1, fields, i1, i1[:0], 0, 0, rtx,
