@@ -203,7 +203,10 @@ class MessageRows:
                             for q, d in zip(pk, drop, strict=True)], dtype=np.int64)
         counts = np.array(n, dtype=np.int64)
         rows = t.size
-        assert int(counts.sum()) == rows == dst.size == fail.size  # (no bounds checks there)
+        if int(counts.sum()) != rows or dst.size != rows or fail.size != rows:
+            # the kernel writes counts.sum() rows into arrays of t.size, unchecked
+            raise ValueError(f"row counts sum to {int(counts.sum())}: t, dst, fail have "
+                             f"{rows}, {dst.size}, {fail.size} rows")
         ints = np.empty((6, rows), dtype=np.int64)
         type_codes = np.empty(rows if type_code is not None else 0, dtype=np.int16)
         codes = np.empty(rows, dtype=np.int16)

@@ -1,8 +1,10 @@
 """Compiled inner loops of the reception side (numba, ``cache=True``; the model is in
 :mod:`~sgcp_des.radio.reassembly`): one broadcast TB's (TB, receiver) pairs applied to its
-message's row of the per-radio reception pool in a single pass, and a final message's rows
-gathered into the message-row buffer (its pool row reset for reuse) in another, instead of
-chains of small numpy calls per TB and per message."""
+message's row of the per-radio reception pool in a single pass, a final message's rows
+gathered into the message-row buffer (its pool row reset for reuse) in another, and the
+per-row columns of buffered messages (:func:`message_columns`, for
+:class:`~sgcp_des.radio.message_rows.MessageRows`) in a third, instead of chains of small
+numpy calls per TB, per message and per column."""
 
 from __future__ import annotations
 
@@ -191,8 +193,8 @@ def warm_up() -> None:
                      np.zeros((3, 1), dtype=np.int64), t_pool, f_pool, d_pool, one, out_d, out_t,
                      out_f, 0, dests, todo, 1)
     copy_dests(d_pool, dests, todo, 1)
+    # one message of one row, delivered at t=0.0: the body runs, every index in range
     i16 = np.zeros(1, dtype=np.int16)
-    for types in (i16, i16[:0]):  # (buffer slices: contiguous, writable)
-        message_columns(np.zeros((1, 8), dtype=np.int64), one, np.zeros(1), i16, one, 0, i16,
-                        np.zeros((6, 1), dtype=np.int64), types, i16.copy(),
-                        np.zeros(1, dtype=np.bool_))
+    message_columns(np.zeros((1, 8), dtype=np.int64), np.ones(1, dtype=np.int64), np.zeros(1),
+                    i16, one, 0, i16.copy(), np.zeros((6, 1), dtype=np.int64), i16.copy(),
+                    i16.copy(), np.zeros(1, dtype=np.bool_))

@@ -320,6 +320,7 @@ class SensingDatabase:
         # row by row in one compiled pass: a fancy-indexed copy of the whole kept block
         # would be a third (cap x kept) array alive at the peak; in place only while the
         # kept entries are in order (each entry is read before a write reaches it)
+        assert e_rsrp.shape[0] == self._e_rsrp.shape[0]  # (gather_columns: no bounds checks)
         gather_columns(self._e_rsrp, keep, e_rsrp)
         self._e_rsrp = e_rsrp
         self._ann = np.sort(new_of[self._ann])

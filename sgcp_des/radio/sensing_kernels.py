@@ -160,8 +160,10 @@ def prune_announced(e_rtx, ann, first_slot):
 @njit(cache=True)
 def gather_columns(src, keep, dst):
     """``dst[r, i] = src[r, keep[i]]`` for every row ``r`` and ``i < keep.size`` (the log's
-    compaction, one row after the other). ``dst`` may be ``src`` when ``keep`` is strictly
-    ascending: then ``keep[i] >= i``, and entry ``i`` is read before any write reaches it."""
+    compaction, one row after the other). No bounds checks: ``dst.shape[0] >=
+    src.shape[0]``, ``dst.shape[1] >= keep.size`` and ``0 <= keep[i] < src.shape[1]``.
+    ``dst`` may be ``src`` when ``keep`` is strictly ascending: then ``keep[i] >= i``, and
+    entry ``i`` is read before any write reaches it."""
     k = keep.size
     for r in range(src.shape[0]):
         a = src[r]
@@ -710,7 +712,7 @@ def warm_up(n_subch: int) -> None:
     record_rings(i1, i1.copy(), i1.copy(), own, np.zeros((1, 1), dtype=np.bool_), i1.copy(),
                  rssi, i1, i1, rssi.copy(), i1, fields, i1)
     prune_announced(e_rtx, i1, 0)
-    gather_columns(e_rsrp, i1[:0], e_rsrp)
+    gather_columns(e_rsrp, i1, e_rsrp)  # (keeps entry 0: the body runs)
     rtx = np.full((1, 2), DEAD, dtype=np.int64)
     record_block(i1, i1.copy(), i1.copy(), own, np.zeros((1, 1), dtype=np.bool_), i1.copy(),
                  rssi, i1, i1, rssi.copy(), i1, fields, i1, i1[:0], 0, 0, rtx,

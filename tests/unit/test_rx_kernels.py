@@ -56,8 +56,34 @@ def test_message_columns_are_the_repeats_and_drop_causes(seed, with_types):
     np.testing.assert_array_equal(late, w_late)
     if with_types:
         np.testing.assert_array_equal(types, w_types)
-    assert (ints[5] == np.repeat(deadline, counts)).all()  # the reference is not vacuous
-    assert late.any() or not (np.isfinite(t) & (t > ints[5])).any()
+    # the draws reach every branch: late and on-time rows, lost rows with a MAC reason and
+    # with a radio cause
+    lost_reason = np.repeat(per_msg[:, 6], counts)[~np.isfinite(t)]
+    assert w_late.any() and (np.isfinite(t) & ~w_late).any()
+    assert (lost_reason >= 0).any() and (lost_reason < 0).any()
+
+
+def test_message_columns_by_hand():
+    """Three rows of one message without a MAC reason, lost with radio causes -1 (none),
+    "ok" and "collision", then a row delivered 1 us late and one at its deadline."""
+    per_msg = np.array([[5, 2, 300, 10, 1, 40, -1, 3],
+                        [6, 4, 200, 20, 2, 50, -1, 7]], dtype=np.int64)
+    counts = np.array([3, 2], dtype=np.int64)
+    t = np.array([np.nan, np.nan, np.inf, 51.0, 50.0])
+    fail = np.array([-1, CAUSES.index("ok"), CAUSES.index("collision"), -1, 0], dtype=np.int16)
+    lut = (100 + np.arange(len(DROP_CAUSES))).astype(np.int16)
+    ints = np.zeros((6, 5), dtype=np.int64)
+    types, codes = np.zeros(5, dtype=np.int16), np.zeros(5, dtype=np.int16)
+    late = np.ones(5, dtype=bool)
+    message_columns(per_msg, counts, t, fail, _RADIO_DROP, _DROP_INDEX["delivered"], lut,
+                    ints, types, codes, late)
+    want = [100 + DROP_CAUSES.index(c)
+            for c in ("not_received", "not_received", "collision", "delivered", "delivered")]
+    assert codes.tolist() == want
+    assert late.tolist() == [False, False, False, True, False]
+    assert types.tolist() == [3, 3, 3, 7, 7]
+    assert ints[:, 2].tolist() == [5, 2, 300, 10, 1, 40]
+    assert ints[:, 3].tolist() == [6, 4, 200, 20, 2, 50]
 
 
 @pytest.mark.parametrize("seed", range(8))
@@ -68,13 +94,19 @@ def test_gather_columns_is_take_row_by_row(seed):
     rows, n = int(rng.integers(1, 6)), int(rng.integers(1, 40))
     src = rng.standard_normal((rows, n)).astype(np.float32)
     src[rng.random(src.shape) < 0.3] = -np.inf
+    # NaNs with payloads (quiet and signalling): compared as bits, not as NaN == NaN
+    bits = src.view(np.uint32)
+    nan = rng.random(src.shape) < 0.2
+    bits[nan] = (np.uint32(0x7F800000) | rng.integers(1, 1 << 23, src.shape, dtype=np.uint32)
+                 | (rng.integers(0, 2, src.shape, dtype=np.uint32) << np.uint32(31)))[nan]
     keep = np.flatnonzero(rng.random(n) < rng.random()).astype(np.int64)
-    want = np.stack([np.take(src[r], keep) for r in range(rows)])
-    out = np.full((rows, n + 5), np.nan, dtype=np.float32)
+    want = np.stack([np.take(src[r], keep) for r in range(rows)]).view(np.uint32)
+    fill = np.uint32(0x7FC01234)
+    out = np.full((rows, n + 5), fill, dtype=np.uint32).view(np.float32)
     gather_columns(src, keep, out)
-    np.testing.assert_array_equal(out[:, :keep.size], want)
-    assert np.isnan(out[:, keep.size:]).all()
+    np.testing.assert_array_equal(out[:, :keep.size].view(np.uint32), want)
+    assert (out[:, keep.size:].view(np.uint32) == fill).all()
     same = src.copy()
     gather_columns(same, keep, same)
-    np.testing.assert_array_equal(same[:, :keep.size], want)
-    np.testing.assert_array_equal(same[:, keep.size:], src[:, keep.size:])
+    np.testing.assert_array_equal(same[:, :keep.size].view(np.uint32), want)
+    np.testing.assert_array_equal(same[:, keep.size:].view(np.uint32), bits[:, keep.size:])
