@@ -235,8 +235,10 @@ def test_finished_grant_runs_are_freed_without_the_cyclic_collector() -> None:
     env, sl, _ = make()
 
     def runs() -> int:
+        # type(), not isinstance(): the heap may hold a dead weakref.proxy of another test,
+        # which raises ReferenceError when isinstance dereferences it
         return sum(1 for o in gc.get_objects()
-                   if isinstance(o, _GrantRun) and o.sched is sl._grants)
+                   if type(o) is _GrantRun and o.sched is sl._grants)
 
     gc.collect()
     gc.disable()
