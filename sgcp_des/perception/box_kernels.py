@@ -323,17 +323,28 @@ def nms_packed(fl, cos_y, sin_y, iou_threshold):
     (6, n) (rows ``x, y, yaw, length, width, score``) with heading cosines / sines (n,):
     the rows in decreasing score (stable), their corners, :func:`nms_suppress`; returns the
     kept indices in that order."""
-    n = fl.shape[1]
-    order = np.argsort(-fl[5], kind="mergesort")
-    b = np.empty((n, 5))
-    cb = np.empty(n)
-    sb = np.empty(n)
-    for q in range(n):
-        i = order[q]
+    return _nms_columns(fl, cos_y, sin_y, np.arange(fl.shape[1]), iou_threshold)
+
+
+@njit(cache=True)
+def _nms_columns(fl, cos_y, sin_y, cols, iou_threshold):
+    """:func:`nms_packed` of the columns ``cols`` of ``fl`` (as if they were packed alone, in
+    that order), gathered once in decreasing score (stable); returns the kept positions
+    into ``cols``, in that order."""
+    k = cols.size
+    neg = np.empty(k)
+    for q in range(k):
+        neg[q] = -fl[5, cols[q]]
+    order = np.argsort(neg, kind="mergesort")
+    b = np.empty((k, 5))
+    cb = np.empty(k)
+    sb = np.empty(k)
+    for q in range(k):
+        r = cols[order[q]]
         for f in range(5):
-            b[q, f] = fl[f, i]
-        cb[q] = cos_y[i]
-        sb[q] = sin_y[i]
+            b[q, f] = fl[f, r]
+        cb[q] = cos_y[r]
+        sb[q] = sin_y[r]
     alive = nms_suppress(b, corners(b, cb, sb), cb, sb, iou_threshold)
     return order[alive]
 
@@ -373,16 +384,7 @@ def nms_groups(fl, cos_y, sin_y, part_start, part_len, part_ids, group_bounds, m
             continue
         if k == 0:
             continue
-        sub = np.empty((6, k))
-        cs = np.empty(k)
-        sn = np.empty(k)
-        for q in range(k):
-            r = cols[q]
-            for f in range(6):
-                sub[f, q] = fl[f, r]
-            cs[q] = cos_y[r]
-            sn[q] = sin_y[r]
-        keep = nms_packed(sub, cs, sn, iou_threshold)
+        keep = _nms_columns(fl, cos_y, sin_y, cols[:k], iou_threshold)
         for q in range(keep.size):
             out[m + q] = cols[keep[q]]
         counts[g] = keep.size
