@@ -631,8 +631,8 @@ class CooperativeMethod(Method):
         each broadcast list packed once, one compiled NMS call), the same rows as one
         :meth:`held_detections` per CAV. That per-CAV path is kept where
         :meth:`held_detections` is not this module's (a subclass, a patched class or an
-        instance attribute holds something else), and where at most one CAV holds rows
-        (its list is then the cycle's table as it is, its dtypes as built)."""
+        instance attribute holds something else); where no CAV holds rows, or one CAV holds
+        one list unmerged, the table is that list as it is (its dtypes as built)."""
         egos = [(vid, fr) for vid, fr in ctx.frames.items() if vid in self.cavs]
         if not egos:
             return None
@@ -644,12 +644,12 @@ class CooperativeMethod(Method):
         groups = [self.held_lists(ctx, fr) for _, fr in egos]
         rows, counts = late_fusion_many(groups, iou)
         holding = np.flatnonzero(counts).tolist()
-        if len(holding) > 1:
+        if len(holding) > 1 or (holding and len(groups[holding[0]]) > 1):
             ego_col = np.repeat(np.array([v for v, _ in egos], dtype=np.int64), counts)
             return rows.columns(ctx.cycle, ego_col)
-        # the CAVs without rows add nothing to the table: merge the one holder's lists only
-        return held_columns(ctx.cycle, [(egos[g][0], merge_held(groups[g], iou))
-                                        for g in holding])
+        # no CAV holds rows, or one holds one list unmerged: the table is that list as it is
+        # (its dtypes as built), which the merged rows would not keep
+        return held_columns(ctx.cycle, [(egos[g][0], groups[g][0]) for g in holding])
 
     def _deadline(self, ctx: CycleCtx):
         # +1 us: deliveries at exactly the deadline (a slot ending there) are on time
