@@ -201,8 +201,7 @@ class Simulation:
 
     def _sample_cbr(self) -> None:
         """Record the TS 38.215 CBR of every radio (sampled once per simulated second)."""
-        for node in self.sidelink.node_ids():
-            self.cbr_samples.append(self.sidelink.cbr(node))
+        self.cbr_samples.extend(self.sidelink.cbr_many(self.sidelink.node_ids()))
 
     def run(self) -> Results:
         """Run to the end and compute the metrics."""

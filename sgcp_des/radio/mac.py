@@ -92,7 +92,7 @@ only if the first transmissions alone exceed the limit.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -207,6 +207,11 @@ class Sidelink:
         ctx.nodes[node_id] = node
         ctx.node_of_idx[idx] = node
         self._rx.add_radio(idx)
+
+    def reserve_nodes(self, n_more: int) -> None:
+        """Make room for ``n_more`` nodes about to be added (many vehicles entering at once):
+        the sensing database grows once to the capacity adding them one by one reaches."""
+        self.sensing.reserve(n_more)
 
     def has_node(self, node_id: int) -> bool:
         """Whether ``node_id`` is on the sidelink."""
@@ -331,6 +336,16 @@ class Sidelink:
         """CBR measured by ``node_id`` in the current slot (TS 38.215 5.1.30)."""
         self._ctx.sync()
         return self.sensing.cbr(self._ctx.nodes[int(node_id)].idx, self.now_slot())
+
+    def cbr_many(self, node_ids: Sequence[int]) -> list[float]:
+        """:meth:`cbr` of each node of ``node_ids`` (the same values, in their order), in
+        one pass over the sensing rings; nothing is resolved when the list is empty (as no
+        :meth:`cbr` call would)."""
+        if not node_ids:
+            return []
+        self._ctx.sync()
+        nodes = self._ctx.nodes
+        return self.sensing.cbr_many([nodes[int(i)].idx for i in node_ids], self.now_slot())
 
     # ------------------------------------------------------------------ sending
     def _sender(self, src: int, n_packets: int) -> UeMac | None:

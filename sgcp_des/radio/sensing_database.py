@@ -24,6 +24,7 @@ from .sensing_kernels import (
     DEAD,
     TB_FIELDS,
     busy_cells,
+    busy_cells_many,
     gather_columns,
     log_tbs,
     prune_announced,
@@ -210,7 +211,9 @@ class SensingDatabase:
         self._own_any = own_any
         self._e_rsrp = e_rsrp
         self._radio_of_row = radio_of_row
-        self._free.extend(range(cap - 1, old - 1, -1))
+        # the new rows go below the free ones: those are taken first (as when the rows run
+        # out before a growth, the only case without reserve), then the new ones upwards
+        self._free[:0] = range(cap - 1, old - 1, -1)
         self._cap = cap
 
     @property
@@ -234,6 +237,14 @@ class SensingDatabase:
             cap *= 2
         if cap != self._cap:
             self._alloc(cap)
+
+    def reserve(self, n_more: int) -> None:
+        """Room for ``n_more`` radios beyond the ones sensing now, in one growth instead of
+        one per filled capacity (:meth:`add_radio` would grow to the same capacity, and the
+        radios get the same rows in the same order: the free rows first)."""
+        need = len(self._row_of) + int(n_more)
+        if need > self._cap:
+            self.grow(need)
 
     def add_radio(self, radio: int) -> int:
         """Start sensing for radio index ``radio`` with an empty history; returns its row."""
@@ -625,6 +636,20 @@ class SensingDatabase:
         busy = busy_cells(self.rssi_mw, self.rssi_tags, row, int(slot) - U, int(slot),
                           self._busy_mw)
         return float(busy) / float(U * self.n_subch)
+
+    def cbr_many(self, radios: Sequence[int], slot: int) -> list[float]:
+        """:meth:`cbr` of each radio of ``radios`` in ``slot`` (the same floats), in one
+        compiled pass over the window's S-RSSI ring rows when the busy threshold is exact
+        in mW (:func:`~sgcp_des.radio.sensing_kernels.busy_cells_many`)."""
+        rows = [self.row_of(r) for r in radios]
+        s = int(slot)
+        if self._busy_mw is None:
+            return [_cbr_numpy(self, row, s) for row in rows]
+        U = self.cbr_slots
+        busy = busy_cells_many(self.rssi_mw, self.rssi_tags, np.array(rows, dtype=np.int64),
+                               s - U, s, self._busy_mw)
+        den = float(U * self.n_subch)
+        return [float(b) / den for b in busy.tolist()]
 
 
 def _rssi_dbm32(rssi_mw: np.ndarray) -> np.ndarray:

@@ -208,6 +208,29 @@ def busy_cells(rssi_mw, rssi_tags, row, lo, hi, busy_mw):
 
 
 @njit(cache=True)
+def busy_cells_many(rssi_mw, rssi_tags, rows, lo, hi, busy_mw):
+    """:func:`busy_cells` of every radio row of ``rows`` (int64 counts, in their order): the
+    slots outer and the radios inner, so that each slot's ring row (every radio's S-RSSI
+    of that slot, contiguous) is read once and in order instead of one cold cache line per
+    (radio, slot)."""
+    U = rssi_tags.size
+    out = np.zeros(rows.size, dtype=np.int64)
+    for m in range(lo, hi):
+        u = m % U
+        if rssi_tags[u] != m:
+            continue
+        ring = rssi_mw[u]
+        for i in range(rows.size):
+            x = ring[rows[i]]
+            c = 0
+            for k in range(x.size):
+                if x[k] >= busy_mw:
+                    c += 1
+            out[i] += c
+    return out
+
+
+@njit(cache=True)
 def _lower_bound(e_int, n_e, s):
     """First log entry (sorted by slot) whose slot is ``>= s``."""
     lo, hi = 0, n_e
@@ -719,6 +742,7 @@ def warm_up(n_subch: int) -> None:
                  np.zeros((1, 2), dtype=np.int64), np.zeros((1, 1)),
                  np.ones((1, 1), dtype=np.bool_), e_int, e_rtx, e_rsrp)
     busy_cells(rssi, i1, 0, 0, 1, np.float32(1.0))
+    busy_cells_many(rssi, i1, i1, 0, 1, np.float32(1.0))
     # the selection passes read-only thresholds and pool rows (SensingDatabase.all_rows,
     # threshold_vectors): load those specialisations
     th = np.zeros(N_TH, dtype=np.float32)

@@ -37,11 +37,10 @@ class BeaconsMethod(Method):
         return self.sc.traffic.beacon_senders == "all" or bool(snap.is_cav[i])
 
     def vehicles_entered(self, ids: np.ndarray, snap: Snapshot) -> None:
-        for vid in ids:
-            i = snap.index_of(int(vid))
-            if not self._has_radio(snap, i):
-                continue
-            vid = int(vid)
+        rows = [(int(vid), i) for vid in ids
+                if self._has_radio(snap, i := snap.index_of(int(vid)))]
+        self.sidelink.reserve_nodes(len(rows))  # one growth of the sensing database
+        for vid, i in rows:
             self.sidelink.add_node(vid, (snap.x[i], snap.y[i]))
             self.procs[vid] = self.env.process(self._beacon(vid))
 
