@@ -201,11 +201,15 @@ class SensingDatabase:
         own_any = np.zeros((cap, V), dtype=bool)
         e_rsrp = np.full((cap, self._e_int.shape[0]), -np.inf, dtype=np.float32)
         old = self._cap
-        if old:
+        if old and self._used_rows:
             own[:, :old] = self.own_subch
             rssi[:, :old] = self.rssi_mw
             radio_of_row[:old] = self._radio_of_row
             own_any[:old] = self._own_any
+        # (no row has held a radio yet, e.g. the vehicles of a scene entering at t = 0: the
+        # rings' rows are still as allocated, zeros and -1, as the new ones are, and copying
+        # them would only fault in the fresh pages)
+        if old:
             e_rsrp[:old] = self._e_rsrp
         self.own_subch, self.rssi_mw = own, rssi
         self._own_any = own_any

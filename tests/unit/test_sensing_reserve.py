@@ -77,3 +77,58 @@ def test_sidelink_reserve_nodes():
     for i in range(3 * cap0):
         sl.add_node(i, (10.0 * i, 0.0))
     assert sl.sensing.capacity == 4 * cap0
+
+
+def _sense_history(db: SensingDatabase, radios: list[int], rng: np.random.Generator,
+                   first: int, last: int) -> None:
+    """Slots ``[first, last)`` with random S-RSSI and TBs of ``radios`` (radio indices
+    0 .. 5 as columns, unknown ones ignored)."""
+    from sgcp_des.radio.types import BROADCAST, TB, Packet
+
+    cols = np.arange(6)
+    for s in range(first, last):
+        tbs = []
+        if radios and s % 3 == 0:
+            tx = radios[s % len(radios)]
+            pkt = Packet(s, "t", tx, BROADCAST, 100, 0, 10**9)
+            tbs.append(TB(tx=tx, slot=s, subch_first=s % 5, subch_count=2, mcs=11,
+                          tb_bytes=100, packet=pkt, rri_slots=200, reserved_next=True))
+        n = len(tbs)
+        rsrp = rng.normal(-90.0, 10.0, size=(n, cols.size))
+        dbm = rng.normal(-95.0, 8.0, size=(cols.size, PHY.n_subch)).astype(np.float32)
+        db.record_batch(np.array([s]), tbs, np.zeros(n, np.int64), cols, rsrp,
+                        np.ones((n, cols.size), bool), dbm[None])
+
+
+def test_growth_before_any_radio_skips_the_copy_and_changes_nothing():
+    """Slots recorded while no radio is sensing, then a growth (the rings' rows are as
+    allocated: not copied), then radios: the same state and CBR as a database that had the
+    capacity from the start."""
+    small = SensingDatabase(SC, PHY, capacity=2)
+    large = SensingDatabase(SC, PHY, capacity=8)
+    for db in (small, large):
+        _sense_history(db, [], np.random.default_rng(7), 100, 160)
+        db.reserve(5)
+        for r in range(5):
+            db.add_radio(r)
+        _sense_history(db, [0, 3, 4], np.random.default_rng(8), 160, 400)
+    assert small.capacity == large.capacity == 8
+    assert np.array_equal(small.own_subch, large.own_subch)
+    assert np.array_equal(small._own_any, large._own_any)
+    assert np.array_equal(small.rssi_mw, large.rssi_mw, equal_nan=True)
+    assert np.array_equal(small.rsrp_dbm, large.rsrp_dbm)
+    assert small.cbr_many(list(range(5)), 400) == large.cbr_many(list(range(5)), 400)
+    assert any(x > 0.0 for x in small.cbr_many(list(range(5)), 400))
+    assert small.own_subch.any() and small.rsrp_dbm.size
+
+
+def test_growth_after_a_radio_copies_the_rows():
+    db = SensingDatabase(SC, PHY, capacity=2)
+    db.add_radio(0)
+    _sense_history(db, [0], np.random.default_rng(3), 100, 200)
+    own, rssi = db.own_subch.copy(), db.rssi_mw.copy()
+    db.reserve(10)
+    assert db.capacity == 16
+    assert np.array_equal(db.own_subch[:, :2], own)
+    assert np.array_equal(db.rssi_mw[:, :2], rssi, equal_nan=True)
+    assert own.any()
