@@ -210,7 +210,9 @@ class Sidelink:
 
     def reserve_nodes(self, n_more: int) -> None:
         """Make room for ``n_more`` nodes about to be added (many vehicles entering at once):
-        the sensing database grows once to the capacity adding them one by one reaches."""
+        the sensing database grows once to the capacity adding them one by one reaches.
+        Only the sensing database: the medium, the gains and the reassembly still grow per
+        node in :meth:`add_node`."""
         self.sensing.reserve(n_more)
 
     def has_node(self, node_id: int) -> bool:
@@ -337,11 +339,11 @@ class Sidelink:
         self._ctx.sync()
         return self.sensing.cbr(self._ctx.nodes[int(node_id)].idx, self.now_slot())
 
-    def cbr_many(self, node_ids: Sequence[int]) -> list[float]:
+    def cbr_many(self, node_ids: Sequence[int] | np.ndarray) -> list[float]:
         """:meth:`cbr` of each node of ``node_ids`` (the same values, in their order), in
         one pass over the sensing rings; nothing is resolved when the list is empty (as no
         :meth:`cbr` call would)."""
-        if not node_ids:
+        if len(node_ids) == 0:  # (not ``not node_ids``: ids may come as an ndarray)
             return []
         self._ctx.sync()
         nodes = self._ctx.nodes

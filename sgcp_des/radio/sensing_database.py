@@ -139,7 +139,12 @@ class SensingDatabase:
         self._own_any: np.ndarray
         self._row_of: dict[int, int] = {}  # radio index -> row
         self._free: list[int] = []
-        #: rows that have held a radio (the others are as allocated: nothing to clear)
+        #: rows that have held a radio (the others are as allocated: nothing to clear).
+        #: Invariant: no kernel writes a value other than the allocated one into a row no
+        #: radio holds (record_rings / record_block write only the rows ``>= 0`` of the
+        #: radio map; a stale ring row is cleared to 0, as allocated): while this is empty,
+        #: every row is as allocated and _alloc copies none. A whole-row write (e.g. a noise
+        #: fill) would break that
         self._used_rows: set[int] = set()
         # rows of the medium's radio-index column array, per (that array, mapping version):
         # the medium passes the same array until its radio set changes
@@ -201,15 +206,15 @@ class SensingDatabase:
         own_any = np.zeros((cap, V), dtype=bool)
         e_rsrp = np.full((cap, self._e_int.shape[0]), -np.inf, dtype=np.float32)
         old = self._cap
+        # no copy while no row has held a radio yet (e.g. the vehicles of a scene entering
+        # at t = 0): the old rows are still as allocated, as the new ones are (zeros, -1 and
+        # -inf: see _used_rows; the log has no entry either, as record_batch logs nothing
+        # without a sensing radio), and copying them would only fault in the fresh pages
         if old and self._used_rows:
             own[:, :old] = self.own_subch
             rssi[:, :old] = self.rssi_mw
             radio_of_row[:old] = self._radio_of_row
             own_any[:old] = self._own_any
-        # (no row has held a radio yet, e.g. the vehicles of a scene entering at t = 0: the
-        # rings' rows are still as allocated, zeros and -1, as the new ones are, and copying
-        # them would only fault in the fresh pages)
-        if old:
             e_rsrp[:old] = self._e_rsrp
         self.own_subch, self.rssi_mw = own, rssi
         self._own_any = own_any

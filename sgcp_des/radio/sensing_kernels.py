@@ -193,7 +193,8 @@ def record_block(slots, tags, own_tags, own_subch, own_any, rssi_tags, rssi_mw, 
 @njit(cache=True)
 def busy_cells(rssi_mw, rssi_tags, row, lo, hi, busy_mw):
     """The (slot, subchannel) cells of radio row ``row`` in the slots ``[lo, hi)`` still
-    held by the S-RSSI ring whose S-RSSI (mW, float32) is at least ``busy_mw``."""
+    held by the S-RSSI ring whose S-RSSI (mW, float32) is at least ``busy_mw``
+    (:func:`busy_cells_many` repeats this count for many rows: change them together)."""
     U = rssi_tags.size
     c = 0
     for m in range(lo, hi):
@@ -212,7 +213,7 @@ def busy_cells_many(rssi_mw, rssi_tags, rows, lo, hi, busy_mw):
     """:func:`busy_cells` of every radio row of ``rows`` (int64 counts, in their order): the
     slots outer and the radios inner, so that each slot's ring row (every radio's S-RSSI
     of that slot, contiguous) is read once and in order instead of one cold cache line per
-    (radio, slot)."""
+    (radio, slot). Its inner count is the one of :func:`busy_cells`: change them together."""
     U = rssi_tags.size
     out = np.zeros(rows.size, dtype=np.int64)
     for m in range(lo, hi):

@@ -3,8 +3,6 @@ against one ``cbr`` call per radio, the reference."""
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 import simpy
@@ -61,11 +59,54 @@ def test_cbr_many_equals_cbr_per_radio(seed):
         db.cbr_many([0, 1], n)  # radio 1 left
 
 
+def _busy_count(db: SensingDatabase, x: float) -> int:
+    """The busy cells behind a CBR value (the denominator is ``100 ms x K``)."""
+    den = float(db.cbr_slots * db.n_subch)
+    c = round(x * den)
+    assert float(c) / den == x
+    return c
+
+
+def _put_threshold_edge(db: SensingDatabase, n: int, radio: int) -> int:
+    """In a slot of the CBR window of ``n`` held by the S-RSSI ring, give ``radio`` the
+    least busy S-RSSI (the exact mW threshold) on subchannel 0 and the float32 just below
+    it on subchannel 1; returns how many of those two cells were busy before."""
+    u = next(m % db.rssi_slots for m in range(n - 1, n - db.cbr_slots - 1, -1)
+             if db.rssi_tags[m % db.rssi_slots] == m)
+    cell = db.rssi_mw[u, db.row_of(radio)]
+    thr = db._busy_mw
+    assert thr is not None
+    before = int(np.count_nonzero(cell[:2] >= thr))
+    cell[0] = thr
+    cell[1] = np.nextafter(thr, np.float32(0.0))
+    return before
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_cbr_many_at_the_threshold_edge(seed):
+    """A cell exactly at the busy threshold is busy, the float32 below it is not: in
+    ``cbr_many`` as in ``cbr``, one more busy cell than with both below."""
+    db, n = _loaded_db(seed, 6)
+    radios = [0, 2, 6, 4]
+    base = db.cbr_many(radios, n)
+    before = _put_threshold_edge(db, n, 2)
+    got = db.cbr_many(radios, n)
+    assert got == [db.cbr(r, n) for r in radios]
+    assert _busy_count(db, got[1]) == _busy_count(db, base[1]) - before + 1
+    assert got[0] == base[0] and got[2:] == base[2:]
+
+
 def test_cbr_many_through_dbm_when_no_exact_mw_threshold():
+    """The dBm fallback (``_busy_mw`` None: no exact threshold in mW) of both ``cbr`` and
+    ``cbr_many`` against the exact-mW kernel path, threshold edge included."""
     db, n = _loaded_db(5, 6)
-    db._busy_mw = None  # the fallback of SensingDatabase.cbr (no exact threshold in mW)
+    _put_threshold_edge(db, n, 2)
     radios = [0, 2, 6]
-    assert db.cbr_many(radios, n) == [db.cbr(r, n) for r in radios]
+    want = db.cbr_many(radios, n)  # the compiled mW path
+    assert any(0.0 < x < 1.0 for x in want)
+    db._busy_mw = None
+    assert db.cbr_many(radios, n) == want
+    assert [db.cbr(r, n) for r in radios] == want
 
 
 def test_sidelink_cbr_many():
@@ -90,13 +131,14 @@ def test_sidelink_cbr_many():
     assert got == [sl.cbr(3), sl.cbr(1), sl.cbr(2)]
     assert any(x > 0.0 for x in got)
     assert sl.cbr_many([]) == []
+    assert sl.cbr_many(np.array([3, 1, 2], dtype=np.int64)) == got  # ids as an ndarray
     with pytest.raises(KeyError):
         sl.cbr_many([1, 99])
 
 
 def test_empty_cbr_many_resolves_nothing():
     env = simpy.Environment()
-    sl = Sidelink(env, dataclasses.replace(Scenario()), RngStreams(3), TraceSinks())
+    sl = Sidelink(env, Scenario(), RngStreams(3), TraceSinks())
     sl.add_node(1, (0.0, 0.0))
     flow = sl.open_sps(1, 300, 100.0)
 
@@ -106,8 +148,12 @@ def test_empty_cbr_many_resolves_nothing():
         yield env.timeout(60_000)
 
     env.process(app())
-    env.run(until=60_000)
+    env.run(until=61_000)  # past the end of the TB's slot: a sync would resolve it
     pending = sl.medium.pending_slots()
-    assert pending
+    assert pending and pending[0] < sl.now_slot()
     assert sl.cbr_many([]) == []
     assert sl.medium.pending_slots() == pending
+    assert sl.cbr_many(np.zeros(0, dtype=np.int64)) == []  # nor an empty ndarray
+    assert sl.medium.pending_slots() == pending
+    sl.cbr_many([1])  # a non-empty list does resolve it
+    assert sl.medium.pending_slots() == []

@@ -7,18 +7,23 @@ import numpy as np
 import pytest
 import simpy
 
+import sgcp_des as sd
 from sgcp_des.config import Scenario, scenario_from_dict
+from sgcp_des.mobility.base import sorted_snapshot
 from sgcp_des.radio.mac import Sidelink
 from sgcp_des.radio.phy import Phy
 from sgcp_des.radio.sensing_database import SensingDatabase
+from sgcp_des.radio.types import BROADCAST, TB, Packet
 from sgcp_des.rng import RngStreams
+from sgcp_des.sim import Simulation
 from sgcp_des.trace import TraceSinks
 
 SC = Scenario()
 PHY = Phy(SC.phy)
 
 
-def _history(db: SensingDatabase, reserve: bool, rng: np.random.Generator) -> list:
+def _history(db: SensingDatabase, reserve: bool,
+             rng: np.random.Generator) -> list[tuple[int, dict[int, int]]]:
     """Waves of radios entering (``reserve`` first, or not) with some leaving between them;
     returns (capacity, rows of every radio present) after each wave."""
     out = []
@@ -83,8 +88,6 @@ def _sense_history(db: SensingDatabase, radios: list[int], rng: np.random.Genera
                    first: int, last: int) -> None:
     """Slots ``[first, last)`` with random S-RSSI and TBs of ``radios`` (radio indices
     0 .. 5 as columns, unknown ones ignored)."""
-    from sgcp_des.radio.types import BROADCAST, TB, Packet
-
     cols = np.arange(6)
     for s in range(first, last):
         tbs = []
@@ -107,7 +110,8 @@ def test_growth_before_any_radio_skips_the_copy_and_changes_nothing():
     small = SensingDatabase(SC, PHY, capacity=2)
     large = SensingDatabase(SC, PHY, capacity=8)
     for db in (small, large):
-        _sense_history(db, [], np.random.default_rng(7), 100, 160)
+        # TBs of radio 5 (never sensing) while no radio senses: rings only, no log entry
+        _sense_history(db, [5], np.random.default_rng(7), 100, 160)
         db.reserve(5)
         for r in range(5):
             db.add_radio(r)
@@ -132,3 +136,32 @@ def test_growth_after_a_radio_copies_the_rows():
     assert np.array_equal(db.own_subch[:, :2], own)
     assert np.array_equal(db.rssi_mw[:, :2], rssi, equal_nan=True)
     assert own.any()
+
+
+def test_beacons_reserve_room_for_the_vehicles_with_a_radio():
+    """BeaconsMethod.vehicles_entered (beacon_senders "cav") reserves one node per CAV
+    entering, not per vehicle: the capacity adding the CAVs one by one reaches."""
+    sim = Simulation(sd.tiny_scene([[0.0, 0.0]], method="beacons", duration_s=0.1))
+    assert sim.scenario.traffic.beacon_senders == "cav"
+    ids = np.arange(1000, 1200, dtype=np.int64)
+    cav = ids % 3 == 0  # 66 CAVs of 200
+    n = ids.size
+    snap = sorted_snapshot(0, ids, x=np.arange(n) * 5.0, y=np.zeros(n), speed=np.zeros(n),
+                           heading=np.zeros(n), length=np.full(n, 4.5), width=np.full(n, 1.8),
+                           height=np.full(n, 1.5), vtype=np.full(n, "car"), is_cav=cav)
+    sl = sim.sidelink
+    reserved: list[int] = []
+    reserve = sl.reserve_nodes
+
+    def spy(n_more: int) -> None:
+        reserved.append(n_more)
+        reserve(n_more)
+
+    sl.reserve_nodes = spy  # type: ignore[method-assign]
+    one_by_one = SensingDatabase(sim.scenario, sl.phy, capacity=sl.sensing.capacity)
+    for r in range(int(cav.sum())):
+        one_by_one.add_radio(r)
+    sim.method.vehicles_entered(ids, snap)
+    assert reserved == [int(cav.sum())]
+    assert sl.node_ids() == ids[cav].tolist()
+    assert sl.sensing.capacity == one_by_one.capacity == 128

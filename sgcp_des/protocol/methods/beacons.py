@@ -37,10 +37,13 @@ class BeaconsMethod(Method):
         return self.sc.traffic.beacon_senders == "all" or bool(snap.is_cav[i])
 
     def vehicles_entered(self, ids: np.ndarray, snap: Snapshot) -> None:
-        rows = [(int(vid), i) for vid in ids
-                if self._has_radio(snap, i := snap.index_of(int(vid)))]
-        self.sidelink.reserve_nodes(len(rows))  # one growth of the sensing database
-        for vid, i in rows:
+        entering: list[tuple[int, int]] = []  # (vehicle id, snapshot index) with a radio
+        for vid in map(int, ids):
+            i = snap.index_of(vid)
+            if self._has_radio(snap, i):
+                entering.append((vid, i))
+        self.sidelink.reserve_nodes(len(entering))  # one growth of the sensing database
+        for vid, i in entering:
             self.sidelink.add_node(vid, (snap.x[i], snap.y[i]))
             self.procs[vid] = self.env.process(self._beacon(vid))
 
