@@ -435,11 +435,16 @@ def frame_pair_ious(start, stop, go, det, gt, cd, cg, cos_d, sin_d, cos_g, sin_g
     """(detection, ground truth) pairs of the same frame whose circumscribed circles overlap,
     with their IoU: detection ``d`` meets the ground truths ``go[start[d]:stop[d]]`` (rows of
     ``gt`` sorted by frame), pairs in that order. Returns ``(i_det, i_gt, iou)``; pairs with a
-    separating axis get IoU 0 without the clipping (which gives exactly 0 for them)."""
+    separating axis get IoU 0 without the clipping (which gives exactly 0 for them). The
+    diagonals are taken once per box (a run's evaluation tests ~10^6 pairs twice, and two
+    ``hypot`` per test were most of its cost): :func:`_circles_meet`'s test on the same
+    floats."""
+    diag_d = _diagonals(det)
+    diag_g = _diagonals(gt)
     n = 0
     for d in range(det.shape[0]):
         for k in range(start[d], stop[d]):
-            if _circles_meet(det, gt, d, go[k]):
+            if _meets2(det, gt, d, go[k], diag_d, diag_g):
                 n += 1
     i_det = np.empty(n, dtype=np.int64)
     i_gt = np.empty(n, dtype=np.int64)
@@ -449,7 +454,7 @@ def frame_pair_ious(start, stop, go, det, gt, cd, cg, cos_d, sin_d, cos_g, sin_g
     for d in range(det.shape[0]):
         for k in range(start[d], stop[d]):
             g = go[k]
-            if _circles_meet(det, gt, d, g):
+            if _meets2(det, gt, d, g, diag_d, diag_g):
                 i_det[m] = d
                 i_gt[m] = g
                 if _apart2(cd, cg, d, g, cos_d[d], sin_d[d]) or _apart2(cd, cg, d, g, cos_g[g],
@@ -460,6 +465,22 @@ def frame_pair_ious(start, stop, go, det, gt, cd, cg, cos_d, sin_d, cos_g, sin_g
                                        vy, ok, ang, idx, sx, sy, term)
                 m += 1
     return i_det, i_gt, iou
+
+
+@njit(cache=True)
+def _diagonals(b):
+    """Diagonal ``hypot(length, width)`` (n,) of boxes ``b`` (n, 5), m."""
+    out = np.empty(b.shape[0])
+    for i in range(b.shape[0]):
+        out[i] = np.hypot(b[i, 3], b[i, 4])
+    return out
+
+
+@njit(cache=True)
+def _meets2(a, b, i, j, diag_a, diag_b):
+    """:func:`_circles_meet` of ``a[i]`` and ``b[j]`` with their diagonals known (the same
+    ``0.5 (diag_a + diag_b)``, hence the same decision)."""
+    return _within(a[i, 0] - b[j, 0], a[i, 1] - b[j, 1], 0.5 * (diag_a[i] + diag_b[j]))
 
 
 @njit(cache=True)

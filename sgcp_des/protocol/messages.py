@@ -560,10 +560,20 @@ class PointCloudSegment(Message):
         makes tens of segments sharing two arrays, so the checks of the constructor are
         done once for all of them by the caller."""
         out = object.__new__(cls)
-        for setter, value in zip(_SEGMENT_SETTERS, (src, dst, cycle, t_created_us, None,
-                                                    cluster, cells, points_per_cell, seg,
-                                                    n_seg, point_bytes), strict=True):
-            setter(out, value)
+        # one call per slot, unrolled (half the cost of a loop over a tuple of values)
+        s_src, s_dst, s_cycle, s_t, s_memo, s_cl, s_cells, s_ppc, s_seg, s_n, s_pb = (
+            _SEGMENT_SETTERS)
+        s_src(out, src)
+        s_dst(out, dst)
+        s_cycle(out, cycle)
+        s_t(out, t_created_us)
+        s_memo(out, None)
+        s_cl(out, cluster)
+        s_cells(out, cells)
+        s_ppc(out, points_per_cell)
+        s_seg(out, seg)
+        s_n(out, n_seg)
+        s_pb(out, point_bytes)
         return out
 
     @property
@@ -573,7 +583,14 @@ class PointCloudSegment(Message):
 
     def payload_bytes(self, enc: Encoding = DEFAULT_ENCODING) -> int:
         pts = enc.bytes_per_point * self.n_points if self.point_bytes < 0 else self.point_bytes
-        return ID_BYTES + 2 * SEG_BYTES + cellset_bytes(self.cells.size, CELL_COUNT_BYTES) + pts
+        return segment_payload_bytes(self.cells.size, pts)
+
+
+def segment_payload_bytes(n_cells: int, point_bytes: int) -> int:
+    """Payload bytes of a :class:`PointCloudSegment` of ``n_cells`` cells carrying
+    ``point_bytes`` bytes of points (its :meth:`~PointCloudSegment.payload_bytes`; an upload
+    sizes its segments by this without a method call each)."""
+    return ID_BYTES + 2 * SEG_BYTES + cellset_bytes(n_cells, CELL_COUNT_BYTES) + point_bytes
 
 
 #: the slot setters of every PointCloudSegment field, in :meth:`PointCloudSegment.of_sealed`

@@ -1,14 +1,14 @@
 """Load the compiled protocol kernels before a run (numba, ``cache=True``): the coalition
 terms and stability counts of Alg. 1, PPS's cell ranking and grant fit, the link
-adaptation of the planning links, the upload packing and gathering. A run's CPU time then holds no
-compilation or cache load (as :func:`sgcp_des.perception.warm.warm_up` does for the
-perception kernels)."""
+adaptation of the planning links, the upload packing and gathering, the unions of cell
+ids. A run's CPU time then holds no compilation or cache load (as
+:func:`sgcp_des.perception.warm.warm_up` does for the perception kernels)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from . import coalition_kernels, dataplane, scheduling
+from . import arrays, coalition_kernels, dataplane, scheduling
 
 
 def warm_up() -> None:
@@ -17,6 +17,7 @@ def warm_up() -> None:
     mask = np.array([[True, True, False], [False, True, True]])
     cells = np.array([3, 7, 9], dtype=np.int64)
     members = np.array([1], dtype=np.int64)
+    arrays._table_unique(cells)
     coalition_kernels.join_terms(0, members, np.array([0, 1], dtype=np.int64), rho, mask,
                                  mask, 1.0, 0.7)
     coalition_kernels.beta_counts(np.array([7, 8, 9], dtype=np.int64), cells, mask, members)

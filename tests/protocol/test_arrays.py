@@ -4,11 +4,12 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sgcp_des.protocol import agent, coalition, scheduling
-from sgcp_des.protocol.arrays import same_array, sorted_unique
+from sgcp_des.protocol import agent, arrays, coalition, scheduling
+from sgcp_des.protocol.arrays import TABLE_MIN_SIZE, same_array, sorted_unique
 
 ints = st.lists(st.integers(-300, 300), max_size=60)
 
@@ -146,3 +147,44 @@ def test_coalition_values_from_the_f_table_are_the_plain_ones():
         for i in range(n):
             assert g.dv(i, m) == coalition.delta_v(i, m, rho, req, f, x, v, 2.0, 30.0,
                                                    within, cells, sens)
+
+
+def _packed(ix: np.ndarray, iy: np.ndarray) -> np.ndarray:
+    """Cell ids as :mod:`~sgcp_des.perception.grid` packs them (ix 2**31 + iy + 2**30)."""
+    return ix.astype(np.int64) * np.int64(2**31) + (iy.astype(np.int64) + np.int64(2**30))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_sorted_unique_table_path_is_numpy_unique(seed):
+    """The table path (int64, >= TABLE_MIN_SIZE values, a small (ix, iy) window) and its
+    fall-back to the sort (a window too wide, huge spreads that would overflow the table's
+    size) give np.unique's array: overlapping region lists of packed cells around negative
+    and positive coordinates, plain small ints, negative values, int64 extremes."""
+    rng = np.random.default_rng(seed)
+    parts = []
+    for _ in range(rng.integers(1, 30)):
+        cx, cy = rng.integers(-20, 20, 2) + rng.integers(-1, 1) * 50_000
+        r = int(rng.integers(0, 8))
+        gx, gy = np.meshgrid(np.arange(cx - r, cx + r + 1), np.arange(cy - r, cy + r + 1),
+                             indexing="ij")
+        keep = (gx - cx) ** 2 + (gy - cy) ** 2 <= r * r
+        parts.append(np.unique(_packed(gx[keep], gy[keep])))
+    regions = np.concatenate(parts)
+    near = _packed(rng.integers(-5, 5, 300), rng.integers(-6, 6, 300))
+    cases = [regions, near, rng.integers(-50, 50, 500), rng.integers(0, 3, 64),
+             rng.integers(-2**40, 2**40, 200),           # window far too wide: the sort
+             np.array([np.iinfo(np.int64).min, np.iinfo(np.int64).max, 0] * 30),
+             np.repeat(rng.integers(-9, 9, 5), 20), np.full(64, 7)]
+    used = 0
+    for a in cases:
+        a = np.asarray(a, dtype=np.int64)
+        assert a.size >= TABLE_MIN_SIZE
+        got, ref = sorted_unique(a), np.unique(a)
+        assert got.dtype == ref.dtype and got.tobytes() == ref.tobytes()
+        _, done = arrays._table_unique(a.copy())
+        used += bool(done)
+    assert 0 < used < len(cases)  # both paths taken
+    # the input is never modified
+    a = near.copy()
+    sorted_unique(a)
+    assert a.tobytes() == near.tobytes()

@@ -226,6 +226,30 @@ def test_point_cloud_segments_fill_tbs(sgcp_run):
             assert p.size_bytes + FMT.per_cell_bytes + FMT.bytes_per_point > tb
 
 
+def test_upload_packets_are_what_packet_builds_for_their_segments(sgcp_run):
+    """The upload writes each segment's packet out (no :meth:`packet` call per segment):
+    the same fields as :meth:`packet` gives for the segment, its size the message's own
+    ``size_bytes``, consecutive message ids, and the bytes sent counted from them."""
+    sim, rec, res = sgcp_run
+    method = sim.method
+    assert rec.sends
+    total = 0
+    for packets, _, _ in rec.sends:
+        ids = [p.msg_id for p in packets]
+        assert ids == list(range(ids[0], ids[0] + len(ids)))
+        for p in packets:
+            msg, sub = p.payload
+            ref = method.packet(msg, p.deadline_us, payload=p.payload)  # (created now)
+            assert (p.msg_type, p.src, p.dst, p.size_bytes, p.deadline_us, p.cycle,
+                    p.priority) == (ref.msg_type, ref.src, ref.dst, ref.size_bytes,
+                                    ref.deadline_us, ref.cycle, ref.priority)
+            assert p.size_bytes == msg.size_bytes(method.enc)
+            assert msg.point_bytes == sub.size_bytes
+            assert type(p.size_bytes) is int and p.t_created_us == msg.t_created_us
+            total += p.size_bytes
+    assert res.metrics["protocol"]["upload_bytes_sent"] == total
+
+
 @pytest.mark.parametrize("method", ["rs", "mug", "fullperception"])
 def test_baselines_use_planned_mcs_and_slot_level_half_duplex(method):
     # regression: RS/MUG admitted links without the LA margin and ran never-measured links

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import fields
 
 import numpy as np
 import pytest
@@ -191,3 +192,26 @@ def test_beacon_content_is_decoded_once_for_all_receivers():
     assert np.array_equal(got.rho, q.decode(q.encode(rho))) and got.members == {5, 6}
     assert not (got.rho.flags.writeable or got.xy.flags.writeable)
     assert "_memo" not in b.field_dict()
+
+
+def test_segment_of_sealed_equals_the_constructor():
+    """:meth:`PointCloudSegment.of_sealed` (slots set one by one) builds the message the
+    constructor builds from the same sealed arrays: every field, the memo unset, no copy;
+    and its size is ``header + segment_payload_bytes``."""
+    cells = msg.seal(np.arange(10, 20, dtype=np.int64))
+    ppc = msg.seal(np.arange(1, 11, dtype=np.int64))
+    args = dict(src=3, dst=8, cycle=12, t_created_us=1_200_000, cluster=8,
+                cells=cells[2:6], points_per_cell=ppc[2:6], seg=1, n_seg=4,
+                point_bytes=321)
+    got = msg.PointCloudSegment.of_sealed(**args)
+    ref = msg.PointCloudSegment(**args)
+    for f in fields(msg.PointCloudSegment):
+        a, b = getattr(got, f.name), getattr(ref, f.name)
+        if isinstance(b, np.ndarray):
+            assert a is args[f.name] and a.tobytes() == b.tobytes() and not a.flags.writeable
+        else:
+            assert a == b and type(a) is type(b), f.name
+    assert got._memo is None and type(got) is msg.PointCloudSegment
+    enc = msg.Encoding(header_bytes=40)
+    assert got.size_bytes(enc) == ref.size_bytes(enc) == 40 + msg.segment_payload_bytes(4, 321)
+    assert msg.segment_payload_bytes(4, 321) == 4 + 2 * 2 + (6 + 4 * (2 + 2)) + 321

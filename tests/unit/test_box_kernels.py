@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sgcp_des.perception.evaluation import intersection_area_pairs, iou_pairs
+from sgcp_des.perception.evaluation import candidate_pairs, intersection_area_pairs, iou_pairs
 from sgcp_des.perception.fusion import nms_keep
 from sgcp_des.perception.grid import Boxes, box_corners
 from sgcp_des.perception.lidar import PointCloud
@@ -190,3 +190,41 @@ def test_iou_lower_bound_of_centres_a_subnormal_apart():
     b = np.array([[0.0, 0.0, 0.0, 1.0, 0.5], [0.0, 5e-324, 0.0, 1.0, 0.5]])
     lens = np.pi * 0.25 ** 2
     assert _iou_lower_bound(b, 0, 1) == lens / (2 * 0.5 - lens)
+
+
+def _candidate_pairs_loop(det_frame, det, gt_frame, gt):
+    """:func:`candidate_pairs` as a plain loop: every (detection, ground truth) pair of one
+    frame (ground truths in stable frame order) whose circumscribed circles overlap (the
+    diagonals taken per pair) and whose IoU (:func:`iou_pairs`) is above 0."""
+    go = np.argsort(gt_frame, kind="stable")
+    out_d, out_g, pairs = [], [], []
+    for d in range(len(det)):
+        for g in go[gt_frame[go] == det_frame[d]]:
+            reach = 0.5 * (np.hypot(det[d, 3], det[d, 4]) + np.hypot(gt[g, 3], gt[g, 4]))
+            if np.hypot(det[d, 0] - gt[g, 0], det[d, 1] - gt[g, 1]) < reach:
+                out_d.append(d)
+                out_g.append(g)
+                pairs.append((det[d], gt[g]))
+    iou = iou_pairs(np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs]))
+    keep = iou > 0.0
+    return (np.array(out_d, dtype=np.int64)[keep], np.array(out_g, dtype=np.int64)[keep],
+            iou[keep])
+
+
+def test_candidate_pairs_equal_a_loop_over_pairs_to_the_bit() -> None:
+    """The frame pairs (diagonals taken once per box) against the pair loop: the same pairs
+    in the same order with the same IoU bits, with frames interleaved, empty frames,
+    near-duplicates and boxes whose circles touch exactly (centre distance = reach: out)."""
+    rng = np.random.default_rng(7)
+    det, gt = _boxes(rng, 400, spread=4.0), _boxes(rng, 300, spread=4.0)
+    det[:100] = gt[:100] + rng.normal(0, 0.1, (100, 5))          # near-duplicates
+    det[100:110, 3:5] = gt[100:110, 3:5] = [3.0, 4.0]            # diagonal 5: reach 5
+    det[100:110, :2] = gt[100:110, :2] + [5.0, 0.0]              # circles touching
+    det_frame = rng.integers(0, 12, 400)
+    gt_frame = rng.integers(0, 11, 300)                          # frame 11: no ground truth
+    det_frame[:110] = gt_frame[:110]
+    got = candidate_pairs(det_frame, det, gt_frame, gt)
+    ref = _candidate_pairs_loop(det_frame, det, gt_frame, gt)
+    assert len(ref[0]) > 100
+    for a, b in zip(got, ref, strict=True):
+        assert a.dtype == b.dtype and a.tobytes() == b.tobytes()

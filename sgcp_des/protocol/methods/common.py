@@ -41,7 +41,7 @@ from ...units import ms_to_us
 from .. import dataplane
 from .. import warm as protocol_warm
 from ..messages import Detections as DetectionsMsg
-from ..messages import Encoding, PointCloudSegment, seal
+from ..messages import Encoding, PointCloudSegment, seal, segment_payload_bytes
 from ..ratios import deadline_ratios
 from ..scheduling import compute_delay_s
 from . import Method, linksched
@@ -522,13 +522,21 @@ class CooperativeMethod(Method):
         piece_points = seal(k.astype(np.int64))
         bounds = piece_bounds.tolist()
         make = PointCloudSegment.of_sealed
+        new_id = self.sidelink.new_msg_id
+        header = int(self.enc.header_bytes)
+        cycle = ctx.cycle
         sent_bytes = 0
         for seg, sub in enumerate(segments):
             p0, p1 = bounds[seg], bounds[seg + 1]
-            msg = make(src, dst, ctx.cycle, now, cluster, piece_cells[p0:p1],
-                       piece_points[p0:p1], seg, n_msgs, sub.size_bytes)
-            packets.append(self.packet(msg, deadline_us, payload=(msg, sub)))
-            sent_bytes += packets[-1].size_bytes
+            point_bytes = sub.size_bytes
+            msg = make(src, dst, cycle, now, cluster, piece_cells[p0:p1],
+                       piece_points[p0:p1], seg, n_msgs, point_bytes)
+            # :meth:`packet` of the segment, its fields written out (tens per upload): the
+            # size is the message's own (header + segment_payload_bytes, point_bytes >= 0)
+            size = header + segment_payload_bytes(p1 - p0, point_bytes)
+            packets.append(Packet(new_id(), PointCloudSegment.MSG_TYPE, src, dst, size, now,
+                                  deadline_us, (msg, sub), cycle, 2))
+            sent_bytes += size
         self.stats["upload_bytes_sent"] += sent_bytes
         sent = int(ends[-1])
         self.sidelink.send_on_grant(packets, grant.resources(), mcs=grant.mcs)
