@@ -195,16 +195,50 @@ def _table_counts(c, ix0, iy0, nx, ny):
     return cells, counts
 
 
-def _window_counts(c: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """:func:`count_cells` through a table when the cells' window is at most about four
-    times their number (None otherwise)."""
+@njit(cache=True)
+def _table_unique(c, ix0, iy0, nx, ny):
+    """Distinct values of ``c`` in increasing order through an (nx, ny) boolean table
+    anchored at (ix0, iy0): :func:`_table_counts` without the counts, the table read once."""
+    table = np.zeros(nx * ny, dtype=np.bool_)
+    for k in range(c.size):
+        table[(c[k] // _IX_MUL - ix0) * ny + (c[k] % _IX_MUL - iy0)] = True
+    out = np.empty(c.size, dtype=np.int64)
+    j = 0
+    for q in range(table.size):
+        if table[q]:
+            out[j] = (q // ny + ix0) * _IX_MUL + (q % ny + iy0)
+            j += 1
+    return out[:j]
+
+
+def _window(c: np.ndarray) -> tuple[int, int, int, int] | None:
+    """``(ix0, iy0, nx, ny)`` of the table over the (ix, iy) window of int64 values ``c``
+    (``c = ix 2**31 + iy``, floor division, so ``0 <= iy < 2**31`` and the table's order is
+    the values' order) when it has at most ``4 n + 1024`` entries (Python ints: no
+    overflow); None otherwise or for no values."""
     if len(c) == 0:
         return None
     ix0, ix1, iy0, iy1 = _window_bounds(c)
     nx, ny = int(ix1 - ix0) + 1, int(iy1 - iy0) + 1
     if nx * ny > 4 * len(c) + 1024:
         return None
-    return _table_counts(c, ix0, iy0, nx, ny)
+    return int(ix0), int(iy0), nx, ny
+
+
+def _window_counts(c: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """:func:`count_cells` through a table when the cells' window is at most about four
+    times their number (None otherwise)."""
+    w = _window(c)
+    return None if w is None else _table_counts(c, *w)
+
+
+def window_unique(c: np.ndarray) -> np.ndarray | None:
+    """``np.unique(c)`` of contiguous 1-D int64 values ``c`` (any, not only cell ids)
+    through a table over their window (:func:`_window`), a new array; None where the window
+    is too wide (then sort). Values spanning 0 (e.g. -1 and 1) have ``iy`` near 0 and near
+    2**31, so they always give None, after one compiled pass over them."""
+    w = _window(c)
+    return None if w is None else _table_unique(c, *w)
 
 
 def region_union(*regions: np.ndarray) -> np.ndarray:
@@ -349,3 +383,4 @@ def warm_up() -> None:
     g = Grid(10.0)
     g.cells_within(np.array([1.0, 2.0]), 15.0)
     count_cells(g.cells_within(np.array([[1.0, 2.0], [30.0, 2.0]]), 15.0))
+    window_unique(np.array([3, 7, 9], dtype=np.int64))

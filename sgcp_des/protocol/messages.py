@@ -593,6 +593,12 @@ def segment_payload_bytes(n_cells: int, point_bytes: int) -> int:
     return ID_BYTES + 2 * SEG_BYTES + cellset_bytes(n_cells, CELL_COUNT_BYTES) + point_bytes
 
 
+def segment_size_bytes(n_cells: int, point_bytes: int, enc: Encoding = DEFAULT_ENCODING) -> int:
+    """Encoded size on the air of such a segment, bytes: its
+    :meth:`~Message.size_bytes` (header + :func:`segment_payload_bytes`)."""
+    return int(enc.header_bytes) + segment_payload_bytes(n_cells, point_bytes)
+
+
 #: the slot setters of every PointCloudSegment field, in :meth:`PointCloudSegment.of_sealed`
 #: order (a frozen class's fields are set through their slot descriptors, as its __init__
 #: does through ``object.__setattr__``)

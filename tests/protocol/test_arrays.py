@@ -8,7 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sgcp_des.protocol import agent, arrays, coalition, scheduling
+from sgcp_des.perception.grid import window_unique
+from sgcp_des.protocol import agent, coalition, scheduling
 from sgcp_des.protocol.arrays import TABLE_MIN_SIZE, same_array, sorted_unique
 
 ints = st.lists(st.integers(-300, 300), max_size=60)
@@ -159,7 +160,9 @@ def test_sorted_unique_table_path_is_numpy_unique(seed):
     """The table path (int64, >= TABLE_MIN_SIZE values, a small (ix, iy) window) and its
     fall-back to the sort (a window too wide, huge spreads that would overflow the table's
     size) give np.unique's array: overlapping region lists of packed cells around negative
-    and positive coordinates, plain small ints, negative values, int64 extremes."""
+    and positive coordinates, plain small ints, negative values, int64 extremes, windows
+    of exactly the size limit and one more, along iy and along ix; each case on the path
+    it is meant to take."""
     rng = np.random.default_rng(seed)
     parts = []
     for _ in range(rng.integers(1, 30)):
@@ -171,19 +174,30 @@ def test_sorted_unique_table_path_is_numpy_unique(seed):
         parts.append(np.unique(_packed(gx[keep], gy[keep])))
     regions = np.concatenate(parts)
     near = _packed(rng.integers(-5, 5, 300), rng.integers(-6, 6, 300))
-    cases = [regions, near, rng.integers(-50, 50, 500), rng.integers(0, 3, 64),
-             rng.integers(-2**40, 2**40, 200),           # window far too wide: the sort
-             np.array([np.iinfo(np.int64).min, np.iinfo(np.int64).max, 0] * 30),
-             np.repeat(rng.integers(-9, 9, 5), 20), np.full(64, 7)]
-    used = 0
-    for a in cases:
+    i64 = np.iinfo(np.int64)
+    n = 100
+    limit = 4 * n + 1024  # the largest window of n values the table takes
+    # (case, whether the table takes it; None: either, by the seed)
+    cases = [(regions, None), (near, True), (rng.integers(0, 3, 64), True),
+             (rng.integers(-50, 50, 500), False),      # spans 0: iy wraps to near 2**31
+             (rng.integers(-2**40, 2**40, 200), False),  # window far too wide
+             (np.array([i64.min, i64.max, 0] * 30), False),
+             (np.repeat([-3, 4, -9, 0, 8], 20), False), (np.full(64, 7), True),
+             (i64.min + rng.integers(0, 100, 200), True),   # the int64 ends, table
+             (i64.max - rng.integers(0, 100, 200), True),
+             (rng.integers(-200, 0, 300), True),            # negatives only
+             # windows of exactly the limit (in, ends included) and one more (out)
+             (np.r_[0, limit - 1, rng.integers(0, limit, n - 2)], True),
+             (np.r_[0, limit, rng.integers(0, limit, n - 2)], False),
+             (-(2**31) * np.r_[0, limit - 1, rng.integers(0, limit, n - 2)], True),
+             (-(2**31) * np.r_[0, limit, rng.integers(0, limit, n - 2)], False)]
+    for a, table in cases:
         a = np.asarray(a, dtype=np.int64)
         assert a.size >= TABLE_MIN_SIZE
         got, ref = sorted_unique(a), np.unique(a)
         assert got.dtype == ref.dtype and got.tobytes() == ref.tobytes()
-        _, done = arrays._table_unique(a.copy())
-        used += bool(done)
-    assert 0 < used < len(cases)  # both paths taken
+        if table is not None:
+            assert (window_unique(a.copy()) is not None) == table
     # the input is never modified
     a = near.copy()
     sorted_unique(a)

@@ -17,6 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sgcp_des.config import load_scenario
+from sgcp_des.perception import grid
 from sgcp_des.protocol import dataplane as dp
 from sgcp_des.protocol.messages import Grant, PointCloudSegment
 from sgcp_des.radio.phy import Phy
@@ -237,6 +238,9 @@ def test_upload_packets_are_what_packet_builds_for_their_segments(sgcp_run):
     for packets, _, _ in rec.sends:
         ids = [p.msg_id for p in packets]
         assert ids == list(range(ids[0], ids[0] + len(ids)))
+        # one upload, one deadline (the link's), after the packets were made
+        assert len({p.deadline_us for p in packets}) == 1
+        assert packets[0].deadline_us > packets[0].t_created_us
         for p in packets:
             msg, sub = p.payload
             ref = method.packet(msg, p.deadline_us, payload=p.payload)  # (created now)
@@ -424,10 +428,12 @@ def test_points_by_cell_and_gather_pieces_equal_the_stable_sort():
 
 def test_upload_kernels_are_loaded_before_the_run():
     """protocol.warm covers the argument types of a run (a Grant's read-only cells too): no
-    compilation or cache load of the data plane's kernels inside ``sim.run()``."""
+    compilation or cache load of the data plane's kernels (nor of the window table of the
+    protocol's unions, :func:`sorted_unique`) inside ``sim.run()``."""
     if not hasattr(dp.points_by_cell, "signatures"):
         pytest.skip("NUMBA_DISABLE_JIT=1: nothing is compiled")
-    kernels = (dp.points_by_cell, dp.gather_pieces, dp.planned_links, dp._pack)
+    kernels = (dp.points_by_cell, dp.gather_pieces, dp.planned_links, dp._pack,
+               grid._window_bounds, grid._table_unique)
     sc = load_scenario(None, {"mobility.kind": "static", "mobility.positions": GROUP,
                               "sim.method": "sgcp", "sim.duration_s": 1.0,
                               "sim.warmup_s": 0.5, "sim.progress": False})

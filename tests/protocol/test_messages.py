@@ -196,11 +196,12 @@ def test_beacon_content_is_decoded_once_for_all_receivers():
 
 def test_segment_of_sealed_equals_the_constructor():
     """:meth:`PointCloudSegment.of_sealed` (slots set one by one) builds the message the
-    constructor builds from the same sealed arrays: every field, the memo unset, no copy;
-    and its size is ``header + segment_payload_bytes``."""
+    constructor builds from the same sealed arrays: every field (each a different value, so
+    two setters swapped fail), the memo unset, no copy; and its size is
+    ``header + segment_payload_bytes`` (:func:`segment_size_bytes`)."""
     cells = msg.seal(np.arange(10, 20, dtype=np.int64))
     ppc = msg.seal(np.arange(1, 11, dtype=np.int64))
-    args = dict(src=3, dst=8, cycle=12, t_created_us=1_200_000, cluster=8,
+    args = dict(src=3, dst=8, cycle=12, t_created_us=1_200_000, cluster=5,
                 cells=cells[2:6], points_per_cell=ppc[2:6], seg=1, n_seg=4,
                 point_bytes=321)
     got = msg.PointCloudSegment.of_sealed(**args)
@@ -214,4 +215,5 @@ def test_segment_of_sealed_equals_the_constructor():
     assert got._memo is None and type(got) is msg.PointCloudSegment
     enc = msg.Encoding(header_bytes=40)
     assert got.size_bytes(enc) == ref.size_bytes(enc) == 40 + msg.segment_payload_bytes(4, 321)
+    assert msg.segment_size_bytes(4, 321, enc) == got.size_bytes(enc)
     assert msg.segment_payload_bytes(4, 321) == 4 + 2 * 2 + (6 + 4 * (2 + 2)) + 321

@@ -6,6 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from sgcp_des.perception.box_kernels import _circles_meet, _diagonals, _meets2
 from sgcp_des.perception.evaluation import candidate_pairs, intersection_area_pairs, iou_pairs
 from sgcp_des.perception.fusion import nms_keep
 from sgcp_des.perception.grid import Boxes, box_corners
@@ -214,17 +215,46 @@ def _candidate_pairs_loop(det_frame, det, gt_frame, gt):
 def test_candidate_pairs_equal_a_loop_over_pairs_to_the_bit() -> None:
     """The frame pairs (diagonals taken once per box) against the pair loop: the same pairs
     in the same order with the same IoU bits, with frames interleaved, empty frames,
-    near-duplicates and boxes whose circles touch exactly (centre distance = reach: out)."""
+    near-duplicates, boxes whose circles touch exactly (centre distance = reach: out),
+    zero-size and NaN boxes (no pair with a NaN: both compare False)."""
     rng = np.random.default_rng(7)
     det, gt = _boxes(rng, 400, spread=4.0), _boxes(rng, 300, spread=4.0)
     det[:100] = gt[:100] + rng.normal(0, 0.1, (100, 5))          # near-duplicates
     det[100:110, 3:5] = gt[100:110, 3:5] = [3.0, 4.0]            # diagonal 5: reach 5
     det[100:110, :2] = gt[100:110, :2] + [5.0, 0.0]              # circles touching
+    det[110:115, 3] = gt[110:115, 4] = 0.0                      # zero-size sides
+    det[115:118, 3:5] = gt[115:118, 3:5] = 0.0                  # points
+    det[118:121, 0] = gt[118:121, 1] = np.nan                   # NaN centres
+    det[121:124, 4] = gt[121:124, 3] = np.nan                   # NaN sizes
     det_frame = rng.integers(0, 12, 400)
     gt_frame = rng.integers(0, 11, 300)                          # frame 11: no ground truth
-    det_frame[:110] = gt_frame[:110]
+    det_frame[:124] = gt_frame[:124]
     got = candidate_pairs(det_frame, det, gt_frame, gt)
     ref = _candidate_pairs_loop(det_frame, det, gt_frame, gt)
     assert len(ref[0]) > 100
     for a, b in zip(got, ref, strict=True):
         assert a.dtype == b.dtype and a.tobytes() == b.tobytes()
+
+
+def test_meets_with_known_diagonals_is_circles_meet() -> None:
+    """:func:`_meets2` (diagonals taken once per box, what :func:`frame_pair_ious` uses)
+    decides every pair as :func:`_circles_meet` (two hypot per test) does, with NaN, zero,
+    inf and subnormal sizes and centres among the boxes."""
+    rng = np.random.default_rng(11)
+    a, b = _boxes(rng, 300, spread=3.0), _boxes(rng, 300, spread=3.0)
+    b[:50, :2] = a[:50, :2] + 0.5 * (np.hypot(a[:50, 3], a[:50, 4])  # circles touching
+                                     + np.hypot(b[:50, 3], b[:50, 4]))[:, None] * [1.0, 0.0]
+    odd = np.array([np.nan, 0.0, -0.0, np.inf, -np.inf, 5e-324])
+    for m in (a, b):
+        rows = rng.integers(0, 300, 120)
+        cols = rng.choice([0, 1, 3, 4], 120)
+        m[rows, cols] = rng.choice(odd, 120)
+    da, db = _diagonals(a), _diagonals(b)
+    met = 0
+    with np.errstate(invalid="ignore"):  # inf - inf under NUMBA_DISABLE_JIT=1
+        for i in range(300):
+            for j in range(300):
+                got = _meets2(a, b, i, j, da, db)
+                assert got == _circles_meet(a, b, i, j), (i, j)
+                met += bool(got)
+    assert 0 < met < 300 * 300
