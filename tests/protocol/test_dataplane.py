@@ -17,6 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sgcp_des.config import load_scenario
+from sgcp_des.perception import grid
 from sgcp_des.protocol import dataplane as dp
 from sgcp_des.protocol.messages import Grant, PointCloudSegment
 from sgcp_des.radio.phy import Phy
@@ -226,6 +227,33 @@ def test_point_cloud_segments_fill_tbs(sgcp_run):
             assert p.size_bytes + FMT.per_cell_bytes + FMT.bytes_per_point > tb
 
 
+def test_upload_packets_are_what_packet_builds_for_their_segments(sgcp_run):
+    """The upload writes each segment's packet out (no :meth:`packet` call per segment):
+    the same fields as :meth:`packet` gives for the segment, its size the message's own
+    ``size_bytes``, consecutive message ids, and the bytes sent counted from them."""
+    sim, rec, res = sgcp_run
+    method = sim.method
+    assert rec.sends
+    total = 0
+    for packets, _, _ in rec.sends:
+        ids = [p.msg_id for p in packets]
+        assert ids == list(range(ids[0], ids[0] + len(ids)))
+        # one upload, one deadline (the link's), after the packets were made
+        assert len({p.deadline_us for p in packets}) == 1
+        assert packets[0].deadline_us > packets[0].t_created_us
+        for p in packets:
+            msg, sub = p.payload
+            ref = method.packet(msg, p.deadline_us, payload=p.payload)  # (created now)
+            assert (p.msg_type, p.src, p.dst, p.size_bytes, p.deadline_us, p.cycle,
+                    p.priority) == (ref.msg_type, ref.src, ref.dst, ref.size_bytes,
+                                    ref.deadline_us, ref.cycle, ref.priority)
+            assert p.size_bytes == msg.size_bytes(method.enc)
+            assert msg.point_bytes == sub.size_bytes
+            assert type(p.size_bytes) is int and p.t_created_us == msg.t_created_us
+            total += p.size_bytes
+    assert res.metrics["protocol"]["upload_bytes_sent"] == total
+
+
 @pytest.mark.parametrize("method", ["rs", "mug", "fullperception"])
 def test_baselines_use_planned_mcs_and_slot_level_half_duplex(method):
     # regression: RS/MUG admitted links without the LA margin and ran never-measured links
@@ -400,10 +428,12 @@ def test_points_by_cell_and_gather_pieces_equal_the_stable_sort():
 
 def test_upload_kernels_are_loaded_before_the_run():
     """protocol.warm covers the argument types of a run (a Grant's read-only cells too): no
-    compilation or cache load of the data plane's kernels inside ``sim.run()``."""
+    compilation or cache load of the data plane's kernels (nor of the window table of the
+    protocol's unions, :func:`sorted_unique`) inside ``sim.run()``."""
     if not hasattr(dp.points_by_cell, "signatures"):
         pytest.skip("NUMBA_DISABLE_JIT=1: nothing is compiled")
-    kernels = (dp.points_by_cell, dp.gather_pieces, dp.planned_links, dp._pack)
+    kernels = (dp.points_by_cell, dp.gather_pieces, dp.planned_links, dp._pack,
+               grid._window_bounds, grid._table_unique)
     sc = load_scenario(None, {"mobility.kind": "static", "mobility.positions": GROUP,
                               "sim.method": "sgcp", "sim.duration_s": 1.0,
                               "sim.warmup_s": 0.5, "sim.progress": False})
