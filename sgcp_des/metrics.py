@@ -31,13 +31,14 @@ from typing import Any, Protocol
 
 import numpy as np
 import pandas as pd
+from numba import njit
 
 from .config import Scenario
 from .protocol.ratios import deadline_ratios, ratio
 from .trace import TraceSinks
 
 __all__ = ["RunView", "compute_metrics", "deadline_ratios", "late_lost_ratios", "prr_at",
-           "ratio", "summary_lines"]
+           "ratio", "summary_lines", "transmission_metrics", "warm_up"]
 
 
 class _Counters(Protocol):
@@ -166,6 +167,73 @@ def _merge_counts(parts: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarra
     return v, cnt
 
 
+def _creation_times(t_created_us: np.ndarray) -> np.ndarray:
+    """Creation times as the kernels take them: int64 (the table's type) as they are, any
+    other type as float64 (what numpy converts either to when it subtracts them from the
+    float64 delivery times, so the latencies are the same floats)."""
+    t = np.asarray(t_created_us)
+    return t if t.dtype == np.int64 else t.astype(np.float64)
+
+
+@njit(cache=True)
+def _tally_pass(codes, t_del, late, t_cre, k, with_latency):  # pragma: no cover - compiled
+    """One pass over a chunk of the messages table: per type code (0 .. k-1) its rows, lost
+    rows (NaN delivery time), late delivered rows and, when ``with_latency``, the least and
+    greatest latency ``t_del - t_cre`` (us) of its delivered rows and whether they are all
+    finite whole numbers (``lo`` +inf, ``hi`` -inf for a type without any)."""
+    rows = np.zeros(k, dtype=np.int64)
+    lost = np.zeros(k, dtype=np.int64)
+    late_n = np.zeros(k, dtype=np.int64)
+    lo = np.full(k, np.inf)
+    hi = np.full(k, -np.inf)
+    whole = np.ones(k, dtype=np.bool_)
+    for i in range(codes.size):
+        c = codes[i]
+        rows[c] += 1
+        d = t_del[i]
+        if np.isnan(d):
+            lost[c] += 1
+            continue
+        if late[i]:
+            late_n[c] += 1
+        if with_latency:
+            x = d - t_cre[i]
+            if not (np.isfinite(x) and x == np.floor(x)):
+                whole[c] = False
+            elif whole[c]:
+                if x < lo[c]:
+                    lo[c] = x
+                if x > hi[c]:
+                    hi[c] = x
+    return rows, lost, late_n, lo, hi, whole
+
+
+@njit(cache=True)
+def _latency_bins(codes, t_del, t_cre, lo, offset, width):  # pragma: no cover - compiled
+    """Counts of the whole-number latencies ``t_del - t_cre`` (us) of the delivered rows of
+    every type with ``offset[c] >= 0``: latency ``x`` of type ``c`` counts at
+    ``offset[c] + (x - lo[c])`` of the ``width`` counts returned."""
+    cnt = np.zeros(width, dtype=np.int64)
+    for i in range(codes.size):
+        off = offset[codes[i]]
+        if off < 0:
+            continue
+        d = t_del[i]
+        if np.isnan(d):
+            continue
+        cnt[off + np.int64(d - t_cre[i] - lo[codes[i]])] += 1
+    return cnt
+
+
+def warm_up() -> None:
+    """Load (or compile) the message-tally kernels for the messages table's column types
+    (int16 codes, float64 delivery times, bool flags, int64 creation times), so the end of a
+    run does not."""
+    tally = MessageTally()
+    tally.add(np.zeros(2, dtype=np.int16), np.array([1.0, np.nan]), np.zeros(2, dtype=bool),
+              np.zeros(2, dtype=np.int64))
+
+
 class MessageTally:
     """Streaming aggregates of the messages table, chunk by chunk (:meth:`add`), for the
     message metrics (:meth:`metrics`): rows, lost and late rows per message type and the
@@ -181,45 +249,61 @@ class MessageTally:
     def add(self, codes: np.ndarray, t_delivered_us: np.ndarray, late: np.ndarray,
             t_created_us: np.ndarray | None = None) -> None:
         """One chunk: message-type codes (>= 0), delivery times (us, NaN: lost), the ``late``
-        flags and, for latencies, the creation times (us)."""
+        flags and, for latencies, the creation times (us).
+
+        The counts and each type's latency range come from one compiled pass
+        (:func:`_tally_pass`), the latency counts of every type whose latencies are whole
+        numbers over a range of at most :data:`_MAX_BINS` from a second
+        (:func:`_latency_bins`): the values and counts :func:`distinct_counts` gives, without
+        a dozen numpy passes and temporaries per chunk. Other types go through
+        :func:`distinct_counts` (sorting)."""
         codes = np.asarray(codes)
         if codes.size == 0:
             return
-        lo, hi = int(codes.min()), int(codes.max())
-        k = max(hi + 1, self.rows.size)
-        lost = np.isnan(t_delivered_us)
-        late_ok = np.asarray(late, dtype=bool) & ~lost
-        for name in ("rows", "lost", "late"):
+        if codes.dtype != np.int16:  # the tables' codes are int16: one compiled signature
+            codes = codes.astype(np.int64)
+        k = max(int(codes.max()) + 1, self.rows.size)
+        t_del = np.asarray(t_delivered_us, dtype=np.float64)
+        late_b = np.asarray(late, dtype=np.bool_)
+        lat_on = t_created_us is not None
+        t_cre = (_creation_times(t_created_us) if t_created_us is not None
+                 else np.zeros(0, dtype=np.int64))
+        rows, lost, late_n, lo, hi, whole = _tally_pass(codes, t_del, late_b, t_cre, k,
+                                                        lat_on)
+        for name, add in (("rows", rows), ("lost", lost), ("late", late_n)):
             cur = getattr(self, name)
             if cur.size < k:
                 cur = np.concatenate([cur, np.zeros(k - cur.size, dtype=np.int64)])
-            setattr(self, name, cur)
-        if lo == hi:  # one message type in the chunk (a highway's beacons): plain counts
-            self.rows[lo] += codes.size
-            self.lost[lo] += int(np.count_nonzero(lost))
-            self.late[lo] += int(np.count_nonzero(late_ok))
-        else:
-            codes = codes.astype(np.int64, copy=False)
-            self.rows += np.bincount(codes, minlength=k)
-            self.lost += np.bincount(codes[lost], minlength=k)
-            self.late += np.bincount(codes[late_ok], minlength=k)
-        if t_created_us is None:
+            setattr(self, name, cur + add)
+        if not lat_on:
             return
-        ok = ~lost
-        lat = (t_delivered_us - t_created_us)[ok]
-        if lo == hi:
-            self._add_latencies(lo, lat)
-            return
-        oc = codes[ok]
-        for c in np.flatnonzero(np.bincount(oc)).tolist():
-            self._add_latencies(c, lat[oc == c])
+        delivered = rows - lost
+        binned = np.full(k, -1, dtype=np.int64)  # offset of each binned type's counts
+        width = 0
+        slow = []
+        for c in np.flatnonzero(delivered).tolist():
+            # distinct_counts' condition for its bincount, on the type's latencies
+            if whole[c] and hi[c] - lo[c] < _MAX_BINS:
+                binned[c] = width
+                width += int(hi[c] - lo[c]) + 1
+            else:
+                slow.append(c)
+        if width:
+            cnt = _latency_bins(codes, t_del, t_cre, lo, binned, width)
+            for c in np.flatnonzero(binned >= 0).tolist():
+                part = cnt[binned[c]:binned[c] + int(hi[c] - lo[c]) + 1]
+                nz = np.flatnonzero(part)
+                self._add_part(c, ((nz + lo[c]).astype(np.float64), part[nz]))
+        for c in slow:  # fractions, non-finite or wide ranges: sorting, as before
+            ok = (codes == c) & ~np.isnan(t_del)
+            self._add_part(c, distinct_counts(t_del[ok] - t_cre[ok]))
 
-    def _add_latencies(self, code: int, lat: np.ndarray) -> None:
-        """Latencies (us) of delivered rows of type ``code``, as distinct values and counts."""
-        if not lat.size:
+    def _add_part(self, code: int, part: tuple[np.ndarray, np.ndarray]) -> None:
+        """Distinct latencies (us) of delivered rows of type ``code`` and their counts."""
+        if not part[0].size:
             return
         parts = self._lat.setdefault(int(code), [])
-        parts.append(distinct_counts(lat))
+        parts.append(part)
         if len(parts) > _MAX_PARTS:  # memory bounded by the distinct latencies
             parts[:] = [_merge_counts(parts)]
 
@@ -294,13 +378,50 @@ def overhead_split(tb_bytes: np.ndarray, msg_type: np.ndarray, dur_s: float
     V2V data overhead (point clouds + detections), control and V2I traffic."""
     b = np.asarray(tb_bytes, dtype=float)
     t = np.asarray(msg_type).astype(str)
+    return _split_of_sums(float(b[t == "point_cloud"].sum()), float(b[t == "detections"].sum()),
+                          float(b[np.isin(t, V2I_TYPES)].sum()), float(b.sum()), dur_s)
+
+
+def _split_of_sums(pc_bytes: float, det_bytes: float, v2i_bytes: float, total_bytes: float,
+                   dur_s: float) -> dict[str, float]:
+    """:func:`overhead_split` from the byte sums of point clouds, detections, V2I types and
+    all TBs."""
     mbps = 8.0 / max(float(dur_s), 1e-9) / 1e6
-    pc = float(b[t == "point_cloud"].sum()) * mbps
-    det = float(b[t == "detections"].sum()) * mbps
-    v2i = float(b[np.isin(t, V2I_TYPES)].sum()) * mbps
-    total = float(b.sum()) * mbps
+    pc, det, v2i, total = (pc_bytes * mbps, det_bytes * mbps, v2i_bytes * mbps,
+                           total_bytes * mbps)
     return {"v2v_data": pc + det, "point_cloud": pc, "detections": det,
             "control": total - pc - det - v2i, "v2i": v2i}
+
+
+def transmission_metrics(table: Any, dur_s: float) -> dict[str, Any]:
+    """``overhead_mbps`` (total and by message type), ``tbs_per_s`` and
+    ``overhead_split_mbps`` of a transmissions :class:`~sgcp_des.trace.Table`, from its
+    type codes and TB sizes streamed chunk by chunk (no DataFrame): the values the pandas
+    formulation ``frame().groupby("msg_type", observed=True)["tb_bytes"].sum() * 8 / dur_s /
+    1e6`` and :func:`overhead_split` give (tested). TB sizes are whole bytes, so their sums
+    are exact in any order (float64 below 2**53)."""
+    cnt = np.zeros(0, dtype=np.int64)
+    byt = np.zeros(0, dtype=np.int64)
+    for ch in table.iter_columns(("msg_type", "tb_bytes")):
+        codes = ch["msg_type"].astype(np.intp)
+        if not codes.size:
+            continue
+        k = max(int(codes.max()) + 1, cnt.size)
+        c = np.bincount(codes, minlength=k)
+        b = np.bincount(codes, weights=ch["tb_bytes"], minlength=k)
+        cnt = np.concatenate([cnt, np.zeros(k - cnt.size, dtype=np.int64)]) + c
+        byt = np.concatenate([byt, np.zeros(k - byt.size, dtype=np.int64)]) + b.astype(np.int64)
+    cats = [str(c) for c in table.categories("msg_type")]
+    present = np.flatnonzero(cnt)  # observed types, in category (code) order
+    by_type = byt[present] * 8 / dur_s / 1e6
+    sums = {cats[c]: int(byt[c]) for c in present.tolist()}
+    return {"overhead_mbps": {"total": float(np.sum(by_type)),
+                              "by_type": {cats[c]: float(v) for c, v in
+                                          zip(present.tolist(), by_type, strict=True)}},
+            "tbs_per_s": int(cnt.sum()) / dur_s,
+            "overhead_split_mbps": _split_of_sums(
+                float(sums.get("point_cloud", 0)), float(sums.get("detections", 0)),
+                float(sum(sums.get(t, 0) for t in V2I_TYPES)), float(byt.sum()), dur_s)}
 
 
 def message_metrics(table: Any) -> dict[str, Any]:
@@ -382,13 +503,7 @@ def compute_metrics(sim: RunView) -> dict[str, Any]:
     m: dict[str, Any] = {"method": sim.scenario.sim.method, "seed": sim.scenario.sim.seed,
                          "measured_s": dur_s}
     if sinks["transmissions"].enabled:
-        tx = sinks["transmissions"].frame()
-        by_type = (tx.groupby("msg_type", observed=True)["tb_bytes"].sum() * 8 / dur_s / 1e6)
-        m["overhead_mbps"] = {"total": float(by_type.sum()),
-                              "by_type": {str(k): float(v) for k, v in by_type.items()}}
-        m["tbs_per_s"] = len(tx) / dur_s
-        m["overhead_split_mbps"] = overhead_split(tx["tb_bytes"].to_numpy(),
-                                                  tx["msg_type"].to_numpy(), dur_s)
+        m.update(transmission_metrics(sinks["transmissions"], dur_s))
     if sinks["receptions"].enabled:
         m.update(reception_metrics(sinks["receptions"]))
     if sinks["messages"].enabled:

@@ -92,6 +92,10 @@ class Simulation:
                                          "cycles": 0}
         self.cbr_samples: list[float] = []
         self.method = make_method(scenario.sim.method, self)
+        if self.sinks["messages"].enabled:  # the end-of-run kernels load with the world
+            from .metrics import warm_up as warm_metrics
+
+            warm_metrics()
         self._closed = False
         # every vehicle a snapshot reported: id -> [first_us, last_us, vtype, is_cav]; last_us
         # of the vehicles in the current snapshot is set when read (_seen_rows)

@@ -356,12 +356,32 @@ class Table:
             return
         self._check_columns(columns)
         self._flush_rows()
-        store = self._store
+        cols = self.columns
         a = 0
+        if all(self._stored_as_is(c, columns[c]) for c in cols):
+            # the usual case (a ColumnBuffer's columns): :meth:`_store` would return each
+            # slice itself, so the slices are the chunk (no per-part, per-column calls)
+            for n in sizes:
+                b = a + n
+                self._append_chunk({c: columns[c][a:b] for c in cols}, n)
+                a = b
+            return
+        store = self._store
         for n in sizes:
             b = a + n
-            self._append_chunk({c: store(c, columns[c][a:b], n) for c in self.columns}, n)
+            self._append_chunk({c: store(c, columns[c][a:b], n) for c in cols}, n)
             a = b
+
+    def _stored_as_is(self, col: str, value: Any) -> bool:
+        """Whether :meth:`_store` keeps a 1-D array slice of ``value`` for ``col`` as it is:
+        category codes already int16, narrow columns already in their type, any other
+        column any array."""
+        if not isinstance(value, np.ndarray) or value.ndim != 1:
+            return False
+        if col in self._vocab:
+            return value.dtype == np.int16
+        dt = _NARROW.get(col)
+        return dt is None or value.dtype == dt
 
     def _column(self, col: str) -> np.ndarray:
         """Column ``col`` of the chunks held in memory, as one array (the type numpy's
