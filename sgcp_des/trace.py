@@ -516,17 +516,7 @@ class Table:
         """Write every row to ``path`` (``<name>.parquet``), row group by row group when
         spilled (memory bounded by one row group)."""
         if not self.spilled:
-            self._flush_rows()
-            # the columns held (none: the types of the empty frame), as a spilled row group
-            # is written (category codes as dictionary indices): no DataFrame of
-            # categoricals built and converted back
-            if self._chunks:
-                cols = [self._column(c).astype(np.int16, copy=False) if c in self._vocab
-                        else self._column(c) for c in self.columns]
-            else:
-                cols = [np.zeros(0, dtype=np.int16 if c in self._vocab
-                                 else _dtype_of(self.record, c)) for c in self.columns]
-            pq.write_table(self._to_output(pa.table(cols, names=self.columns)), path)
+            self.frame().to_parquet(path, index=False)
             return
         writer = None
         try:
@@ -561,19 +551,16 @@ class Table:
                 df[c] = pd.Categorical([], categories=self._categories(c))
             return df
         data = {}
-        held: dict[str, np.ndarray | _Const] = {}
         for c in self.columns:
             arr = self._column(c)
             if c in self._vocab:
-                arr = arr.astype(np.int16, copy=False)
-                data[c] = pd.Categorical.from_codes(arr, categories=self._categories(c))
+                data[c] = pd.Categorical.from_codes(arr.astype(np.int16),
+                                                    categories=self._categories(c))
             else:
                 data[c] = arr
-            held[c] = arr
         if len(self._chunks) > 1 or any(isinstance(v, _Const) for v in self._chunks[0].values()):
-            # one chunk from now on, in the storage types (category codes stay int16, not
-            # the narrower codes pandas keeps)
-            self._chunks = [held]
+            self._chunks = [{c: (np.asarray(data[c].codes) if c in self._vocab else data[c])
+                             for c in self.columns}]
         return pd.DataFrame(data)
 
 
