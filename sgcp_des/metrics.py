@@ -31,11 +31,11 @@ from typing import Any, Protocol
 
 import numpy as np
 import pandas as pd
-from numba import njit
 
 from .config import Scenario
+from .metrics_kernels import latency_bins, tally_pass
 from .protocol.ratios import deadline_ratios, ratio
-from .trace import TraceSinks
+from .trace import Table, TraceSinks
 
 __all__ = ["RunView", "compute_metrics", "deadline_ratios", "late_lost_ratios", "prr_at",
            "ratio", "summary_lines", "transmission_metrics", "warm_up"]
@@ -175,54 +175,31 @@ def _creation_times(t_created_us: np.ndarray) -> np.ndarray:
     return t if t.dtype == np.int64 else t.astype(np.float64)
 
 
-@njit(cache=True)
-def _tally_pass(codes, t_del, late, t_cre, k, with_latency):  # pragma: no cover - compiled
-    """One pass over a chunk of the messages table: per type code (0 .. k-1) its rows, lost
-    rows (NaN delivery time), late delivered rows and, when ``with_latency``, the least and
-    greatest latency ``t_del - t_cre`` (us) of its delivered rows and whether they are all
-    finite whole numbers (``lo`` +inf, ``hi`` -inf for a type without any)."""
-    rows = np.zeros(k, dtype=np.int64)
-    lost = np.zeros(k, dtype=np.int64)
-    late_n = np.zeros(k, dtype=np.int64)
-    lo = np.full(k, np.inf)
-    hi = np.full(k, -np.inf)
-    whole = np.ones(k, dtype=np.bool_)
-    for i in range(codes.size):
-        c = codes[i]
-        rows[c] += 1
-        d = t_del[i]
-        if np.isnan(d):
-            lost[c] += 1
-            continue
-        if late[i]:
-            late_n[c] += 1
-        if with_latency:
-            x = d - t_cre[i]
-            if not (np.isfinite(x) and x == np.floor(x)):
-                whole[c] = False
-            elif whole[c]:
-                if x < lo[c]:
-                    lo[c] = x
-                if x > hi[c]:
-                    hi[c] = x
-    return rows, lost, late_n, lo, hi, whole
-
-
-@njit(cache=True)
-def _latency_bins(codes, t_del, t_cre, lo, offset, width):  # pragma: no cover - compiled
-    """Counts of the whole-number latencies ``t_del - t_cre`` (us) of the delivered rows of
-    every type with ``offset[c] >= 0``: latency ``x`` of type ``c`` counts at
-    ``offset[c] + (x - lo[c])`` of the ``width`` counts returned."""
-    cnt = np.zeros(width, dtype=np.int64)
-    for i in range(codes.size):
-        off = offset[codes[i]]
-        if off < 0:
-            continue
-        d = t_del[i]
-        if np.isnan(d):
-            continue
-        cnt[off + np.int64(d - t_cre[i] - lo[codes[i]])] += 1
-    return cnt
+def _kernel_inputs(codes: np.ndarray, t_delivered_us: Any, late: Any, t_created_us: Any
+                   ) -> tuple[np.ndarray, int, np.ndarray, np.ndarray, np.ndarray]:
+    """A chunk's columns as the tally kernels take them (codes int16 or int64, delivery
+    times float64, flags bool, creation times per :func:`_creation_times`, none: an empty
+    int64 array) and the greatest code, checked first: the kernels do no bounds check, so
+    a negative code or a column of another length raises ``ValueError`` and codes that are
+    not integers ``TypeError``."""
+    if codes.ndim != 1:
+        raise ValueError(f"message-type codes must be 1-D, not of shape {codes.shape}")
+    if codes.dtype.kind not in "iu":
+        raise TypeError(f"message-type codes must be integers, not {codes.dtype}")
+    cmin, cmax = int(codes.min()), int(codes.max())
+    if cmin < 0:
+        raise ValueError(f"message-type codes must be >= 0 (got {cmin})")
+    if codes.dtype != np.int16:  # the tables' codes are int16: one compiled signature
+        codes = codes.astype(np.int64)
+    t_del = np.asarray(t_delivered_us, dtype=np.float64)
+    late_b = np.asarray(late, dtype=np.bool_)
+    t_cre = (_creation_times(t_created_us) if t_created_us is not None
+             else np.zeros(0, dtype=np.int64))
+    for name, v in (("t_delivered_us", t_del), ("late", late_b)) + (
+            (("t_created_us", t_cre),) if t_created_us is not None else ()):
+        if v.shape != codes.shape:
+            raise ValueError(f"{name} has shape {v.shape}, the codes {codes.shape}")
+    return codes, cmax, t_del, late_b, t_cre
 
 
 def warm_up() -> None:
@@ -248,28 +225,27 @@ class MessageTally:
 
     def add(self, codes: np.ndarray, t_delivered_us: np.ndarray, late: np.ndarray,
             t_created_us: np.ndarray | None = None) -> None:
-        """One chunk: message-type codes (>= 0), delivery times (us, NaN: lost), the ``late``
-        flags and, for latencies, the creation times (us).
+        """One chunk: message-type codes (integers >= 0), delivery times (us, NaN: lost), the
+        ``late`` flags and, for latencies, the creation times (us), all of one length
+        (``ValueError`` otherwise, ``TypeError`` for codes that are not integers: the kernels
+        do no bounds check).
 
         The counts and each type's latency range come from one compiled pass
-        (:func:`_tally_pass`), the latency counts of every type whose latencies are whole
-        numbers over a range of at most :data:`_MAX_BINS` from a second
-        (:func:`_latency_bins`): the values and counts :func:`distinct_counts` gives, without
-        a dozen numpy passes and temporaries per chunk. Other types go through
-        :func:`distinct_counts` (sorting)."""
+        (:func:`~sgcp_des.metrics_kernels.tally_pass`), the latency counts of the types whose
+        latencies are whole numbers from a second
+        (:func:`~sgcp_des.metrics_kernels.latency_bins`, one flat array of at most
+        :data:`_MAX_BINS` counts, as wide as :func:`distinct_counts`' bincount): the values
+        and counts :func:`distinct_counts` gives, without a dozen numpy passes and
+        temporaries per chunk. Types with fractions, non-finite or wider latencies, or that
+        do not fit in the flat array, go through :func:`distinct_counts` itself."""
         codes = np.asarray(codes)
         if codes.size == 0:
             return
-        if codes.dtype != np.int16:  # the tables' codes are int16: one compiled signature
-            codes = codes.astype(np.int64)
-        k = max(int(codes.max()) + 1, self.rows.size)
-        t_del = np.asarray(t_delivered_us, dtype=np.float64)
-        late_b = np.asarray(late, dtype=np.bool_)
+        codes, cmax, t_del, late_b, t_cre = _kernel_inputs(codes, t_delivered_us, late,
+                                                           t_created_us)
+        k = max(cmax + 1, self.rows.size)
         lat_on = t_created_us is not None
-        t_cre = (_creation_times(t_created_us) if t_created_us is not None
-                 else np.zeros(0, dtype=np.int64))
-        rows, lost, late_n, lo, hi, whole = _tally_pass(codes, t_del, late_b, t_cre, k,
-                                                        lat_on)
+        rows, lost, late_n, lo, hi, whole = tally_pass(codes, t_del, late_b, t_cre, k, lat_on)
         for name, add in (("rows", rows), ("lost", lost), ("late", late_n)):
             cur = getattr(self, name)
             if cur.size < k:
@@ -282,21 +258,31 @@ class MessageTally:
         width = 0
         slow = []
         for c in np.flatnonzero(delivered).tolist():
-            # distinct_counts' condition for its bincount, on the type's latencies
-            if whole[c] and hi[c] - lo[c] < _MAX_BINS:
+            # distinct_counts' condition for its bincount, on the type's latencies; the flat
+            # array stays within _MAX_BINS counts (peak memory of one distinct_counts)
+            span = int(hi[c] - lo[c]) + 1 if whole[c] and hi[c] - lo[c] < _MAX_BINS else 0
+            if span and width + span <= _MAX_BINS:
                 binned[c] = width
-                width += int(hi[c] - lo[c]) + 1
+                width += span
             else:
                 slow.append(c)
-        if width:
-            cnt = _latency_bins(codes, t_del, t_cre, lo, binned, width)
-            for c in np.flatnonzero(binned >= 0).tolist():
-                part = cnt[binned[c]:binned[c] + int(hi[c] - lo[c]) + 1]
-                nz = np.flatnonzero(part)
-                self._add_part(c, ((nz + lo[c]).astype(np.float64), part[nz]))
-        for c in slow:  # fractions, non-finite or wide ranges: sorting, as before
-            ok = (codes == c) & ~np.isnan(t_del)
-            self._add_part(c, distinct_counts(t_del[ok] - t_cre[ok]))
+        if width:  # its counts freed (on return) before distinct_counts' own bincount
+            self._add_bins(latency_bins(codes, t_del, t_cre, lo, binned, width), binned, lo, hi)
+        if slow:  # the same values and counts by distinct_counts (bincount or sorting)
+            ok_all = ~np.isnan(t_del)
+            for c in slow:
+                ok = (codes == c) & ok_all
+                self._add_part(c, distinct_counts(t_del[ok] - t_cre[ok]))
+
+    def _add_bins(self, cnt: np.ndarray, offset: np.ndarray, lo: np.ndarray,
+                  hi: np.ndarray) -> None:
+        """The latency parts of the binned types (``offset[c] >= 0``) from the flat counts
+        ``cnt`` of :func:`~sgcp_des.metrics_kernels.latency_bins` (copies: ``cnt`` is not
+        kept)."""
+        for c in np.flatnonzero(offset >= 0).tolist():
+            part = cnt[offset[c]:offset[c] + int(hi[c] - lo[c]) + 1]
+            nz = np.flatnonzero(part)
+            self._add_part(c, ((nz + lo[c]).astype(np.float64), part[nz]))
 
     def _add_part(self, code: int, part: tuple[np.ndarray, np.ndarray]) -> None:
         """Distinct latencies (us) of delivered rows of type ``code`` and their counts."""
@@ -393,7 +379,7 @@ def _split_of_sums(pc_bytes: float, det_bytes: float, v2i_bytes: float, total_by
             "control": total - pc - det - v2i, "v2i": v2i}
 
 
-def transmission_metrics(table: Any, dur_s: float) -> dict[str, Any]:
+def transmission_metrics(table: Table, dur_s: float) -> dict[str, Any]:
     """``overhead_mbps`` (total and by message type), ``tbs_per_s`` and
     ``overhead_split_mbps`` of a transmissions :class:`~sgcp_des.trace.Table`, from its
     type codes and TB sizes streamed chunk by chunk (no DataFrame): the values the pandas
@@ -406,9 +392,12 @@ def transmission_metrics(table: Any, dur_s: float) -> dict[str, Any]:
         codes = ch["msg_type"].astype(np.intp)
         if not codes.size:
             continue
+        tb = ch["tb_bytes"]
+        if tb.dtype.kind not in "iu":  # whole bytes: the int64 sums below would truncate
+            raise TypeError(f"tb_bytes must be integers, not {tb.dtype}")
         k = max(int(codes.max()) + 1, cnt.size)
         c = np.bincount(codes, minlength=k)
-        b = np.bincount(codes, weights=ch["tb_bytes"], minlength=k)
+        b = np.bincount(codes, weights=tb, minlength=k)
         cnt = np.concatenate([cnt, np.zeros(k - cnt.size, dtype=np.int64)]) + c
         byt = np.concatenate([byt, np.zeros(k - byt.size, dtype=np.int64)]) + b.astype(np.int64)
     cats = [str(c) for c in table.categories("msg_type")]
@@ -424,14 +413,13 @@ def transmission_metrics(table: Any, dur_s: float) -> dict[str, Any]:
                 float(sum(sums.get(t, 0) for t in V2I_TYPES)), float(byt.sum()), dur_s)}
 
 
-def message_metrics(table: Any) -> dict[str, Any]:
+def message_metrics(table: Table) -> dict[str, Any]:
     """The message metrics of a messages :class:`~sgcp_des.trace.Table`, streamed chunk by
     chunk (:meth:`~sgcp_des.trace.Table.iter_columns`: memory bounded by one row group, the
     table is never held whole)."""
     tally = MessageTally()
     for ch in table.iter_columns(("msg_type", "t_delivered_us", "late", "t_created_us")):
-        tally.add(ch["msg_type"], ch["t_delivered_us"].astype(float), ch["late"],
-                  ch["t_created_us"])
+        tally.add(ch["msg_type"], ch["t_delivered_us"], ch["late"], ch["t_created_us"])
     return tally.metrics([str(c) for c in table.categories("msg_type")])
 
 

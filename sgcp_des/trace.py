@@ -374,14 +374,13 @@ class Table:
 
     def _stored_as_is(self, col: str, value: Any) -> bool:
         """Whether :meth:`_store` keeps a 1-D array slice of ``value`` for ``col`` as it is:
-        category codes already int16, narrow columns already in their type, any other
-        column any array."""
+        category codes and narrow columns already in their storage type
+        (:meth:`storage_dtype`, what :meth:`_store` casts them to), any other column any
+        array (kept as given)."""
         if not isinstance(value, np.ndarray) or value.ndim != 1:
             return False
-        if col in self._vocab:
-            return value.dtype == np.int16
-        dt = _NARROW.get(col)
-        return dt is None or value.dtype == dt
+        return (col not in self._vocab and col not in _NARROW
+                or value.dtype == self.storage_dtype(col))
 
     def _column(self, col: str) -> np.ndarray:
         """Column ``col`` of the chunks held in memory, as one array (the type numpy's

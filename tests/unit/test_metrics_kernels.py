@@ -3,18 +3,28 @@ transmission aggregates give what numpy and pandas give on the whole table."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import numba
 import numpy as np
 import pandas as pd
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from sgcp_des import metrics as metrics_module
+from sgcp_des import metrics_kernels
+from sgcp_des.config import load_scenario
 from sgcp_des.metrics import (
     _MAX_BINS,
     MessageTally,
     overhead_split,
     transmission_metrics,
 )
+from sgcp_des.sim import Simulation
 from sgcp_des.trace import CATEGORIES, TraceSinks
+
+ROOT = Path(__file__).resolve().parents[2]
 
 #: latency draws (us): whole numbers in a narrow range (binned), fractions, a range wider
 #: than the bins, an infinite one (the sorting paths)
@@ -105,3 +115,155 @@ def test_transmission_metrics_equal_the_pandas_formulation(blocks, chunk_rows, d
     assert got == want
     assert list(got["overhead_mbps"]["by_type"]) == list(want["overhead_mbps"]["by_type"])
     sinks.close()
+
+
+def _assert_tally_equals_brute_force(tally: MessageTally, codes, dl, late, created) -> None:
+    """The tally's counts and latency parts equal np.bincount / np.unique on the rows (the
+    latencies as numpy computes ``dl - created``)."""
+    k = int(codes.max()) + 1
+    lost = np.isnan(dl)
+    assert tally.rows.tolist()[:k] == np.bincount(codes, minlength=k).tolist()
+    assert tally.lost.tolist()[:k] == np.bincount(codes[lost], minlength=k).tolist()
+    assert tally.late.tolist()[:k] == np.bincount(codes[late & ~lost], minlength=k).tolist()
+    lat = dl - created
+    for c in range(k):
+        v, cnt = tally._latency([c])
+        rv, rc = np.unique(lat[(codes == c) & ~lost], return_counts=True)
+        assert v.tobytes() == (rv / 1000.0).tobytes()
+        assert cnt.tolist() == rc.tolist()
+
+
+@pytest.mark.parametrize("ctype", [np.float64, np.float32, np.int32, np.uint64])
+def test_message_tally_float_and_other_creation_times(ctype) -> None:
+    """Creation times of another type than the table's int64 (floats with fractions and NaN,
+    narrower or unsigned integers) give the latencies numpy's ``dl - created`` gives."""
+    rng = np.random.default_rng(7)
+    n = 400
+    codes = rng.integers(0, 4, n)
+    created = rng.integers(0, 10**6, n).astype(ctype)
+    if np.dtype(ctype).kind == "f":
+        created[codes == 1] += np.asarray(0.5, dtype=ctype)  # fractions: the sorting path
+        created[rng.random(n) < 0.05] = np.nan  # NaN latencies of delivered rows
+    dl = np.where(rng.random(n) < 0.3, np.nan,
+                  created.astype(np.float64) + rng.integers(0, 3000, n))
+    late = rng.random(n) < 0.4
+    tally = MessageTally()
+    tally.add(codes.astype(np.int16), dl, late, created)
+    _assert_tally_equals_brute_force(tally, codes, dl, late, created)
+
+
+def test_message_tally_bins_stay_within_max_bins(monkeypatch) -> None:
+    """Types whose latency ranges together exceed _MAX_BINS: the flat bins array never is
+    wider than _MAX_BINS (the memory of one distinct_counts bincount), the types left out go
+    through distinct_counts, and the result equals brute force."""
+    widths: list[int] = []
+    real = metrics_module.latency_bins
+
+    def recording(codes, t_del, t_cre, lo, offset, width):
+        widths.append(int(width))
+        return real(codes, t_del, t_cre, lo, offset, width)
+
+    monkeypatch.setattr(metrics_module, "latency_bins", recording)
+    rng = np.random.default_rng(3)
+    n = 300
+    codes = rng.integers(0, 5, n)
+    created = rng.integers(0, 10**6, n).astype(np.int64)
+    lat = rng.integers(0, 100, n).astype(float)
+    span = int(0.45 * _MAX_BINS)  # two types fit, the third and later do not
+    dl = np.where(rng.random(n) < 0.2, np.nan, created + lat)
+    for c in range(5):  # the wide latency of each type delivered
+        dl[np.flatnonzero(codes == c)[0]] = created[np.flatnonzero(codes == c)[0]] + span
+    late = rng.random(n) < 0.4
+    tally = MessageTally()
+    tally.add(codes.astype(np.int16), dl, late, created)
+    assert widths and max(widths) <= _MAX_BINS
+    _assert_tally_equals_brute_force(tally, codes, dl, late, created)
+
+
+@pytest.mark.parametrize("case", ["all_negative", "some_negative", "short_created",
+                                  "short_delivered", "short_late", "float_codes", "2d_codes"])
+def test_message_tally_rejects_bad_inputs(case) -> None:
+    """Negative or non-integer codes and columns of unequal lengths raise before the
+    compiled passes (which do no bounds check), leaving the tally as it was."""
+    n = 6
+    codes = np.array([0, 1, 2, 0, 1, 2])
+    dl = np.array([5.0, np.nan, 7.0, 8.0, 9.0, 10.0])
+    late = np.zeros(n, dtype=bool)
+    created = np.zeros(n, dtype=np.int64)
+    tally = MessageTally()
+    tally.add(codes, dl, late, created)
+    before = (tally.rows.tolist(), tally.lost.tolist(), tally.late.tolist(),
+              {c: [p[1].tolist() for p in parts] for c, parts in tally._lat.items()})
+    args = [codes, dl, late, created]
+    error: type[Exception] = ValueError
+    if case == "all_negative":
+        args[0] = np.full(n, -1)
+    elif case == "some_negative":
+        args[0] = np.array([0, -1, 2, 0, 1, 2], dtype=np.int16)
+    elif case == "short_created":
+        args[3] = created[:-1]
+    elif case == "short_delivered":
+        args[1] = dl[:-1]
+    elif case == "short_late":
+        args[2] = late[:-2]
+    elif case == "float_codes":
+        args[0], error = codes.astype(float), TypeError
+    else:
+        args[0] = codes.reshape(2, 3)
+    with pytest.raises(error):
+        tally.add(*args)
+    assert (tally.rows.tolist(), tally.lost.tolist(), tally.late.tolist(),
+            {c: [p[1].tolist() for p in parts] for c, parts in tally._lat.items()}) == before
+
+
+def test_transmission_metrics_reject_float_tb_bytes() -> None:
+    """TB sizes that are not integers would be truncated by the exact int64 sums: refused."""
+
+    class _Floats:
+        def iter_columns(self, cols):
+            yield {"msg_type": np.array([0, 1], dtype=np.int16),
+                   "tb_bytes": np.array([10.5, 3.0])}
+
+        def categories(self, col):
+            return ["beacon", "grant"]
+
+    with pytest.raises(TypeError):
+        transmission_metrics(_Floats(), 1.0)  # type: ignore[arg-type]
+
+
+def test_tally_kernels_load_at_setup(monkeypatch) -> None:
+    """warm_up (Simulation.__init__, messages table on) loads the argument types the end of a
+    real run passes to the tally kernels: every call of the run has types warm_up already
+    used, and (compiled) the run adds no signature."""
+    kernels = ("tally_pass", "latency_bins")
+    seen: dict[str, list[tuple]] = {name: [] for name in kernels}
+
+    def recording(name):
+        real = getattr(metrics_module, name)
+
+        def call(*args):
+            seen[name].append(tuple(numba.typeof(a) for a in args))
+            return real(*args)
+        return call
+
+    for name in kernels:
+        monkeypatch.setattr(metrics_module, name, recording(name))
+    sim = Simulation(load_scenario(ROOT / "scenarios" / "highway.toml", {
+        "mobility.road_length_m": 600.0, "mobility.density_per_km": 100.0,
+        "sim.duration_s": 0.4, "sim.warmup_s": 0.1, "sim.trace_level": "full",
+        "sim.progress": False}))
+    warm = {name: set(seen[name]) for name in kernels}
+    compiled = hasattr(metrics_kernels.tally_pass, "signatures")
+    before = ([len(getattr(metrics_kernels, k).signatures) for k in kernels] if compiled
+              else None)
+    for name in kernels:
+        seen[name].clear()
+    sim.run()
+    sim.close()
+    assert all(warm[name] for name in kernels)
+    assert all(seen[name] for name in kernels)  # the run did use both kernels
+    for name in kernels:
+        assert set(seen[name]) <= warm[name]
+    if compiled:
+        assert min(before) >= 1
+        assert [len(getattr(metrics_kernels, k).signatures) for k in kernels] == before
