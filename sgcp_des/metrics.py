@@ -33,11 +33,12 @@ import numpy as np
 import pandas as pd
 
 from .config import Scenario
+from .metrics_kernels import latency_bins, tally_pass
 from .protocol.ratios import deadline_ratios, ratio
-from .trace import TraceSinks
+from .trace import Table, TraceSinks
 
 __all__ = ["RunView", "compute_metrics", "deadline_ratios", "late_lost_ratios", "prr_at",
-           "ratio", "summary_lines"]
+           "ratio", "summary_lines", "transmission_metrics", "warm_up"]
 
 
 class _Counters(Protocol):
@@ -166,6 +167,50 @@ def _merge_counts(parts: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarra
     return v, cnt
 
 
+def _creation_times(t_created_us: np.ndarray) -> np.ndarray:
+    """Creation times as the kernels take them: int64 (the table's type) as they are, any
+    other type as float64 (what numpy converts either to when it subtracts them from the
+    float64 delivery times, so the latencies are the same floats)."""
+    t = np.asarray(t_created_us)
+    return t if t.dtype == np.int64 else t.astype(np.float64)
+
+
+def _kernel_inputs(codes: np.ndarray, t_delivered_us: Any, late: Any, t_created_us: Any
+                   ) -> tuple[np.ndarray, int, np.ndarray, np.ndarray, np.ndarray]:
+    """A chunk's columns as the tally kernels take them (codes int16 or int64, delivery
+    times float64, flags bool, creation times per :func:`_creation_times`, none: an empty
+    int64 array) and the greatest code, checked first: the kernels do no bounds check, so
+    a negative code or a column of another length raises ``ValueError`` and codes that are
+    not integers ``TypeError``."""
+    if codes.ndim != 1:
+        raise ValueError(f"message-type codes must be 1-D, not of shape {codes.shape}")
+    if codes.dtype.kind not in "iu":
+        raise TypeError(f"message-type codes must be integers, not {codes.dtype}")
+    cmin, cmax = int(codes.min()), int(codes.max())
+    if cmin < 0:
+        raise ValueError(f"message-type codes must be >= 0 (got {cmin})")
+    if codes.dtype != np.int16:  # the tables' codes are int16: one compiled signature
+        codes = codes.astype(np.int64)
+    t_del = np.asarray(t_delivered_us, dtype=np.float64)
+    late_b = np.asarray(late, dtype=np.bool_)
+    t_cre = (_creation_times(t_created_us) if t_created_us is not None
+             else np.zeros(0, dtype=np.int64))
+    for name, v in (("t_delivered_us", t_del), ("late", late_b)) + (
+            (("t_created_us", t_cre),) if t_created_us is not None else ()):
+        if v.shape != codes.shape:
+            raise ValueError(f"{name} has shape {v.shape}, the codes {codes.shape}")
+    return codes, cmax, t_del, late_b, t_cre
+
+
+def warm_up() -> None:
+    """Load (or compile) the message-tally kernels for the messages table's column types
+    (int16 codes, float64 delivery times, bool flags, int64 creation times), so the end of a
+    run does not."""
+    tally = MessageTally()
+    tally.add(np.zeros(2, dtype=np.int16), np.array([1.0, np.nan]), np.zeros(2, dtype=bool),
+              np.zeros(2, dtype=np.int64))
+
+
 class MessageTally:
     """Streaming aggregates of the messages table, chunk by chunk (:meth:`add`), for the
     message metrics (:meth:`metrics`): rows, lost and late rows per message type and the
@@ -180,46 +225,71 @@ class MessageTally:
 
     def add(self, codes: np.ndarray, t_delivered_us: np.ndarray, late: np.ndarray,
             t_created_us: np.ndarray | None = None) -> None:
-        """One chunk: message-type codes (>= 0), delivery times (us, NaN: lost), the ``late``
-        flags and, for latencies, the creation times (us)."""
+        """One chunk: message-type codes (integers >= 0), delivery times (us, NaN: lost), the
+        ``late`` flags and, for latencies, the creation times (us), all of one length
+        (``ValueError`` otherwise, ``TypeError`` for codes that are not integers: the kernels
+        do no bounds check).
+
+        The counts and each type's latency range come from one compiled pass
+        (:func:`~sgcp_des.metrics_kernels.tally_pass`), the latency counts of the types whose
+        latencies are whole numbers from a second
+        (:func:`~sgcp_des.metrics_kernels.latency_bins`, one flat array of at most
+        :data:`_MAX_BINS` counts, as wide as :func:`distinct_counts`' bincount): the values
+        and counts :func:`distinct_counts` gives, without a dozen numpy passes and
+        temporaries per chunk. Types with fractions, non-finite or wider latencies, or that
+        do not fit in the flat array, go through :func:`distinct_counts` itself."""
         codes = np.asarray(codes)
         if codes.size == 0:
             return
-        lo, hi = int(codes.min()), int(codes.max())
-        k = max(hi + 1, self.rows.size)
-        lost = np.isnan(t_delivered_us)
-        late_ok = np.asarray(late, dtype=bool) & ~lost
-        for name in ("rows", "lost", "late"):
+        codes, cmax, t_del, late_b, t_cre = _kernel_inputs(codes, t_delivered_us, late,
+                                                           t_created_us)
+        k = max(cmax + 1, self.rows.size)
+        lat_on = t_created_us is not None
+        rows, lost, late_n, lo, hi, whole = tally_pass(codes, t_del, late_b, t_cre, k, lat_on)
+        for name, add in (("rows", rows), ("lost", lost), ("late", late_n)):
             cur = getattr(self, name)
             if cur.size < k:
                 cur = np.concatenate([cur, np.zeros(k - cur.size, dtype=np.int64)])
-            setattr(self, name, cur)
-        if lo == hi:  # one message type in the chunk (a highway's beacons): plain counts
-            self.rows[lo] += codes.size
-            self.lost[lo] += int(np.count_nonzero(lost))
-            self.late[lo] += int(np.count_nonzero(late_ok))
-        else:
-            codes = codes.astype(np.int64, copy=False)
-            self.rows += np.bincount(codes, minlength=k)
-            self.lost += np.bincount(codes[lost], minlength=k)
-            self.late += np.bincount(codes[late_ok], minlength=k)
-        if t_created_us is None:
+            setattr(self, name, cur + add)
+        if not lat_on:
             return
-        ok = ~lost
-        lat = (t_delivered_us - t_created_us)[ok]
-        if lo == hi:
-            self._add_latencies(lo, lat)
-            return
-        oc = codes[ok]
-        for c in np.flatnonzero(np.bincount(oc)).tolist():
-            self._add_latencies(c, lat[oc == c])
+        delivered = rows - lost
+        binned = np.full(k, -1, dtype=np.int64)  # offset of each binned type's counts
+        width = 0
+        slow = []
+        for c in np.flatnonzero(delivered).tolist():
+            # distinct_counts' condition for its bincount, on the type's latencies; the flat
+            # array stays within _MAX_BINS counts (peak memory of one distinct_counts)
+            span = int(hi[c] - lo[c]) + 1 if whole[c] and hi[c] - lo[c] < _MAX_BINS else 0
+            if span and width + span <= _MAX_BINS:
+                binned[c] = width
+                width += span
+            else:
+                slow.append(c)
+        if width:  # its counts freed (on return) before distinct_counts' own bincount
+            self._add_bins(latency_bins(codes, t_del, t_cre, lo, binned, width), binned, lo, hi)
+        if slow:  # the same values and counts by distinct_counts (bincount or sorting)
+            ok_all = ~np.isnan(t_del)
+            for c in slow:
+                ok = (codes == c) & ok_all
+                self._add_part(c, distinct_counts(t_del[ok] - t_cre[ok]))
 
-    def _add_latencies(self, code: int, lat: np.ndarray) -> None:
-        """Latencies (us) of delivered rows of type ``code``, as distinct values and counts."""
-        if not lat.size:
+    def _add_bins(self, cnt: np.ndarray, offset: np.ndarray, lo: np.ndarray,
+                  hi: np.ndarray) -> None:
+        """The latency parts of the binned types (``offset[c] >= 0``) from the flat counts
+        ``cnt`` of :func:`~sgcp_des.metrics_kernels.latency_bins` (copies: ``cnt`` is not
+        kept)."""
+        for c in np.flatnonzero(offset >= 0).tolist():
+            part = cnt[offset[c]:offset[c] + int(hi[c] - lo[c]) + 1]
+            nz = np.flatnonzero(part)
+            self._add_part(c, ((nz + lo[c]).astype(np.float64), part[nz]))
+
+    def _add_part(self, code: int, part: tuple[np.ndarray, np.ndarray]) -> None:
+        """Distinct latencies (us) of delivered rows of type ``code`` and their counts."""
+        if not part[0].size:
             return
         parts = self._lat.setdefault(int(code), [])
-        parts.append(distinct_counts(lat))
+        parts.append(part)
         if len(parts) > _MAX_PARTS:  # memory bounded by the distinct latencies
             parts[:] = [_merge_counts(parts)]
 
@@ -294,23 +364,62 @@ def overhead_split(tb_bytes: np.ndarray, msg_type: np.ndarray, dur_s: float
     V2V data overhead (point clouds + detections), control and V2I traffic."""
     b = np.asarray(tb_bytes, dtype=float)
     t = np.asarray(msg_type).astype(str)
+    return _split_of_sums(float(b[t == "point_cloud"].sum()), float(b[t == "detections"].sum()),
+                          float(b[np.isin(t, V2I_TYPES)].sum()), float(b.sum()), dur_s)
+
+
+def _split_of_sums(pc_bytes: float, det_bytes: float, v2i_bytes: float, total_bytes: float,
+                   dur_s: float) -> dict[str, float]:
+    """:func:`overhead_split` from the byte sums of point clouds, detections, V2I types and
+    all TBs."""
     mbps = 8.0 / max(float(dur_s), 1e-9) / 1e6
-    pc = float(b[t == "point_cloud"].sum()) * mbps
-    det = float(b[t == "detections"].sum()) * mbps
-    v2i = float(b[np.isin(t, V2I_TYPES)].sum()) * mbps
-    total = float(b.sum()) * mbps
+    pc, det, v2i, total = (pc_bytes * mbps, det_bytes * mbps, v2i_bytes * mbps,
+                           total_bytes * mbps)
     return {"v2v_data": pc + det, "point_cloud": pc, "detections": det,
             "control": total - pc - det - v2i, "v2i": v2i}
 
 
-def message_metrics(table: Any) -> dict[str, Any]:
+def transmission_metrics(table: Table, dur_s: float) -> dict[str, Any]:
+    """``overhead_mbps`` (total and by message type), ``tbs_per_s`` and
+    ``overhead_split_mbps`` of a transmissions :class:`~sgcp_des.trace.Table`, from its
+    type codes and TB sizes streamed chunk by chunk (no DataFrame): the values the pandas
+    formulation ``frame().groupby("msg_type", observed=True)["tb_bytes"].sum() * 8 / dur_s /
+    1e6`` and :func:`overhead_split` give (tested). TB sizes are whole bytes, so their sums
+    are exact in any order (float64 below 2**53)."""
+    cnt = np.zeros(0, dtype=np.int64)
+    byt = np.zeros(0, dtype=np.int64)
+    for ch in table.iter_columns(("msg_type", "tb_bytes")):
+        codes = ch["msg_type"].astype(np.intp)
+        if not codes.size:
+            continue
+        tb = ch["tb_bytes"]
+        if tb.dtype.kind not in "iu":  # whole bytes: the int64 sums below would truncate
+            raise TypeError(f"tb_bytes must be integers, not {tb.dtype}")
+        k = max(int(codes.max()) + 1, cnt.size)
+        c = np.bincount(codes, minlength=k)
+        b = np.bincount(codes, weights=tb, minlength=k)
+        cnt = np.concatenate([cnt, np.zeros(k - cnt.size, dtype=np.int64)]) + c
+        byt = np.concatenate([byt, np.zeros(k - byt.size, dtype=np.int64)]) + b.astype(np.int64)
+    cats = [str(c) for c in table.categories("msg_type")]
+    present = np.flatnonzero(cnt)  # observed types, in category (code) order
+    by_type = byt[present] * 8 / dur_s / 1e6
+    sums = {cats[c]: int(byt[c]) for c in present.tolist()}
+    return {"overhead_mbps": {"total": float(np.sum(by_type)),
+                              "by_type": {cats[c]: float(v) for c, v in
+                                          zip(present.tolist(), by_type, strict=True)}},
+            "tbs_per_s": int(cnt.sum()) / dur_s,
+            "overhead_split_mbps": _split_of_sums(
+                float(sums.get("point_cloud", 0)), float(sums.get("detections", 0)),
+                float(sum(sums.get(t, 0) for t in V2I_TYPES)), float(byt.sum()), dur_s)}
+
+
+def message_metrics(table: Table) -> dict[str, Any]:
     """The message metrics of a messages :class:`~sgcp_des.trace.Table`, streamed chunk by
     chunk (:meth:`~sgcp_des.trace.Table.iter_columns`: memory bounded by one row group, the
     table is never held whole)."""
     tally = MessageTally()
     for ch in table.iter_columns(("msg_type", "t_delivered_us", "late", "t_created_us")):
-        tally.add(ch["msg_type"], ch["t_delivered_us"].astype(float), ch["late"],
-                  ch["t_created_us"])
+        tally.add(ch["msg_type"], ch["t_delivered_us"], ch["late"], ch["t_created_us"])
     return tally.metrics([str(c) for c in table.categories("msg_type")])
 
 
@@ -382,13 +491,7 @@ def compute_metrics(sim: RunView) -> dict[str, Any]:
     m: dict[str, Any] = {"method": sim.scenario.sim.method, "seed": sim.scenario.sim.seed,
                          "measured_s": dur_s}
     if sinks["transmissions"].enabled:
-        tx = sinks["transmissions"].frame()
-        by_type = (tx.groupby("msg_type", observed=True)["tb_bytes"].sum() * 8 / dur_s / 1e6)
-        m["overhead_mbps"] = {"total": float(by_type.sum()),
-                              "by_type": {str(k): float(v) for k, v in by_type.items()}}
-        m["tbs_per_s"] = len(tx) / dur_s
-        m["overhead_split_mbps"] = overhead_split(tx["tb_bytes"].to_numpy(),
-                                                  tx["msg_type"].to_numpy(), dur_s)
+        m.update(transmission_metrics(sinks["transmissions"], dur_s))
     if sinks["receptions"].enabled:
         m.update(reception_metrics(sinks["receptions"]))
     if sinks["messages"].enabled:
