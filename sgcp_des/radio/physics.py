@@ -45,11 +45,14 @@ The floating-point operations are done in the order the earlier numpy formulatio
 subchannels in ascending order): only the loop order differs, each element's expression is the
 same, so results are bit-identical to it (no ``fastmath``: LLVM neither reassociates nor
 contracts into FMA; ``tests/unit/test_physics.py`` checks every output bit for bit against a
-plain-Python evaluation); the logarithms (dB) call the same C library function numpy calls on
-a CPU without AVX-512 (checked on this project's machine: ``tests/unit/test_physics.py``).
-This holds while numba has no vector maths library: with Intel's SVML installed (``icc_rt``,
-``numba.config.USING_SVML``) the vectorised loops could call vector ``exp``/``log10`` that
-differ in the last bit; the bit-for-bit test above would then fail and say so.
+plain-Python evaluation). The two dB conversions per (TB, column), the PSSCH-RSRP in dBm
+and the SINR in dB, are :func:`~sgcp_des.radio.fastmath.lin_to_db` (``10 log10`` in pure
+arithmetic, < 1 ulp, the same bits compiled and as plain Python): it inlines, so
+:func:`_tb_outcomes` converts every column of a TB in a vectorised loop instead of calling
+the C library's scalar ``log10`` once per pair. EESM's ``exp`` / ``ln`` still call the C
+library: with Intel's SVML installed (``icc_rt``, ``numba.config.USING_SVML``) their loops
+could call vector versions that differ in the last bit; the bit-for-bit test above would
+then fail and say so.
 """
 
 from __future__ import annotations
@@ -58,6 +61,7 @@ import numpy as np
 from numba import njit, prange
 
 from . import fading
+from .fastmath import lin_to_db
 from .link_kernels import ewma_mw
 from .types import CAUSES
 
@@ -107,7 +111,7 @@ def esm_term(sinr_lin: float, beta: float, eesm: bool) -> float:
     return sinr_lin
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def effective_sinr_lin(term_sum: float, count: int, beta: float, eesm: bool) -> float:
     """Effective SINR (linear) from the sum of :func:`esm_term` over ``count`` subchannels:
     the mean, or ``-beta ln(mean)`` (EESM)."""
@@ -149,7 +153,7 @@ def loss_cause(half_duplex: bool, in_range: bool, sci_ok: bool, decoded: bool,
     return SCI
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def pssch_rsrp_mw(signal_sum_mw: float, n_re: int) -> float:
     """PSSCH-RSRP (TS 38.215: mean power per resource element), mW, from the received power
     summed over the TB's subchannels and its number of resource elements per symbol."""
@@ -268,7 +272,7 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain
     prx = np.empty((nt_max, K, W))
     tot = np.empty((K, W))
     tot_c = np.empty((K, W)) if culling else tot
-    acc = np.empty((6, W))
+    acc = np.empty((8, W))
     rx = alive[c0:c1].copy()
     rx_nodes = np.empty(W, dtype=np.int64)
     for w in range(W):
@@ -492,10 +496,20 @@ def _tb_outcomes(i, j, c0, tx_i, dst_i, p_sub_p, L, beta_p, thr_p, eesm, sens_mw
         acc[5]
     p_all = p_sub_p * L
     n_re = L * re_per_subch
+    bcast = dst_i == DST_BROADCAST
+    # the dB values of every column first, in branch-free loops the compiler vectorises
+    # (lin_to_db is arithmetic and inlines; converting the columns nobody reads costs less
+    # than a scalar C-library log10 per pair); the same function either way, the same bits
+    rsrp_db, sinr_db_w = acc[6], acc[7]
+    for w in range(rx.size):
+        rsrp_db[w] = lin_to_db(pssch_rsrp_mw(s_sum[w], n_re))
+    sinr_pre = bcast and not eesm  # EESM's effective SINR takes a C-library log: scalar
+    if sinr_pre:
+        for w in range(rx.size):
+            sinr_db_w[w] = lin_to_db(effective_sinr_lin(t_sum[w], L, beta_p, False))
     # the pair's position among the evaluated pairs (its rank among the TB's evaluated columns
     # needs no counter, so column ranges can run on different threads); written out here with
     # its per-TB terms hoisted: a call passing arrays per pair costs reference counting
-    bcast = dst_i == DST_BROADCAST
     ct = col_of[tx_i]
     q0 = off[i]
     for w in range(rx.size):
@@ -507,8 +521,7 @@ def _tb_outcomes(i, j, c0, tx_i, dst_i, p_sub_p, L, beta_p, thr_p, eesm, sens_mw
         sci_loc_i[c] = decoded_sci
         # the sensing database reads the RSRP of decoded SCIs only (keep_total: a per-slot
         # recorder, which gets every one)
-        rsrp_i[c] = 10.0 * np.log10(pssch_rsrp_mw(s_sum[w], n_re)) \
-            if decoded_sci or (keep_total and not h) else np.nan
+        rsrp_i[c] = rsrp_db[w] if decoded_sci or (keep_total and not h) else np.nan
         if bcast:
             if not listening[c] or r == tx_i:
                 continue
@@ -521,7 +534,7 @@ def _tb_outcomes(i, j, c0, tx_i, dst_i, p_sub_p, L, beta_p, thr_p, eesm, sens_mw
         eff0 = effective_sinr_lin(t_alone[w], L, beta_p, eesm)
         cause = loss_cause(h, in_range, sci_ok[w] != 0.0, eff >= thr_p, sci_alone[w] != 0.0,
                            eff0 >= thr_p)
-        sinr_db = 10.0 * np.log10(eff)
+        sinr_db = sinr_db_w[w] if sinr_pre else lin_to_db(eff)
         inn = i_sum[w] / L
         pint[0, q] = i
         pint[1, q] = j

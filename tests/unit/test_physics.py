@@ -14,7 +14,7 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from sgcp_des.radio import fading, link_kernels, physics
+from sgcp_des.radio import fading, fastmath, link_kernels, physics
 from sgcp_des.radio.types import CAUSES
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -58,19 +58,22 @@ def test_loss_cause_chain(hd, rng_, sci, dec, sci0, dec0, want) -> None:
     assert CAUSES[physics.loss_cause(hd, rng_, sci, dec, sci0, dec0)] == want
 
 
-def test_logarithms_match_numpy() -> None:
-    """The kernel's dB conversions give numpy's values bit for bit on this machine."""
-    x = 10.0 ** np.random.default_rng(0).uniform(-16, 2, 20000)
+def test_kernel_db_conversion_is_fastmath() -> None:
+    """The kernel's dB conversion (:func:`fastmath.lin_to_db`, inlined into a compiled loop)
+    gives the bits of the plain-Python evaluation of the same function; its distance to the
+    C library's ``log10`` is bounded in ``tests/unit/test_fastmath.py``."""
+    x = 10.0 ** np.random.default_rng(0).uniform(-16, 2, 2000)
     from numba import njit
 
-    @njit
+    @njit(error_model="numpy")
     def db(v):
         out = np.empty_like(v)
         for i in range(v.size):
-            out[i] = 10.0 * np.log10(v[i])
+            out[i] = fastmath.lin_to_db(v[i])
         return out
 
-    assert np.array_equal(db(x), 10.0 * np.log10(x))
+    want = np.array([fastmath.lin_to_db.py_func(float(v)) for v in x])
+    assert np.array_equal(db(x), want)
 
 
 def fading_of(args):
@@ -368,8 +371,7 @@ def _chain(xs):
 
 
 def _db(x):
-    with np.errstate(divide="ignore"):
-        return float(10.0 * np.log10(np.float64(x)))
+    return float(fastmath.lin_to_db(float(x)))
 
 
 def brute_bits(args, weight, links0):
