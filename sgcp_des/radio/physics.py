@@ -47,12 +47,12 @@ same, so results are bit-identical to it (no ``fastmath``: LLVM neither reassoci
 contracts into FMA; ``tests/unit/test_physics.py`` checks every output bit for bit against a
 plain-Python evaluation). The two dB conversions per (TB, column), the PSSCH-RSRP in dBm
 and the SINR in dB, are :func:`~sgcp_des.radio.fastmath.lin_to_db` (``10 log10`` in pure
-arithmetic, < 1 ulp, the same bits compiled and as plain Python): it inlines, so
-:func:`_tb_outcomes` converts every column of a TB in a vectorised loop instead of calling
-the C library's scalar ``log10`` once per pair. EESM's ``exp`` / ``ln`` still call the C
-library: with Intel's SVML installed (``icc_rt``, ``numba.config.USING_SVML``) their loops
-could call vector versions that differ in the last bit; the bit-for-bit test above would
-then fail and say so.
+arithmetic, < 1.5 ulp of the exact value, the same bits compiled and as plain Python): it
+inlines, so :func:`_tb_outcomes` converts every column of a TB in a vectorised loop instead
+of calling the C library's scalar ``log10`` once per pair. EESM's ``exp`` / ``ln`` still
+call the C library: with Intel's SVML installed (``icc_rt``, ``numba.config.USING_SVML``)
+their loops could call vector versions that differ in the last bit; the bit-for-bit test
+above would then fail and say so.
 """
 
 from __future__ import annotations
@@ -113,8 +113,10 @@ def esm_term(sinr_lin: float, beta: float, eesm: bool) -> float:
 
 @njit(cache=True, error_model="numpy")
 def effective_sinr_lin(term_sum: float, count: int, beta: float, eesm: bool) -> float:
-    """Effective SINR (linear) from the sum of :func:`esm_term` over ``count`` subchannels:
-    the mean, or ``-beta ln(mean)`` (EESM)."""
+    """Effective SINR (linear) from the sum of :func:`esm_term` over ``count >= 1``
+    subchannels: the mean, or ``-beta ln(mean)`` (EESM). ``error_model="numpy"`` (no
+    zero-divisor test, so calling loops vectorise): ``count = 0`` is outside the domain
+    (compiled: inf / nan; plain Python: ZeroDivisionError)."""
     acc = term_sum / count
     if eesm:
         return np.inf if acc <= 0.0 else -beta * np.log(acc)
@@ -156,7 +158,9 @@ def loss_cause(half_duplex: bool, in_range: bool, sci_ok: bool, decoded: bool,
 @njit(cache=True, error_model="numpy")
 def pssch_rsrp_mw(signal_sum_mw: float, n_re: int) -> float:
     """PSSCH-RSRP (TS 38.215: mean power per resource element), mW, from the received power
-    summed over the TB's subchannels and its number of resource elements per symbol."""
+    summed over the TB's subchannels and its number of resource elements per symbol
+    ``n_re >= 1`` (``error_model="numpy"``: ``n_re = 0`` is outside the domain, compiled
+    inf / nan, plain Python ZeroDivisionError)."""
     return signal_sum_mw / n_re
 
 
@@ -272,7 +276,7 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain
     prx = np.empty((nt_max, K, W))
     tot = np.empty((K, W))
     tot_c = np.empty((K, W)) if culling else tot
-    acc = np.empty((8, W))
+    acc = np.empty((8, W))  # rows 0-5: _tb_sums' sums; 6, 7: _tb_outcomes' dB scratch
     rx = alive[c0:c1].copy()
     rx_nodes = np.empty(W, dtype=np.int64)
     for w in range(W):
@@ -487,11 +491,12 @@ def _tb_outcomes(i, j, c0, tx_i, dst_i, p_sub_p, L, beta_p, thr_p, eesm, sens_mw
     """TB ``i`` (``j`` within its slot) at each column ``c0 + w``: decoded-SCI flag and
     PSSCH-RSRP (dBm) for sensing, and for its evaluated pairs the effective SINR, cause and
     the pair's entries (:func:`effective_sinr_lin`, :func:`loss_cause`, from the sums of
-    :func:`_tb_sums` in ``acc``; ``g_j`` the TB's mean gains at the columns), and the link
-    estimates of the pair's link (:func:`~sgcp_des.radio.link_kernels.update_links`' update,
-    skipping the half-duplex pairs, applied here: the columns run slot by slot and TB by TB, so
-    every link (one column) takes its pairs in pair order, also with column ranges on
-    several threads)."""
+    :func:`_tb_sums` in ``acc[0:6]``; ``acc[6]``, ``acc[7]`` scratch for the columns'
+    PSSCH-RSRP in dBm and, broadcast without EESM, SINR in dB; ``g_j`` the TB's mean gains
+    at the columns), and the link estimates of the pair's link
+    (:func:`~sgcp_des.radio.link_kernels.update_links`' update, skipping the half-duplex
+    pairs, applied here: the columns run slot by slot and TB by TB, so every link (one
+    column) takes its pairs in pair order, also with column ranges on several threads)."""
     s_sum, t_sum, t_alone, i_sum, sci_ok, sci_alone = acc[0], acc[1], acc[2], acc[3], acc[4], \
         acc[5]
     p_all = p_sub_p * L

@@ -58,24 +58,6 @@ def test_loss_cause_chain(hd, rng_, sci, dec, sci0, dec0, want) -> None:
     assert CAUSES[physics.loss_cause(hd, rng_, sci, dec, sci0, dec0)] == want
 
 
-def test_kernel_db_conversion_is_fastmath() -> None:
-    """The kernel's dB conversion (:func:`fastmath.lin_to_db`, inlined into a compiled loop)
-    gives the bits of the plain-Python evaluation of the same function; its distance to the
-    C library's ``log10`` is bounded in ``tests/unit/test_fastmath.py``."""
-    x = 10.0 ** np.random.default_rng(0).uniform(-16, 2, 2000)
-    from numba import njit
-
-    @njit(error_model="numpy")
-    def db(v):
-        out = np.empty_like(v)
-        for i in range(v.size):
-            out[i] = fastmath.lin_to_db(v[i])
-        return out
-
-    want = np.array([fastmath.lin_to_db.py_func(float(v)) for v in x])
-    assert np.array_equal(db(x), want)
-
-
 def fading_of(args):
     """(TB, column, subchannel) fading gains of a block from :func:`fading.exp_gains` of its
     key, slots and node ids (ones without fast fading)."""
