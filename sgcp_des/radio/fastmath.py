@@ -1,0 +1,172 @@
+# Ported from FreeBSD msun src/e_log10.c + src/k_log.h, via musl libc src/math/log10.c.
+# Copyright (C) 1993 by Sun Microsystems, Inc. All rights reserved.
+# Developed at SunSoft, a Sun Microsystems, Inc. business.
+# Permission to use, copy, modify, and distribute this
+# software is freely granted, provided that this notice
+# is preserved.
+# musl changes: Copyright (c) 2005-2020 Rich Felker, et al.; MIT licence (musl COPYRIGHT).
+# (The reduction ``hx += 0x3ff00000 - 0x3fe6a09e`` is musl's form. The branch-free
+# rewrite, the selects for special values and the bit-cast helpers are this project's.)
+"""``log10`` as pure double-precision arithmetic (numba), for hot loops.
+
+The slot kernel (:mod:`~sgcp_des.radio.physics`) converts two values per (TB, radio) pair
+to dB (the PSSCH-RSRP in dBm, the SINR in dB). As a C-library call, ``log10`` is opaque to
+LLVM: a scalar call (about 14 ns here) that also keeps the surrounding loop scalar. Written
+here as bit casts, integer and floating-point arithmetic without jumps (special values
+chosen by selects at the end), the function inlines and a loop of it vectorises (AVX2:
+about 4 ns per value for :func:`log10`, measured with a loop like the test's ``_map_log10``
+over 1e6 values). Scalar, it is no faster than glibc's: use it where the loop can vectorise.
+
+Method (a port of FreeBSD's / musl's ``e_log10.c``; licence notice above):
+``x = 2^k m``, ``m`` in ``[sqrt(2)/2, sqrt(2))`` by a bit cast (the switch is at the high
+word ``0x3FF6A09E``, low word 0, a little below ``sqrt(2)``), then
+``log(1 + f) = f - f^2/2 + s (f^2/2 + R(s^2))``, ``s = f / (2 + f)``, ``R`` a degree-14
+(even) minimax polynomial; the sum is carried as ``hi + lo`` (``hi`` with its low 32 bits
+cleared) through the products with ``1/ln 10`` and ``log10 2`` split in two.
+:func:`lin_to_db` is ``10 log10(x)``, the product the callers used around the C library.
+
+Error bounds (``tests/unit/test_fastmath.py`` measures them against a 40-digit decimal
+reference over random and adversarial inputs, the reduction's switch points included):
+:func:`log10` < 1 ulp of the exact value (observed maxima 0.60 ulp on the test's inputs,
+0.56 at the switch point +-10 doubles in all 2046 binades; glibc's ``log10`` reaches 1.6 ulp
+near 1), :func:`lin_to_db` < 1.5 ulp of the exact ``10 log10 x`` (observed 1.19 ulp); both
+within 2 ulp of the C library's result. Both are monotonic (non-decreasing;
+tested on dense runs of consecutive doubles), as threshold comparisons on their results
+assume. The bounds are measured, not proved: FreeBSD's error analysis covers its own
+branching code, not this rewrite.
+
+Special values: ``log10(+0) = log10(-0) = -inf``, ``log10(x < 0) = nan``, ``log10(inf) =
+inf``, ``log10(nan) = nan``, ``log10(1) = 0`` exactly, subnormals are scaled by ``2^54``
+first.
+
+Determinism: the functions compile without ``fastmath`` (LLVM neither reassociates nor
+contracts into FMA, so the compiled code rounds every operation as written) and run
+unchanged as plain Python with ``NUMBA_DISABLE_JIT=1``, the bit casts then going through
+:mod:`struct`: both give the same bits (tested). There is no float-to-int conversion (the
+exponent comes from the bit cast), the integer arithmetic stays within int64 and shifts are
+arithmetic in both. A calling loop vectorises only under ``error_model="numpy"`` (the
+default inserts a zero-divisor test before each division).
+"""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+from llvmlite import ir  # type: ignore[import-untyped]
+from numba import njit, types
+from numba.extending import intrinsic, overload
+
+_INF = float("inf")
+_NAN = float("nan")
+
+
+def float_bits(x: float) -> int:
+    """The IEEE-754 binary64 bits of ``x`` as a signed 64-bit integer (plain Python:
+    :mod:`struct`; compiled: an LLVM bit cast, no memory round trip)."""
+    return int(struct.unpack("<q", struct.pack("<d", float(x)))[0])
+
+
+def bits_float(i: int) -> float:
+    """The double whose IEEE-754 binary64 bits are the signed 64-bit integer ``i``."""
+    return float(struct.unpack("<d", struct.pack("<q", int(i)))[0])
+
+
+@intrinsic
+def _bitcast_f64_i64(typingctx, x):
+    sig = types.int64(types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+
+    return sig, codegen
+
+
+@intrinsic
+def _bitcast_i64_f64(typingctx, i):
+    sig = types.float64(types.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+
+    return sig, codegen
+
+
+@overload(float_bits, inline="always")
+def _float_bits_nb(x):
+    def impl(x):
+        return _bitcast_f64_i64(float(x))
+    return impl
+
+
+@overload(bits_float, inline="always")
+def _bits_float_nb(i):
+    def impl(i):
+        return _bitcast_i64_f64(np.int64(i))
+    return impl
+
+
+# log10 (e_log10.c)
+_IVLN10HI = 4.34294481878168880939e-01  # 0x3fdbcb7b15200000
+_IVLN10LO = 2.50829467116452752298e-11  # 0x3dbb9438ca9aadd5
+_LOG10_2HI = 3.01029995663611771306e-01  # 0x3FD34413509F6000
+_LOG10_2LO = 3.69423907715893078616e-13  # 0x3D59FEF311F12B36
+_LG1 = 6.666666666666735130e-01
+_LG2 = 3.999999999940941908e-01
+_LG3 = 2.857142874366239149e-01
+_LG4 = 2.222219843214978396e-01
+_LG5 = 1.818357216161805012e-01
+_LG6 = 1.531383769920937332e-01
+_LG7 = 1.479819860511658591e-01
+_TWO54 = 18014398509481984.0  # 2^54
+_HI32 = -4294967296  # ~0xffffffff: clears the low 32 bits
+_TWO52_BITS = 0x4330000000000000  # bits of 2^52
+_TWO52_1023 = 4503599627371519.0  # 2^52 + 1023
+
+
+@njit(cache=True, inline="always")
+def log10(x: float) -> float:
+    """``log10(x)`` of a double, < 1 ulp (method, domain and special values: module doc)."""
+    # one branch-free path for every input (selects, no jumps: a loop of calls vectorises);
+    # subnormals scaled by 2^54 first, the special values chosen at the end
+    bits = float_bits(x)
+    sub = bits < 0x0010000000000000  # zero, subnormal, negative or negative nan
+    xs = x * _TWO54 if sub else x
+    bits = float_bits(xs)
+    hx = (bits >> 32) & 0x7FFFFFFF
+    # m in [sqrt(2)/2, sqrt(2)): the offset carries a mantissa above sqrt(2) into the exponent
+    hx += 0x3FF00000 - 0x3FE6A09E
+    kb = hx >> 20  # k + 1023
+    hx = (hx & 0x000FFFFF) + 0x3FE6A09E
+    m = bits_float((hx << 32) | (bits & 0xFFFFFFFF))
+    # k as a double without an int64 -> double conversion (none in AVX2): 2^52 + kb exactly
+    dk = bits_float(_TWO52_BITS | kb) - _TWO52_1023
+    dk = dk - 54.0 if sub else dk
+    f = m - 1.0
+    hfsq = 0.5 * f * f
+    s = f / (2.0 + f)
+    z = s * s
+    w = z * z
+    t1 = w * (_LG2 + w * (_LG4 + w * _LG6))
+    t2 = z * (_LG1 + w * (_LG3 + w * (_LG5 + w * _LG7)))
+    r = t2 + t1
+    hi = bits_float(float_bits(f - hfsq) & _HI32)
+    lo = f - hi - hfsq + s * (hfsq + r)
+    val_hi = hi * _IVLN10HI
+    y = dk * _LOG10_2HI
+    val_lo = dk * _LOG10_2LO + (lo + hi) * _IVLN10LO + lo * _IVLN10HI
+    w = y + val_hi
+    val_lo += (y - w) + val_hi
+    res = val_lo + w
+    res = 0.0 if bits == 0x3FF0000000000000 else res
+    res = x + x if not x < _INF else res  # inf, nan
+    res = _NAN if x < 0.0 else res
+    return -_INF if x == 0.0 else res
+
+
+@njit(cache=True, inline="always")
+def lin_to_db(x: float) -> float:
+    """``10 log10(x)``: a power ratio or power (linear, mW) in dB (dBm); ``0 -> -inf``,
+    negative or nan ``-> nan``. < 1.5 ulp of the exact ``10 log10 x`` (:func:`log10`'s error
+    plus the product's rounding; observed 1.19 ulp), within 2 ulp of ``10 * np.log10(x)``."""
+    return 10.0 * log10(x)
