@@ -29,29 +29,21 @@ JIT = os.environ.get("NUMBA_DISABLE_JIT", "0") != "1"
 ULP_BOUND = {"log10": 1.0, "lin_to_db": 1.5}
 
 
-@njit(error_model="numpy")
-def _map_log10(x):
-    out = np.empty_like(x)
-    for i in range(x.size):
-        out[i] = fm.log10(x[i])
-    return out
+def _mapped(f):
+    """``f`` over an array in a compiled loop (the loop whose generated code is checked)."""
+    @njit(error_model="numpy")
+    def loop(x):
+        out = np.empty_like(x)
+        for i in range(x.size):
+            out[i] = f(x[i])
+        return out
+    return loop
 
 
-@njit(error_model="numpy")
-def _map_lin_to_db(x):
-    out = np.empty_like(x)
-    for i in range(x.size):
-        out[i] = fm.lin_to_db(x[i])
-    return out
-
-
-@njit(error_model="numpy")
-def _map_libm_log10(x):
-    """The C library's ``log10`` in the same loop: the generated-code check must flag it."""
-    out = np.empty_like(x)
-    for i in range(x.size):
-        out[i] = np.log10(x[i])
-    return out
+_map_log10 = _mapped(fm.log10)
+_map_lin_to_db = _mapped(fm.lin_to_db)
+#: the C library's ``log10`` in the same loop: the generated-code check must flag it
+_map_libm_log10 = _mapped(njit(lambda v: np.log10(v)))
 
 
 def _ref(name: str, v: float) -> Decimal:

@@ -59,17 +59,7 @@ def test_message_tally_equals_brute_force(chunks, int16) -> None:
     for codes, dl, late, created in parts:
         tally.add(codes.astype(np.int16 if int16 else np.int64), dl, late, created)
     codes, dl, late, created = (np.concatenate(c) for c in zip(*parts, strict=True))
-    k = int(codes.max()) + 1 if codes.size else 0
-    lost = np.isnan(dl)
-    assert tally.rows.tolist()[:k] == np.bincount(codes, minlength=k).tolist()
-    assert tally.lost.tolist()[:k] == np.bincount(codes[lost], minlength=k).tolist()
-    assert tally.late.tolist()[:k] == np.bincount(codes[late & ~lost], minlength=k).tolist()
-    lat = dl - created
-    for c in range(k):
-        v, cnt = tally._latency([c])
-        rv, rc = np.unique(lat[(codes == c) & ~lost], return_counts=True)
-        assert v.tobytes() == (rv / 1000.0).tobytes()
-        assert cnt.tolist() == rc.tolist()
+    _assert_tally_equals_brute_force(tally, codes, dl, late, created)
 
 
 def test_message_tally_without_creation_times_counts_only() -> None:
@@ -120,7 +110,7 @@ def test_transmission_metrics_equal_the_pandas_formulation(blocks, chunk_rows, d
 def _assert_tally_equals_brute_force(tally: MessageTally, codes, dl, late, created) -> None:
     """The tally's counts and latency parts equal np.bincount / np.unique on the rows (the
     latencies as numpy computes ``dl - created``)."""
-    k = int(codes.max()) + 1
+    k = int(codes.max()) + 1 if codes.size else 0
     lost = np.isnan(dl)
     assert tally.rows.tolist()[:k] == np.bincount(codes, minlength=k).tolist()
     assert tally.lost.tolist()[:k] == np.bincount(codes[lost], minlength=k).tolist()
