@@ -167,6 +167,13 @@ def _merge_counts(parts: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarra
     return v, cnt
 
 
+def _padded(counts: np.ndarray, k: int) -> np.ndarray:
+    """Per-type int64 counts extended with zeros to ``k`` types (as they are if as long)."""
+    if counts.size >= k:
+        return counts
+    return np.concatenate([counts, np.zeros(k - counts.size, dtype=np.int64)])
+
+
 def _creation_times(t_created_us: np.ndarray) -> np.ndarray:
     """Creation times as the kernels take them: int64 (the table's type) as they are, any
     other type as float64 (what numpy converts either to when it subtracts them from the
@@ -247,10 +254,7 @@ class MessageTally:
         lat_on = t_created_us is not None
         rows, lost, late_n, lo, hi, whole = tally_pass(codes, t_del, late_b, t_cre, k, lat_on)
         for name, add in (("rows", rows), ("lost", lost), ("late", late_n)):
-            cur = getattr(self, name)
-            if cur.size < k:
-                cur = np.concatenate([cur, np.zeros(k - cur.size, dtype=np.int64)])
-            setattr(self, name, cur + add)
+            setattr(self, name, _padded(getattr(self, name), k) + add)
         if not lat_on:
             return
         delivered = rows - lost
@@ -398,8 +402,8 @@ def transmission_metrics(table: Table, dur_s: float) -> dict[str, Any]:
         k = max(int(codes.max()) + 1, cnt.size)
         c = np.bincount(codes, minlength=k)
         b = np.bincount(codes, weights=tb, minlength=k)
-        cnt = np.concatenate([cnt, np.zeros(k - cnt.size, dtype=np.int64)]) + c
-        byt = np.concatenate([byt, np.zeros(k - byt.size, dtype=np.int64)]) + b.astype(np.int64)
+        cnt = _padded(cnt, k) + c
+        byt = _padded(byt, k) + b.astype(np.int64)
     cats = [str(c) for c in table.categories("msg_type")]
     present = np.flatnonzero(cnt)  # observed types, in category (code) order
     by_type = byt[present] * 8 / dur_s / 1e6

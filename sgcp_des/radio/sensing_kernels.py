@@ -190,21 +190,28 @@ def record_block(slots, tags, own_tags, own_subch, own_any, rssi_tags, rssi_mw, 
     return rri, ann
 
 
+@njit(cache=True, inline="always")
+def _n_busy(x, busy_mw):
+    """How many subchannels of one slot's S-RSSI row ``x`` (mW, float32) are at least
+    ``busy_mw``: the count both CBR kernels make."""
+    c = 0
+    for k in range(x.size):
+        if x[k] >= busy_mw:
+            c += 1
+    return c
+
+
 @njit(cache=True)
 def busy_cells(rssi_mw, rssi_tags, row, lo, hi, busy_mw):
     """The (slot, subchannel) cells of radio row ``row`` in the slots ``[lo, hi)`` still
-    held by the S-RSSI ring whose S-RSSI (mW, float32) is at least ``busy_mw``
-    (:func:`busy_cells_many` repeats this count for many rows: change them together)."""
+    held by the S-RSSI ring whose S-RSSI (mW, float32) is at least ``busy_mw``."""
     U = rssi_tags.size
     c = 0
     for m in range(lo, hi):
         u = m % U
         if rssi_tags[u] != m:
             continue
-        x = rssi_mw[u, row]
-        for k in range(x.size):
-            if x[k] >= busy_mw:
-                c += 1
+        c += _n_busy(rssi_mw[u, row], busy_mw)
     return c
 
 
@@ -213,7 +220,7 @@ def busy_cells_many(rssi_mw, rssi_tags, rows, lo, hi, busy_mw):
     """:func:`busy_cells` of every radio row of ``rows`` (int64 counts, in their order): the
     slots outer and the radios inner, so that each slot's ring row (every radio's S-RSSI
     of that slot, contiguous) is read once and in order instead of one cold cache line per
-    (radio, slot). Its inner count is the one of :func:`busy_cells`: change them together."""
+    (radio, slot)."""
     U = rssi_tags.size
     out = np.zeros(rows.size, dtype=np.int64)
     for m in range(lo, hi):
@@ -222,12 +229,7 @@ def busy_cells_many(rssi_mw, rssi_tags, rows, lo, hi, busy_mw):
             continue
         ring = rssi_mw[u]
         for i in range(rows.size):
-            x = ring[rows[i]]
-            c = 0
-            for k in range(x.size):
-                if x[k] >= busy_mw:
-                    c += 1
-            out[i] += c
+            out[i] += _n_busy(ring[rows[i]], busy_mw)
     return out
 
 
