@@ -583,20 +583,7 @@ class PointCloudSegment(Message):
 
     def payload_bytes(self, enc: Encoding = DEFAULT_ENCODING) -> int:
         pts = enc.bytes_per_point * self.n_points if self.point_bytes < 0 else self.point_bytes
-        return segment_payload_bytes(self.cells.size, pts)
-
-
-def segment_payload_bytes(n_cells: int, point_bytes: int) -> int:
-    """Payload bytes of a :class:`PointCloudSegment` of ``n_cells`` cells carrying
-    ``point_bytes`` bytes of points (its :meth:`~PointCloudSegment.payload_bytes`; an upload
-    sizes its segments by this without a method call each)."""
-    return ID_BYTES + 2 * SEG_BYTES + cellset_bytes(n_cells, CELL_COUNT_BYTES) + point_bytes
-
-
-def segment_size_bytes(n_cells: int, point_bytes: int, enc: Encoding = DEFAULT_ENCODING) -> int:
-    """Encoded size on the air of such a segment, bytes: its
-    :meth:`~Message.size_bytes` (header + :func:`segment_payload_bytes`)."""
-    return int(enc.header_bytes) + segment_payload_bytes(n_cells, point_bytes)
+        return ID_BYTES + 2 * SEG_BYTES + cellset_bytes(self.cells.size, CELL_COUNT_BYTES) + pts
 
 
 #: the slot setters of every PointCloudSegment field, in :meth:`PointCloudSegment.of_sealed`

@@ -228,8 +228,8 @@ def test_point_cloud_segments_fill_tbs(sgcp_run):
 
 
 def test_upload_packets_are_what_packet_builds_for_their_segments(sgcp_run):
-    """The upload writes each segment's packet out (no :meth:`packet` call per segment):
-    the same fields as :meth:`packet` gives for the segment, its size the message's own
+    """Each upload packet of a run is what :meth:`packet` gives for its segment: the same
+    fields, its size the message's own
     ``size_bytes``, consecutive message ids, and the bytes sent counted from them."""
     sim, rec, res = sgcp_run
     method = sim.method

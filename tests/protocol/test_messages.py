@@ -197,8 +197,7 @@ def test_beacon_content_is_decoded_once_for_all_receivers():
 def test_segment_of_sealed_equals_the_constructor():
     """:meth:`PointCloudSegment.of_sealed` (slots set one by one) builds the message the
     constructor builds from the same sealed arrays: every field (each a different value, so
-    two setters swapped fail), the memo unset, no copy; and its size is
-    ``header + segment_payload_bytes`` (:func:`segment_size_bytes`)."""
+    two setters swapped fail), the memo unset, no copy; and its size (hand-computed)."""
     cells = msg.seal(np.arange(10, 20, dtype=np.int64))
     ppc = msg.seal(np.arange(1, 11, dtype=np.int64))
     args = dict(src=3, dst=8, cycle=12, t_created_us=1_200_000, cluster=5,
@@ -214,6 +213,5 @@ def test_segment_of_sealed_equals_the_constructor():
             assert a == b and type(a) is type(b), f.name
     assert got._memo is None and type(got) is msg.PointCloudSegment
     enc = msg.Encoding(header_bytes=40)
-    assert got.size_bytes(enc) == ref.size_bytes(enc) == 40 + msg.segment_payload_bytes(4, 321)
-    assert msg.segment_size_bytes(4, 321, enc) == got.size_bytes(enc)
-    assert msg.segment_payload_bytes(4, 321) == 4 + 2 * 2 + (6 + 4 * (2 + 2)) + 321
+    # header + id + two segment fields + the cell set (6 + 4 x (2 + 2)) + the points
+    assert got.size_bytes(enc) == ref.size_bytes(enc) == 40 + 4 + 2 * 2 + (6 + 4 * (2 + 2)) + 321

@@ -41,7 +41,7 @@ from ...units import ms_to_us
 from .. import dataplane
 from .. import warm as protocol_warm
 from ..messages import Detections as DetectionsMsg
-from ..messages import Encoding, PointCloudSegment, seal, segment_size_bytes
+from ..messages import Encoding, PointCloudSegment, seal
 from ..ratios import deadline_ratios
 from ..scheduling import compute_delay_s
 from . import Method, linksched
@@ -522,23 +522,14 @@ class CooperativeMethod(Method):
         piece_points = seal(k.astype(np.int64))
         bounds = piece_bounds.tolist()
         make = PointCloudSegment.of_sealed
-        new_id = self.sidelink.new_msg_id
-        enc = self.enc
         cycle = ctx.cycle
         sent_bytes = 0
         for seg, sub in enumerate(segments):
             p0, p1 = bounds[seg], bounds[seg + 1]
-            point_bytes = sub.size_bytes
             msg = make(src, dst, cycle, now, cluster, piece_cells[p0:p1],
-                       piece_points[p0:p1], seg, n_msgs, point_bytes)
-            # :meth:`packet` of the segment, its fields written out (tens per upload): the
-            # size is the message's own size_bytes (point_bytes >= 0)
-            size = segment_size_bytes(p1 - p0, point_bytes, enc)
-            packets.append(Packet(msg_id=new_id(), msg_type=PointCloudSegment.MSG_TYPE,
-                                  src=src, dst=dst, size_bytes=size, t_created_us=now,
-                                  deadline_us=deadline_us, payload=(msg, sub), cycle=cycle,
-                                  priority=2))
-            sent_bytes += size
+                       piece_points[p0:p1], seg, n_msgs, sub.size_bytes)
+            packets.append(self.packet(msg, deadline_us, payload=(msg, sub)))
+            sent_bytes += packets[-1].size_bytes
         self.stats["upload_bytes_sent"] += sent_bytes
         sent = int(ends[-1])
         self.sidelink.send_on_grant(packets, grant.resources(), mcs=grant.mcs)
@@ -550,9 +541,7 @@ class CooperativeMethod(Method):
                priority: int = 2) -> Packet:
         """The radio packet of protocol message ``msg``: its encoded size on the air, created
         now (``t_created_us`` of the message is the protocol's own timestamp), ``payload``
-        defaulting to the message itself. :meth:`upload_cells` writes its segments' packets
-        out without this call and must stay in step with it (tests/protocol/test_dataplane.py
-        ``test_upload_packets_are_what_packet_builds_for_their_segments`` guards that)."""
+        defaulting to the message itself."""
         return Packet(msg_id=self.sidelink.new_msg_id(), msg_type=msg.msg_type, src=msg.src,
                       dst=msg.dst, size_bytes=msg.size_bytes(self.enc),
                       t_created_us=int(self.env.now), deadline_us=deadline_us,
