@@ -1,18 +1,19 @@
 """The MAC's rows of the messages table: drop causes and a buffered writer (no SimPy).
 
 One row per (message, destination) when the message is final (:mod:`~sgcp_des.radio.mac`).
-Broadcast rows are buffered and written many messages per :meth:`Table.extend` call: the
-sink's cost per call, not per row, dominated a message's cost. The buffer never hides a row
-and never reorders one: the table calls :meth:`MessageRows.write` before any read or spill
-(``Table.add_pending``), and a unicast row writes the buffer before it is added. A batch is
-one extend, its message types given as their category codes; a batch with a type new to the
-table is written in runs of one type, each coded by the sink after its pending rows (the
-codes writing each message at once assigns).
+Rows are buffered and written many messages per :meth:`Table.extend` call: the sink's cost
+per call, not per row, dominated a message's cost. A unicast message is a message of one row
+in the same buffer (its destination, delivery time and last loss cause at the destination
+are what a broadcast row holds per destination, and its drop cause follows the same rule), so
+unicast and broadcast rows interleave without a write per unicast row. The buffer never hides
+a row and never reorders one: the table calls :meth:`MessageRows.write` before any read or
+spill (``Table.add_pending``). A batch is one extend, its message types given as their
+category codes; a batch with a type new to the table is written in runs of one type, each
+coded by the sink after its pending rows (the codes writing each message at once assigns).
 """
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -74,17 +75,15 @@ class MessageRows:
         table.add_pending(self.write)
 
     def unicast(self, p: Packet, t_done: float, drop: str, fail_dst: int) -> None:
-        """The row of a unicast message (``t_done``: delivery time, us, NaN if never)."""
-        self.write()  # rows stay in finalisation order
-        done = t_done == t_done and abs(t_done) != math.inf  # finite, without numpy
-        late = bool(done and t_done > p.deadline_us)
-        if done:
-            cause = "delivered"
-        else:
-            cause = drop if drop else DROP_CAUSES[int(_RADIO_DROP[fail_dst])]
-        self.table.add_values(int(p.msg_id), str(p.msg_type), int(p.src), int(p.dst),
-                              int(p.size_bytes), int(p.t_created_us), float(t_done),
-                              int(p.cycle), late, int(p.deadline_us), cause)
+        """The row of a unicast message (``t_done``: delivery time, us, NaN if never;
+        ``fail_dst``: the last radio loss cause at the destination, index in CAUSES, -1:
+        none), buffered as a message of one row."""
+        pos = self.reserve(1)
+        self.dst[pos] = p.dst
+        self.t[pos] = t_done
+        self.fail[pos] = fail_dst
+        self._end = pos + 1  # fill(1)
+        self.commit(p, drop, 1)
 
     def reserve(self, n: int) -> int:
         """Room for ``n`` more buffered rows; returns the first row they go to (then
