@@ -222,6 +222,33 @@ class _Const:
         return self.n
 
 
+class Repeated:
+    """A column given per group of rows to :meth:`Table.extend`: ``values[g]`` on each of the
+    next ``counts[g]`` rows, group after group (e.g. a message's fields on the rows of all its
+    destinations). The table keeps it so, one value per group, and expands it
+    (``np.repeat``) only when the column is read or spilled: the rows' memory is not written
+    (and its pages not touched) for values that repeat."""
+
+    __slots__ = ("values", "counts", "n")
+
+    def __init__(self, values: np.ndarray, counts: np.ndarray) -> None:
+        values = np.asarray(values)
+        counts = np.asarray(counts)
+        if values.ndim != 1 or counts.shape != values.shape or counts.dtype.kind not in "iu":
+            raise ValueError(f"Repeated: values {values.shape} and integer counts "
+                             f"{counts.shape} ({counts.dtype}) must be 1-D of one length")
+        self.values = values
+        self.counts = counts
+        self.n = int(counts.sum())
+
+    def __len__(self) -> int:
+        return self.n
+
+    def expand(self) -> np.ndarray:
+        """The column row by row (a new array; negative counts raise)."""
+        return np.repeat(self.values, self.counts)
+
+
 class Table:
     """Columnar, chunked sink for one record type.
 
@@ -237,7 +264,7 @@ class Table:
         self.columns = [f.name for f in dataclasses.fields(record)]
         self._colset = frozenset(self.columns)
         self._rows: list[tuple] = []
-        self._chunks: list[dict[str, np.ndarray | _Const]] = []
+        self._chunks: list[dict[str, np.ndarray | _Const | Repeated]] = []
         self._vocab: dict[str, dict[str, int]] = {
             c: {v: i for i, v in enumerate(CATEGORIES[c])} for c in self.columns
             if c in _CATEGORICAL}
@@ -309,7 +336,14 @@ class Table:
         lut = self.category_lut(col, uniq)
         return lut[inv.reshape(-1)]
 
-    def _store(self, col: str, value: Any, n: int) -> np.ndarray | _Const:
+    def _store(self, col: str, value: Any, n: int) -> np.ndarray | _Const | Repeated:
+        if isinstance(value, Repeated):
+            if len(value) != n:
+                raise ValueError(f"{self.name}.{col}: {len(value)} repeated rows, not {n}")
+            if col in self._vocab:  # codes are per row
+                return self._codes(col, value.expand(), n)
+            dt = _NARROW.get(col)
+            return value if dt is None else Repeated(value.values.astype(dt), value.counts)
         if col in self._vocab:
             return self._codes(col, value, n)
         dt = _NARROW.get(col)
@@ -319,12 +353,13 @@ class Table:
         return value.astype(dt, copy=False) if dt is not None else value
 
     def extend(self, **columns: Any) -> None:
-        """Append many rows given as equal-length arrays (or scalars broadcast to them)."""
+        """Append many rows given as equal-length arrays (or scalars broadcast to them, or
+        :class:`Repeated` values of groups of rows)."""
         if not self.enabled:
             return
         n = None
         for v in columns.values():
-            if isinstance(v, np.ndarray) and v.ndim == 1:
+            if isinstance(v, np.ndarray) and v.ndim == 1 or isinstance(v, Repeated):
                 n = len(v)
                 break
         if n is None or n == 0:
@@ -339,7 +374,8 @@ class Table:
             missing = self._colset - set(columns)
             raise KeyError(f"{self.name}: missing columns {sorted(missing)}")
 
-    def _append_chunk(self, chunk: dict[str, np.ndarray | _Const], n: int) -> None:
+    def _append_chunk(self, chunk: dict[str, np.ndarray | _Const | Repeated],
+                      n: int) -> None:
         """Keep ``chunk`` (``n`` rows, stored) and spill when the rows in memory reach
         ``chunk_rows``."""
         self._chunks.append(chunk)
@@ -387,10 +423,12 @@ class Table:
         concatenation gives; a constant chunk enters as a broadcast view, never expanded
         on its own)."""
         parts = [ch[col] for ch in self._chunks]
-        if len(parts) == 1 and isinstance(parts[0], np.ndarray):
-            return parts[0]
+        if len(parts) == 1 and not isinstance(parts[0], _Const):
+            p = parts[0]
+            return p.expand() if isinstance(p, Repeated) else p
         return np.concatenate([np.broadcast_to(p.value, (p.n,)) if isinstance(p, _Const)
-                               else p for p in parts])
+                               else p.expand() if isinstance(p, Repeated) else p
+                               for p in parts])
 
     def _flush_rows(self) -> None:
         for write in self._pending:
@@ -423,11 +461,14 @@ class Table:
         self._chunks = []
         self._mem_rows = 0
 
-    def _spill_array(self, col: str, part: np.ndarray | _Const) -> np.ndarray:
-        """One chunk's column ``col`` in its spill type (a constant chunk expanded)."""
+    def _spill_array(self, col: str, part: np.ndarray | _Const | Repeated) -> np.ndarray:
+        """One chunk's column ``col`` in its spill type (a constant or repeated chunk
+        expanded)."""
         dt = self._spill_dtype(col)
         if isinstance(part, _Const):
             return np.full(part.n, part.value, dtype=dt)
+        if isinstance(part, Repeated):
+            return part.expand().astype(dt, copy=False)
         return part.astype(dt, copy=False)
 
     def _spill_dtype(self, col: str) -> Any:
@@ -557,7 +598,8 @@ class Table:
                                                     categories=self._categories(c))
             else:
                 data[c] = arr
-        if len(self._chunks) > 1 or any(isinstance(v, _Const) for v in self._chunks[0].values()):
+        if len(self._chunks) > 1 or any(isinstance(v, (_Const, Repeated))
+                                        for v in self._chunks[0].values()):
             self._chunks = [{c: (np.asarray(data[c].codes) if c in self._vocab else data[c])
                              for c in self.columns}]
         return pd.DataFrame(data)

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from ..trace import Repeated
 from .reassembly_kernels import message_columns
 from .types import CAUSES, Packet
 
@@ -41,6 +42,8 @@ _DROP_INDEX = {c: i for i, c in enumerate(DROP_CAUSES)}
 #: radio cause code (index into CAUSES; -1, the last entry: none) -> index into DROP_CAUSES
 _RADIO_DROP = np.array([_DROP_INDEX.get(c, _DROP_INDEX["not_received"]) for c in CAUSES]
                        + [_DROP_INDEX["not_received"]], dtype=np.int64)
+#: message_columns' int repeats not wanted (the table keeps those columns as Repeated)
+_NO_INTS = np.zeros((6, 0), dtype=np.int64)
 
 
 def drop_cause_index(drop: str, delivered: np.ndarray, fail: np.ndarray) -> np.ndarray:
@@ -193,8 +196,9 @@ class MessageRows:
                               deadline_us=int(p.deadline_us), drop_cause=codes)
             return
         # the per-message columns: a (message, column) array built in one pass over the
-        # messages, repeated by the messages' row counts in one compiled pass; the six
-        # columns the sink keeps are rows of one array of their own
+        # messages; the six the sink keeps go to it once per message (Repeated: expanded
+        # only when the table is read or spilled, the rows' memory is not written for them),
+        # the per-row drop causes, late flags and type codes in one compiled pass
         codes_of = type_code or {}
         per_msg = np.array([(q.msg_id, q.src, q.size_bytes, q.t_created_us, q.cycle,
                              q.deadline_us, _DROP_INDEX[d] if d else -1,
@@ -206,15 +210,16 @@ class MessageRows:
             # the kernel writes counts.sum() rows into arrays of t.size, unchecked
             raise ValueError(f"row counts sum to {int(counts.sum())}: t, dst, fail have "
                              f"{rows}, {dst.size}, {fail.size} rows")
-        ints = np.empty((6, rows), dtype=np.int64)
         type_codes = np.empty(rows if type_code is not None else 0, dtype=np.int16)
         codes = np.empty(rows, dtype=np.int16)
         late = np.empty(rows, dtype=bool)
-        # drop_cause_index of every message at once (its reason, else the radio cause) and
-        # the repeats, in one compiled pass
+        # drop_cause_index of every message at once (its reason, else the radio cause), in
+        # one compiled pass (no int repeats: _NO_INTS)
         message_columns(per_msg, counts, t, fail, _RADIO_DROP, _DROP_INDEX["delivered"], lut,
-                        ints, type_codes, codes, late)
-        msg_id, src, size, created, cycle, deadline = ints
+                        _NO_INTS, type_codes, codes, late)
+        per_col = np.ascontiguousarray(per_msg[:, :6].T)  # (column, message)
+        counts.flags.writeable = False  # shared by the six columns the table keeps
+        msg_id, src, size, created, cycle, deadline = (Repeated(v, counts) for v in per_col)
         msg_type: str | np.ndarray = str(p.msg_type) if type_code is None else type_codes
         self.table.extend(msg_id=msg_id, msg_type=msg_type, src=src, dst=dst,
                           bytes=size, t_created_us=created, t_delivered_us=t, cycle=cycle,

@@ -97,16 +97,19 @@ def message_columns(per_msg, counts, t, fail, radio_drop, delivered, lut, ints, 
     drop cause code ``lut[...]`` of :func:`~sgcp_des.radio.message_rows.drop_cause_index`
     (``delivered`` when ``t[j]`` (us) is finite, else the reason, else ``radio_drop`` of the
     radio cause ``fail[j]``, -1: its last entry) and ``late[j]``: ``t[j]`` finite and after
-    the deadline (compared as float64)."""
+    the deadline (compared as float64). ``ints`` without columns (shape ``(6, 0)``): the
+    repeats are not written (the caller keeps the per-message values)."""
     j = 0
     with_types = type_codes.size > 0
+    with_ints = ints.shape[1] > 0
     n_rd = radio_drop.size
     for m in range(counts.size):
         reason = per_msg[m, 6]
         deadline = per_msg[m, 5]
         for _ in range(counts[m]):
-            for c in range(6):
-                ints[c, j] = per_msg[m, c]
+            if with_ints:
+                for c in range(6):
+                    ints[c, j] = per_msg[m, c]
             if with_types:
                 type_codes[j] = per_msg[m, 7]
             tj = t[j]

@@ -1,5 +1,7 @@
-"""Round 10's receive-side steps against the formulations they replace: unicast message rows
-buffered with the broadcast ones against writing each at once through ``Table.add_values``."""
+"""Round 10's receive-side steps against the formulations they replace: message rows whose
+per-message columns the table keeps once per message (``trace.Repeated``) against the same
+rows given row by row; unicast message rows buffered with the broadcast ones against writing
+each at once through ``Table.add_values``; the message-row kernel without its int repeats."""
 
 from __future__ import annotations
 
@@ -9,9 +11,75 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from sgcp_des.radio.message_rows import _RADIO_DROP, DROP_CAUSES, MessageRows
+from sgcp_des.radio.message_rows import (
+    _DROP_INDEX,
+    _RADIO_DROP,
+    DROP_CAUSES,
+    MessageRows,
+)
+from sgcp_des.radio.reassembly_kernels import message_columns
 from sgcp_des.radio.types import BROADCAST, CAUSES, Packet
-from sgcp_des.trace import TraceSinks
+from sgcp_des.trace import Repeated, TraceSinks
+
+
+def _fill(t, rng, repeated: bool, n_parts: int = 9) -> None:
+    """Transmissions rows in parts of random groups (``slot`` narrow, ``msg_type`` a
+    category, ``msg_id`` plain int64): each per-group column given as Repeated or expanded."""
+    for k in range(n_parts):
+        g = int(rng.integers(1, 5))
+        counts = rng.integers(0, 4, g).astype(np.int64)
+        counts[0] += 1  # at least one row
+        n = int(counts.sum())
+
+        def col(values, counts=counts):
+            values = np.asarray(values)
+            return Repeated(values, counts) if repeated else np.repeat(values, counts)
+
+        t.extend(t_us=np.arange(n) + 100 * k, slot=col(rng.integers(0, 1000, g)),
+                 tx=rng.integers(0, 9, n), msg_id=col(rng.integers(0, 10**12, g)),
+                 msg_type=col(np.array(["beacon", "cpm", "grant"])[rng.integers(0, 3, g)]),
+                 subch_first=rng.integers(0, 5, n), subch_count=col(np.ones(g, dtype=int)),
+                 tb_bytes=col(rng.integers(1, 900, g)), mcs=rng.integers(0, 28, n),
+                 retx=np.zeros(n, dtype=int))
+        if k == 4:
+            t.add_values(1, 2, 3, 4, "late_type", 0, 1, 50, 3, 0)
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("chunk_rows", [None, 7])
+def test_repeated_columns_read_as_the_expanded_rows(tmp_path, seed, chunk_rows):
+    """Frames, column chunks (``iter_columns``), spills and parquet files of a table given
+    Repeated columns are those of the same rows given expanded: values, dtypes and
+    categories, in memory and spilled."""
+    tabs = []
+    for repeated in (False, True):
+        t = TraceSinks("full", chunk_rows=chunk_rows)["transmissions"]
+        _fill(t, np.random.default_rng(seed), repeated)
+        tabs.append(t)
+    a, b = (t.frame() for t in tabs)
+    pd.testing.assert_frame_equal(a, b)
+    assert (tabs[1].spilled if chunk_rows else not tabs[1].spilled)
+    cols = ["msg_id", "slot", "tb_bytes", "msg_type"]
+    for ca, cb in zip(tabs[0].iter_columns(cols), tabs[1].iter_columns(cols), strict=True):
+        for c in cols:
+            assert ca[c].dtype == cb[c].dtype, c
+            np.testing.assert_array_equal(ca[c], cb[c])
+    for i, t in enumerate(tabs):
+        t.write_parquet(tmp_path / f"{i}.parquet")
+    pa_, pb = (pd.read_parquet(tmp_path / f"{i}.parquet") for i in range(2))
+    pd.testing.assert_frame_equal(pa_, pb)
+
+
+def test_repeated_checks_its_shape_and_the_row_count():
+    with pytest.raises(ValueError):
+        Repeated(np.arange(3), np.ones(2, dtype=np.int64))
+    with pytest.raises(ValueError):
+        Repeated(np.arange(2), np.ones(2))  # float counts
+    t = TraceSinks("full")["transmissions"]
+    with pytest.raises(ValueError):
+        t.extend(t_us=np.arange(3), slot=np.arange(3), tx=np.arange(3),
+                 msg_id=Repeated(np.arange(2), np.array([1, 1])), msg_type="beacon",
+                 subch_first=0, subch_count=1, tb_bytes=1, mcs=0, retx=0)
 
 
 def _old_unicast(rows: MessageRows, p: Packet, t_done: float, drop: str,
@@ -69,3 +137,30 @@ def test_buffered_unicast_rows_are_the_rows_written_at_once(monkeypatch, seed, s
     assert len(a) > 100
     assert list(a.dtypes) == list(b.dtypes)
     pd.testing.assert_frame_equal(a, b)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_message_columns_without_int_repeats_gives_the_same_codes(seed):
+    """``ints`` without columns: the drop causes, late flags and type codes of the call
+    that also writes the repeats."""
+    rng = np.random.default_rng(seed)
+    m = int(rng.integers(1, 12))
+    counts = rng.integers(0, 7, m).astype(np.int64)
+    rows = int(counts.sum())
+    per_msg = np.stack([rng.integers(0, 10**9, m), rng.integers(0, 400, m),
+                        rng.integers(1, 2000, m), rng.integers(0, 10**7, m),
+                        rng.integers(-1, 30, m), rng.integers(0, 50, m),
+                        np.where(rng.random(m) < 0.5, -1, rng.integers(0, len(DROP_CAUSES), m)),
+                        rng.integers(0, 12, m)], axis=1).astype(np.int64)
+    t = rng.choice(np.array([np.nan, np.inf, 0.0, 25.0, 49.0, 51.5]), rows)
+    fail = rng.integers(-1, len(CAUSES), rows).astype(np.int16)
+    lut = rng.permutation(40)[:len(DROP_CAUSES)].astype(np.int16)
+    out = []
+    for ints in (np.zeros((6, rows), dtype=np.int64), np.zeros((6, 0), dtype=np.int64)):
+        types, codes = np.full(rows, -7, dtype=np.int16), np.full(rows, -7, dtype=np.int16)
+        late = np.zeros(rows, dtype=bool)
+        message_columns(per_msg, counts, t, fail, _RADIO_DROP, _DROP_INDEX["delivered"], lut,
+                        ints, types, codes, late)
+        out.append((types, codes, late))
+    for x, y in zip(*out, strict=True):
+        np.testing.assert_array_equal(x, y)
