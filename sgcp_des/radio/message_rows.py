@@ -195,15 +195,19 @@ class MessageRows:
                               cycle=int(p.cycle), late=np.isfinite(t) & (t > p.deadline_us),
                               deadline_us=int(p.deadline_us), drop_cause=codes)
             return
-        # the per-message columns: a (message, column) array built in one pass over the
-        # messages; the six the sink keeps go to it once per message (Repeated: expanded
-        # only when the table is read or spilled, the rows' memory is not written for them),
-        # the per-row drop causes, late flags and type codes in one compiled pass
+        # the per-message columns, one list each (cheaper than a tuple per message); the six
+        # the sink keeps go to it once per message (Repeated: expanded only when the table is
+        # read or spilled, the rows' memory is not written for them), the per-row drop
+        # causes, late flags and type codes in one compiled pass
+        if len(drop) != len(pk):
+            raise ValueError(f"{len(pk)} messages, {len(drop)} drop reasons")
         codes_of = type_code or {}
-        per_msg = np.array([(q.msg_id, q.src, q.size_bytes, q.t_created_us, q.cycle,
-                             q.deadline_us, _DROP_INDEX[d] if d else -1,
-                             codes_of.get(q.msg_type, -1))
-                            for q, d in zip(pk, drop, strict=True)], dtype=np.int64)
+        per_col = np.array([[q.msg_id for q in pk], [q.src for q in pk],
+                            [q.size_bytes for q in pk], [q.t_created_us for q in pk],
+                            [q.cycle for q in pk], [q.deadline_us for q in pk],
+                            [_DROP_INDEX[d] if d else -1 for d in drop],
+                            [codes_of.get(q.msg_type, -1) for q in pk]], dtype=np.int64)
+        per_msg = np.ascontiguousarray(per_col.T)  # (message, column), as the kernel reads
         counts = np.array(n, dtype=np.int64)
         rows = t.size
         if int(counts.sum()) != rows or dst.size != rows or fail.size != rows:
@@ -217,9 +221,9 @@ class MessageRows:
         # one compiled pass (no int repeats: _NO_INTS)
         message_columns(per_msg, counts, t, fail, _RADIO_DROP, _DROP_INDEX["delivered"], lut,
                         _NO_INTS, type_codes, codes, late)
-        per_col = np.ascontiguousarray(per_msg[:, :6].T)  # (column, message)
         counts.flags.writeable = False  # shared by the six columns the table keeps
-        msg_id, src, size, created, cycle, deadline = (Repeated(v, counts) for v in per_col)
+        msg_id, src, size, created, cycle, deadline = (Repeated(v, counts)
+                                                       for v in per_col[:6])
         msg_type: str | np.ndarray = str(p.msg_type) if type_code is None else type_codes
         self.table.extend(msg_id=msg_id, msg_type=msg_type, src=src, dst=dst,
                           bytes=size, t_created_us=created, t_delivered_us=t, cycle=cycle,
