@@ -81,7 +81,7 @@ Delivery: a packet is complete at a receiver when all its segments arrived (each
 unicast: its destination; broadcast: every listening node within ``sim.report_range_m`` of the
 source when the first TB was scheduled. Only packets created at or after the warm-up are
 traced (the rows are written by :class:`~sgcp_des.radio.message_rows.MessageRows`, many
-broadcasts per sink call). HARQ feedback (PSFCH) is ideal and costs no resources.
+messages per sink call). HARQ feedback (PSFCH) is ideal and costs no resources.
 
 Congestion control (``Mode2Config.congestion_control``): before a packet's TBs are committed,
 the CR of its priority class including them (TS 38.214 8.1.6, window ``[n - a, n + b]``) is

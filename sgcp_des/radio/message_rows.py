@@ -36,7 +36,7 @@ DROP_CAUSES: tuple[str, ...] = ("delivered", "deadline", "no_resource", "cr_limi
 #: the MAC's counters (``stats``) that drop a whole packet, and the drop cause each means
 DROP_OF_STAT = {"dropped_deadline": "deadline", "dropped_no_resource": "no_resource",
                 "cr_drops": "cr_limit"}
-#: broadcast message rows buffered before they are written to the table
+#: message rows (broadcast and unicast) buffered before they are written to the table
 ROW_BUFFER_ROWS = 1 << 16
 _DROP_INDEX = {c: i for i, c in enumerate(DROP_CAUSES)}
 #: radio cause code (index into CAUSES; -1, the last entry: none) -> index into DROP_CAUSES
@@ -57,14 +57,15 @@ def drop_cause_index(drop: str, delivered: np.ndarray, fail: np.ndarray) -> np.n
 class MessageRows:
     """Writer of the messages table ``table`` (a :class:`~sgcp_des.trace.Table`).
 
-    Broadcast rows wait in column buffers (:attr:`dst`, :attr:`t`, :attr:`fail`, filled
-    in place from :meth:`reserve` on, e.g. by the reassembly's compiled gather) with one
-    entry per message in the per-message lists (packet, row count, drop reason)."""
+    Message rows (a unicast message's one row among them) wait in column buffers
+    (:attr:`dst`, :attr:`t`, :attr:`fail`, filled in place from :meth:`reserve` on, e.g. by
+    the reassembly's compiled gather) with one entry per message in the per-message lists
+    (packet, row count, drop reason)."""
 
     def __init__(self, table: Any) -> None:
         self.table = table
         self.enabled = bool(table.enabled)
-        #: buffered broadcast rows: destination node id, t_delivered (us, NaN), last radio
+        #: buffered rows: destination node id, t_delivered (us, NaN), last radio
         #: loss cause (index in CAUSES, -1: none); rows ``[0, pos)`` are taken
         self.dst = np.zeros(0, dtype=np.int64)
         self.t = np.zeros(0)
@@ -142,7 +143,7 @@ class MessageRows:
         self.commit(p, drop, n)
 
     def write(self) -> None:
-        """Write the buffered broadcast rows, in order, in one extend (per run of one type
+        """Write the buffered rows, in order, in one extend (per run of one type
         when a type is new to the table)."""
         pk = self._pk
         if not pk:

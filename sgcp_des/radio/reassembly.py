@@ -6,7 +6,7 @@ A packet is complete at a receiver when all its segments arrived (each once);
 its destination; broadcast: every listening node within ``sim.report_range_m`` of the source
 when the first TB was scheduled (:meth:`Reassembly.ensure_dests`). Only packets created at or
 after the warm-up are traced (the rows are written by
-:class:`~sgcp_des.radio.message_rows.MessageRows`, many broadcasts per sink call).
+:class:`~sgcp_des.radio.message_rows.MessageRows`, many messages per sink call).
 A unicast TB that fails at its destination is handed to the HARQ entity (``on_nack``).
 """
 

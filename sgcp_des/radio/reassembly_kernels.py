@@ -88,7 +88,7 @@ def copy_dests(d_pool, dests, todo, k):
 @njit(cache=True)
 def message_columns(per_msg, counts, t, fail, radio_drop, delivered, lut, ints, type_codes,
                     codes, late):
-    """The per-row columns of buffered broadcast messages in one pass (instead of a
+    """The per-row columns of buffered messages in one pass (instead of a
     ``np.repeat`` per group of columns and a chain of ``where`` and gathers): message ``m``
     has the next ``counts[m]`` rows, in order. ``per_msg[m]``: (msg_id, src, bytes,
     t_created_us, cycle, deadline_us, MAC drop reason as an index into DROP_CAUSES (-1:
