@@ -1,22 +1,24 @@
 """The MAC's rows of the messages table: drop causes and a buffered writer (no SimPy).
 
 One row per (message, destination) when the message is final (:mod:`~sgcp_des.radio.mac`).
-Broadcast rows are buffered and written many messages per :meth:`Table.extend` call: the
-sink's cost per call, not per row, dominated a message's cost. The buffer never hides a row
-and never reorders one: the table calls :meth:`MessageRows.write` before any read or spill
-(``Table.add_pending``), and a unicast row writes the buffer before it is added. A batch is
-one extend, its message types given as their category codes; a batch with a type new to the
-table is written in runs of one type, each coded by the sink after its pending rows (the
-codes writing each message at once assigns).
+Rows are buffered and written many messages per :meth:`Table.extend` call: the sink's cost
+per call, not per row, dominated a message's cost. A unicast message is a message of one row
+in the same buffer (its destination, delivery time and last loss cause at the destination
+are what a broadcast row holds per destination, and its drop cause follows the same rule), so
+unicast and broadcast rows interleave without a write per unicast row. The buffer never hides
+a row and never reorders one: the table calls :meth:`MessageRows.write` before any read or
+spill (``Table.add_pending``). A batch is one extend, its message types given as their
+category codes; a batch with a type new to the table is written in runs of one type, each
+coded by the sink after its pending rows (the codes writing each message at once assigns).
 """
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
+from ..trace import Repeated
 from .reassembly_kernels import message_columns
 from .types import CAUSES, Packet
 
@@ -34,12 +36,14 @@ DROP_CAUSES: tuple[str, ...] = ("delivered", "deadline", "no_resource", "cr_limi
 #: the MAC's counters (``stats``) that drop a whole packet, and the drop cause each means
 DROP_OF_STAT = {"dropped_deadline": "deadline", "dropped_no_resource": "no_resource",
                 "cr_drops": "cr_limit"}
-#: broadcast message rows buffered before they are written to the table
+#: message rows (broadcast and unicast) buffered before they are written to the table
 ROW_BUFFER_ROWS = 1 << 16
 _DROP_INDEX = {c: i for i, c in enumerate(DROP_CAUSES)}
 #: radio cause code (index into CAUSES; -1, the last entry: none) -> index into DROP_CAUSES
 _RADIO_DROP = np.array([_DROP_INDEX.get(c, _DROP_INDEX["not_received"]) for c in CAUSES]
                        + [_DROP_INDEX["not_received"]], dtype=np.int64)
+#: message_columns' int repeats not wanted (the table keeps those columns as Repeated)
+_NO_INTS = np.zeros((6, 0), dtype=np.int64)
 
 
 def drop_cause_index(drop: str, delivered: np.ndarray, fail: np.ndarray) -> np.ndarray:
@@ -53,14 +57,15 @@ def drop_cause_index(drop: str, delivered: np.ndarray, fail: np.ndarray) -> np.n
 class MessageRows:
     """Writer of the messages table ``table`` (a :class:`~sgcp_des.trace.Table`).
 
-    Broadcast rows wait in column buffers (:attr:`dst`, :attr:`t`, :attr:`fail`, filled
-    in place from :meth:`reserve` on, e.g. by the reassembly's compiled gather) with one
-    entry per message in the per-message lists (packet, row count, drop reason)."""
+    Message rows (a unicast message's one row among them) wait in column buffers
+    (:attr:`dst`, :attr:`t`, :attr:`fail`, filled in place from :meth:`reserve` on, e.g. by
+    the reassembly's compiled gather) with one entry per message in the per-message lists
+    (packet, row count, drop reason)."""
 
     def __init__(self, table: Any) -> None:
         self.table = table
         self.enabled = bool(table.enabled)
-        #: buffered broadcast rows: destination node id, t_delivered (us, NaN), last radio
+        #: buffered rows: destination node id, t_delivered (us, NaN), last radio
         #: loss cause (index in CAUSES, -1: none); rows ``[0, pos)`` are taken
         self.dst = np.zeros(0, dtype=np.int64)
         self.t = np.zeros(0)
@@ -74,17 +79,15 @@ class MessageRows:
         table.add_pending(self.write)
 
     def unicast(self, p: Packet, t_done: float, drop: str, fail_dst: int) -> None:
-        """The row of a unicast message (``t_done``: delivery time, us, NaN if never)."""
-        self.write()  # rows stay in finalisation order
-        done = t_done == t_done and abs(t_done) != math.inf  # finite, without numpy
-        late = bool(done and t_done > p.deadline_us)
-        if done:
-            cause = "delivered"
-        else:
-            cause = drop if drop else DROP_CAUSES[int(_RADIO_DROP[fail_dst])]
-        self.table.add_values(int(p.msg_id), str(p.msg_type), int(p.src), int(p.dst),
-                              int(p.size_bytes), int(p.t_created_us), float(t_done),
-                              int(p.cycle), late, int(p.deadline_us), cause)
+        """The row of a unicast message (``t_done``: delivery time, us, NaN if never;
+        ``fail_dst``: the last radio loss cause at the destination, index in CAUSES, -1:
+        none), buffered as a message of one row."""
+        pos = self.reserve(1)
+        self.dst[pos] = p.dst
+        self.t[pos] = t_done
+        self.fail[pos] = fail_dst
+        self._end = pos + 1  # fill(1)
+        self.commit(p, drop, 1)
 
     def reserve(self, n: int) -> int:
         """Room for ``n`` more buffered rows; returns the first row they go to (then
@@ -140,7 +143,7 @@ class MessageRows:
         self.commit(p, drop, n)
 
     def write(self) -> None:
-        """Write the buffered broadcast rows, in order, in one extend (per run of one type
+        """Write the buffered rows, in order, in one extend (per run of one type
         when a type is new to the table)."""
         pk = self._pk
         if not pk:
@@ -193,29 +196,35 @@ class MessageRows:
                               cycle=int(p.cycle), late=np.isfinite(t) & (t > p.deadline_us),
                               deadline_us=int(p.deadline_us), drop_cause=codes)
             return
-        # the per-message columns: a (message, column) array built in one pass over the
-        # messages, repeated by the messages' row counts in one compiled pass; the six
-        # columns the sink keeps are rows of one array of their own
+        # the per-message columns, one list each (cheaper than a tuple per message); the six
+        # the sink keeps go to it once per message (Repeated: expanded only when the table is
+        # read or spilled, the rows' memory is not written for them), the per-row drop
+        # causes, late flags and type codes in one compiled pass
+        if len(drop) != len(pk):
+            raise ValueError(f"{len(pk)} messages, {len(drop)} drop reasons")
         codes_of = type_code or {}
-        per_msg = np.array([(q.msg_id, q.src, q.size_bytes, q.t_created_us, q.cycle,
-                             q.deadline_us, _DROP_INDEX[d] if d else -1,
-                             codes_of.get(q.msg_type, -1))
-                            for q, d in zip(pk, drop, strict=True)], dtype=np.int64)
+        per_col = np.array([[q.msg_id for q in pk], [q.src for q in pk],
+                            [q.size_bytes for q in pk], [q.t_created_us for q in pk],
+                            [q.cycle for q in pk], [q.deadline_us for q in pk],
+                            [_DROP_INDEX[d] if d else -1 for d in drop],
+                            [codes_of.get(q.msg_type, -1) for q in pk]], dtype=np.int64)
+        per_msg = np.ascontiguousarray(per_col.T)  # (message, column), as the kernel reads
         counts = np.array(n, dtype=np.int64)
         rows = t.size
         if int(counts.sum()) != rows or dst.size != rows or fail.size != rows:
             # the kernel writes counts.sum() rows into arrays of t.size, unchecked
             raise ValueError(f"row counts sum to {int(counts.sum())}: t, dst, fail have "
                              f"{rows}, {dst.size}, {fail.size} rows")
-        ints = np.empty((6, rows), dtype=np.int64)
         type_codes = np.empty(rows if type_code is not None else 0, dtype=np.int16)
         codes = np.empty(rows, dtype=np.int16)
         late = np.empty(rows, dtype=bool)
-        # drop_cause_index of every message at once (its reason, else the radio cause) and
-        # the repeats, in one compiled pass
+        # drop_cause_index of every message at once (its reason, else the radio cause), in
+        # one compiled pass (no int repeats: _NO_INTS)
         message_columns(per_msg, counts, t, fail, _RADIO_DROP, _DROP_INDEX["delivered"], lut,
-                        ints, type_codes, codes, late)
-        msg_id, src, size, created, cycle, deadline = ints
+                        _NO_INTS, type_codes, codes, late)
+        counts.flags.writeable = False  # shared by the six columns the table keeps
+        msg_id, src, size, created, cycle, deadline = (Repeated(v, counts)
+                                                       for v in per_col[:6])
         msg_type: str | np.ndarray = str(p.msg_type) if type_code is None else type_codes
         self.table.extend(msg_id=msg_id, msg_type=msg_type, src=src, dst=dst,
                           bytes=size, t_created_us=created, t_delivered_us=t, cycle=cycle,
