@@ -22,6 +22,7 @@ from . import sensing_kernels
 from .channel import noise_dbm
 from .sensing_kernels import (
     DEAD,
+    OWN_LISTED,
     TB_FIELDS,
     busy_cells,
     busy_cells_many,
@@ -154,9 +155,14 @@ class SensingDatabase:
         self._row_arr = np.full(64, -1, dtype=np.int64)  # row per radio index (-1: none)
         self.tags = np.full(self.window_slots, -1, dtype=np.int64)
         self.own_tags = np.full(self.own_slots, -1, dtype=np.int64)
+        # per own-ring row the radio rows that marked it (record_rings): a clear writes
+        # those, not a column over every row
+        self._own_tx = np.zeros((self.own_slots, 1 + OWN_LISTED), dtype=np.int64)
         self.rssi_tags = np.full(self.rssi_slots, -1, dtype=np.int64)
         # the reservation log (see the class doc): _e_int (E, 7), _e_rtx (E, 4),
-        # _e_rsrp (rows, E); _n_e entries in use, in slot order unless _unsorted
+        # _e_rsrp (rows, E); _n_e entries in use, in slot order unless _unsorted. Every
+        # row holds -inf in the entries from _n_e on (as allocated; _compact, add_radio and
+        # remove_radio keep it so): an append writes the decoded RSRPs only
         self._e_int = np.zeros((_LOG_MIN, 7), dtype=np.int64)
         self._e_rtx = np.full((_LOG_MIN, 2 * MAX_ANNOUNCED), DEAD, dtype=np.int64)
         self._e_rsrp = np.zeros((0, _LOG_MIN), dtype=np.float32)
@@ -311,9 +317,10 @@ class SensingDatabase:
         """Drop the entries that left the log, restore slot order, and make room for
         ``room`` more entries (doubling the length while more than half is in use). When the
         length stays and the kept entries are in order (the usual case) they move down in
-        place: no second log is allocated. Entries beyond the ones in use are not kept
-        initialised (:func:`~sgcp_des.radio.sensing_kernels.log_tbs` writes every column and
-        every row of an entry it appends)."""
+        place: no second log is allocated. The RSRP table holds ``-inf`` in every entry from
+        the ones in use on (:func:`~sgcp_des.radio.sensing_kernels.log_tbs` writes only the
+        decoded RSRPs of an entry it appends; the integer columns it writes in full), filled
+        here in one contiguous run per row instead of a strided pass per recording call."""
         n = self._n_e
         keep = np.flatnonzero(self._visible(n))
         order = np.argsort(self._e_int[keep, 0], kind="stable")
@@ -342,6 +349,9 @@ class SensingDatabase:
         # kept entries are in order (each entry is read before a write reaches it)
         assert e_rsrp.shape[0] == self._e_rsrp.shape[0]  # (gather_columns: no bounds checks)
         gather_columns(self._e_rsrp, keep, e_rsrp)
+        # from the kept entries on -inf (in place: up to the old entries in use, beyond them
+        # it already is)
+        e_rsrp[:, k:(n if e_rsrp is self._e_rsrp else size)] = -np.inf
         self._e_rsrp = e_rsrp
         self._ann = np.sort(new_of[self._ann])
         self._n_e = int(keep.size)
@@ -449,7 +459,7 @@ class SensingDatabase:
         e0 = self._n_e
         if e0 + n <= self._e_int.shape[0]:  # the usual case: one compiled call
             rri, self._ann = record_block(
-                slots, self.tags, self.own_tags, self.own_subch, self._own_any,
+                slots, self.tags, self.own_tags, self.own_subch, self._own_any, self._own_tx,
                 self.rssi_tags, self.rssi_mw, cv, r, src, tb_slot, fields, self._row_arr,
                 self._ann, e0, self._calls, rtx_slot, rtx_first, np.asarray(rsrp_dbm),
                 np.asarray(sci_ok), self._e_int, self._e_rtx, self._e_rsrp)
@@ -467,8 +477,8 @@ class SensingDatabase:
                       src: np.ndarray, tb_slot: np.ndarray, fields: np.ndarray) -> None:
         """The ring part of a recording call (:func:`record_rings`)."""
         record_rings(slots, self.tags, self.own_tags, self.own_subch, self._own_any,
-                     self.rssi_tags, self.rssi_mw, cv, rows, src, tb_slot, fields,
-                     self._row_arr)
+                     self._own_tx, self.rssi_tags, self.rssi_mw, cv, rows, src, tb_slot,
+                     fields, self._row_arr)
 
     def _announced(self, tbs: Sequence[TB]) -> tuple[list[int], np.ndarray, np.ndarray]:
         """``(TBs announcing further resources, their slots (n, 2), their first subchannels

@@ -28,6 +28,9 @@ from numba import njit
 DEAD = -(2**62)
 #: length of the per-prio_RX threshold vector (index 1..8, entry 0 unused)
 N_TH = 9
+#: radio rows listed per own-ring row (:func:`record_rings`): a slot is marked by its
+#: transmitters, usually one or two
+OWN_LISTED = 7
 
 
 #: the TB attributes of one row of ``fields`` (:func:`log_tbs`, :func:`record_rings`)
@@ -47,11 +50,12 @@ def log_tbs(e0, slots, tb_slot, fields, batch, rtx_slot, rtx_first, rsrp_dbm, sc
     slot, recording call)``; ``e_rtx[e] = (slot 1, first 1, slot 2, first 2)`` of the further
     resources the SCI announces (``DEAD`` where none); ``e_rsrp[rows[c], e]`` the PSSCH-RSRP
     (dBm, float32) at database row ``rows[c]`` when ``sci_ok[i, cv[c]]`` and
-    ``rsrp_dbm[i, cv[c]]`` is finite, ``-inf`` everywhere else in the new entries (every
-    row: the log beyond the entries in use is not kept initialised). The log is
-    radio-major (a selection reads one contiguous row); the TBs of one call are consecutive
-    entries, so their writes go row by row, one short contiguous run per radio. Returns the
-    largest ``P_rsvp_RX`` logged (0: none)."""
+    ``rsrp_dbm[i, cv[c]]`` is finite; every other row keeps the ``-inf`` the entries beyond
+    the ones in use hold (the database keeps them so: allocated, compacted and cleared
+    rows), so only the rows of radios that decoded a TB of the call are touched. The log
+    is radio-major (a selection reads one contiguous row); the TBs of one call are
+    consecutive entries, so their writes go row by row, one short contiguous run per
+    radio. Returns the largest ``P_rsvp_RX`` logged (0: none)."""
     n = tb_slot.size
     rri_max = 0
     for i in range(n):
@@ -68,10 +72,6 @@ def log_tbs(e0, slots, tb_slot, fields, batch, rtx_slot, rtx_first, rsrp_dbm, sc
         e_int[e, 6] = batch
         for j in range(4):
             e_rtx[e, j] = rtx_slot[i, j // 2] if j % 2 == 0 else rtx_first[i, j // 2]
-    for r in range(e_rsrp.shape[0]):
-        out = e_rsrp[r]
-        for i in range(n):
-            out[e0 + i] = -np.inf
     for c in range(cv.size):
         out = e_rsrp[rows[c]]
         col = cv[c]
@@ -92,9 +92,26 @@ def _claim(tags, s):
     return w, stale
 
 
+@njit(cache=True, inline="always")
+def _clear_own(own_subch, own_any, own_tx, v):
+    """Clear own-ring row ``v`` (``own_subch[v]`` to 0, ``own_any[:, v]`` False): only the
+    radio rows ``own_tx[v]`` lists, all of them once more rows marked it than the list
+    holds (``own_any[:, v]`` is a column: one cache line per radio row)."""
+    c = own_tx[v, 0]
+    if c >= own_tx.shape[1]:
+        own_subch[v] = 0
+        own_any[:, v] = False
+    else:
+        for j in range(1, c + 1):
+            r = own_tx[v, j]
+            own_subch[v, r] = 0
+            own_any[r, v] = False
+    own_tx[v, 0] = 0
+
+
 @njit(cache=True)
-def record_rings(slots, tags, own_tags, own_subch, own_any, rssi_tags, rssi_mw, cv, rows,
-                 rssi_src, tb_slot, fields, row_of_radio):
+def record_rings(slots, tags, own_tags, own_subch, own_any, own_tx, rssi_tags, rssi_mw, cv,
+                 rows, rssi_src, tb_slot, fields, row_of_radio):
     """The ring part of one recording call (distinct ``slots`` spanning less than each
     ring): every ring row of a slot that held an older slot is cleared (``own_subch`` to 0,
     ``own_any`` False for every radio, ``rssi_mw`` to 0) and tagged with the slot; the
@@ -102,7 +119,14 @@ def record_rings(slots, tags, own_tags, own_subch, own_any, rssi_tags, rssi_mw, 
     ``rows[c]``; each TB ``i`` (``fields[i]``, see :data:`TB_FIELDS`) whose transmitter has
     a row (``row_of_radio``) and whose slot is the slot it was sent in adds its subchannels
     to its transmitter's own-ring row of its priority (clamped to 1..8) and marks the slot
-    as transmitted (half-duplex: not monitored)."""
+    as transmitted (half-duplex: not monitored).
+
+    ``own_tx`` (own ring length, ``1 + OWN_LISTED``) int64 lists per own-ring row the radio
+    rows that marked it since it was last cleared (column 0: how many; beyond
+    ``OWN_LISTED`` only counted), so that a clear writes those rows only: every row with a
+    non-zero ``own_subch[v, r]`` or ``own_any[r, v]`` is listed (or the count exceeds the
+    list) -- rows cleared otherwise (a reused radio row) may stay listed, their clear
+    writes the zeros they hold."""
     B = slots.size
     v_of = np.empty(B, dtype=np.int64)
     for b in range(B):
@@ -110,8 +134,7 @@ def record_rings(slots, tags, own_tags, own_subch, own_any, rssi_tags, rssi_mw, 
         _claim(tags, s)
         v, stale = _claim(own_tags, s)
         if stale:
-            own_subch[v] = 0
-            own_any[:, v] = False
+            _clear_own(own_subch, own_any, own_tx, v)
         v_of[b] = v
         u, stale = _claim(rssi_tags, s)
         if stale:
@@ -134,8 +157,13 @@ def record_rings(slots, tags, own_tags, own_subch, own_any, rssi_tags, rssi_mw, 
             continue
         p = min(max(f[_PRIO], 1), n_p) - 1
         v = v_of[tb_slot[i]]
+        if not own_any[r, v]:  # a row marking v for the first time: listed
+            own_any[r, v] = True
+            c = own_tx[v, 0] + 1
+            own_tx[v, 0] = c
+            if c < own_tx.shape[1]:
+                own_tx[v, c] = r
         own_subch[v, r, p] += np.uint8(f[_COUNT])
-        own_any[r, v] = True
 
 
 @njit(cache=True)
@@ -173,16 +201,16 @@ def gather_columns(src, keep, dst):
 
 
 @njit(cache=True)
-def record_block(slots, tags, own_tags, own_subch, own_any, rssi_tags, rssi_mw, cv, rows,
-                 rssi_src, tb_slot, fields, row_of_radio, ann, e0, batch, rtx_slot, rtx_first,
-                 rsrp_dbm, sci_ok, e_int, e_rtx, e_rsrp):
+def record_block(slots, tags, own_tags, own_subch, own_any, own_tx, rssi_tags, rssi_mw, cv,
+                 rows, rssi_src, tb_slot, fields, row_of_radio, ann, e0, batch, rtx_slot,
+                 rtx_first, rsrp_dbm, sci_ok, e_int, e_rtx, e_rsrp):
     """One recording call whose TBs fit in the log (``e0 + len(tb_slot)`` entries): the
     rings (:func:`record_rings`), the announced resources reserved before ``slots[0]``
     pruned (:func:`prune_announced`) and the TBs appended (:func:`log_tbs`), in the order
     of those three calls, in one call. Returns ``(largest P_rsvp_RX logged, entries of
     ann with a resource left)``."""
-    record_rings(slots, tags, own_tags, own_subch, own_any, rssi_tags, rssi_mw, cv, rows,
-                 rssi_src, tb_slot, fields, row_of_radio)
+    record_rings(slots, tags, own_tags, own_subch, own_any, own_tx, rssi_tags, rssi_mw, cv,
+                 rows, rssi_src, tb_slot, fields, row_of_radio)
     if ann.size:
         ann = prune_announced(e_rtx, ann, slots[0])
     rri = log_tbs(e0, slots, tb_slot, fields, batch, rtx_slot, rtx_first, rsrp_dbm, sci_ok,
@@ -735,13 +763,14 @@ def warm_up(n_subch: int) -> None:
             i1, i1, e_int, e_rtx, e_rsrp)
     own = np.zeros((1, 1, 8), dtype=np.uint8)
     rssi = np.zeros((1, 1, n_subch), dtype=np.float32)
-    record_rings(i1, i1.copy(), i1.copy(), own, np.zeros((1, 1), dtype=np.bool_), i1.copy(),
-                 rssi, i1, i1, rssi.copy(), i1, fields, i1)
+    own_tx = np.zeros((1, 1 + OWN_LISTED), dtype=np.int64)
+    record_rings(i1, i1.copy(), i1.copy(), own, np.zeros((1, 1), dtype=np.bool_), own_tx,
+                 i1.copy(), rssi, i1, i1, rssi.copy(), i1, fields, i1)
     prune_announced(e_rtx, i1, 0)
     gather_columns(e_rsrp, i1, e_rsrp)  # (keeps entry 0: the body runs)
     rtx = np.full((1, 2), DEAD, dtype=np.int64)
-    record_block(i1, i1.copy(), i1.copy(), own, np.zeros((1, 1), dtype=np.bool_), i1.copy(),
-                 rssi, i1, i1, rssi.copy(), i1, fields, i1, i1[:0], 0, 0, rtx,
+    record_block(i1, i1.copy(), i1.copy(), own, np.zeros((1, 1), dtype=np.bool_), own_tx,
+                 i1.copy(), rssi, i1, i1, rssi.copy(), i1, fields, i1, i1[:0], 0, 0, rtx,
                  np.zeros((1, 2), dtype=np.int64), np.zeros((1, 1)),
                  np.ones((1, 1), dtype=np.bool_), e_int, e_rtx, e_rsrp)
     busy_cells(rssi, i1, 0, 0, 1, np.float32(1.0))
