@@ -649,17 +649,8 @@ def select_mask(own_any_row, own_tags, periods, e_int, e_rtx, e_rsrp_row, n_e, a
     :func:`reservation_block` and :func:`candidate_mask`. Returns ``(mask, Th, steps,
     reset)``."""
     rows, n_starts = t2 - t1 + 1, K - L + 1
-    cnt = 0
-    for v in range(own_any_row.size):
-        if own_any_row[v] and lo <= own_tags[v] < hi:
-            cnt += 1
-    um = np.empty(cnt, dtype=np.int64)
-    cnt = 0
-    for v in range(own_any_row.size):
-        if own_any_row[v] and lo <= own_tags[v] < hi:
-            um[cnt] = own_tags[v]
-            cnt += 1
-    excl = unmonitored_rows(um, periods, n, t2, t1, rows, p_tx, n_j)
+    excl = unmonitored_rows(_own_slots(own_any_row, own_tags, lo, hi), periods, n, t2, t1,
+                            rows, p_tx, n_j)
     kept = 0
     for y in range(rows):
         if in_pool[y] and not excl[y]:
@@ -673,6 +664,26 @@ def select_mask(own_any_row, own_tags, periods, e_int, e_rtx, e_rsrp_row, n_e, a
                               t2, p_tx, n_j, L, th_rx, use_margin, N_TH, rri_max)
     mask, th, steps = candidate_mask(block, allowed, th0, step_db, x_needed)
     return mask, th, steps, reset
+
+
+@njit(cache=True)
+def _own_slots(own_any_row, own_tags, lo, hi):
+    """The slots in ``[lo, hi)`` of the own-ring rows ``v`` with ``own_any_row[v]``, in ring
+    order: a branch-free count of the marked rows first (a few in a ring of thousands),
+    then one pass reading the tags of those only."""
+    cnt = 0
+    for v in range(own_any_row.size):
+        cnt += own_any_row[v]
+    um = np.empty(cnt, dtype=np.int64)
+    q = 0
+    if cnt:
+        for v in range(own_any_row.size):
+            if own_any_row[v]:
+                m = own_tags[v]
+                if lo <= m < hi:
+                    um[q] = m
+                    q += 1
+    return um[:q]
 
 
 @njit(cache=True)

@@ -186,3 +186,23 @@ def test_recording_matches_the_former_kernels(monkeypatch, seed) -> None:
             assert _selections(new, slot + 3) == _selections(old, slot + 3)
     assert overflowed > sk.OWN_LISTED  # the whole-column clear was taken too
     assert new._e_int.shape[0] > 64  # the log grew (compactions by growing and in place)
+
+
+def _old_own_slots(own_any_row: np.ndarray, own_tags: np.ndarray, lo: int,
+                   hi: int) -> np.ndarray:
+    """The former scan of ``select_mask``: every ring row's mark and tag, in ring order."""
+    pairs = zip(own_any_row.tolist(), own_tags.tolist(), strict=True)
+    return np.array([m for a, m in pairs if a and lo <= m < hi], dtype=np.int64)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_own_slots_match_the_former_scan(seed) -> None:
+    rng = np.random.default_rng(seed)
+    V = int(rng.integers(1, 300))
+    own_any_row = rng.random(V) < rng.choice([0.0, 0.02, 0.5, 1.0])
+    own_tags = rng.integers(-1, 5 * V, V).astype(np.int64)
+    for _ in range(5):
+        lo = int(rng.integers(-2, 5 * V))
+        hi = lo + int(rng.integers(0, 3 * V))
+        got = sk._own_slots(own_any_row, own_tags, lo, hi)
+        np.testing.assert_array_equal(got, _old_own_slots(own_any_row, own_tags, lo, hi))
