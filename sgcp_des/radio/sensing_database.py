@@ -96,9 +96,10 @@ class SensingDatabase:
       transmitted, 0 = nothing measured), converted to dBm only when the CBR is read.
 
     Memory: 4 bytes per (radio row, TB of the last one or two windows) plus 88 bytes per TB,
-    plus ``capacity x (max(W, a_CR) x 9 + 100 ms x K x 4)`` bytes for the rings (64 radios,
-    2200 slots, 10 subchannels, one TB per slot: about 3.5 MB; the log's length doubles while
-    more than half of it is in use).
+    plus ``capacity x (max(W, a_CR) x 9 + 100 ms x K x 4)`` bytes for the rings and 64 bytes
+    per own-ring row for the rows that marked it (64 radios, 2200 slots, 10 subchannels, one
+    TB per slot: about 3.6 MB; the log's length doubles while more than half of it is in
+    use).
     """
 
     def __init__(self, scenario: Scenario, phy: object, capacity: int = 64) -> None:
