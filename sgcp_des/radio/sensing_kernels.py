@@ -28,8 +28,10 @@ from numba import njit
 DEAD = -(2**62)
 #: length of the per-prio_RX threshold vector (index 1..8, entry 0 unused)
 N_TH = 9
-#: radio rows listed per own-ring row (:func:`record_rings`): a slot is marked by its
-#: transmitters, usually one or two
+#: radio rows listed per own-ring row (:func:`record_rings`; with the count 64 bytes a
+#: row): a slot is marked by its transmitters, on average 0.8 on the highway with 100
+#: vehicles, 2.1 with 400 and 5.0 with 1000 (there ~5 % of the slots have more than 7 and
+#: are cleared over the whole column)
 OWN_LISTED = 7
 
 
@@ -125,8 +127,9 @@ def record_rings(slots, tags, own_tags, own_subch, own_any, own_tx, rssi_tags, r
     rows that marked it since it was last cleared (column 0: how many; beyond
     ``OWN_LISTED`` only counted), so that a clear writes those rows only: every row with a
     non-zero ``own_subch[v, r]`` or ``own_any[r, v]`` is listed (or the count exceeds the
-    list) -- rows cleared otherwise (a reused radio row) may stay listed, their clear
-    writes the zeros they hold."""
+    list) -- rows cleared otherwise (a reused radio row) may stay listed, or be listed
+    twice once marked again: clearing a listed row is always what the whole-column clear
+    does to it."""
     B = slots.size
     v_of = np.empty(B, dtype=np.int64)
     for b in range(B):

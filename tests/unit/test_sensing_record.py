@@ -3,8 +3,8 @@ rows listed per ring row (``own_tx``) instead of a column over every radio row, 
 appended into entries kept at ``-inf`` instead of an ``-inf`` pass over every row per call.
 A database recording through straight Python copies of the former kernels holds the same
 rings, the same log and gives the same selections after every call (many transmitters per
-slot, so that the list overflows; radios leaving and coming back; compactions in place, by
-growing and out of slot order)."""
+slot, so that the list overflows; radios leaving and coming back; the rows growing with a
+log in use; compactions in place, by growing and out of slot order)."""
 
 from __future__ import annotations
 
@@ -181,11 +181,15 @@ def test_recording_matches_the_former_kernels(monkeypatch, seed) -> None:
                 for r in range(RADIOS):
                     if not db.has_radio(r):
                         db.add_radio(r)
+        if c == 350:  # the rows grow with a log in use (the new rows: -inf, unlisted)
+            for db in (new, old):
+                db.grow(2 * db.capacity)
         _same(new, old)
         if c % 50 == 49:
             assert _selections(new, slot + 3) == _selections(old, slot + 3)
     assert overflowed > sk.OWN_LISTED  # the whole-column clear was taken too
     assert new._e_int.shape[0] > 64  # the log grew (compactions by growing and in place)
+    assert new.capacity == 32  # the rows grew once more (14 radios: 16 rows, then 32)
 
 
 def _old_own_slots(own_any_row: np.ndarray, own_tags: np.ndarray, lo: int,
