@@ -170,3 +170,114 @@ def lin_to_db(x: float) -> float:
     negative or nan ``-> nan``. < 1.5 ulp of the exact ``10 log10 x`` (:func:`log10`'s error
     plus the product's rounding; observed 1.19 ulp), within 2 ulp of ``10 * np.log10(x)``."""
     return 10.0 * log10(x)
+
+
+# ---------------------------------------------------------------------------------------------
+# exp, exp10 and db_to_lin (the mean-gain refresh, :mod:`~sgcp_des.radio.gain_kernels`):
+# ports of FreeBSD's / musl's ``e_exp.c`` (licence notice above), branch-free as log10.
+#
+# * :func:`exp` -- ``x = k ln2 + r``, ``|r| <= ln2 / 2`` (``k`` rounded by the shifter
+#   ``1.5 2^52``, whose low bits are then ``k``: no float -> int64 conversion, none in AVX2),
+#   ``ln2`` split in two (``k ln2_hi`` exact), ``exp(r) = 1 + r + r c / (2 - c)``,
+#   ``c = r - r^2 P(r^2)`` (degree-10 minimax), then ``2^k`` as two normal powers of two built
+#   in the exponent field (a subnormal result is rounded once).
+# * :func:`exp10` -- ``x = k log10(2) + r`` (``log10(2)`` split in two, ``k log10_2_hi``
+#   exact), ``y = r ln 10`` as an exact double-double product (Dekker's split, no FMA), then
+#   the core of :func:`exp` on ``y`` and ``2^k``.
+# * :func:`db_to_lin` -- ``exp10(x / 10)``: the quotient rounded first, as ``10.0 ** (x /
+#   10.0)`` did with the C library.
+#
+# Error bounds (tests/unit/test_fastmath.py, the 40-digit reference as for log10): exp and
+# exp10 < 1 ulp of the exact value (observed maxima about 0.81 ulp), within 2 ulp of the C
+# library's ``exp`` / ``pow(10, x)``; both monotonic (non-decreasing; tested). Special values:
+# ``exp(-inf) = 0``, ``exp(inf) = inf``, ``exp(nan) = nan``, ``inf`` above 709.78 (overflow),
+# subnormal results for ``-745.13 < x < -708.39`` (rounded once), ``0`` below; ``exp10``
+# likewise (``inf`` above 308.25, ``0`` below -323.6). Compiled and plain-Python bits agree
+# (tested), as for log10.
+
+_LN2HI = 6.93147180369123816490e-01  # 0x3fe62e42fee00000
+_LN2LO = 1.90821492927058770002e-10  # 0x3dea39ef35793c76
+_INVLN2 = 1.44269504088896338700e+00
+_P1 = 1.66666666666666019037e-01
+_P2 = -2.77777777770155933842e-03
+_P3 = 6.61375632143793436117e-05
+_P4 = -1.65339022054652515390e-06
+_P5 = 4.13813679705723846039e-08
+_EXP_OVER = 709.782712893383973096
+_EXP_UNDER = -745.13321910194110842
+_LOG2_10 = 3.32192809488736218171e+00
+_LN10 = 2.30258509299404590109e+00  # 0x40026bb1bbb55516
+_LN10LO = -2.17075622338224935e-16  # ln 10 - _LN10
+_SPLIT = 134217729.0  # 2^27 + 1 (Veltkamp)
+_LN10_C1 = 2.3025850653648376  # _LN10's upper 26 bits (Veltkamp split)
+_LN10_C2 = _LN10 - _LN10_C1  # its lower bits, exact
+_SHIFTER = 6755399441055744.0  # 1.5 2^52: x + it rounds x to an integer in the low bits
+_EXP10_OVER = 308.25471555991674
+_EXP10_UNDER = -323.60724533877976
+
+
+@njit(cache=True, inline="always")
+def _exp_reduced(hi: float, lo: float, k: int) -> float:
+    """``2^k exp(hi - lo)`` for ``|hi - lo| <= ln2 / 2`` (about; ``lo`` the small correction
+    of the reduction) and ``-1077 < k < 1025``: ``2^k`` as two normal factors
+    ``2^(k >> 1) 2^(k - (k >> 1))``, the first product exact, so a subnormal result is
+    rounded once."""
+    r = hi - lo
+    rr = r * r
+    c = r - rr * (_P1 + rr * (_P2 + rr * (_P3 + rr * (_P4 + rr * _P5))))
+    y = 1.0 + (r * c / (2.0 - c) - lo + hi)
+    k1 = k >> 1
+    return (y * bits_float((0x3FF + k1) << 52)) * bits_float((0x3FF + k - k1) << 52)
+
+
+@njit(cache=True, inline="always")
+def exp(x: float) -> float:
+    """``e^x`` of a double, < 1 ulp (method, domain and special values: the comment above
+    the constants)."""
+    # k = round(x / ln2) by the shifter 1.5 2^52: its low bits are k (no float -> int64
+    # conversion, none in AVX2); one branch-free path, the special values chosen at the end
+    xc = -746.0 if x < -746.0 else x  # keeps k in the exponent range; nan stays nan
+    xc = 710.0 if xc > 710.0 else xc
+    t = _INVLN2 * xc + _SHIFTER
+    k = ((float_bits(t) & 0xFFFFFFFF) ^ 0x80000000) - 0x80000000  # low 32 bits, signed
+    dk = t - _SHIFTER
+    res = _exp_reduced(xc - dk * _LN2HI, dk * _LN2LO, k)
+    res = _INF if x > _EXP_OVER else res
+    res = 0.0 if x < _EXP_UNDER else res
+    return x if x != x else res
+
+
+@njit(cache=True, inline="always")
+def exp10(x: float) -> float:
+    """``10^x`` of a double, < 1 ulp (method, domain and special values: the comment above
+    the constants)."""
+    xc = -324.0 if x < -324.0 else x
+    xc = 309.0 if xc > 309.0 else xc
+    t = _LOG2_10 * xc + _SHIFTER
+    k = ((float_bits(t) & 0xFFFFFFFF) ^ 0x80000000) - 0x80000000
+    dk = t - _SHIFTER
+    # xc - k log10_2_hi is exact (Sterbenz; k log10_2_hi exact, |k| < 2^13)
+    r_hi = xc - dk * _LOG10_2HI
+    r_lo = dk * _LOG10_2LO
+    r = r_hi - r_lo
+    r_err = (r_hi - r) - r_lo  # r + r_err = x - k log10(2) to ~2^-106 relative
+    # y_hi + y_lo = r ln 10 exactly (Dekker's product of two split doubles)
+    y_hi = r * _LN10
+    t = _SPLIT * r
+    r1 = t - (t - r)
+    r2 = r - r1
+    y_lo = ((r1 * _LN10_C1 - y_hi) + r1 * _LN10_C2 + r2 * _LN10_C1) + r2 * _LN10_C2
+    y_lo += r_err * _LN10 + r * _LN10LO
+    # exp(y_hi + y_lo): the reduced core takes hi - lo
+    res = _exp_reduced(y_hi, -y_lo, k)
+    res = _INF if x > _EXP10_OVER else res
+    res = 0.0 if x < _EXP10_UNDER else res
+    return x if x != x else res
+
+
+@njit(cache=True, inline="always")
+def db_to_lin(x_db: float) -> float:
+    """``10 ** (x / 10)``: dB (dBm) to linear (mW); ``-inf -> 0``, ``nan -> nan``. The
+    quotient by 10 is rounded first, as ``10.0 ** (x / 10.0)`` did with the C library."""
+    return exp10(x_db / 10.0)
+

@@ -8,6 +8,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from . import fastmath as fm
+
 #: pairs from which :meth:`~sgcp_des.radio.channel.GainModel.update` spreads the refresh over
 #: numba's threads: the medium's threshold (``medium.PARALLEL_MIN_PAIRS``), i.e. from 363
 #: radios (65 536 pairs, about 6.5 ms on one thread). Below it the threads' start and their
@@ -18,27 +20,45 @@ PARALLEL_MIN_PAIRS = 65536
 
 @njit(cache=True)
 def evolve_shadowing(alive, move, shadow, normals, sigma, decorr_m):
-    """Gudmundson update ``S <- a S + sqrt(1 - a^2) sigma z``, ``a = exp(-d / d_corr)``, of
-    every pair ``i < j`` of ``alive`` (radio indices, ascending) whose endpoints moved
-    ``d = move[i] + move[j] > 0`` m in total, in row-major pair order, ``z`` the next of
-    ``normals`` (one draw per such pair); ``shadow`` (dB) stays symmetric."""
+    """Gudmundson update ``S <- a S + sqrt(1 - a^2) sigma z``, ``a = exp(-d / d_corr)``
+    (:func:`~sgcp_des.radio.fastmath.exp`), of every pair ``i < j`` of ``alive`` (radio
+    indices, ascending) whose endpoints moved ``d = move[i] + move[j] > 0`` m in total, in
+    row-major pair order, ``z`` the next of ``normals`` (one draw per such pair); ``shadow``
+    (dB) stays symmetric."""
     none = np.zeros((0, 0))  # no refresh: the geometry and gain arrays are not read
     _moved_rows(0, alive.size, 0, alive, move, shadow, normals, sigma, decorr_m, True, False,
-                none, np.zeros(0), 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, none, none, none)
+                np.zeros((shadow.shape[0], 2)), np.zeros(shadow.shape[0]), 0.0, 0.0, 0.0, 1.0,
+                0.0, 0.0, none, none, none)
 
 
 @njit(cache=True, inline="always")
 def _horizontal_distance_m(dx, dy, wrap_m):
-    """``hypot(|dx|, dy)`` with ``|dx|`` wrapped on a ring of ``wrap_m`` m (0: no ring), in
-    the operations of the numpy formulation (``mod``, then ``min(dx, L - dx)``). The ``mod``
-    only where ``|dx| >= L``: below it ``fmod`` returns its argument exactly, and the call
-    costs several ns per pair."""
+    """``sqrt(dx^2 + dy^2)`` with ``|dx|`` wrapped on a ring of ``wrap_m`` m (0: no ring):
+    ``mod``, then ``min(dx, L - dx)``. The ``mod`` only where ``|dx| >= L``: below it
+    ``fmod`` returns its argument exactly, and the call costs several ns per pair."""
     dx = abs(dx)
     if wrap_m > 0.0:
         if dx >= wrap_m:
             dx = dx % wrap_m  # fmod for dx >= 0, L > 0, as numpy's mod
         dx = min(dx, wrap_m - dx)
-    return np.hypot(dx, dy)
+    return np.sqrt(dx * dx + dy * dy)
+
+
+@njit(cache=True, inline="always")
+def _gain_db(d2, dh, s, pl_slope, pl_fc_db, d_min_m, g_tx_db, g_rx_db):
+    """Mean gain (dB) ``-PL - S + G_tx + G_rx`` of a pair at horizontal distance ``d2`` and
+    height difference ``dh`` (m) with shadowing ``s`` (dB), ``PL = 32.4 + slope
+    log10(max(d_3D, d_min)) + pl_fc_db`` (:func:`~sgcp_des.radio.fastmath.log10`)."""
+    d3 = np.sqrt(d2 * d2 + dh * dh)
+    pl = 32.4 + pl_slope * fm.log10(max(d3, d_min_m)) + pl_fc_db
+    return -pl - s + g_tx_db + g_rx_db
+
+
+@njit(cache=True, inline="always")
+def _evolved(s, dm, z, sigma, decorr_m):
+    """Shadowing ``s`` (dB) after the endpoints moved ``dm`` m, with the draw ``z``."""
+    a = fm.exp(-dm / decorr_m)
+    return a * s + np.sqrt(1.0 - a * a) * sigma * z
 
 
 @njit(cache=True)
@@ -52,9 +72,11 @@ def refresh_moved_pairs(alive, move, pos, h, shadow, normals, sigma, decorr_m, e
     ``PL = 32.4 + slope log10(max(d_3D, d_min)) + pl_fc_db`` (TR 38.901 UMi LOS: slope 21,
     TR 37.885 highway LOS: 20; ``pl_fc_db = 20 log10(f_c / GHz)``), ``G = -PL - S + G_tx +
     G_rx``, written to both ``[i, j]`` and ``[j, i]``. Pairs of two unmoved radios keep their
-    values (recomputing them would give the same bits). Positions ``pos`` (cap, 2) and
-    heights ``h`` in m; ``wrap_m`` the ring length (0: none). The operations are those of the
-    numpy formulation, in its order, so the results are bit-identical to it.
+    values (they are recomputed from the same inputs: the same bits). Positions ``pos`` (cap,
+    2) and heights ``h`` in m; ``wrap_m`` the ring length (0: none). ``exp``, ``log10`` and
+    ``10 ** (g / 10)`` are :mod:`~sgcp_des.radio.fastmath`'s (< 1 ulp, inlined: the row loops
+    vectorise), the distances ``sqrt(dx^2 + dy^2)``; :func:`refresh_row` computes a pair
+    with the same operations, so an entry has the same bits whichever kernel wrote it.
 
     ``threads > 1``: the rows go in ``threads`` contiguous ranges of about equal pair counts
     over numba's threads, each range taking its draws from where the moved pairs of the rows
@@ -114,70 +136,147 @@ def _moved_rows_parallel(bounds, q0, alive, move, shadow, normals, sigma, decorr
                     g_tx_db, g_rx_db, dist, gain, gain_lin)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _evolve_row(s_row, mi, mv, zs, q, moved, lo, sigma, decorr_m):
+    """:func:`_evolved` over the pairs ``(i, lo + k)`` of a row, ``s_row[k]`` their
+    shadowing (dB), ``mi`` radio ``i``'s move and ``mv[k]`` radio ``lo + k``'s (m), the first
+    moved pair taking draw ``zs[q]``, ``moved[j]`` the moved radios of rank below ``j``;
+    returns the next draw's index."""
+    m = s_row.size
+    if mi > 0.0:  # every pair of the row moved: draws q, q + 1, ...
+        z_row = zs[q:q + m]
+        for k in range(m):
+            s_row[k] = _evolved(s_row[k], mi + mv[k], z_row[k], sigma, decorr_m)
+        return q + m
+    # radio i stood still: only the pairs with a moved radio j, each its draw; the others
+    # keep their value (selected: the index is clamped, the draw unused)
+    before = moved[lo:lo + m]
+    z0 = q - moved[lo]
+    z_last = zs.size - 1
+    for k in range(m):
+        dm = mi + mv[k]
+        e = _evolved(s_row[k], dm, zs[min(z0 + before[k], z_last)], sigma, decorr_m)
+        s_row[k] = e if dm > 0.0 else s_row[k]
+    return q + moved[lo + m] - moved[lo]
+
+
+@njit(cache=True, inline="always")
+def _row_values(xi, yi, hi, xr, yr, hr, s_row, wrap_m, inside, pl_slope, pl_fc_db, d_min_m,
+                g_tx_db, g_rx_db, d_row, g_row, l_row):
+    """Distance (m), mean gain (dB) and linear gain of the pairs of radio ``(xi, yi, hi)``
+    with the radios ``(xr[k], yr[k], hr[k])`` (m), shadowing ``s_row[k]`` (dB), into
+    ``d_row``, ``g_row``, ``l_row``; ``inside``: every ``x`` within ``[0, wrap_m)``, so that
+    ``|dx| < wrap_m`` and the ring needs no ``mod`` (a call: that loop stays scalar)."""
+    m = s_row.size
+    if wrap_m > 0.0 and inside:
+        for k in range(m):
+            dx = abs(xi - xr[k])
+            dx = min(dx, wrap_m - dx)
+            dy = yi - yr[k]
+            d_row[k] = np.sqrt(dx * dx + dy * dy)
+    elif wrap_m > 0.0:  # a position off the ring's [0, L): the reduction by mod where needed
+        for k in range(m):
+            d_row[k] = _horizontal_distance_m(xi - xr[k], yi - yr[k], wrap_m)
+    else:
+        for k in range(m):
+            dx = xi - xr[k]
+            dy = yi - yr[k]
+            d_row[k] = np.sqrt(dx * dx + dy * dy)
+    for k in range(m):
+        g = _gain_db(d_row[k], hi - hr[k], s_row[k], pl_slope, pl_fc_db, d_min_m, g_tx_db,
+                     g_rx_db)
+        g_row[k] = g
+        l_row[k] = fm.db_to_lin(g)
+
+
+@njit(cache=True, error_model="numpy")
 def _moved_rows(i_lo, i_hi, q, alive, move, shadow, normals, sigma, decorr_m, evolve,
                 refresh, pos, h, wrap_m, pl_slope, pl_fc_db, d_min_m, g_tx_db, g_rx_db, dist,
                 gain, gain_lin):
     """The pair loop of :func:`evolve_shadowing` and :func:`refresh_moved_pairs` over the
-    rows ``i`` in ``[i_lo, i_hi)``, the first moved pair taking draw ``normals[q]``."""
+    rows ``i`` in ``[i_lo, i_hi)``, the first moved pair taking draw ``normals[q]``.
+
+    Each row goes in three loops over ``j > i``: the stored shadowing gathered into a
+    contiguous row, the arithmetic over it and the radios' inputs gathered by rank (no
+    branch, no call, no draw counter: the loops vectorise; ``error_model="numpy"`` drops
+    the zero-divisor test), then the stores to ``[gi, gj]`` and ``[gj, gi]``. A row whose
+    radio moved has every pair moved, its draws in order; in a row of a radio standing
+    still, pair ``j`` takes the draw after the moved radios between, and a pair of two
+    unmoved radios keeps its shadowing (selected, not branched) and gets its distance and
+    gains recomputed from unchanged inputs: the same bits."""
     na = alive.size
+    # inputs by rank in alive, contiguous for the row loops; moved[j]: moved radios before j
+    xa = np.empty(na)
+    ya = np.empty(na)
+    ha = np.empty(na)
+    moved = np.zeros(na + 1, dtype=np.int64)
+    inside = True  # every x in [0, L): |x_i - x_j| < L, no mod needed
+    for j in range(na):
+        g = alive[j]
+        xa[j] = pos[g, 0]
+        ya[j] = pos[g, 1]
+        ha[j] = h[g]
+        moved[j + 1] = moved[j] + (1 if move[j] > 0.0 else 0)
+        if not (xa[j] >= 0.0 and xa[j] < wrap_m):
+            inside = False
+    zs = normals if normals.size else np.zeros(1)
+    s_buf = np.empty(na)
+    d_buf = np.empty(na)
+    g_buf = np.empty(na)
+    l_buf = np.empty(na)
     for i in range(i_lo, i_hi):
         gi = alive[i]
-        # row i's own terms read once: the compiler cannot hoist them itself past the
-        # stores into the (possibly aliasing, as far as it knows) output arrays
         mi = move[i]
-        xi = pos[gi, 0] if refresh else 0.0
-        yi = pos[gi, 1] if refresh else 0.0
-        hi = h[gi] if refresh else 0.0
-        for j in range(i + 1, na):
-            dm = mi + move[j]
-            if not dm > 0.0:
-                continue
-            gj = alive[j]
-            s = shadow[gi, gj]
-            if evolve:
-                a = np.exp(-dm / decorr_m)
-                s = a * s + np.sqrt(1.0 - a * a) * sigma * normals[q]
-                shadow[gi, gj] = s
-                shadow[gj, gi] = s
-                q += 1
-            if refresh:
-                _refresh_pair(gi, gj, xi, yi, hi, s, pos, h, wrap_m, pl_slope, pl_fc_db,
-                              d_min_m, g_tx_db, g_rx_db, dist, gain, gain_lin)
-
-
-@njit(cache=True, inline="always")
-def _refresh_pair(gi, gj, xi, yi, hi, s, pos, h, wrap_m, pl_slope, pl_fc_db, d_min_m, g_tx_db,
-                  g_rx_db, dist, gain, gain_lin):
-    """Distance, mean gain and its linear value of the pair ``(gi, gj)`` with shadowing
-    ``s`` (dB), written to ``[gi, gj]`` and ``[gj, gi]`` (see :func:`refresh_moved_pairs`;
-    the same bits either way round: ``|dx|``, ``dh^2`` and ``hypot`` are symmetric);
-    ``(xi, yi)`` and ``hi`` are ``pos[gi]`` and ``h[gi]`` (m)."""
-    d2 = _horizontal_distance_m(xi - pos[gj, 0], yi - pos[gj, 1], wrap_m)
-    dh = hi - h[gj]
-    d3 = np.sqrt(d2 * d2 + dh * dh)
-    pl = 32.4 + pl_slope * np.log10(max(d3, d_min_m)) + pl_fc_db
-    g = -pl - s + g_tx_db + g_rx_db
-    lin = 10.0 ** (g / 10.0)
-    dist[gi, gj] = d2
-    dist[gj, gi] = d2
-    gain[gi, gj] = g
-    gain[gj, gi] = g
-    gain_lin[gi, gj] = lin
-    gain_lin[gj, gi] = lin
+        lo = i + 1
+        m = na - lo
+        # the row's pairs j = lo + k as unit-stride slices indexed from 0 (with an offset
+        # index, or one that may be negative, the loops do not vectorise)
+        rank, mv = alive[lo:], move[lo:]
+        s_row, d_row, g_row, l_row = s_buf[:m], d_buf[:m], g_buf[:m], l_buf[:m]
+        shadow_i = shadow[gi]
+        for k in range(m):
+            s_row[k] = shadow_i[rank[k]]
+        if evolve:
+            q = _evolve_row(s_row, mi, mv, zs, q, moved, lo, sigma, decorr_m)
+        if refresh:
+            _row_values(xa[i], ya[i], ha[i], xa[lo:], ya[lo:], ha[lo:], s_row, wrap_m, inside,
+                        pl_slope, pl_fc_db, d_min_m, g_tx_db, g_rx_db, d_row, g_row, l_row)
+        if evolve:
+            for k in range(m):
+                gj = rank[k]
+                shadow_i[gj] = s_row[k]
+                shadow[gj, gi] = s_row[k]
+        if refresh:
+            dist_i, gain_i, lin_i = dist[gi], gain[gi], gain_lin[gi]
+            for k in range(m):
+                gj = rank[k]
+                dist_i[gj] = d_row[k]
+                dist[gj, gi] = d_row[k]
+                gain_i[gj] = g_row[k]
+                gain[gj, gi] = g_row[k]
+                lin_i[gj] = l_row[k]
+                gain_lin[gj, gi] = l_row[k]
 
 
 @njit(cache=True)
 def refresh_row(idx, others, pos, h, shadow, wrap_m, pl_slope, pl_fc_db, d_min_m, g_tx_db,
                 g_rx_db, dist, gain, gain_lin):
     """The pairs of radio ``idx`` with every radio of ``others`` (:func:`refresh_moved_pairs`
-    without a shadowing update: a radio just added, its shadowing already drawn), and its
-    own diagonal entries (distance 0, gain ``-inf``, linear 0)."""
+    without a shadowing update, the same operations: a radio just added, its shadowing
+    already drawn), and its own diagonal entries (distance 0, gain ``-inf``, linear 0)."""
     xi, yi, hi = pos[idx, 0], pos[idx, 1], h[idx]
     for j in range(others.size):
         gj = others[j]
-        _refresh_pair(idx, gj, xi, yi, hi, shadow[idx, gj], pos, h, wrap_m, pl_slope,
-                      pl_fc_db, d_min_m, g_tx_db, g_rx_db, dist, gain, gain_lin)
+        d2 = _horizontal_distance_m(xi - pos[gj, 0], yi - pos[gj, 1], wrap_m)
+        g = _gain_db(d2, hi - h[gj], shadow[idx, gj], pl_slope, pl_fc_db, d_min_m, g_tx_db,
+                     g_rx_db)
+        lin = fm.db_to_lin(g)
+        dist[idx, gj] = d2
+        dist[gj, idx] = d2
+        gain[idx, gj] = g
+        gain[gj, idx] = g
+        gain_lin[idx, gj] = lin
+        gain_lin[gj, idx] = lin
     dist[idx, idx] = 0.0
     gain[idx, idx] = -np.inf
     gain_lin[idx, idx] = 0.0

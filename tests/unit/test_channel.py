@@ -262,16 +262,17 @@ def test_building_blockage_switch():
 @example(seed=0, model="highway-los", wrap=True, n=30, wide=True)  # the ring's mod path, always
 def test_symmetric_refresh_equals_the_full_block_bit_for_bit(seed, model, wrap, n,
                                                              wide) -> None:
-    """The compiled one-pass refresh of the moved pairs (update) and the numpy upper-triangle
-    refresh give every entry the full block computation gives (same draws, radios entering,
-    leaving, moving -- all or some, or none of them --, heights differing; ``wide``: spread
-    over three ring lengths, so that ``|dx|`` is often beyond one and is reduced by ``mod``)."""
+    """The numpy upper-triangle refresh gives every entry the full block computation gives
+    (same draws, radios entering, leaving, moving -- all or some, or none of them --, heights
+    differing; ``wide``: spread over three ring lengths, so that ``|dx|`` is often beyond one
+    and is reduced by ``mod``). (The compiled refresh, whose operations differ in the last
+    bits -- ``sqrt`` for ``hypot``, fastmath's ``log10`` and ``10 **`` --, is checked bit for
+    bit against a plain-Python reference in ``test_gain_kernels.py``.)"""
     models = []
-    for variant in ("compiled", "symmetric", "full"):
+    for variant in ("symmetric", "full"):
         g = GainModel(ChannelConfig(pathloss=model), RngStreams(seed), capacity=4,
                       wrap_length_m=500.0 if wrap else None)
-        if variant != "compiled":
-            g._compiled_refresh = lambda: False
+        g._compiled_refresh = lambda: False
         if variant == "full":
             g._refresh_symmetric = lambda idx, g=g: g._refresh_block(idx, idx)
         rng = np.random.default_rng(seed)
@@ -294,9 +295,10 @@ def test_symmetric_refresh_equals_the_full_block_bit_for_bit(seed, model, wrap, 
 
 def test_horizontal_distance_at_the_ring_edges_is_the_numpy_formulation() -> None:
     """The compiled kernels' wrapped distance has the bits of the numpy formulation
-    (``np.mod``, ``np.minimum(dx, L - dx)``, ``np.hypot``) where its shortcut (no ``mod``
-    below ``|dx| < L``) could part from it: ``dx`` at, just below and just above ``L``, signed
-    zeros, multiples of ``L``, NaN and infinities; and without a ring (``L`` 0)."""
+    (``np.mod``, ``np.minimum(dx, L - dx)``, ``np.sqrt(dx^2 + dy^2)``) where its shortcut (no
+    ``mod`` below ``|dx| < L``) could part from it: ``dx`` at, just below and just above
+    ``L``, signed zeros, multiples of ``L``, NaN and infinities; and without a ring (``L``
+    0)."""
     from sgcp_des.radio.gain_kernels import _horizontal_distance_m
 
     for L in (500.0, 3.0, 0.1):
@@ -306,13 +308,15 @@ def test_horizontal_distance_at_the_ring_edges_is_the_numpy_formulation() -> Non
                  np.inf, -np.inf]
         for dx in edges:
             for dy in (0.0, -0.0, 3.5, -1e-3):
-                with np.errstate(invalid="ignore"):
+                with np.errstate(invalid="ignore", over="ignore"):
                     adx = np.abs(np.float64(dx))
-                    want = np.hypot(np.minimum(np.mod(adx, L), L - np.mod(adx, L)), dy)
+                    w = np.minimum(np.mod(adx, L), L - np.mod(adx, L))
+                    want = np.sqrt(w * w + np.float64(dy) * dy)
+                    free = np.sqrt(adx * adx + np.float64(dy) * dy)
                 got = np.float64(_horizontal_distance_m(dx, dy, L))
                 assert got.tobytes() == want.tobytes(), (L, dx, dy, got, want)
                 no_ring = np.float64(_horizontal_distance_m(dx, dy, 0.0))
-                assert no_ring.tobytes() == np.hypot(np.abs(np.float64(dx)), dy).tobytes()
+                assert no_ring.tobytes() == free.tobytes()
 
 
 @settings(max_examples=10, deadline=None)

@@ -1,4 +1,5 @@
-"""The arithmetic ``log10`` / ``lin_to_db`` of :mod:`sgcp_des.radio.fastmath`: their error
+"""The arithmetic ``log10`` / ``lin_to_db`` / ``exp`` / ``exp10`` / ``db_to_lin`` of
+:mod:`sgcp_des.radio.fastmath`: their error
 against a 40-digit decimal reference (the bounds the module states), their distance to the C
 library, the special values, monotonicity, the same bits compiled and as plain Python, and
 the generated code (no C-library call, no FMA)."""
@@ -26,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[2]
 JIT = os.environ.get("NUMBA_DISABLE_JIT", "0") != "1"
 
 #: the module's stated bounds, ulp of the exact value
-ULP_BOUND = {"log10": 1.0, "lin_to_db": 1.5}
+ULP_BOUND = {"log10": 1.0, "lin_to_db": 1.5, "exp": 1.0, "exp10": 1.0}
 
 
 def _mapped(f):
@@ -42,6 +43,9 @@ def _mapped(f):
 
 _map_log10 = _mapped(fm.log10)
 _map_lin_to_db = _mapped(fm.lin_to_db)
+_map_exp = _mapped(fm.exp)
+_map_exp10 = _mapped(fm.exp10)
+_map_db_to_lin = _mapped(fm.db_to_lin)
 #: the C library's ``log10`` in the same loop: the generated-code check must flag it
 _map_libm_log10 = _mapped(njit(lambda v: np.log10(v)))
 
@@ -52,6 +56,10 @@ def _ref(name: str, v: float) -> Decimal:
         d = Decimal(v)
         if name == "log10":
             return d.log10()
+        if name == "exp":
+            return d.exp()
+        if name == "exp10":
+            return Decimal(10) ** d
         return 10 * d.log10()  # lin_to_db
 
 
@@ -64,7 +72,8 @@ def _ulp_errors(name: str, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         r = _ref(name, v)
         fr = float(r)
         ulp = math.ulp(fr)
-        if fr != 0.0 and abs(Decimal(fr)) > abs(r) and math.frexp(abs(fr))[0] == 0.5:
+        if (abs(fr) > 2.2250738585072014e-308 and abs(Decimal(fr)) > abs(r)
+                and math.frexp(abs(fr))[0] == 0.5):  # (subnormals: one ulp throughout)
             ulp /= 2.0
         out[k] = float(abs(Decimal(w) - r) / Decimal(ulp))
     return out
@@ -125,15 +134,46 @@ def _lin_to_db_inputs() -> np.ndarray:
                            rng.uniform(0.9, 1.1, 1000), _log10_inputs()[::3]])
 
 
+def _exp_inputs() -> np.ndarray:
+    """The whole range, the refresh's (``-d / d_corr``: -3 .. 0), the reduction's edges
+    (multiples of ``ln 2`` and their midpoints), the overflow and subnormal edges."""
+    rng = np.random.default_rng(12)
+    ln2 = math.log(2.0)
+    edges = _neighbours([0.0, 2.0 ** -28, -(2.0 ** -28), ln2 / 2, -ln2 / 2, 1.5 * ln2,
+                         -1.5 * ln2, 1.0, -1.0, 709.78, 709.782712893383973096,
+                         -708.39641853226410622, -745.13321910194110842 + 1e-12, -745.0]
+                        + [k * ln2 for k in range(-1070, 1023, 53)]
+                        + [(k + 0.5) * ln2 for k in range(-1070, 1023, 53)])
+    edges = edges[(edges > -745.13) & (edges < 709.78)]
+    return np.concatenate([rng.uniform(-745.0, 709.0, 3000), rng.uniform(-3.0, 0.0, 2000),
+                           edges])
+
+
+def _exp10_inputs() -> np.ndarray:
+    """The whole range, the refresh's (mean gains -200 .. 10 dB over 10), the reduction's
+    edges (multiples of ``log10 2`` and their midpoints), the overflow and subnormal edges."""
+    rng = np.random.default_rng(13)
+    l2 = math.log10(2.0)
+    edges = _neighbours([0.0, 1e-20, -1e-20, 1.0, -1.0, 2.0, -12.0, 308.25, -307.0,
+                         -323.3, -310.0]
+                        + [k * l2 for k in range(-1070, 1023, 53)]
+                        + [(k + 0.5) * l2 for k in range(-1070, 1023, 53)])
+    edges = edges[(edges > -323.6) & (edges < 308.25)]
+    return np.concatenate([rng.uniform(-323.0, 308.0, 3000), rng.uniform(-20.0, 1.0, 2000),
+                           edges])
+
+
 CASES = {"log10": (_map_log10, _log10_inputs, np.log10),
-         "lin_to_db": (_map_lin_to_db, _lin_to_db_inputs, lambda v: 10.0 * np.log10(v))}
+         "lin_to_db": (_map_lin_to_db, _lin_to_db_inputs, lambda v: 10.0 * np.log10(v)),
+         "exp": (_map_exp, _exp_inputs, np.exp),
+         "exp10": (_map_exp10, _exp10_inputs, lambda v: np.power(10.0, v))}
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_error_within_the_stated_bound(name: str) -> None:
-    """Below the stated bound (log10 1 ulp, lin_to_db 1.5 ulp) of the exact value over random
-    and adversarial inputs (observed on this machine: log10 0.60, lin_to_db 1.19), and
-    within 2 ulp of the C library's value."""
+    """Below the stated bound (log10, exp, exp10 1 ulp, lin_to_db 1.5 ulp) of the exact value
+    over random and adversarial inputs (observed on this machine: log10 0.60, lin_to_db 1.19,
+    exp and exp10 about 0.81), and within 2 ulp of the C library's value."""
     fn, inputs, lib = CASES[name]
     x = inputs()
     y = fn(x)
@@ -159,13 +199,32 @@ def test_special_values() -> None:
     assert fm.lin_to_db(0.0) == -inf and fm.lin_to_db(inf) == inf
     assert fm.lin_to_db(1.0) == 0.0 and math.isnan(fm.lin_to_db(nan))
     assert fm.lin_to_db(1e-3) == -30.0 and math.isnan(fm.lin_to_db(-1.0))
+    assert fm.exp(-inf) == 0.0 and fm.exp(inf) == inf and math.isnan(fm.exp(nan))
+    assert fm.exp(0.0) == 1.0 and fm.exp(-0.0) == 1.0
+    assert fm.exp(709.79) == inf and fm.exp(-745.14) == 0.0
+    assert fm.exp(-745.1) == 5e-324 and fm.exp(-740.0) == math.exp(-740.0)  # subnormals
+    assert fm.exp(709.78) == math.exp(709.78)
+    assert fm.exp10(-inf) == 0.0 and fm.exp10(inf) == inf and math.isnan(fm.exp10(nan))
+    assert fm.exp10(308.26) == inf and fm.exp10(-323.7) == 0.0
+    assert fm.exp10(-323.3) == 5e-324
+    for n in range(0, 23):  # exact powers of ten
+        assert fm.exp10(float(n)) == 10.0 ** n
+    assert fm.db_to_lin(0.0) == 1.0 and fm.db_to_lin(-30.0) == 1e-3
+    assert fm.db_to_lin(-inf) == 0.0 and math.isnan(fm.db_to_lin(nan))
+
+
+def test_db_to_lin_is_exp10_of_the_rounded_quotient() -> None:
+    """``db_to_lin(x)`` is ``exp10(x / 10)`` bit for bit (the quotient rounded first, as the
+    C-library formulation ``10.0 ** (x / 10.0)``), over the refresh's range of mean gains."""
+    x = np.random.default_rng(7).uniform(-250.0, 40.0, 5000)
+    np.testing.assert_array_equal(_map_db_to_lin(x), _map_exp10(x / 10.0))
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_monotonic(name: str) -> None:
     """Non-decreasing over sorted inputs, dense runs of consecutive doubles included (the
-    callers compare the results with thresholds): 40 after every 97th input, and 60 on each
-    side of the reduction's switch point in every normal binade."""
+    callers compare the results with thresholds): 40 after every 97th input, and (log10,
+    lin_to_db) 60 on each side of the reduction's switch point in every normal binade."""
     fn, inputs, _ = CASES[name]
     runs = []
     for c in inputs()[::97]:
@@ -175,6 +234,8 @@ def test_monotonic(name: str) -> None:
         runs += run
     sw = np.array([fm.float_bits(v) for v in _switch_points(1)[:-3]], dtype=np.int64)
     switch = (sw[:, None] + np.arange(-60, 61, dtype=np.int64)[None, :]).ravel().view(np.float64)
+    if name in ("exp", "exp10"):  # log10's switch points: exp and exp10 overflow there
+        switch = switch[:0]
     x = np.unique(np.concatenate([inputs(), np.array(runs), switch]))
     y = fn(x)
     assert np.all(np.diff(y) >= 0.0)
@@ -186,6 +247,14 @@ def test_log10_property(v: float) -> None:
     for name in ("log10", "lin_to_db"):
         y = getattr(fm, name)(v)
         assert _ulp_errors(name, np.array([v]), np.array([y]))[0] < ULP_BOUND[name]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(min_value=-745.0, max_value=709.0))
+def test_exp_and_exp10_property(v: float) -> None:
+    assert _ulp_errors("exp", np.array([v]), np.array([fm.exp(v)]))[0] < ULP_BOUND["exp"]
+    w = v / 2.31
+    assert _ulp_errors("exp10", np.array([w]), np.array([fm.exp10(w)]))[0] < ULP_BOUND["exp10"]
 
 
 def test_bit_casts_round_trip() -> None:
@@ -215,9 +284,11 @@ print(json.dumps({k: [float(getattr(fm, k)(v)).hex() for v in xs] for k, xs in x
 def test_plain_python_gives_the_compiled_bits() -> None:
     """With ``NUMBA_DISABLE_JIT=1`` (struct bit casts, Python floats) every function gives
     the compiled bits: no FMA contraction, no reassociation, the same integer steps."""
-    sample = {"log10": _log10_inputs()[::7], "lin_to_db": _lin_to_db_inputs()[::7]}
+    sample = {"log10": _log10_inputs()[::7], "lin_to_db": _lin_to_db_inputs()[::7],
+              "exp": _exp_inputs()[::7], "exp10": _exp10_inputs()[::7]}
     extra = [0.0, -0.0, -1.0, math.inf, -math.inf]
     payload = {k: v.tolist() + extra for k, v in sample.items()}
+    payload["db_to_lin"] = np.random.default_rng(6).uniform(-250.0, 40.0, 300).tolist() + extra
     env = dict(os.environ, NUMBA_DISABLE_JIT="1", PYTHONPATH=str(ROOT))
     out = subprocess.run([sys.executable, "-c", _SCRIPT], input=json.dumps(payload),
                          capture_output=True, text=True, check=True, env=env, cwd=ROOT)
@@ -255,7 +326,7 @@ def test_libm_check_flags_a_c_library_call() -> None:
 def test_loop_vectorises_without_calls_or_fma() -> None:
     """A loop of each function compiles to AVX code without a call to the C library and
     without fused multiply-adds (which would change the bits)."""
-    for fn in (_map_log10, _map_lin_to_db):
+    for fn in (_map_log10, _map_lin_to_db, _map_exp, _map_exp10, _map_db_to_lin):
         assert _libm_calls(fn) == []
         asm = "\n".join(fn.inspect_asm().values())
         assert "vfmadd" not in asm and "vfmsub" not in asm and "vfnmadd" not in asm

@@ -1,5 +1,6 @@
 """The row ranges of the threaded mean-gain refresh against a brute-force count; the row of an
-added radio against the closed forms."""
+added radio against the closed forms; the compiled refresh bit for bit against a plain-Python
+reference of the model."""
 
 from __future__ import annotations
 
@@ -7,10 +8,11 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from sgcp_des.config import ChannelConfig
+from sgcp_des.radio import fastmath as fm
 from sgcp_des.radio.channel import GainModel
 from sgcp_des.radio.gain_kernels import _row_ranges
 from sgcp_des.rng import RngStreams
@@ -103,3 +105,123 @@ def test_added_rows_shadowing_spread() -> None:
         g.add(i, rng.uniform(0, 1000, 2), 1.5)
     s = g.shadowing_db[:120, :120][np.triu_indices(120, 1)]
     assert abs(float(np.std(s)) - 4.0) < 0.15 and abs(float(np.mean(s))) < 0.15
+
+
+class _ReferenceGains:
+    """The gain model's state evolved pair by pair in plain Python, in the model's own
+    order and draws: radios added with ``N(0, sigma^2)`` shadowing towards the present ones,
+    moved with the Gudmundson update of every pair ``i < j`` with ``move_i + move_j > 0``
+    (one draw each, row-major over the present radios), then every pair from the closed
+    forms -- with the named functions the model is defined by: ``fastmath.exp`` for the
+    correlation, ``sqrt`` distances, ``fastmath.log10`` in the path loss, ``fastmath.db_to_lin``
+    for the linear gain."""
+
+    def __init__(self, cfg: ChannelConfig, seed: int, wrap_m: float | None) -> None:
+        self.cfg, self.wrap = cfg, wrap_m
+        self.rng = RngStreams(seed).get("shadowing")
+        self.pos: dict[int, tuple[float, float]] = {}
+        self.h: dict[int, float] = {}
+        self.s: dict[tuple[int, int], float] = {}
+
+    def add(self, i: int, xy: np.ndarray, h: float) -> None:
+        others = sorted(self.pos)
+        draws = self.rng.normal(0.0, self.cfg.shadowing_std_db, size=len(others))
+        for j, v in zip(others, draws.tolist(), strict=True):
+            self.s[(min(i, j), max(i, j))] = v
+        self.pos[i] = (float(xy[0]), float(xy[1]))
+        self.h[i] = float(h)
+
+    def remove(self, i: int) -> None:
+        del self.pos[i], self.h[i]
+        self.s = {k: v for k, v in self.s.items() if i not in k}
+
+    def update(self, idx: np.ndarray, xy: np.ndarray) -> None:
+        move = dict.fromkeys(self.pos, 0.0)
+        for i, (x, y) in zip(idx.tolist(), xy.tolist(), strict=True):
+            step = np.array(self.pos[i]) - np.array([x, y])
+            if self.wrap is not None:
+                step[0] = np.mod(step[0] + self.wrap / 2.0, self.wrap) - self.wrap / 2.0
+            move[i] = float(np.hypot(step[0], step[1]))
+            self.pos[i] = (x, y)
+        alive = sorted(self.pos)
+        sigma, dc = self.cfg.shadowing_std_db, float(self.cfg.shadowing_decorr_m)
+        pairs = [(i, j) for a, i in enumerate(alive) for j in alive[a + 1:]
+                 if move[i] + move[j] > 0.0]
+        if sigma > 0.0 and pairs:
+            z = self.rng.standard_normal(len(pairs)).tolist()
+            for (i, j), zq in zip(pairs, z, strict=True):
+                a = fm.exp(-(move[i] + move[j]) / dc)
+                self.s[(i, j)] = a * self.s[(i, j)] + math.sqrt(1.0 - a * a) * sigma * zq
+
+    def pair(self, i: int, j: int) -> tuple[float, float, float]:
+        """``(distance m, mean gain dB, linear gain)`` of the pair."""
+        c = self.cfg
+        dx = abs(self.pos[i][0] - self.pos[j][0])
+        if self.wrap is not None:
+            dx = math.fmod(dx, self.wrap)
+            dx = min(dx, self.wrap - dx)
+        dy = self.pos[i][1] - self.pos[j][1]
+        d = math.sqrt(dx * dx + dy * dy)
+        dh = self.h[i] - self.h[j]
+        d3 = math.sqrt(d * d + dh * dh)
+        slope = {"umi-los": 21.0, "highway-los": 20.0}[c.pathloss]
+        pl = 32.4 + slope * fm.log10(max(d3, 1.0)) + float(20.0 * np.log10(c.carrier_ghz))
+        g = -pl - self.s[(min(i, j), max(i, j))] + c.antenna_gain_tx_db + c.antenna_gain_rx_db
+        return d, g, fm.db_to_lin(g)
+
+
+@settings(max_examples=12, deadline=None)
+@given(seed=st.integers(0, 1000), model=st.sampled_from(["umi-los", "highway-los"]),
+       wrap=st.booleans(), n=st.integers(2, 30), wide=st.booleans(), threads=st.integers(1, 3))
+@example(seed=0, model="highway-los", wrap=True, n=30, wide=True, threads=1)  # mod path
+def test_compiled_refresh_equals_the_plain_python_reference_bit_for_bit(
+        seed, model, wrap, n, wide, threads) -> None:
+    """After radios enter (``refresh_row``), leave and move (``refresh_moved_pairs``: all,
+    some or none of them standing still; heights differing; ``wide``: positions over three
+    ring lengths, so that ``|dx|`` is often reduced by ``mod``, else within the ring, the
+    vectorised path without it), every entry of the four arrays has the bits of
+    :class:`_ReferenceGains`, on one thread or spread over ``threads``; removed radios and
+    the diagonal stay decoupled."""
+    import sgcp_des.radio.channel as channel
+
+    cfg = ChannelConfig(pathloss=model, antenna_gain_tx_db=2.0, antenna_gain_rx_db=0.5)
+    wrap_m = 500.0 if wrap else None
+    g = GainModel(cfg, RngStreams(seed), capacity=4, wrap_length_m=wrap_m)
+    g._threads = threads
+    ref = _ReferenceGains(cfg, seed, wrap_m)
+    rng = np.random.default_rng(seed)
+    for i in range(n):
+        xy, h = rng.uniform(0, 1500 if wide else 500, 2), float(rng.choice([1.5, 1.5, 3.0]))
+        g.add(i, xy, h)
+        ref.add(i, xy, h)
+    g.remove(n // 2)
+    ref.remove(n // 2)
+    alive = np.flatnonzero(g.alive)
+    old = channel.PARALLEL_MIN_PAIRS
+    channel.PARALLEL_MIN_PAIRS = 0  # threads > 1: every refresh through the threaded kernel
+    try:
+        for step in range(4):
+            xy = g.positions[alive] + rng.normal(0, 20, (alive.size, 2))
+            if not wide and wrap:
+                xy[:, 0] = np.mod(xy[:, 0], 500.0)  # on the ring: no mod in the kernel
+            if step == 1:  # some radios stand still
+                still = rng.random(alive.size) < 0.5
+                xy[still] = g.positions[alive][still]
+            if step == 2:  # none moves
+                xy = g.positions[alive].copy()
+            g.update(alive, xy)
+            ref.update(alive, xy)
+    finally:
+        channel.PARALLEL_MIN_PAIRS = old
+    for i in alive.tolist():
+        for j in alive.tolist():
+            if i == j:
+                assert g.distance_m[i, i] == 0.0 and g.mean_gain_lin[i, i] == 0.0
+                continue
+            d, gain_db, lin = ref.pair(i, j)
+            got = (g.distance_m[i, j], g.mean_gain_db[i, j], g.mean_gain_lin[i, j],
+                   g.shadowing_db[i, j])
+            want = (d, gain_db, lin, ref.s[(min(i, j), max(i, j))])
+            assert [float(v).hex() for v in got] == [float(v).hex() for v in want], (i, j)
+    gone = n // 2
+    assert np.all(g.mean_gain_lin[gone, :] == 0.0) and np.all(g.mean_gain_lin[:, gone] == 0.0)
