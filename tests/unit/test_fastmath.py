@@ -185,6 +185,25 @@ def test_error_within_the_stated_bound(name: str) -> None:
     assert _ulp_distance(y[normal], want[normal]).max() <= 2
 
 
+@pytest.mark.parametrize("name", ["exp", "exp10"])
+def test_overflow_and_underflow_edges(name: str) -> None:
+    """200 doubles on each side of the overflow threshold, of the start of the subnormal
+    results and of the last input that does not round to 0: ``inf`` and ``0`` exactly where
+    the exact value rounds to them, every other result within the stated bound."""
+    fn = CASES[name][0]
+    edges = {"exp": [709.782712893383973096, -708.39641853226410622, -745.13321910194110842],
+             "exp10": [308.25471555991675, -307.6526555685888, -323.60724533877976]}[name]
+    x = np.unique(_neighbours(edges, n=200))
+    with np.errstate(over="ignore"):  # plain Python (NUMBA_DISABLE_JIT=1): numpy scalars
+        y = fn(x)
+    rounded = np.array([float(_ref(name, v)) for v in x.tolist()])  # inf beyond DBL_MAX
+    inner = np.isfinite(rounded) & (rounded != 0.0)
+    assert inner.any() and not inner.all()
+    np.testing.assert_array_equal(y == 0.0, rounded == 0.0)  # (0 for 2^-1074 is < 1 ulp)
+    np.testing.assert_array_equal(y == math.inf, rounded == math.inf)
+    assert _ulp_errors(name, x[inner], y[inner]).max() < ULP_BOUND[name]
+
+
 def test_special_values() -> None:
     inf, nan = math.inf, math.nan
     assert fm.log10(0.0) == -inf and fm.log10(-0.0) == -inf

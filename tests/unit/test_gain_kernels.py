@@ -170,6 +170,25 @@ class _ReferenceGains:
         return d, g, fm.db_to_lin(g)
 
 
+def _assert_matches_the_reference(g: GainModel, ref: _ReferenceGains) -> None:
+    """Every entry of the four arrays between present radios has the reference's bits; the
+    diagonal and the removed radios stay decoupled."""
+    alive = np.flatnonzero(g.alive).tolist()
+    assert alive == sorted(ref.pos)
+    for i in alive:
+        for j in alive:
+            if i == j:
+                assert g.distance_m[i, i] == 0.0 and g.mean_gain_lin[i, i] == 0.0
+                continue
+            d, gain_db, lin = ref.pair(i, j)
+            got = (g.distance_m[i, j], g.mean_gain_db[i, j], g.mean_gain_lin[i, j],
+                   g.shadowing_db[i, j])
+            want = (d, gain_db, lin, ref.s[(min(i, j), max(i, j))])
+            assert [float(v).hex() for v in got] == [float(v).hex() for v in want], (i, j)
+    gone = np.flatnonzero(~g.alive[:g.capacity])
+    assert np.all(g.mean_gain_lin[gone, :] == 0.0) and np.all(g.mean_gain_lin[:, gone] == 0.0)
+
+
 @settings(max_examples=12, deadline=None)
 @given(seed=st.integers(0, 1000), model=st.sampled_from(["umi-los", "highway-los"]),
        wrap=st.booleans(), n=st.integers(2, 30), wide=st.booleans(), threads=st.integers(1, 3))
@@ -181,7 +200,10 @@ def test_compiled_refresh_equals_the_plain_python_reference_bit_for_bit(
     ring lengths, so that ``|dx|`` is often reduced by ``mod``, else within the ring, the
     vectorised path without it), every entry of the four arrays has the bits of
     :class:`_ReferenceGains`, on one thread or spread over ``threads``; removed radios and
-    the diagonal stay decoupled."""
+    the diagonal stay decoupled. Checked right after the entries (every pair written by
+    ``refresh_row``), after a radio re-enters at a lower index than most and nobody moves
+    (its pairs recomputed by the moved-pairs kernel from the added row's inputs: the same
+    bits either way), and at the end."""
     import sgcp_des.radio.channel as channel
 
     cfg = ChannelConfig(pathloss=model, antenna_gain_tx_db=2.0, antenna_gain_rx_db=0.5)
@@ -190,38 +212,63 @@ def test_compiled_refresh_equals_the_plain_python_reference_bit_for_bit(
     g._threads = threads
     ref = _ReferenceGains(cfg, seed, wrap_m)
     rng = np.random.default_rng(seed)
-    for i in range(n):
+
+    def enter(i: int) -> None:
         xy, h = rng.uniform(0, 1500 if wide else 500, 2), float(rng.choice([1.5, 1.5, 3.0]))
         g.add(i, xy, h)
         ref.add(i, xy, h)
+
+    for i in range(n):
+        enter(i)
     g.remove(n // 2)
     ref.remove(n // 2)
-    alive = np.flatnonzero(g.alive)
+    _assert_matches_the_reference(g, ref)
     old = channel.PARALLEL_MIN_PAIRS
     channel.PARALLEL_MIN_PAIRS = 0  # threads > 1: every refresh through the threaded kernel
     try:
         for step in range(4):
+            alive = np.flatnonzero(g.alive)
             xy = g.positions[alive] + rng.normal(0, 20, (alive.size, 2))
             if not wide and wrap:
                 xy[:, 0] = np.mod(xy[:, 0], 500.0)  # on the ring: no mod in the kernel
             if step == 1:  # some radios stand still
                 still = rng.random(alive.size) < 0.5
                 xy[still] = g.positions[alive][still]
-            if step == 2:  # none moves
+            if step == 2:  # a radio re-enters, then none moves
+                enter(n // 2)
+                alive = np.flatnonzero(g.alive)
                 xy = g.positions[alive].copy()
             g.update(alive, xy)
             ref.update(alive, xy)
+            if step == 2:
+                _assert_matches_the_reference(g, ref)
     finally:
         channel.PARALLEL_MIN_PAIRS = old
-    for i in alive.tolist():
-        for j in alive.tolist():
-            if i == j:
-                assert g.distance_m[i, i] == 0.0 and g.mean_gain_lin[i, i] == 0.0
-                continue
-            d, gain_db, lin = ref.pair(i, j)
-            got = (g.distance_m[i, j], g.mean_gain_db[i, j], g.mean_gain_lin[i, j],
-                   g.shadowing_db[i, j])
-            want = (d, gain_db, lin, ref.s[(min(i, j), max(i, j))])
-            assert [float(v).hex() for v in got] == [float(v).hex() for v in want], (i, j)
-    gone = n // 2
-    assert np.all(g.mean_gain_lin[gone, :] == 0.0) and np.all(g.mean_gain_lin[:, gone] == 0.0)
+    _assert_matches_the_reference(g, ref)
+
+
+@settings(max_examples=6, deadline=None)
+@given(seed=st.integers(0, 1000), n=st.integers(2, 20))
+def test_numpy_path_shadowing_equals_the_reference_bit_for_bit(seed, n) -> None:
+    """A path loss refreshed in numpy (WINNER+ B1) evolves the shadowing by
+    ``evolve_shadowing``: every pair has the bits of :class:`_ReferenceGains` (its draws,
+    ``fastmath.exp``), all radios moving or some standing still, and stays symmetric."""
+    cfg = ChannelConfig(pathloss="winner-b1")
+    g = GainModel(cfg, RngStreams(seed), capacity=4)
+    assert not g._compiled_refresh()
+    ref = _ReferenceGains(cfg, seed, None)
+    rng = np.random.default_rng(seed)
+    for i in range(n):
+        xy = rng.uniform(0, 500, 2)
+        g.add(i, xy, 1.5)
+        ref.add(i, xy, 1.5)
+    alive = np.flatnonzero(g.alive)
+    for step in range(3):
+        xy = g.positions[alive] + rng.normal(0, 20, (alive.size, 2))
+        if step == 1:
+            still = rng.random(alive.size) < 0.5
+            xy[still] = g.positions[alive][still]
+        g.update(alive, xy)
+        ref.update(alive, xy)
+    for (i, j), s in ref.s.items():
+        assert float(g.shadowing_db[i, j]).hex() == s.hex() == float(g.shadowing_db[j, i]).hex()
