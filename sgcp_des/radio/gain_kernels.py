@@ -26,7 +26,9 @@ def evolve_shadowing(alive, move, shadow, normals, sigma, decorr_m):
     indices, ascending) whose endpoints moved ``d = move[i] + move[j] > 0`` m in total, in
     row-major pair order, ``z`` the next of ``normals`` (one draw per such pair); ``shadow``
     (dB) stays symmetric."""
-    none = np.zeros((0, 0))  # no refresh: the geometry and gain arrays are not read
+    # no refresh: the gain arrays are not read; positions and heights only by the gather of
+    # the row inputs (zeros of the capacity's size)
+    none = np.zeros((0, 0))
     _moved_rows(0, alive.size, 0, alive, move, shadow, normals, sigma, decorr_m, True, False,
                 np.zeros((shadow.shape[0], 2)), np.zeros(shadow.shape[0]), 0.0, 0.0, 0.0, 1.0,
                 0.0, 0.0, none, none, none)
