@@ -263,11 +263,10 @@ def test_numpy_path_shadowing_equals_the_reference_bit_for_bit(seed, n) -> None:
         g.add(i, xy, 1.5)
         ref.add(i, xy, 1.5)
     alive = np.flatnonzero(g.alive)
-    for step in range(3):
-        xy = g.positions[alive] + rng.normal(0, 20, (alive.size, 2))
-        if step == 1:
-            still = rng.random(alive.size) < 0.5
-            xy[still] = g.positions[alive][still]
+    for share_still in (0.0, 0.5, 0.0):
+        pos = g.positions[alive]
+        xy = np.where(rng.random((alive.size, 1)) < share_still, pos,
+                      pos + rng.normal(0, 20, (alive.size, 2)))
         g.update(alive, xy)
         ref.update(alive, xy)
     for (i, j), s in ref.s.items():
