@@ -164,5 +164,40 @@ def test_gathered_rows_are_the_fields_the_log_and_trace_read(monkeypatch):
     assert any(t >= 0 for call in seen for _, t, _, _, _ in call)
 
 
+def test_gathered_slots_and_bounds_are_the_blocks(monkeypatch):
+    """Every gather of a run (one-slot blocks and blocks of several slots): ``slots`` the
+    block's slots, ``tb0`` the cumulative TB counts, ``tbs`` the slots' TBs in order, one row
+    per TB (its slot in the slot column), C-contiguous int64 arrays of those shapes."""
+    from sgcp_des.radio import medium
+
+    seen = []
+    orig = medium.Medium._gather
+
+    def gather(self, block):
+        blk = orig(self, block)
+        seen.append(len(block))
+        want_tbs = [t for _, tbs in block for t in tbs]
+        assert blk.tbs == want_tbs
+        np.testing.assert_array_equal(blk.slots, [s for s, _ in block])
+        np.testing.assert_array_equal(blk.tb0, np.cumsum([0] + [len(t) for _, t in block]))
+        for a in (blk.slots, blk.tb0, blk.rows):
+            assert a.dtype == np.int64 and a.flags.c_contiguous
+        assert blk.slots.shape == (len(block),) and blk.tb0.shape == (len(block) + 1,)
+        assert blk.rows.shape == (len(want_tbs), physics.N_ROW)
+        np.testing.assert_array_equal(blk.rows[:, physics.ROW_SLOT], [t.slot for t in want_tbs])
+        return blk
+
+    monkeypatch.setattr(medium.Medium, "_gather", gather)
+    sim = Simulation(load_scenario(ROOT / "scenarios" / "highway.toml", {
+        "mobility.road_length_m": 600.0, "mobility.density_per_km": 60.0,
+        "sim.duration_s": 0.3, "sim.warmup_s": 0.1, "sim.trace_level": "messages",
+        "sim.progress": False}))
+    try:
+        sim.run()
+    finally:
+        sim.close()
+    assert 1 in seen and max(seen) > 1  # both branches ran
+
+
 if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(pytest.main([__file__, "-q"]))
