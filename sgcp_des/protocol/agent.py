@@ -71,7 +71,7 @@ from .agent_state import (
     CycleState,
     Neighbour,
 )
-from .arrays import same_array, sorted_unique
+from .arrays import positions, same_array, sorted_unique
 from .coalition import elect_leader, neighbouring_clusters
 from .dataplane import GrantSpec, LinkBudget
 from .messages import (
@@ -471,15 +471,21 @@ class CavAgent:
         # masks): (row, position in the universe) pairs of one search
         lists = ([cell_lists[r] for r in used] + [self.region(xy[r], p.r_sens_m) for r in used]
                  + [req_lists[r] for r in used])
-        pos = np.searchsorted(cells, np.concatenate(lists))
+        pos = positions(cells, np.concatenate(lists))
         rows = np.repeat(np.array(used + [r + n for r in used] + [r + 2 * n for r in used],
                                   dtype=np.int64), [len(a) for a in lists])
         k = sum(len(cell_lists[r]) for r in used)
         rho = np.zeros((n, c))
-        rho[rows[:k], pos[:k]] = np.concatenate(
-            [fr.rho_of(own_cells) if r == 0 else nbs[r - 1].rho for r in used])
+        vals = np.concatenate([fr.rho_of(own_cells) if r == 0 else nbs[r - 1].rho
+                               for r in used])
         masks = np.zeros((2 * n, c), dtype=bool)
-        masks[rows[k:] - n, pos[k:]] = True
+        if len(pos) and pos.max() < c:
+            # the same elements through flat indices (row-major), one index array each
+            rho.reshape(-1)[rows[:k] * c + pos[:k]] = vals
+            masks.reshape(-1)[(rows[k:] - n) * c + pos[k:]] = True
+        else:  # (a position past the universe: numpy's IndexError, as before)
+            rho[rows[:k], pos[:k]] = vals
+            masks[rows[k:] - n, pos[k:]] = True
         sens, req = masks[:n], masks[n:]
         sizes = {int(nb.vid): nb.cluster_size for nb in nbs if nb.role == "leader"}
         return LocalGame(ids, xy, vel, cells, rho, sens, req, labels, sizes)
@@ -946,7 +952,7 @@ def _placed(universe: np.ndarray, lists: list[np.ndarray], values: list[np.ndarr
         empty = np.zeros(0, dtype=np.int64)
         return empty, empty, np.zeros(0)
     flat = np.concatenate(lists)
-    pos = np.minimum(np.searchsorted(universe, flat), len(universe) - 1)
+    pos = np.minimum(positions(universe, flat), len(universe) - 1)
     ok = universe[pos] == flat
     vals = (np.concatenate(values).astype(float, copy=False)[ok] if values is not None
             else np.zeros(0))

@@ -5,11 +5,15 @@ dominates at those sizes."""
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from ..perception.grid import window_unique
 
 #: below this many values the sort's fixed cost is smaller than the compiled table's
 TABLE_MIN_SIZE = 64
+
+#: packed cell ids are ``ix * 2**31 + iy`` (:mod:`sgcp_des.perception.grid`)
+_IX_MUL = np.int64(2**31)
 
 
 def sorted_unique(a: np.ndarray) -> np.ndarray:
@@ -43,3 +47,71 @@ def same_array(a: np.ndarray, b: np.ndarray) -> bool:
     if a.shape == b.shape and a.dtype == b.dtype and a.dtype.kind in "biu":
         return a.tobytes() == b.tobytes()
     return bool(np.array_equal(a, b))
+
+
+def positions(universe: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``np.searchsorted(universe, values)`` (side ``left``: how many entries of the sorted
+    int64 ``universe`` are smaller than each value) for int64 ``values``. From
+    :data:`TABLE_MIN_SIZE` values on, for packed cell ids whose (ix, iy) window is small
+    (the protocol's local cell universes), one compiled pass ranks every cell of the window
+    and each value is read from that table (:func:`_table_positions`) instead of a binary
+    search per value; otherwise, or for other ints, numpy's search. The same integers either
+    way."""
+    u = np.asarray(universe)
+    v = np.asarray(values)
+    if (v.size >= TABLE_MIN_SIZE and u.size and u.dtype == np.int64 and v.dtype == np.int64
+            and u.ndim == 1 and v.ndim == 1):
+        out, ok = _table_positions(np.ascontiguousarray(u), np.ascontiguousarray(v))
+        if ok:
+            return out
+    res: np.ndarray = np.searchsorted(u, v)
+    return res
+
+
+@njit(cache=True)
+def _table_positions(u, v):
+    """:func:`positions` through a rank table over the (ix, iy) window of the sorted packed
+    ids ``u`` (n >= 1): ``rank[q]`` = entries of ``u`` below window cell q (cells in id
+    order, so one merge pass), and a value's insertion point read at its own cell, at the
+    first cell of its row (``iy`` below the window: no entry of ``u`` lies between) or of
+    the next row (``iy`` above it), 0 or n outside the window's ``ix`` range. Returns
+    ``(positions, True)``, or ``(undefined, False)`` when the window of ``u`` has more than
+    ``4 (n + m) + 1024`` cells (left to the binary search). Any int64 ``x`` is ``ix 2**31 +
+    iy`` with ``0 <= iy < 2**31`` (floor division), ordered as ``(ix, iy)``, so the table
+    holds for every value, cell id or not."""
+    n = u.size
+    out = np.empty(v.size, dtype=np.int64)
+    ix0 = u[0] // _IX_MUL
+    ix1 = u[n - 1] // _IX_MUL   # u ascends, so its ix do too
+    iy0 = iy1 = u[0] % _IX_MUL
+    for k in range(1, n):
+        iy = u[k] % _IX_MUL
+        iy0 = min(iy0, iy)
+        iy1 = max(iy1, iy)
+    nx = ix1 - ix0 + 1
+    ny = iy1 - iy0 + 1
+    # (ix0 <= ix1 since u ascends; a product that could overflow is far above the limit)
+    if nx > 4 * (n + v.size) + 1024 or nx * ny > 4 * (n + v.size) + 1024:
+        return out, False
+    rank = np.empty(nx * ny, dtype=np.int64)
+    j = 0
+    for q in range(nx * ny):
+        cell = (q // ny + ix0) * _IX_MUL + (q % ny + iy0)
+        while j < n and u[j] < cell:
+            j += 1
+        rank[q] = j
+    for k in range(v.size):
+        x = v[k]
+        ix = x // _IX_MUL
+        iy = x % _IX_MUL
+        if ix < ix0:
+            out[k] = 0
+        elif ix > ix1:
+            out[k] = n
+        elif iy < iy0:
+            out[k] = rank[(ix - ix0) * ny]
+        elif iy > iy1:
+            out[k] = rank[(ix + 1 - ix0) * ny] if ix < ix1 else n
+        else:
+            out[k] = rank[(ix - ix0) * ny + (iy - iy0)]
+    return out, True

@@ -18,6 +18,7 @@ def warm_up() -> None:
     cells = np.array([3, 7, 9], dtype=np.int64)
     members = np.array([1], dtype=np.int64)
     arrays.sorted_unique(np.arange(arrays.TABLE_MIN_SIZE, dtype=np.int64))
+    arrays.positions(cells, np.arange(arrays.TABLE_MIN_SIZE, dtype=np.int64))
     coalition_kernels.join_terms(0, members, np.array([0, 1], dtype=np.int64), rho, mask,
                                  mask, 1.0, 0.7)
     coalition_kernels.beta_counts(np.array([7, 8, 9], dtype=np.int64), cells, mask, members)

@@ -9,8 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sgcp_des.perception.grid import window_unique
-from sgcp_des.protocol import agent, coalition, scheduling
-from sgcp_des.protocol.arrays import TABLE_MIN_SIZE, same_array, sorted_unique
+from sgcp_des.protocol import agent, arrays, coalition, scheduling
+from sgcp_des.protocol.arrays import TABLE_MIN_SIZE, positions, same_array, sorted_unique
 
 ints = st.lists(st.integers(-300, 300), max_size=60)
 
@@ -202,3 +202,52 @@ def test_sorted_unique_table_path_is_numpy_unique(seed):
     a = near.copy()
     sorted_unique(a)
     assert a.tobytes() == near.tobytes()
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_positions_is_searchsorted(seed):
+    """positions = np.searchsorted (side left) for sorted universes of packed cells (a local
+    game's union of regions) and for plain, negative and extreme int64 universes, queried
+    with their own values, values of the window that are not in them, values left and
+    right of the window along ix and along iy, duplicates and arbitrary int64; the table
+    path is taken where the window is small and the binary search where it is too wide."""
+    rng = np.random.default_rng(seed)
+    parts = []
+    for _ in range(rng.integers(1, 25)):
+        cx, cy = rng.integers(-15, 15, 2) + rng.integers(-1, 1) * 40_000
+        r = int(rng.integers(0, 7))
+        gx, gy = np.meshgrid(np.arange(cx - r, cx + r + 1), np.arange(cy - r, cy + r + 1),
+                             indexing="ij")
+        keep = (gx - cx) ** 2 + (gy - cy) ** 2 <= r * r
+        parts.append(np.unique(_packed(gx[keep], gy[keep])))
+    region = np.unique(np.concatenate(parts))[:: int(rng.integers(1, 3))]
+    local = np.unique(_packed(rng.integers(-6, 6, 80), rng.integers(-8, 8, 80)))
+    i64 = np.iinfo(np.int64)
+    universes = [(region, None), (local, True),
+                 (np.unique(rng.integers(-50, 50, 70)), None),
+                 (np.unique(rng.integers(-2**40, 2**40, 90)), False),
+                 (np.array([i64.min, -1, 0, 1, i64.max], dtype=np.int64), False),
+                 (np.unique(i64.min + rng.integers(0, 100, 80)), True),
+                 (np.unique(i64.max - rng.integers(0, 100, 80)), True),
+                 (np.repeat(local[:: 3], 2), True),   # sorted with repeats: left side
+                 (local[:1], True)]
+    for u, table in universes:
+        u = np.asarray(u, dtype=np.int64)
+        ix, iy = u // 2**31, u % 2**31
+        with np.errstate(over="ignore"):  # (near the int64 ends the neighbours wrap)
+            around = np.concatenate([u, u + 1, u - 1, u + 2**31, u - 2**31, u + 5 * 2**31,
+                                     (ix.min() - 1) * 2**31 + iy, (ix.max() + 1) * 2**31 + iy,
+                                     ix * 2**31 + iy.min() - 1 + 0 * iy,
+                                     ix * 2**31 + iy.max() + 1 + 0 * iy,
+                                     ix * 2**31 + 0 * iy, ix * 2**31 + (2**31 - 1) + 0 * iy])
+        queries = [rng.permutation(around), np.repeat(u[: 3], 30),
+                   rng.integers(i64.min, i64.max, 200, dtype=np.int64),
+                   np.array([i64.min, i64.max] * 40, dtype=np.int64), u[: 5]]
+        for v in queries:
+            v = np.asarray(v, dtype=np.int64)
+            got, ref = positions(u, v), np.searchsorted(u, v)
+            assert got.dtype == ref.dtype and np.array_equal(got, ref)
+        if table is not None:
+            assert arrays._table_positions(u, around)[1] == table
+    assert np.array_equal(positions(np.zeros(0, np.int64), local), np.zeros(local.size))
+    assert positions(local, np.zeros(0, np.int64)).size == 0
