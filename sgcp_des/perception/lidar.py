@@ -45,6 +45,7 @@ defines rho as LiDAR points per unit area) and points per object.
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -672,12 +673,14 @@ def scan_all(cav_indices: Sequence[int] | np.ndarray, boxes: Boxes,
 def scan_many(cav_indices: Sequence[int] | np.ndarray, boxes: Boxes,
               buildings: Sequence[np.ndarray] | BuildingEdges | None, cfg: PerceptionConfig,
               rng: np.random.Generator | None = None,
-              geometry: LidarGeometry | None = None) -> list[LidarFrame]:
+              geometry: LidarGeometry | None = None,
+              buffers: ScanBuffers | None = None) -> list[LidarFrame]:
     """:func:`scan` of every CAV in ``cav_indices`` (rows of ``boxes``) at once, frames in
     that order and equal to :func:`scan`'s to the bit: the draws per CAV in its order (phase,
     then drop-off), the azimuth trigonometry for all CAVs in one numpy call, then one
-    compiled call casting every frame and counting its points per cell (the frames' arrays
-    are views of that call's buffers)."""
+    compiled call casting every frame, setting its points' sensor position and counting its
+    points per cell (the frames' arrays are views of that call's buffers: new ones, or a
+    free set of ``buffers``, a run's pool)."""
     geo = geometry or LidarGeometry.from_config(cfg)
     edges = building_edges(buildings)
     rows = np.asarray(cav_indices, dtype=np.int64).reshape(-1)
@@ -695,46 +698,97 @@ def scan_many(cav_indices: Sequence[int] | np.ndarray, boxes: Boxes,
     tan_t, cos_t = geo.channel_trig
     c_hd, s_hd = boxes.heading_trig
     h = float(geo.height_m)
-    pts, lab, cell, off, cells, counts, c_off = _cast_many(
+    n_rows = k * n_ch * n_az
+    bufs = buffers.take(n_rows) if buffers is not None else ScanBuffers.new_set(n_rows)
+    pts, lab, cell, cells, counts, src = bufs
+    off, c_off = _cast_many(
         rows, phase, float(geo.dphi), np.cos(phi), np.sin(phi), tan_t, cos_t, h,
         float(geo.range_m), _f64(boxes.x), _f64(boxes.y), _f64(c_hd), _f64(s_hd),
         _f64(boxes.length), _f64(boxes.width), _f64(boxes.height),
         np.ascontiguousarray(boxes.ids, dtype=np.int64), _f64(edges.a).reshape(-1, 2),
         _f64(edges.d).reshape(-1, 2), float(cfg.building_height_m), kept,
-        float(cfg.grid_m))
-    src = np.empty((len(lab), 2))
+        float(cfg.grid_m), pts, lab, cell, cells, counts, src)
+    del bufs  # (the pool's liveness test counts references: the frames' views only)
     bounds = off.tolist()
     c_bounds = c_off.tolist()
     frames = []
     for q, r in enumerate(rows.tolist()):
         a, z = bounds[q], bounds[q + 1]
         sx, sy = float(boxes.x[r]), float(boxes.y[r])
-        src[a:z, 0] = sx
-        src[a:z, 1] = sy
         ca, cz = c_bounds[q], c_bounds[q + 1]
         tally = (cells[ca:cz], counts[ca:cz]) if cz >= ca else None
         frames.append(LidarFrame(pts[a:z], lab[a:z], cell[a:z], cfg.grid_m, src[a:z],
                                  sensor_id=int(boxes.ids[r]), origin=np.array([sx, sy, h])
                                  ).with_counts(tally))
+    del pts, lab, cell, cells, counts, src
     return frames
+
+
+class ScanBuffers:
+    """A run's pool of :func:`scan_many` output buffers: the frames of a cycle are views of
+    one set of six flat arrays (points, labels, cells, per-cell tallies, sensor positions);
+    a set is handed out again once nothing outside the pool refers to any of its arrays
+    (every frame, tally and slice of that cycle dropped: a view holds its base array), so
+    the scans of a run write into memory already mapped instead of fresh pages each cycle
+    (new buffers' page faults were about half of a scan's CPU time). A set in use is
+    never written. At most ``keep`` sets are kept; when none is free a new one is made
+    (pooled while there is room, else a plain new set)."""
+
+    def __init__(self, keep: int = 4) -> None:
+        self.keep = int(keep)
+        self._sets: list[tuple[np.ndarray, ...]] = []
+        #: references to an array of a set that nothing else holds, as :meth:`_refs` counts
+        #: them (the pool's tuple, the loop name, the call's argument: measured once)
+        probe = self.new_set(0)
+        self._sets.append(probe)
+        self._idle_refs = self._refs(probe)
+        self._sets.clear()
+
+    @staticmethod
+    def new_set(n_rows: int) -> tuple[np.ndarray, ...]:
+        """Buffers for ``n_rows`` beams: points (n, 3), labels, cells, tally cells, tally
+        counts (n,) int64 and sensor x-y (n, 2)."""
+        n = max(0, int(n_rows))
+        return (np.empty((n, 3)), np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64),
+                np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64), np.empty((n, 2)))
+
+    @staticmethod
+    def _refs(bufs: tuple[np.ndarray, ...]) -> int:
+        """The largest reference count among the arrays of ``bufs``."""
+        most = 0
+        for a in bufs:
+            most = max(most, sys.getrefcount(a))
+        return most
+
+    def take(self, n_rows: int) -> tuple[np.ndarray, ...]:
+        """A set of at least ``n_rows`` beams that nothing refers to (a free pooled one, else
+        a new one)."""
+        for q, bufs in enumerate(self._sets):
+            if self._refs(bufs) <= self._idle_refs:
+                if len(bufs[1]) >= n_rows:
+                    return bufs
+                del self._sets[q]  # free but too small: make room for a larger one
+                break
+        # headroom: the CAV count changes by a few between cycles
+        bufs = self.new_set(n_rows + n_rows // 4)
+        if len(self._sets) < self.keep:
+            self._sets.append(bufs)
+        return bufs
 
 
 @njit(cache=True)
 def _cast_many(rows, phase, dphi, cos_p, sin_p, tan_t, cos_t, h, range_m, bx, by, c, s,
-               length, width, heights, ids, seg_a, seg_d, bld_h, kept, cell_m):
+               length, width, heights, ids, seg_a, seg_d, bld_h, kept, cell_m, pts, lab,
+               cell, cells, counts, src):
     """:func:`_cast` of the sensors in box rows ``rows`` (azimuth cosines / sines (K, A),
-    ``kept`` (K, C, A) or (K, 1, 1)), the frames one after another in flat buffers with
-    their offsets (K + 1,), and each frame's points per cell (:func:`~.grid.count_cells`'
-    table, in id order) likewise; a frame whose cells spread too wide for the table gets
-    the offsets ``(-1, -1)`` (its cells are counted when asked for)."""
+    ``kept`` (K, C, A) or (K, 1, 1)), the frames one after another in the flat buffers
+    ``pts``, ``lab``, ``cell`` (at least K C A rows) with each point's sensor x-y in ``src``,
+    and each frame's points per cell (:func:`~.grid.count_cells`' table, in id order)
+    likewise in ``cells``, ``counts``; returns the offsets (K + 1,) of both. A frame whose
+    cells spread too wide for the table gets the tally offsets ``(m + 1, m)`` (its cells are
+    counted when asked for)."""
     k = rows.size
-    n_beam = tan_t.size * cos_p.shape[1]
-    pts = np.empty((k * n_beam, 3))
-    lab = np.empty(k * n_beam, dtype=np.int64)
-    cell = np.empty(k * n_beam, dtype=np.int64)
     off = np.zeros(k + 1, dtype=np.int64)
-    cells = np.empty(k * n_beam, dtype=np.int64)
-    counts = np.empty(k * n_beam, dtype=np.int64)
     c_off = np.zeros(k + 1, dtype=np.int64)
     t_obj = np.empty((tan_t.size, cos_p.shape[1]))
     id_obj = np.empty((tan_t.size, cos_p.shape[1]), dtype=np.int64)
@@ -747,6 +801,9 @@ def _cast_many(rows, phase, dphi, cos_p, sin_p, tan_t, cos_t, h, range_m, bx, by
         n = _cast_into(phase[q], dphi, cos_p[q], sin_p[q], tan_t, cos_t, h, range_m, bx, by,
                        c, s, length, width, heights, ids, b, seg_a, seg_d, bld_h, kept[q],
                        bx[b], by[b], cell_m, pts, lab, cell, n, t_obj, id_obj, t_in_buf)
+        for p in range(n0, n):
+            src[p, 0] = bx[b]
+            src[p, 1] = by[b]
         z = n - n0
         cl = cell[n0:n]
         off[q + 1] = n
@@ -762,7 +819,7 @@ def _cast_many(rows, phase, dphi, cos_p, sin_p, tan_t, cos_t, h, range_m, bx, by
             else:
                 c_off[q] = m + 1        # marks "not counted" (cz < ca below)
         c_off[q + 1] = m
-    return pts[:n], lab[:n], cell[:n], off, cells[:m], counts[:m], c_off
+    return off, c_off
 
 
 def _place_on_segment(length: np.ndarray, start: float, span: float,

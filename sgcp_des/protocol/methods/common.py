@@ -117,6 +117,8 @@ class CooperativeMethod(Method):
         warm.warm_up(self.pcfg)
         protocol_warm.warm_up()
         self._building_edges: lidar.BuildingEdges | None = None  # known once SUMO started
+        #: the frames' buffers, reused once a cycle's frames are all dropped
+        self._scan_buffers = lidar.ScanBuffers()
         self.cycle_us = sim.cycle_us
         self.deadline_off_us = ms_to_us(self.prot.t_deadline_ms)
         self.cavs: dict[int, Any] = {}  # vid -> agent state (subclass-defined) or None
@@ -235,7 +237,7 @@ class CooperativeMethod(Method):
         xys = np.column_stack([snap.x[rows], snap.y[rows]]).astype(float)
         self._prime_regions(xys)
         clouds = lidar.scan_many(rows, boxes, self._building_edges, self.pcfg, rng,
-                                 self.geometry)
+                                 self.geometry, self._scan_buffers)
         for vid, r, xy, cloud in zip(vids.tolist(), rows.tolist(), xys, clouds, strict=True):
             cells, rho = cloud.density()
             frames[vid] = CavFrame(vid, cloud, xy.copy(), vel[r].copy(), cells, rho,
