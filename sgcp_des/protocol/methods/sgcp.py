@@ -184,22 +184,6 @@ class SgcpMethod(CooperativeMethod):
                 agent.sense(ctx.cycle, ctx.t0, fr)
         return None
 
-    def on_packet(self, vid: int, packet: Packet, t_us: int) -> None:
-        """A packet for ``vid`` was completely received at ``t_us``. A control message (most
-        receptions: beacons, claims, formation) with neither a drop filter nor injected loss
-        goes to the agent directly, with the calls the shared path
-        (:meth:`CooperativeMethod.on_packet`: :meth:`on_heard`, then :meth:`on_control`)
-        makes for it, and one agent lookup instead of two."""
-        kind = packet.msg_type
-        if (kind != "point_cloud" and kind != "detections" and self.drop_filter is None
-                and not self.prot.loss_injection > 0.0):
-            agent = self.cavs.get(vid)
-            if agent is not None:
-                agent.hear(packet.src, packet.cycle)
-                agent.receive(packet.payload, t_us, packet.deadline_us)
-            return
-        super().on_packet(vid, packet, t_us)
-
     def on_heard(self, vid: int, packet: Packet) -> None:
         agent = self.cavs.get(vid)
         if agent is not None:
