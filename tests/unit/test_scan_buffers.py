@@ -4,6 +4,8 @@ a set reused only once every view of it is gone, frames still held never overwri
 from __future__ import annotations
 
 import numpy as np
+import pytest
+from numba import njit
 
 from sgcp_des.config import PerceptionConfig
 from sgcp_des.perception.lidar import (
@@ -86,3 +88,39 @@ def test_no_cav_and_a_full_pool():
     ref = [_arrays(f) for f in scan_many(cav, boxes, None, CFG)]
     assert all(_same(_arrays(f), r) for f, r in zip(first, ref, strict=True))
     assert all(_same(_arrays(f), r) for f, r in zip(second, ref, strict=True))
+
+
+@njit
+def _tail(a):
+    """A view made by compiled code (its base is numba's, which holds ``a``)."""
+    return a[1:]
+
+
+@pytest.mark.parametrize("which", range(6))
+def test_one_array_held_alone_keeps_its_set(which):
+    """Any one of a set's six arrays still referred to (a slice, a view of a view, an
+    np.asarray wrapper, a view a compiled function returned), every frame dropped: the set
+    is not handed out, the held values stay intact; once dropped the set comes back."""
+    pool = ScanBuffers(keep=2)
+    boxes = random_urban_boxes(40, np.random.default_rng(3), n_cav=6)
+    cav = np.flatnonzero(boxes.is_cav)
+    frames = scan_many(cav, boxes, corner_buildings(), CFG, np.random.default_rng(1),
+                       buffers=pool)
+    f = frames[1]
+    cells, counts = f.cell_counts()
+    parts = [np.asarray(f.points)[::2], _tail(f.hit), f.cell[2:5][1:], cells[1:],
+             counts[:3], f.src_xy[1:]]
+    held = parts[which]
+    copy = held.copy()
+    base_id = id(f.points.base)
+    del frames, f, cells, counts, parts
+    rng = np.random.default_rng(2)
+    again: list = []
+    for _ in range(3):
+        again = scan_many(cav, boxes, corner_buildings(), CFG, rng, buffers=pool)
+        assert id(again[0].points.base) != base_id
+        assert held.tobytes() == copy.tobytes()
+    assert base_id in {id(s[0]) for s in pool._sets}
+    del held, again
+    last = scan_many(cav, boxes, corner_buildings(), CFG, rng, buffers=pool)
+    assert id(last[0].points.base) == base_id
