@@ -155,6 +155,22 @@ def _packed(ix: np.ndarray, iy: np.ndarray) -> np.ndarray:
     return ix.astype(np.int64) * np.int64(2**31) + (iy.astype(np.int64) + np.int64(2**30))
 
 
+def _regions(rng: np.random.Generator, most: int, spread: int, far: int, r_max: int
+             ) -> list[np.ndarray]:
+    """1 .. ``most`` - 1 discs of packed cells (radius 0 .. ``r_max`` - 1 cells, centres
+    within ``spread`` cells of the origin or of ``(-far, -far)``), each sorted and unique:
+    region lists as a local game unites them. The draws in the order the tests made them."""
+    parts = []
+    for _ in range(rng.integers(1, most)):
+        cx, cy = rng.integers(-spread, spread, 2) + rng.integers(-1, 1) * far
+        r = int(rng.integers(0, r_max))
+        gx, gy = np.meshgrid(np.arange(cx - r, cx + r + 1), np.arange(cy - r, cy + r + 1),
+                             indexing="ij")
+        keep = (gx - cx) ** 2 + (gy - cy) ** 2 <= r * r
+        parts.append(np.unique(_packed(gx[keep], gy[keep])))
+    return parts
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_sorted_unique_table_path_is_numpy_unique(seed):
     """The table path (int64, >= TABLE_MIN_SIZE values, a small (ix, iy) window) and its
@@ -164,15 +180,7 @@ def test_sorted_unique_table_path_is_numpy_unique(seed):
     of exactly the size limit and one more, along iy and along ix; each case on the path
     it is meant to take."""
     rng = np.random.default_rng(seed)
-    parts = []
-    for _ in range(rng.integers(1, 30)):
-        cx, cy = rng.integers(-20, 20, 2) + rng.integers(-1, 1) * 50_000
-        r = int(rng.integers(0, 8))
-        gx, gy = np.meshgrid(np.arange(cx - r, cx + r + 1), np.arange(cy - r, cy + r + 1),
-                             indexing="ij")
-        keep = (gx - cx) ** 2 + (gy - cy) ** 2 <= r * r
-        parts.append(np.unique(_packed(gx[keep], gy[keep])))
-    regions = np.concatenate(parts)
+    regions = np.concatenate(_regions(rng, 30, 20, 50_000, 8))
     near = _packed(rng.integers(-5, 5, 300), rng.integers(-6, 6, 300))
     i64 = np.iinfo(np.int64)
     n = 100
@@ -212,15 +220,8 @@ def test_positions_is_searchsorted(seed):
     right of the window along ix and along iy, duplicates and arbitrary int64; the table
     path is taken where the window is small and the binary search where it is too wide."""
     rng = np.random.default_rng(seed)
-    parts = []
-    for _ in range(rng.integers(1, 25)):
-        cx, cy = rng.integers(-15, 15, 2) + rng.integers(-1, 1) * 40_000
-        r = int(rng.integers(0, 7))
-        gx, gy = np.meshgrid(np.arange(cx - r, cx + r + 1), np.arange(cy - r, cy + r + 1),
-                             indexing="ij")
-        keep = (gx - cx) ** 2 + (gy - cy) ** 2 <= r * r
-        parts.append(np.unique(_packed(gx[keep], gy[keep])))
-    region = np.unique(np.concatenate(parts))[:: int(rng.integers(1, 3))]
+    region = np.unique(np.concatenate(_regions(rng, 25, 15, 40_000, 7)))
+    region = region[:: int(rng.integers(1, 3))]
     local = np.unique(_packed(rng.integers(-6, 6, 80), rng.integers(-8, 8, 80)))
     i64 = np.iinfo(np.int64)
     universes = [(region, None), (local, True),
