@@ -708,7 +708,6 @@ def scan_many(cav_indices: Sequence[int] | np.ndarray, boxes: Boxes,
         np.ascontiguousarray(boxes.ids, dtype=np.int64), _f64(edges.a).reshape(-1, 2),
         _f64(edges.d).reshape(-1, 2), float(cfg.building_height_m), kept,
         float(cfg.grid_m), pts, lab, cell, cells, counts, src)
-    del bufs  # (the pool's liveness test counts references: the frames' views only)
     bounds = off.tolist()
     c_bounds = c_off.tolist()
     frames = []
@@ -720,7 +719,6 @@ def scan_many(cav_indices: Sequence[int] | np.ndarray, boxes: Boxes,
         frames.append(LidarFrame(pts[a:z], lab[a:z], cell[a:z], cfg.grid_m, src[a:z],
                                  sensor_id=int(boxes.ids[r]), origin=np.array([sx, sy, h])
                                  ).with_counts(tally))
-    del pts, lab, cell, cells, counts, src
     return frames
 
 
