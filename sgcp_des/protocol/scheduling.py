@@ -77,6 +77,7 @@ import numpy as np
 from numba import njit
 
 from .arrays import same_array, sorted_unique
+from .coalition_kernels import pairwise_sum
 from .dataplane import LinkBudget, _fit
 
 Utility = Callable[[np.ndarray], np.ndarray]
@@ -551,12 +552,87 @@ def pps(leader: int, members, rho: np.ndarray, rho_hat_others: np.ndarray,
     cand = candidate_cells(leader, rho, rho_hat_others, req_cluster, rho_th)
     if ms.size == 0 or not cand.any():
         return Schedule.empty(leader)
-    scores, gains = perception_scores(leader, ms, rho, sens, cand, f, gains_all)
     key = ms if priority is None else np.asarray(priority)[ms]
+    if gains_all is not None:
+        wanted = _pps_wanted(ms, key, rho, sens, cand, gains_all)
+        if wanted is not None:
+            return _schedule_members(leader, wanted, rho, budget, subchannels, links, delay,
+                                     previous)
+    scores, gains = perception_scores(leader, ms, rho, sens, cand, f, gains_all)
     order = np.lexsort((key, -scores))
     return _schedule_members(leader, [(int(ms[j]), gains[j] > 0.0, gains[j]) for j in order
                                       if scores[j] > 0.0],
                              rho, budget, subchannels, links, delay, previous)
+
+
+def _pps_wanted(ms: np.ndarray, key: np.ndarray, rho: np.ndarray, sens: np.ndarray,
+                cand: np.ndarray, gains_all: np.ndarray
+                ) -> list[tuple[int, np.ndarray, np.ndarray]] | None:
+    """:func:`pps`'s members ``ms`` in its order with their cell masks and gains (what
+    :func:`perception_scores` and the lexsort give), by one compiled pass
+    (:func:`_pps_front`) instead of a dozen numpy calls on small arrays. None (the numpy
+    path then runs) for inputs the kernel is not typed for or whose scores hold a NaN
+    (whose order only the lexsort defines)."""
+    if not (rho.ndim == 2 and rho.dtype == np.float64 and sens.shape == rho.shape
+            and sens.dtype == np.bool_ and gains_all.shape == rho.shape
+            and gains_all.dtype == np.float64 and key.dtype == np.int64
+            and ms.dtype == np.int64 and cand.shape == rho.shape[1:]
+            and cand.dtype == np.bool_ and ms.ndim == 1 and key.shape == ms.shape
+            and 0 <= int(ms[0]) and int(ms[-1]) < rho.shape[0]):  # (ms: sorted, not empty)
+        return None
+    ok, order, rows, masks = _pps_front(
+        np.ascontiguousarray(ms), np.ascontiguousarray(key), np.ascontiguousarray(rho),
+        np.ascontiguousarray(sens), np.ascontiguousarray(cand),
+        np.ascontiguousarray(gains_all))
+    if not ok:
+        return None
+    return list(zip(order.tolist(), masks, rows, strict=True))
+
+
+@njit(cache=True)
+def _pps_front(ms, key, rho, sens, cand, gains_all):
+    """PPS up to its member order, compiled: G_m = sens_m & G_cand & (rho_m > 0), the
+    gains ``gains_all[m]`` on G_m (0 elsewhere), S_m their sum (numpy's pairwise row sum,
+    :func:`~sgcp_des.protocol.coalition_kernels.pairwise_sum`) and the members with
+    S_m > 0 by descending S_m, ties by ``key`` then by position (``np.lexsort((key, -S))``
+    is stable). Returns ``(ok, members, their gain rows, their masks gain > 0)``; ``ok``
+    False when a score is NaN."""
+    nm = ms.size
+    c = rho.shape[1]
+    row = np.zeros(c)  # one member's gains at a time (the scores' pass)
+    scores = np.empty(nm)
+    for j in range(nm):
+        m = ms[j]
+        for g in range(c):
+            row[g] = gains_all[m, g] if sens[m, g] & cand[g] & (rho[m, g] > 0) else 0.0
+        scores[j] = pairwise_sum(row, 0, c)
+        if np.isnan(scores[j]):
+            return (False, np.zeros(0, dtype=np.int64), np.zeros((0, c)),
+                    np.zeros((0, c), dtype=np.bool_))
+    # the positive scores' rows by (-S, key, position): insertion sort (a few members)
+    sel = np.empty(nm, dtype=np.int64)
+    k = 0
+    for j in range(nm):
+        if not scores[j] > 0.0:
+            continue
+        q = k
+        while q > 0 and (scores[sel[q - 1]] < scores[j]
+                         or (scores[sel[q - 1]] == scores[j] and key[sel[q - 1]] > key[j])):
+            sel[q] = sel[q - 1]
+            q -= 1
+        sel[q] = j
+        k += 1
+    order = np.empty(k, dtype=np.int64)
+    rows = np.empty((k, c))
+    masks = np.empty((k, c), dtype=np.bool_)
+    for q in range(k):
+        m = ms[sel[q]]
+        order[q] = m
+        for g in range(c):
+            v = gains_all[m, g] if sens[m, g] & cand[g] & (rho[m, g] > 0) else 0.0
+            rows[q, g] = v
+            masks[q, g] = v > 0.0
+    return True, order, rows, masks
 
 
 def _schedule_members(leader: int, wanted: list[tuple[int, np.ndarray, np.ndarray]],

@@ -24,6 +24,7 @@ def warm_up() -> None:
     coalition_kernels.beta_counts(np.array([7, 8, 9], dtype=np.int64), cells, mask, members)
     idx, pts = scheduling._rank_cells(mask[0].copy(), rho[0].copy(), rho[1].copy(), 4.0)
     scheduling._fit_room(pts, 200, 8, 16, 4, 16, 1e6)
+    scheduling._pps_front(members, members.copy(), rho, mask, mask[0].copy(), rho)
     scheduling._room_prefix(pts, int(pts.size), int(pts.sum()), 16, 1e6)
     dataplane.fit_counts(pts, 300, 4, dataplane.UploadFormat())
     dataplane.pack_pieces(pts, 300, 4, dataplane.UploadFormat())
