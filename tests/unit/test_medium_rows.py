@@ -87,6 +87,14 @@ def _outputs(tb0, n, m, cap):
             (np.full(cap * cap, np.nan), np.full(cap * cap, np.nan)))
 
 
+def _short_highway(level: str) -> Simulation:
+    """A 0.3 s highway run (600 m, 60 vehicles per km) at trace level ``level``."""
+    return Simulation(load_scenario(ROOT / "scenarios" / "highway.toml", {
+        "mobility.road_length_m": 600.0, "mobility.density_per_km": 60.0,
+        "sim.duration_s": 0.3, "sim.warmup_s": 0.1, "sim.trace_level": level,
+        "sim.progress": False}))
+
+
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1))
 def test_resolve_rows_is_resolve_block_of_the_rows(seed):
@@ -147,10 +155,7 @@ def test_gathered_rows_are_the_fields_the_log_and_trace_read(monkeypatch):
         return orig(self, slots, tbs, tb_slot, cols, rsrp, sci_ok, rssi, rssi_linear, fields)
 
     monkeypatch.setattr(sdb.SensingDatabase, "record_batch", record_batch)
-    sim = Simulation(load_scenario(ROOT / "scenarios" / "highway.toml", {
-        "mobility.road_length_m": 600.0, "mobility.density_per_km": 60.0,
-        "sim.duration_s": 0.3, "sim.warmup_s": 0.1, "sim.trace_level": "full",
-        "sim.progress": False}))
+    sim = _short_highway("full")
     try:
         sim.run()
         voc = [sim.sinks[t].vocabulary("msg_type") for t in ("transmissions", "receptions")]
@@ -188,10 +193,7 @@ def test_gathered_slots_and_bounds_are_the_blocks(monkeypatch):
         return blk
 
     monkeypatch.setattr(medium.Medium, "_gather", gather)
-    sim = Simulation(load_scenario(ROOT / "scenarios" / "highway.toml", {
-        "mobility.road_length_m": 600.0, "mobility.density_per_km": 60.0,
-        "sim.duration_s": 0.3, "sim.warmup_s": 0.1, "sim.trace_level": "messages",
-        "sim.progress": False}))
+    sim = _short_highway("messages")
     try:
         sim.run()
     finally:
