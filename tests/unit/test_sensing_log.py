@@ -17,21 +17,27 @@ PHY = Phy(SC.phy)
 RADIOS = 6
 
 
+def random_tb(rng: np.random.Generator, tx: int, s: int, priorities: tuple[int, int] = (1, 9),
+              late: float = 0.0) -> TB:
+    """A random broadcast TB of radio ``tx`` in slot ``s`` (with probability ``late`` in
+    ``s - 1``): 1-2 subchannels, priority in ``[priorities)``, a retransmission announced
+    30 % of the time, a random RRI, reserving the next period 80 % of the time."""
+    cnt = int(rng.integers(1, 3))
+    pkt = Packet(1, "t", tx, BROADCAST, 100, 0, 10**9, priority=int(rng.integers(*priorities)))
+    rtx = (s + int(rng.integers(1, 31)),) if rng.random() < 0.3 else ()
+    slot = s - 1 if late and rng.random() >= 1.0 - late else s
+    return TB(tx=tx, slot=slot, subch_first=int(rng.integers(0, PHY.n_subch - cnt)),
+              subch_count=cnt, mcs=11, tb_bytes=100, packet=pkt,
+              rri_slots=int(rng.choice([0, 100, 200])), reserved_next=bool(rng.random() < 0.8),
+              rtx_slots=rtx, rtx_first=(0,) * len(rtx))
+
+
 def _record(db: SensingDatabase, rng: np.random.Generator, slots: list[int]) -> None:
     """One recording call: 1-3 TBs per slot from random radios, decoded at random."""
     tbs, tb_slot = [], []
     for b, s in enumerate(slots):
         for _ in range(int(rng.integers(1, 4))):
-            tx = int(rng.integers(0, RADIOS))
-            cnt = int(rng.integers(1, 3))
-            pkt = Packet(1, "t", tx, BROADCAST, 100, 0, 10**9,
-                         priority=int(rng.integers(1, 9)))
-            rtx = (s + int(rng.integers(1, 31)),) if rng.random() < 0.3 else ()
-            tbs.append(TB(tx=tx, slot=s, subch_first=int(rng.integers(0, PHY.n_subch - cnt)),
-                          subch_count=cnt, mcs=11, tb_bytes=100, packet=pkt,
-                          rri_slots=int(rng.choice([0, 100, 200])),
-                          reserved_next=bool(rng.random() < 0.8), rtx_slots=rtx,
-                          rtx_first=(0,) * len(rtx)))
+            tbs.append(random_tb(rng, int(rng.integers(0, RADIOS)), s))
             tb_slot.append(b)
     m = len(tbs)
     rsrp = np.round(rng.uniform(-125, -80, (m, RADIOS))) + 0.5

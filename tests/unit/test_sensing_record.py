@@ -16,7 +16,7 @@ from sgcp_des.config import Scenario
 from sgcp_des.radio import sensing_kernels as sk
 from sgcp_des.radio.mode2 import SensingDatabase, select_candidates
 from sgcp_des.radio.phy import Phy
-from sgcp_des.radio.types import BROADCAST, TB, Packet
+from tests.unit.test_sensing_log import random_tb
 
 SC = Scenario()
 PHY = Phy(SC.phy)
@@ -103,16 +103,7 @@ def _call(rng: np.random.Generator, slots: list[int], crowd: bool) -> tuple:
     for b, s in enumerate(slots):
         for _ in range(int(rng.integers(1, 13 if crowd else 4))):
             tx = int(rng.integers(0, RADIOS + 2))  # two radios the database never knows
-            cnt = int(rng.integers(1, 3))
-            pkt = Packet(1, "t", tx, BROADCAST, 100, 0, 10**9,
-                         priority=int(rng.integers(0, 10)))
-            rtx = (s + int(rng.integers(1, 31)),) if rng.random() < 0.3 else ()
-            tbs.append(TB(tx=tx, slot=s if rng.random() < 0.95 else s - 1,
-                          subch_first=int(rng.integers(0, PHY.n_subch - cnt)),
-                          subch_count=cnt, mcs=11, tb_bytes=100, packet=pkt,
-                          rri_slots=int(rng.choice([0, 100, 200])),
-                          reserved_next=bool(rng.random() < 0.8), rtx_slots=rtx,
-                          rtx_first=(0,) * len(rtx)))
+            tbs.append(random_tb(rng, tx, s, priorities=(0, 10), late=0.05))
             tb_slot.append(b)
     m = len(tbs)
     rsrp = np.round(rng.uniform(-125, -80, (m, RADIOS))) + 0.5
