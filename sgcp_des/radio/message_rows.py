@@ -42,8 +42,6 @@ _DROP_INDEX = {c: i for i, c in enumerate(DROP_CAUSES)}
 #: radio cause code (index into CAUSES; -1, the last entry: none) -> index into DROP_CAUSES
 _RADIO_DROP = np.array([_DROP_INDEX.get(c, _DROP_INDEX["not_received"]) for c in CAUSES]
                        + [_DROP_INDEX["not_received"]], dtype=np.int64)
-#: message_columns' int repeats not wanted (the table keeps those columns as Repeated)
-_NO_INTS = np.zeros((6, 0), dtype=np.int64)
 
 
 def drop_cause_index(drop: str, delivered: np.ndarray, fail: np.ndarray) -> np.ndarray:
@@ -219,9 +217,9 @@ class MessageRows:
         codes = np.empty(rows, dtype=np.int16)
         late = np.empty(rows, dtype=bool)
         # drop_cause_index of every message at once (its reason, else the radio cause), in
-        # one compiled pass (no int repeats: _NO_INTS)
+        # one compiled pass
         message_columns(per_msg, counts, t, fail, _RADIO_DROP, _DROP_INDEX["delivered"], lut,
-                        _NO_INTS, type_codes, codes, late)
+                        type_codes, codes, late)
         counts.flags.writeable = False  # shared by the six columns the table keeps
         msg_id, src, size, created, cycle, deadline = (Repeated(v, counts)
                                                        for v in per_col[:6])

@@ -86,30 +86,26 @@ def copy_dests(d_pool, dests, todo, k):
 
 
 @njit(cache=True)
-def message_columns(per_msg, counts, t, fail, radio_drop, delivered, lut, ints, type_codes,
-                    codes, late):
+def message_columns(per_msg, counts, t, fail, radio_drop, delivered, lut, type_codes, codes,
+                    late):
     """The per-row columns of buffered messages in one pass (instead of a
     ``np.repeat`` per group of columns and a chain of ``where`` and gathers): message ``m``
     has the next ``counts[m]`` rows, in order. ``per_msg[m]``: (msg_id, src, bytes,
     t_created_us, cycle, deadline_us, MAC drop reason as an index into DROP_CAUSES (-1:
-    none), msg_type code); row ``j`` gets ``ints[c, j] = per_msg[m, c]`` for the first six,
-    ``type_codes[j]`` the type code (when ``type_codes`` is not empty), ``codes[j]`` the
+    none), msg_type code; the first six the caller keeps per message, they are not repeated
+    here); row ``j`` gets ``type_codes[j]`` the type code (when ``type_codes`` is not
+    empty), ``codes[j]`` the
     drop cause code ``lut[...]`` of :func:`~sgcp_des.radio.message_rows.drop_cause_index`
     (``delivered`` when ``t[j]`` (us) is finite, else the reason, else ``radio_drop`` of the
     radio cause ``fail[j]``, -1: its last entry) and ``late[j]``: ``t[j]`` finite and after
-    the deadline (compared as float64). ``ints`` without columns (shape ``(6, 0)``): the
-    repeats are not written (the caller keeps the per-message values)."""
+    the deadline (compared as float64)."""
     j = 0
     with_types = type_codes.size > 0
-    with_ints = ints.shape[1] > 0
     n_rd = radio_drop.size
     for m in range(counts.size):
         reason = per_msg[m, 6]
         deadline = per_msg[m, 5]
         for _ in range(counts[m]):
-            if with_ints:
-                for c in range(6):
-                    ints[c, j] = per_msg[m, c]
             if with_types:
                 type_codes[j] = per_msg[m, 7]
             tj = t[j]
@@ -199,5 +195,4 @@ def warm_up() -> None:
     # one message of one row, delivered at t=0.0: the body runs, every index in range
     i16 = np.zeros(1, dtype=np.int16)
     message_columns(np.zeros((1, 8), dtype=np.int64), np.ones(1, dtype=np.int64), np.zeros(1),
-                    i16, one, 0, i16.copy(), np.zeros((6, 1), dtype=np.int64), i16.copy(),
-                    i16.copy(), np.zeros(1, dtype=np.bool_))
+                    i16, one, 0, i16.copy(), i16.copy(), i16.copy(), np.zeros(1, dtype=np.bool_))

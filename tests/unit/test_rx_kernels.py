@@ -16,20 +16,20 @@ from sgcp_des.radio.types import CAUSES
 
 def _numpy_columns(per_msg, counts, t, fail, lut):
     """The formulation ``MessageRows._extend`` had: repeats, then where and gathers."""
-    ints = np.repeat(per_msg[:, :6].T, counts, axis=1)
+    deadline = np.repeat(per_msg[:, 5], counts)
     reason, type_codes = np.repeat(per_msg[:, 6:].T, counts, axis=1)
     delivered = np.isfinite(t)
     lost = np.where(reason >= 0, reason, _RADIO_DROP[fail])
     codes = lut[np.where(delivered, _DROP_INDEX["delivered"], lost)]
-    return ints, type_codes.astype(np.int16), codes, delivered & (t > ints[5])
+    return type_codes.astype(np.int16), codes, delivered & (t > deadline)
 
 
 @pytest.mark.parametrize("seed", range(6))
 @pytest.mark.parametrize("with_types", [True, False])
 def test_message_columns_are_the_repeats_and_drop_causes(seed, with_types):
-    """Every column of every row as the numpy repeats give it: messages with no row, MAC
-    reasons or none, radio causes incl. -1 (none), NaN / +-inf / finite delivery times
-    before, at and after the deadline."""
+    """Every per-row column (type codes, drop causes, late flags) as the numpy repeats give
+    it: messages with no row, MAC reasons or none, radio causes incl. -1 (none), NaN /
+    +-inf / finite delivery times before, at and after the deadline."""
     rng = np.random.default_rng(seed)
     m = int(rng.integers(1, 12))
     counts = rng.integers(0, 7, m).astype(np.int64)
@@ -44,14 +44,12 @@ def test_message_columns_are_the_repeats_and_drop_causes(seed, with_types):
     t = np.where(rng.random(rows) < 0.3, np.repeat(deadline, counts).astype(float), t)
     fail = rng.integers(-1, len(CAUSES), rows).astype(np.int16)
     lut = rng.permutation(40)[:len(DROP_CAUSES)].astype(np.int16)
-    ints = np.full((6, rows), -7, dtype=np.int64)
     types = np.full(rows if with_types else 0, -7, dtype=np.int16)
     codes = np.full(rows, -7, dtype=np.int16)
     late = np.zeros(rows, dtype=bool)
     message_columns(per_msg, counts, t, fail, _RADIO_DROP, _DROP_INDEX["delivered"], lut,
-                    ints, types, codes, late)
-    w_ints, w_types, w_codes, w_late = _numpy_columns(per_msg, counts, t, fail, lut)
-    np.testing.assert_array_equal(ints, w_ints)
+                    types, codes, late)
+    w_types, w_codes, w_late = _numpy_columns(per_msg, counts, t, fail, lut)
     np.testing.assert_array_equal(codes, w_codes)
     np.testing.assert_array_equal(late, w_late)
     if with_types:
@@ -72,18 +70,15 @@ def test_message_columns_by_hand():
     t = np.array([np.nan, np.nan, np.inf, 51.0, 50.0])
     fail = np.array([-1, CAUSES.index("ok"), CAUSES.index("collision"), -1, 0], dtype=np.int16)
     lut = (100 + np.arange(len(DROP_CAUSES))).astype(np.int16)
-    ints = np.zeros((6, 5), dtype=np.int64)
     types, codes = np.zeros(5, dtype=np.int16), np.zeros(5, dtype=np.int16)
     late = np.ones(5, dtype=bool)
     message_columns(per_msg, counts, t, fail, _RADIO_DROP, _DROP_INDEX["delivered"], lut,
-                    ints, types, codes, late)
+                    types, codes, late)
     want = [100 + DROP_CAUSES.index(c)
             for c in ("not_received", "not_received", "collision", "delivered", "delivered")]
     assert codes.tolist() == want
     assert late.tolist() == [False, False, False, True, False]
     assert types.tolist() == [3, 3, 3, 7, 7]
-    assert ints[:, 2].tolist() == [5, 2, 300, 10, 1, 40]
-    assert ints[:, 3].tolist() == [6, 4, 200, 20, 2, 50]
 
 
 @pytest.mark.parametrize("seed", range(8))

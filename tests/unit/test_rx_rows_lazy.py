@@ -12,12 +12,10 @@ import pandas as pd
 import pytest
 
 from sgcp_des.radio.message_rows import (
-    _DROP_INDEX,
     _RADIO_DROP,
     DROP_CAUSES,
     MessageRows,
 )
-from sgcp_des.radio.reassembly_kernels import message_columns
 from sgcp_des.radio.types import BROADCAST, CAUSES, Packet
 from sgcp_des.trace import Repeated, TraceSinks
 
@@ -137,30 +135,3 @@ def test_buffered_unicast_rows_are_the_rows_written_at_once(monkeypatch, seed, s
     assert len(a) > 100
     assert list(a.dtypes) == list(b.dtypes)
     pd.testing.assert_frame_equal(a, b)
-
-
-@pytest.mark.parametrize("seed", range(4))
-def test_message_columns_without_int_repeats_gives_the_same_codes(seed):
-    """``ints`` without columns: the drop causes, late flags and type codes of the call
-    that also writes the repeats."""
-    rng = np.random.default_rng(seed)
-    m = int(rng.integers(1, 12))
-    counts = rng.integers(0, 7, m).astype(np.int64)
-    rows = int(counts.sum())
-    per_msg = np.stack([rng.integers(0, 10**9, m), rng.integers(0, 400, m),
-                        rng.integers(1, 2000, m), rng.integers(0, 10**7, m),
-                        rng.integers(-1, 30, m), rng.integers(0, 50, m),
-                        np.where(rng.random(m) < 0.5, -1, rng.integers(0, len(DROP_CAUSES), m)),
-                        rng.integers(0, 12, m)], axis=1).astype(np.int64)
-    t = rng.choice(np.array([np.nan, np.inf, 0.0, 25.0, 49.0, 51.5]), rows)
-    fail = rng.integers(-1, len(CAUSES), rows).astype(np.int16)
-    lut = rng.permutation(40)[:len(DROP_CAUSES)].astype(np.int16)
-    out = []
-    for ints in (np.zeros((6, rows), dtype=np.int64), np.zeros((6, 0), dtype=np.int64)):
-        types, codes = np.full(rows, -7, dtype=np.int16), np.full(rows, -7, dtype=np.int16)
-        late = np.zeros(rows, dtype=bool)
-        message_columns(per_msg, counts, t, fail, _RADIO_DROP, _DROP_INDEX["delivered"], lut,
-                        ints, types, codes, late)
-        out.append((types, codes, late))
-    for x, y in zip(*out, strict=True):
-        np.testing.assert_array_equal(x, y)
