@@ -29,15 +29,24 @@ after editing kernel sources.
 ``NUMBA_CACHE_DIR`` is set in the environment (child processes, e.g. the dask workers of a
 sweep, inherit it) and, when numba is already imported, in ``numba.config`` too. With
 ``NUMBA_DISABLE_JIT=1`` nothing is compiled and nothing is changed.
+
+Several processes: numba's cache is not safe for two processes compiling the same function at
+the same time (numba issues #4807 and #10128: each process numbers the overloads it compiles
+from its own counter, so one process's index can name another's machine code; seen here as a
+segmentation fault in every later run). :func:`compile_lock` is an exclusive lock on the
+version directory that a run holds while its components load or compile their kernels, so the
+runs of a sweep started together take turns: the first compiles, the others load.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import re
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 #: environment variable recording the root the versioned directory was put in, so a child
@@ -45,6 +54,8 @@ from pathlib import Path
 ROOT_ENV = "SGCP_DES_NUMBA_CACHE_ROOT"
 #: a file in each version directory whose mtime is the last import that used it
 STAMP = "last-used"
+#: the file in each version directory that :func:`compile_lock` locks
+LOCK = "compile.lock"
 #: version directories kept whatever their age (the most recently used ones)
 KEEP_RECENT = 4
 #: a version directory used within this time is never removed: a process may still run it (its
@@ -55,8 +66,8 @@ _PKG_DIR = Path(__file__).resolve().parent
 _VERSION_DIR = re.compile(r"^[0-9a-f]{16}$")
 
 
-def _jit_disabled() -> bool:
-    flag = os.environ.get("NUMBA_DISABLE_JIT", "").strip()
+def _jit_disabled(environ: dict[str, str] | os._Environ[str] = os.environ) -> bool:
+    flag = environ.get("NUMBA_DISABLE_JIT", "").strip()
     return flag not in ("", "0")
 
 
@@ -220,3 +231,32 @@ def _configure() -> Path | None:
     if config is not None:
         setattr(config, "CACHE_DIR", str(path))  # noqa: B010  (a module global of numba)
     return path
+
+
+@contextlib.contextmanager
+def compile_lock(environ: dict[str, str] | os._Environ[str] = os.environ) -> Iterator[None]:
+    """Hold an exclusive ``flock`` on ``$NUMBA_CACHE_DIR/compile.lock`` for the duration (the
+    setup of a run, where every component loads or compiles its kernels). Another process
+    waits at this point until the holder is done, then loads what it compiled. No lock (and
+    no wait) with ``NUMBA_DISABLE_JIT=1``, without ``NUMBA_CACHE_DIR``, where ``fcntl`` is
+    missing (Windows) or the lock file cannot be opened: the lock must never stop a run.
+
+    Not re-entrant: a second ``compile_lock`` inside the first, in the same process, waits
+    for ever (``flock`` locks belong to open files, not processes)."""
+    folder = environ.get("NUMBA_CACHE_DIR")
+    fd = -1
+    if folder and not _jit_disabled(environ):
+        try:
+            import fcntl  # POSIX only
+
+            fd = os.open(os.path.join(folder, LOCK), os.O_RDWR | os.O_CREAT, 0o600)
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        except (ImportError, OSError):
+            if fd >= 0:
+                os.close(fd)
+            fd = -1
+    try:
+        yield
+    finally:
+        if fd >= 0:
+            os.close(fd)  # closing the file releases its lock

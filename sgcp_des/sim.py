@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 import simpy
 
+from ._jitcache import compile_lock
 from .config import Scenario
 from .mobility import Snapshot, diff_ids, make_mobility
 from .radio.mac import Sidelink
@@ -83,19 +84,23 @@ class Simulation:
         self.warmup_us = s_to_us(scenario.sim.warmup_s)
         self.end_us = self.warmup_us + s_to_us(scenario.sim.duration_s)
         self.mobility = make_mobility(scenario, self.rng)
-        self.sidelink = Sidelink(self.env, scenario, self.rng, self.sinks,
-                                 wrap_length_m=self.mobility.wrap_length_m,
-                                 buildings=self.mobility.buildings)
         self.snapshot: Snapshot | None = None
         self.cycle = -1
         self.counters: dict[str, int] = {"vehicles_entered": 0, "vehicles_left": 0,
                                          "cycles": 0}
         self.cbr_samples: list[float] = []
-        self.method = make_method(scenario.sim.method, self)
-        if self.sinks["messages"].enabled:  # the end-of-run kernels load with the world
-            from .metrics import warm_up as warm_metrics
+        # the components load (or compile) their kernels as they are built: one process at a
+        # time per kernel cache (numba's cache files are not safe for concurrent compiles);
+        # the mobility's start (a SUMO warm-up can take minutes) stays outside the lock
+        with compile_lock():
+            self.sidelink = Sidelink(self.env, scenario, self.rng, self.sinks,
+                                     wrap_length_m=self.mobility.wrap_length_m,
+                                     buildings=self.mobility.buildings)
+            self.method = make_method(scenario.sim.method, self)
+            if self.sinks["messages"].enabled:  # the end-of-run kernels load with the world
+                from .metrics import warm_up as warm_metrics
 
-            warm_metrics()
+                warm_metrics()
         self._closed = False
         # every vehicle a snapshot reported: id -> [first_us, last_us, vtype, is_cav]; last_us
         # of the vehicles in the current snapshot is set when read (_seen_rows)

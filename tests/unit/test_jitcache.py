@@ -217,3 +217,77 @@ def test_configure_never_raises(monkeypatch) -> None:
 
     monkeypatch.setattr(jc, "source_hash", broken)
     assert jc.configure() is None or jc._jit_disabled()
+
+
+def _try_lock(path: Path) -> bool:
+    """Whether an exclusive flock on ``path`` can be taken now (from another open file, so it
+    conflicts with a holder in this process as it would with another process)."""
+    import fcntl
+
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    finally:
+        os.close(fd)
+    return True
+
+
+def test_compile_lock_is_exclusive_while_held_and_released_after(tmp_path: Path) -> None:
+    env = {"NUMBA_CACHE_DIR": str(tmp_path)}
+    lock = tmp_path / jc.LOCK
+    with jc.compile_lock(env):
+        assert lock.exists()
+        assert not _try_lock(lock)
+    assert _try_lock(lock)
+    # released when the body raises too
+    try:
+        with jc.compile_lock(env):
+            raise RuntimeError("a failed setup")
+    except RuntimeError:
+        pass
+    assert _try_lock(lock)
+
+
+def test_compile_lock_is_a_no_op_where_it_cannot_or_need_not_lock(tmp_path: Path) -> None:
+    with jc.compile_lock({"NUMBA_CACHE_DIR": str(tmp_path), "NUMBA_DISABLE_JIT": "1"}):
+        pass
+    with jc.compile_lock({}):
+        pass
+    with jc.compile_lock({"NUMBA_CACHE_DIR": str(tmp_path / "missing" / "dir")}):
+        pass
+    assert not (tmp_path / jc.LOCK).exists()
+    assert not (tmp_path / "missing").exists()
+
+
+def test_a_run_loads_its_kernels_under_the_lock(monkeypatch) -> None:
+    """The radio's and the method's kernels are loaded (or compiled) while the run holds
+    the cache's lock, so two runs started together never compile into one cache at once."""
+    if jc._jit_disabled() or not os.environ.get("NUMBA_CACHE_DIR"):
+        import pytest
+
+        pytest.skip("no kernel cache in this configuration")
+    from sgcp_des import api
+    from sgcp_des.perception import warm as perception_warm
+    from sgcp_des.radio import physics
+    from sgcp_des.sim import Simulation
+
+    lock = Path(os.environ["NUMBA_CACHE_DIR"]) / jc.LOCK
+    held: list[tuple[str, bool]] = []
+
+    def spy(name: str, fn):
+        def wrapped(*args, **kwargs):
+            held.append((name, not _try_lock(lock)))
+            return fn(*args, **kwargs)
+        return wrapped
+
+    monkeypatch.setattr(physics, "warm_up", spy("physics", physics.warm_up))
+    monkeypatch.setattr(perception_warm, "warm_up", spy("perception", perception_warm.warm_up))
+    sim = Simulation(api.tiny_scene([[0.0, 0.0], [30.0, 0.0]], method="sgcp"))
+    try:
+        assert {name for name, _ in held} == {"physics", "perception"}
+        assert all(h for _, h in held), held
+        assert _try_lock(lock)  # released once the run is built
+    finally:
+        sim.close()
