@@ -894,16 +894,20 @@ class _PlanMemo:
     def same_inputs(self, others: np.ndarray, claimed: set[int],
                     current: scheduling.Schedule | None, links: LinkBudget) -> bool:
         """Whether a game with these inputs is the memoised one (bit for bit)."""
-        if (claimed != self.claimed or links.n_tbs != self.links.n_tbs
-                or links.fmt != self.links.fmt):
+        if claimed != self.claimed:
+            return False
+        # (the radio side answers an unchanged query with the same read-only budget)
+        same_links = links is self.links or (
+            links.n_tbs == self.links.n_tbs and links.fmt == self.links.fmt
+            and same_array(links.tb_bytes, self.links.tb_bytes)
+            and same_array(links.mcs, self.links.mcs))
+        if not same_links:
             return False
         if (current is None) != (self.current is None):
             return False
         if current is not None and current is not self.current and current != self.current:
             return False
-        return (others.tobytes() == self.others.tobytes()
-                and same_array(links.tb_bytes, self.links.tb_bytes)
-                and same_array(links.mcs, self.links.mcs))
+        return others.tobytes() == self.others.tobytes()
 
 
 def neighbour_of(msg: StatusBeacon, q: DensityQuantizer) -> Neighbour:

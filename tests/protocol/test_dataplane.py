@@ -474,3 +474,46 @@ def test_every_warm_up_runs_in_plain_python() -> None:
                          env=env, cwd=ROOT)
     assert res.returncode == 0, res.stderr[-2000:]
     assert res.stdout.strip().splitlines()[-1] == "ok"
+
+
+def test_planning_links_memo_answers_as_a_fresh_query(sgcp_run, monkeypatch):
+    """The last budget per receiver is reused only for a byte-equal query (ids and SINR
+    estimates); any other query gets the budget the kernel gives afresh."""
+    sim, _, _ = sgcp_run
+    m, sl = sim.method, sim.sidelink
+    vids = sorted(int(v) for v in m.cavs)
+    assert len(vids) >= 3
+    W = 4
+    for rx in vids:
+        ids = np.array([rx, *[v for v in vids if v != rx]], dtype=np.int64)
+        first = m.planning_links(rx, ids, W)
+        assert not first.mcs.flags.writeable and not first.tb_bytes.flags.writeable
+        assert m.planning_links(rx, ids.copy(), W) is first  # same query: same budget
+        m._links_memo.clear()
+        fresh = m.planning_links(rx, ids, W)
+        assert fresh is not first
+        assert np.array_equal(fresh.mcs, first.mcs)
+        assert np.array_equal(fresh.tb_bytes, first.tb_bytes)
+        assert (fresh.n_tbs, fresh.fmt) == (first.n_tbs, first.fmt)
+        # another member order, or another width: not the memoised query
+        other = m.planning_links(rx, ids[::-1].copy(), W)
+        assert other is not fresh
+        assert np.array_equal(other.tb_bytes, fresh.tb_bytes[::-1])
+        assert m.planning_links(rx, ids, W - 1).tb_bytes.shape == (len(ids), W)
+    # an estimate that changed between two queries (e.g. a member's TB decoded in between)
+    rx = vids[0]
+    ids = np.array(vids, dtype=np.int64)
+    before = m.planning_links(rx, ids, W)
+    true_many = sl.link_sinr_db_many
+    monkeypatch.setattr(sl, "link_sinr_db_many",
+                        lambda srcs, dst, w: true_many(srcs, dst, w) - 12.0)
+    after = m.planning_links(rx, ids, W)
+    monkeypatch.undo()
+    assert after is not before
+    assert after.tb_bytes[1:].sum() < before.tb_bytes[1:].sum()  # 12 dB less: fewer bytes
+    m._links_memo.clear()
+    monkeypatch.setattr(sl, "link_sinr_db_many",
+                        lambda srcs, dst, w: true_many(srcs, dst, w) - 12.0)
+    again = m.planning_links(rx, ids, W)
+    assert np.array_equal(again.mcs, after.mcs) and np.array_equal(again.tb_bytes,
+                                                                   after.tb_bytes)

@@ -142,6 +142,8 @@ class CooperativeMethod(Method):
         self._fusion_ms: list[float] = []
         #: link adaptation tables per grant width (:meth:`_la_tables`)
         self._la_cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        #: per receiver: the key of its last planning_links query and the budget answered
+        self._links_memo: dict[int, tuple[tuple[int, bytes, bytes], dataplane.LinkBudget]] = {}
 
     # ------------------------------------------------------------------ vehicles
 
@@ -455,13 +457,26 @@ class CooperativeMethod(Method):
         # Sidelink.link_mcs at a fixed width: link adaptation on this same SINR estimate,
         # every link and width in one query (the same floats as Sidelink.link_sinr_db each)
         # and one compiled pass (the same MCS and bytes as Phy.la_mcs / tb_bytes each)
-        thr, tb_table, margins = self._la_tables(W)
         srcs = np.asarray(ids, dtype=np.int64)
         sinrs = sl.link_sinr_db_many(srcs.tolist(), rx, W)  # NaN: node not on the sidelink
+        # the rest is a pure function of (W, srcs, sinrs) and the run's PHY tables: a leader
+        # asks again in every PDPG round, mostly with the same estimates (which can change
+        # between rounds: a decoded TB of a member updates its EWMA), so the last answer is
+        # kept per receiver, keyed on those bytes (a byte-equal key: the same kernel inputs)
+        key = (W, srcs.tobytes(), sinrs.tobytes())
+        hit = self._links_memo.get(int(rx))
+        if hit is not None and hit[0] == key:
+            return hit[1]
+        thr, tb_table, margins = self._la_tables(W)
         top = min(int(self.sc.phy.unicast_mcs_max), int(phy.max_mcs))
         mcs, tb = dataplane.planned_links(sinrs, margins, srcs == rx, thr, tb_table, top,
                                           int(self.sc.phy.la_default_mcs))
-        return self.link_budget(mcs, tb)
+        # the budget is shared by the callers of equal queries: nobody may write it
+        mcs.flags.writeable = False
+        tb.flags.writeable = False
+        out = self.link_budget(mcs, tb)
+        self._links_memo[int(rx)] = (key, out)
+        return out
 
     def _la_tables(self, max_width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The link-adaptation tables of this run's PHY (:func:`dataplane.
