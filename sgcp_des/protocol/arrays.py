@@ -115,3 +115,44 @@ def _table_positions(u, v):
         else:
             out[k] = rank[(ix - ix0) * ny + (iy - iy0)]
     return out, True
+
+
+def values_at(keys: np.ndarray, vals: np.ndarray, queries: np.ndarray) -> np.ndarray:
+    """``vals`` of the sorted distinct int64 ``keys`` at each of ``queries`` (0.0 for a
+    query not among the keys): float64, the same as ``pos = np.minimum(np.searchsorted(keys,
+    queries), len(keys) - 1)``, ``out[keys[pos] == queries] = vals[pos]`` on zeros, in one
+    compiled pass (a CAV looks its own densities up every beacon and game) for int64 keys and
+    queries and float64 values; otherwise that numpy code."""
+    k, v, q = np.asarray(keys), np.asarray(vals), np.asarray(queries)
+    if (k.dtype == np.int64 and q.dtype == np.int64 and v.dtype == np.float64
+            and k.ndim == 1 and q.ndim == 1 and v.shape == k.shape):
+        res: np.ndarray = _values_at(k, v, q)
+        return res
+    out = np.zeros(len(q))
+    if len(k) == 0:
+        return out
+    pos = np.minimum(np.searchsorted(k, q), len(k) - 1)
+    hit = k[pos] == q
+    out[hit] = v[pos[hit]]
+    return out
+
+
+@njit(cache=True)
+def _values_at(keys, vals, queries):
+    """:func:`values_at` by a binary search per query (``searchsorted``'s side ``left``)."""
+    n = keys.size
+    out = np.zeros(queries.size)
+    if n == 0:
+        return out
+    for i in range(queries.size):
+        x = queries[i]
+        lo, hi = 0, n
+        while lo < hi:
+            mid = (lo + hi) >> 1
+            if keys[mid] < x:
+                lo = mid + 1
+            else:
+                hi = mid
+        if lo < n and keys[lo] == x:
+            out[i] = vals[lo]
+    return out

@@ -19,6 +19,7 @@ def warm_up() -> None:
     members = np.array([1], dtype=np.int64)
     arrays.sorted_unique(np.arange(arrays.TABLE_MIN_SIZE, dtype=np.int64))
     arrays.positions(cells, np.arange(arrays.TABLE_MIN_SIZE, dtype=np.int64))
+    arrays.values_at(cells, rho[0].copy(), members)
     coalition_kernels.join_terms(0, members, np.array([0, 1], dtype=np.int64), rho, mask,
                                  mask, 1.0, 0.7)
     coalition_kernels.beta_counts(np.array([7, 8, 9], dtype=np.int64), cells, mask, members)

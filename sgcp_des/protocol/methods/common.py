@@ -40,6 +40,7 @@ from ...radio.types import BROADCAST, Packet
 from ...units import ms_to_us
 from .. import dataplane
 from .. import warm as protocol_warm
+from ..arrays import values_at
 from ..messages import Detections as DetectionsMsg
 from ..messages import Encoding, PointCloudSegment, seal
 from ..ratios import deadline_ratios
@@ -74,13 +75,7 @@ class CavFrame:
 
     def rho_of(self, cells: np.ndarray) -> np.ndarray:
         """Own density rho_i,g of ``cells`` (0 where no point), points/m^2."""
-        out = np.zeros(len(cells))
-        if len(self.cells) == 0:
-            return out
-        pos = np.minimum(np.searchsorted(self.cells, cells), len(self.cells) - 1)
-        hit = self.cells[pos] == cells
-        out[hit] = self.rho[pos[hit]]
-        return out
+        return values_at(self.cells, self.rho, cells)
 
 
 @dataclass
