@@ -500,6 +500,10 @@ def test_planning_links_memo_answers_as_a_fresh_query(sgcp_run, monkeypatch):
         assert other is not fresh
         assert np.array_equal(other.tb_bytes, fresh.tb_bytes[::-1])
         assert m.planning_links(rx, ids, W - 1).tb_bytes.shape == (len(ids), W)
+        # no members: only the width tells two queries apart (the SINR bytes are empty)
+        none = np.zeros(0, dtype=np.int64)
+        assert m.planning_links(rx, none, W).tb_bytes.shape == (0, W + 1)
+        assert m.planning_links(rx, none, W - 1).tb_bytes.shape == (0, W)
     # an estimate that changed between two queries (e.g. a member's TB decoded in between)
     rx = vids[0]
     ids = np.array(vids, dtype=np.int64)

@@ -51,6 +51,7 @@ def test_memo_compares_every_round_varying_input():
     cur = Schedule(0, {1: np.array([True, False])}, {1: 2})
     others = np.array([0.0, 1.5])
     m = _PlanMemo(others, {3}, cur, links, Schedule.empty(0))
+    assert m.same_inputs(others, {3}, cur, links)  # the very budget the memo holds
     same_cur = Schedule(0, {1: np.array([True, False])}, {1: 2})
     assert m.same_inputs(others.copy(), {3}, same_cur, LinkBudget(tb.copy(), links.mcs.copy(),
                                                                  4, fmt))
