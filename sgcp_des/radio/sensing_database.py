@@ -40,6 +40,10 @@ CBR_WINDOW_MS = 100.0  # TS 38.215 5.1.30: SL CBR measured over [n-100 ms, n-1]
 #: SCI format 1-A indicates at most two further resources of a TB (sl-MaxNumPerReserve 3)
 MAX_ANNOUNCED = 2
 _LOG_MIN = 256  # initial log length, entries
+#: a growth forecasts the log's length from the slots recorded so far once they span at
+#: least 1/16 of the sensing window (SensingDatabase._forecast)
+_FORECAST_MIN = 16
+_FORECAST_MARGIN = (3, 2)  # x 1.5, as an integer ratio
 _TB_FIELDS = attrgetter(*TB_FIELDS)
 
 
@@ -171,6 +175,7 @@ class SensingDatabase:
         self._unsorted = False
         self._calls = 0  # recording calls so far (the log's call column)
         self._last_slot = -(2**62)  # latest slot recorded
+        self._first_slot = 2**62  # earliest slot recorded (the log's growth forecast)
         #: the longest P_rsvp_RX (slots) any logged SCI announced (0: none); the selection
         #: skips the entries sensed before ``n - rri_max`` (they cannot reach its window)
         self.rri_max = 0
@@ -316,7 +321,8 @@ class SensingDatabase:
 
     def _compact(self, room: int) -> None:
         """Drop the entries that left the log, restore slot order, and make room for
-        ``room`` more entries (doubling the length while more than half is in use). When the
+        ``room`` more entries (doubling the length while more than half is in use; a growth
+        takes at least the length :meth:`_forecast` gives). When the
         length stays and the kept entries are in order (the usual case) they move down in
         place: no second log is allocated. The RSRP table holds ``-inf`` in every entry from
         the ones in use on (:func:`~sgcp_des.radio.sensing_kernels.log_tbs` writes only the
@@ -328,7 +334,10 @@ class SensingDatabase:
         in_order = bool(np.all(order[1:] > order[:-1]))
         keep = keep[order]
         size = self._e_int.shape[0]
-        while keep.size + room > size // 2:
+        need = keep.size + room
+        if need > size // 2:  # a growth: sized for the window the log is filling
+            need = max(need, self._forecast(keep.size) + room)
+        while need > size // 2:
             size *= 2
         new_of = np.full(n, -1, dtype=np.int64)
         new_of[keep] = np.arange(keep.size)
@@ -357,6 +366,25 @@ class SensingDatabase:
         self._ann = np.sort(new_of[self._ann])
         self._n_e = int(keep.size)
         self._unsorted = False
+
+    def _forecast(self, kept: int) -> int:
+        """Entries the log will hold once it spans a whole sensing window: ``kept``
+        entries of the ``span`` slots recorded so far, scaled to the window's ``W`` slots
+        and by ``_FORECAST_MARGIN`` (the rate still rises while the radios start: at 1000
+        vehicles 3.5 TBs per slot over the first 290 slots, 5 over the first window), while
+        the recording has not yet spanned the window (and spans at least ``W /
+        _FORECAST_MIN`` slots, so that the rate is not one of a few slots); 0 otherwise.
+        A growth takes the log to that length at once instead of doubling through the
+        lengths between: each growth copies the log into a fresh table, and on this VM
+        the first touch of fresh memory costs ~4 ns/byte (at 1000 vehicles the growths to
+        4096 and 16384 entries, tables of 16 and 64 MB, took 0.09 and 0.35 s, the one to
+        32768 entries 0.6 s). A wrong forecast costs memory or a later growth, never a
+        different answer: which entries the log holds does not depend on its length."""
+        W = self.window_slots
+        span = self._last_slot - self._first_slot + 1
+        if span >= W or span * _FORECAST_MIN < W:
+            return 0
+        return -(-kept * W * _FORECAST_MARGIN[0] // (span * _FORECAST_MARGIN[1]))
 
     def _sort(self) -> None:
         """Restore slot order (only after slots were recorded out of order)."""
@@ -448,6 +476,8 @@ class SensingDatabase:
             self._unsorted = True
         if s1 > self._last_slot:
             self._last_slot = s1
+        if s0 < self._first_slot:
+            self._first_slot = s0
         n = len(tbs)
         # one row per TB (sensing_kernels.TB_FIELDS), read attribute by attribute in C
         if fields is None:
