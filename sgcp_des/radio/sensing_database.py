@@ -44,6 +44,11 @@ _LOG_MIN = 256  # initial log length, entries
 #: least 1/16 of the sensing window (SensingDatabase._forecast)
 _FORECAST_MIN = 16
 _FORECAST_MARGIN = (3, 2)  # x 1.5, as an integer ratio
+#: a forecast growth takes the log at most this many times the length doubling gives:
+#: the forecast extrapolates up to 16 x 1.5 the entries kept, and a burst the rest of the
+#: window does not repeat would otherwise reserve up to 32 x the doubling's length (the
+#: RSRP table is rows x length float32: 134 MB at 1024 radios and 32768 entries)
+_FORECAST_CAP = 8
 _TB_FIELDS = attrgetter(*TB_FIELDS)
 
 
@@ -322,7 +327,8 @@ class SensingDatabase:
     def _compact(self, room: int) -> None:
         """Drop the entries that left the log, restore slot order, and make room for
         ``room`` more entries (doubling the length while more than half is in use; a growth
-        takes at least the length :meth:`_forecast` gives). When the
+        takes at least the length :meth:`_forecast` gives, up to ``_FORECAST_CAP`` times the
+        doubled length). When the
         length stays and the kept entries are in order (the usual case) they move down in
         place: no second log is allocated. The RSRP table holds ``-inf`` in every entry from
         the ones in use on (:func:`~sgcp_des.radio.sensing_kernels.log_tbs` writes only the
@@ -334,11 +340,12 @@ class SensingDatabase:
         in_order = bool(np.all(order[1:] > order[:-1]))
         keep = keep[order]
         size = self._e_int.shape[0]
-        need = keep.size + room
-        if need > size // 2:  # a growth: sized for the window the log is filling
-            need = max(need, self._forecast(keep.size) + room)
-        while need > size // 2:
+        while keep.size + room > size // 2:
             size *= 2
+        if size > self._e_int.shape[0]:  # a growth: sized for the window the log is filling
+            need, most = self._forecast(keep.size) + room, size * _FORECAST_CAP
+            while need > size // 2 and size < most:
+                size *= 2
         new_of = np.full(n, -1, dtype=np.int64)
         new_of[keep] = np.arange(keep.size)
         k = keep.size
@@ -378,8 +385,9 @@ class SensingDatabase:
         lengths between: each growth copies the log into a fresh table, and on this VM
         the first touch of fresh memory costs ~4 ns/byte (at 1000 vehicles the growths to
         4096 and 16384 entries, tables of 16 and 64 MB, took 0.09 and 0.35 s, the one to
-        32768 entries 0.6 s). A wrong forecast costs memory or a later growth, never a
-        different answer: which entries the log holds does not depend on its length."""
+        32768 entries 0.6 s). A wrong forecast costs memory (``_compact`` caps it) or a
+        later growth, never a different answer: which entries the log holds does not
+        depend on its length."""
         W = self.window_slots
         span = self._last_slot - self._first_slot + 1
         if span >= W or span * _FORECAST_MIN < W:
