@@ -108,7 +108,8 @@ class SensingDatabase:
     plus ``capacity x (max(W, a_CR) x 9 + 100 ms x K x 4)`` bytes for the rings and 64 bytes
     per own-ring row for the rows that marked it (64 radios, 2200 slots, 10 subchannels, one
     TB per slot: about 3.6 MB; the log's length doubles while more than half of it is in
-    use).
+    use, and before it spans a window a growth can take it to the length the window is
+    forecast to need, at most ``_FORECAST_CAP`` times the doubled length).
     """
 
     def __init__(self, scenario: Scenario, phy: object, capacity: int = 64) -> None:
