@@ -140,17 +140,26 @@ def block_broadcasts(slots, slot_us, tb0, bounds, pair_tb, rx, ok, cause, per_tb
     the rows appended for it. A pair received sets the radio's delivery time if it has none;
     a pair lost of a traced message records its cause. Returns the rows appended. First the
     pool rows waiting for their traced destinations get them (:func:`copy_dests` of
-    ``dests``, ``todo``, ``n_todo``)."""
+    ``dests``, ``todo``, ``n_todo``).
+
+    An untraced message's pool row holds no loss causes and no destinations (no path writes
+    them), so when it is final its row is only reset (no rows): the pairs of its final TB
+    are skipped, since nothing reads the delivery times they would set before that reset
+    (a summary run's every TB, a traced run's warm-up)."""
     copy_dests(d_pool, dests, todo, n_todo)
     rows = per_tb[0]
     flags = per_tb[1]
     k = pos
     for b in range(slots.size):
         t_end = float((slots[b] + 1) * slot_us)
-        for j in range(bounds[b], bounds[b + 1]):
+        j, end = bounds[b], bounds[b + 1]
+        while j < end:
             i = pair_tb[j]
             row = rows[i]
-            if row < 0:
+            if row < 0 or (flags[i] & (TRACED | FINAL)) == FINAL:
+                j += 1  # the TB's run of pairs (pairs are TB-major), at once
+                while j < end and pair_tb[j] == i:
+                    j += 1
                 continue
             r = rx[j]
             if ok[j]:
@@ -158,14 +167,21 @@ def block_broadcasts(slots, slot_us, tb0, bounds, pair_tb, rx, ok, cause, per_tb
                     t_pool[row, r] = t_end
             elif flags[i] & TRACED:
                 f_pool[row, r] = cause[j]
+            j += 1
         for i in range(tb0[b], tb0[b + 1]):
             per_tb[2, i] = 0
             row = rows[i]
-            if flags[i] & FINAL and row >= 0:
+            if not flags[i] & FINAL or row < 0:
+                continue
+            if flags[i] & TRACED:
                 c = take_rows(t_pool[row], f_pool[row], d_pool[row], node_of, out_dst, out_t,
                               out_fail, k)
                 per_tb[2, i] = c
                 k += c
+            else:  # as take_rows of a row without destinations
+                t_pool[row, :] = np.nan
+                f_pool[row, :] = -1
+                d_pool[row, :] = False
     return k - pos
 
 

@@ -29,9 +29,10 @@ from sgcp_des.trace import ColumnBuffer, Table, TransmissionRecord
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _random_block(rng: np.random.Generator, n_slots: int, width: int):
+def _random_block(rng: np.random.Generator, n_slots: int, width: int, p_traced: float = 0.7):
     """A block of single-segment broadcast TBs: per slot 1-4 TBs, each with the pairs of a
-    random subset of receivers (TB-major), distinct pool rows, random flags."""
+    random subset of receivers (TB-major), distinct pool rows, random flags (``p_traced``:
+    the share of traced messages)."""
     tb0 = [0]
     pair_tb, rx = [], []
     for _ in range(n_slots):
@@ -44,7 +45,7 @@ def _random_block(rng: np.random.Generator, n_slots: int, width: int):
     n = tb0[-1]
     per_tb = np.zeros((3, n), dtype=np.int64)
     per_tb[0] = rng.permutation(n)
-    per_tb[1] = np.where(rng.random(n) < 0.7, TRACED, 0) | np.where(rng.random(n) < 0.6,
+    per_tb[1] = np.where(rng.random(n) < p_traced, TRACED, 0) | np.where(rng.random(n) < 0.6,
                                                                     FINAL, 0)
     # one message's TBs in two slots of the block (a blind copy): the later TB takes the
     # earlier one's row and flags, and only the later one can be final
@@ -65,24 +66,39 @@ def _random_block(rng: np.random.Generator, n_slots: int, width: int):
             rng.integers(1, 6, p).astype(np.int8))
 
 
-def _pools(rng: np.random.Generator, n: int, width: int):
-    t = np.full((n, width), np.nan)
+def _pools(rng: np.random.Generator, n: int, width: int, traced: np.ndarray):
+    """Pool rows as earlier TBs left them: some delivery times; loss causes and traced
+    destinations in the rows ``traced`` only (as the MAC keeps them: an untraced message's
+    row has neither)."""
+    t = np.where(rng.random((n, width)) < 0.3, rng.uniform(0, 1e5, (n, width)), np.nan)
     f = np.full((n, width), -1, dtype=np.int16)
-    d = rng.random((n, width)) < 0.5
+    d = np.zeros((n, width), dtype=bool)
+    f[traced] = np.where(rng.random((traced.size, width)) < 0.3,
+                         rng.integers(0, 6, (traced.size, width)), -1)
+    d[traced] = rng.random((traced.size, width)) < 0.5
     return t, f, d
 
 
-@settings(max_examples=40, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), n_slots=st.integers(1, 6), width=st.integers(1, 9))
-def test_block_broadcasts_is_the_per_tb_path_slot_by_slot(seed, n_slots, width):
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n_slots=st.integers(1, 6), width=st.integers(1, 9),
+       p_traced=st.sampled_from([0.0, 0.7, 1.0]), shuffled=st.booleans())
+def test_block_broadcasts_is_the_per_tb_path_slot_by_slot(seed, n_slots, width, p_traced,
+                                                          shuffled):
+    """``shuffled``: each slot's pairs out of TB order (a slot's own outcome may list them
+    so); ``p_traced`` 0: a summary run's (or a warm-up's) blocks, no message traced."""
     rng = np.random.default_rng(seed)
-    tb0, per_tb, pair_tb, rx, ok, cause = _random_block(rng, n_slots, width)
+    tb0, per_tb, pair_tb, rx, ok, cause = _random_block(rng, n_slots, width, p_traced)
     slots = np.sort(rng.choice(1000, n_slots, replace=False)).astype(np.int64)
     slot_us = 500
     n = int(tb0[-1])
     node_of = rng.permutation(50)[:width].astype(np.int64)
     bounds = np.searchsorted(pair_tb, tb0).astype(np.int64)
-    pools_a = _pools(np.random.default_rng(seed + 1), n, width)
+    if shuffled:
+        order = np.concatenate([bounds[b] + rng.permutation(bounds[b + 1] - bounds[b])
+                                for b in range(n_slots)]).astype(np.int64)
+        pair_tb, rx, ok, cause = pair_tb[order], rx[order], ok[order], cause[order]
+    traced_rows = np.unique(per_tb[0][(per_tb[0] >= 0) & ((per_tb[1] & TRACED) > 0)])
+    pools_a = _pools(np.random.default_rng(seed + 1), n, width, traced_rows)
     pools_b = tuple(a.copy() for a in pools_a)
     out_a = (np.zeros(n * width, dtype=np.int64), np.zeros(n * width),
              np.zeros(n * width, dtype=np.int16))
@@ -90,10 +106,11 @@ def test_block_broadcasts_is_the_per_tb_path_slot_by_slot(seed, n_slots, width):
     per_a, per_b = per_tb.copy(), per_tb.copy()
     # pool rows waiting for their traced destinations: rows of a (source x radio) matrix
     # narrower than the pool, copied first (a row may wait twice: the later copy wins)
+    # (only traced messages wait for destinations)
     dests = rng.random((4, max(width - 1, 1))) < 0.5
-    k_todo = int(rng.integers(0, 2 * n + 1))
+    k_todo = int(rng.integers(0, 2 * n + 1)) if traced_rows.size else 0
     todo = np.zeros((2, k_todo + 3), dtype=np.int64)
-    todo[0, :k_todo] = rng.integers(0, n, k_todo)
+    todo[0, :k_todo] = rng.choice(traced_rows, k_todo) if k_todo else 0
     todo[1, :k_todo] = rng.integers(0, 4, k_todo)
     todo[:, k_todo:] = -7  # beyond the count: never read
     k_a = block_broadcasts(slots, slot_us, tb0, bounds, pair_tb, rx, ok, cause, per_a,
