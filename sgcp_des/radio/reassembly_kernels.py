@@ -145,7 +145,7 @@ def block_broadcasts(slots, slot_us, tb0, bounds, pair_tb, rx, ok, cause, per_tb
     An untraced message's pool row holds no loss causes and no destinations (no path writes
     them), so when it is final its row is only reset (no rows): the pairs of its final TB
     are skipped, since nothing reads the delivery times they would set before that reset
-    (a summary run's every TB, a traced run's warm-up)."""
+    (every message of a summary run, and a traced run's warm-up messages)."""
     copy_dests(d_pool, dests, todo, n_todo)
     rows = per_tb[0]
     flags = per_tb[1]
@@ -157,7 +157,9 @@ def block_broadcasts(slots, slot_us, tb0, bounds, pair_tb, rx, ok, cause, per_tb
             i = pair_tb[j]
             row = rows[i]
             if row < 0 or (flags[i] & (TRACED | FINAL)) == FINAL:
-                j += 1  # the TB's run of pairs (pairs are TB-major), at once
+                # the TB's run of pairs at once (pairs of a slot's own outcome may be out of
+                # TB order: a later run of the TB's is skipped when it comes)
+                j += 1
                 while j < end and pair_tb[j] == i:
                     j += 1
                 continue
