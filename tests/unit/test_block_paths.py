@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from sgcp_des.config import load_scenario
 from sgcp_des.radio import mac as mac_module
 from sgcp_des.radio import medium as medium_module
-from sgcp_des.radio import physics, trace_kernels
+from sgcp_des.radio import physics, reassembly, trace_kernels
 from sgcp_des.radio.reassembly_kernels import (
     FINAL,
     TRACED,
@@ -286,6 +286,38 @@ def test_run_with_block_listener_equals_slot_listener(monkeypatch):
     for name in block:
         assert block[name].equals(slot[name]), name
     assert len(block["messages"]) > 0 and len(block["receptions"]) > 0
+
+
+def test_untraced_pool_rows_hold_no_causes_or_destinations(monkeypatch):
+    """What :func:`block_broadcasts` relies on to skip an untraced message's final TB: in a
+    run with a warm-up (untraced messages, then traced ones), whenever the pass runs, the
+    pool row of every untraced TB holds no loss cause and no traced destination and does not
+    wait for destinations."""
+    real = reassembly.block_broadcasts
+    seen = {"untraced": 0, "untraced_finals": 0, "traced_finals": 0}
+
+    def checked(*args):
+        tb0, per_tb, f_pool, d_pool, todo, n_todo = (args[2], args[8], args[10], args[11],
+                                                     args[18], args[19])
+        n = int(tb0[-1])
+        rows, flags = per_tb[0, :n], per_tb[1, :n]
+        live = rows >= 0
+        untraced = rows[live & ((flags & TRACED) == 0)]
+        assert (f_pool[untraced] == -1).all()
+        assert not d_pool[untraced].any()
+        assert not np.isin(todo[0, :n_todo], untraced).any()
+        final = flags[live] & (TRACED | FINAL)
+        seen["untraced"] += int((final == 0).sum())
+        seen["untraced_finals"] += int((final == FINAL).sum())
+        seen["traced_finals"] += int((final == (TRACED | FINAL)).sum())
+        return real(*args)
+
+    monkeypatch.setattr(reassembly, "block_broadcasts", checked)
+    frames = _run_frames({"mobility.road_length_m": 600.0, "mobility.density_per_km": 100.0,
+                          "sim.duration_s": 0.6, "sim.warmup_s": 0.2,
+                          "sim.trace_level": "full", "mac.blind_retx": 1})
+    assert min(seen.values()) > 0  # (blind copies: untraced TBs that are not final)
+    assert len(frames["messages"]) > 0
 
 
 def test_block_kernels_compile_at_setup():
