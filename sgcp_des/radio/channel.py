@@ -28,7 +28,7 @@ import numpy as np
 
 from ..config import ChannelConfig
 from ..rng import RngStreams
-from . import gain_kernels
+from . import gain_kernels, normal_draws
 from .gain_kernels import PARALLEL_MIN_PAIRS, evolve_shadowing, refresh_moved_pairs, refresh_row
 from .physics import thread_count
 
@@ -196,6 +196,9 @@ class GainModel:
         self.cfg = cfg
         self._rng = rng.get("shadowing")
         gain_kernels.warm_up()
+        normal_draws.warm_up()
+        #: the update's normal draws, reused (grown by doubling)
+        self._z_buf = np.zeros(0)
         #: numba's threads (NUMBA_NUM_THREADS): the refresh of many pairs spreads over them
         self._threads = thread_count()
         self.wrap_length_m = wrap_length_m
@@ -470,7 +473,7 @@ class GainModel:
             # pairs (i < j) with a moved endpoint: all but those of two unmoved radios
             still = int(np.count_nonzero(ma == 0.0))
             n_draw = na * (na - 1) // 2 - still * (still - 1) // 2
-        z = self._rng.standard_normal(n_draw) if n_draw else np.zeros(0)
+        z = self._normals(n_draw)
         if self._compiled_refresh():
             self._refresh_moved(alive, ma, z, sigma, n_draw > 0)
             return
@@ -479,6 +482,16 @@ class GainModel:
                              float(self.cfg.shadowing_decorr_m))
         moved = np.unique(idx)
         self._refresh(moved, alive)
+
+    def _normals(self, n: int) -> np.ndarray:
+        """The next ``n`` standard normals of the shadowing stream (those of
+        ``standard_normal(n)``, :func:`~sgcp_des.radio.normal_draws.standard_normal_into`), in
+        a buffer the next call overwrites."""
+        if n > self._z_buf.size:
+            self._z_buf = np.empty(max(n, 2 * self._z_buf.size))
+        z = self._z_buf[:n]
+        normal_draws.standard_normal_into(self._rng, z)
+        return z
 
     def _compiled_refresh(self) -> bool:
         """Whether :meth:`update` refreshes through the compiled one-pass kernel (path loss a
