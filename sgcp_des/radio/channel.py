@@ -272,7 +272,13 @@ class GainModel:
 
     @property
     def shadowing_db(self) -> np.ndarray:
-        """(cap, cap) symmetric shadowing ``S_ij``, dB (0 where undefined)."""
+        """(cap, cap) symmetric shadowing ``S_ij``, dB (0 where undefined).
+
+        The compiled refresh keeps ``S`` current on the upper triangle only (``[i, j]``,
+        ``i < j``: the one it reads); the lower one is mirrored from it here, when read."""
+        if self._compiled_refresh():
+            low = np.tril_indices(self._cap, -1)
+            self._shadow[low] = self._shadow.T[low]
         return self._shadow
 
     @property

@@ -30,7 +30,7 @@ def evolve_shadowing(alive, move, shadow, normals, sigma, decorr_m):
     # the row inputs (zeros of the capacity's size)
     none = np.zeros((0, 0))
     _moved_rows(0, alive.size, 0, alive, move, shadow, normals, sigma, decorr_m, True, False,
-                np.zeros((shadow.shape[0], 2)), np.zeros(shadow.shape[0]), 0.0, 0.0, 0.0, 1.0,
+                True, np.zeros((shadow.shape[0], 2)), np.zeros(shadow.shape[0]), 0.0, 0.0, 0.0, 1.0,
                 0.0, 0.0, none, none, none)
 
 
@@ -70,8 +70,10 @@ def refresh_moved_pairs(alive, move, pos, h, shadow, normals, sigma, decorr_m, e
                         gain_lin, threads=1):
     """One pass over every pair ``i < j`` of ``alive`` (ascending radio indices) with a
     moved endpoint (``move[i] + move[j] > 0`` m): the shadowing update of
-    :func:`evolve_shadowing` when ``evolve`` (same order, same draws ``normals``), then the
-    distance (m), mean gain (dB) and its linear value of a log-distance path loss
+    :func:`evolve_shadowing` when ``evolve`` (same order, same draws ``normals``; stored on
+    ``shadow[i, j]`` only, ``i < j`` by radio index: the lower triangle goes stale, see
+    :attr:`~sgcp_des.radio.channel.GainModel.shadowing_db`), then the distance (m), mean
+    gain (dB) and its linear value of a log-distance path loss
     ``PL = 32.4 + slope log10(max(d_3D, d_min)) + pl_fc_db`` (TR 38.901 UMi LOS: slope 21,
     TR 37.885 highway LOS: 20; ``pl_fc_db = 20 log10(f_c / GHz)``), ``G = -PL - S + G_tx +
     G_rx``, written to both ``[i, j]`` and ``[j, i]``. Pairs of two unmoved radios keep their
@@ -92,8 +94,8 @@ def refresh_moved_pairs(alive, move, pos, h, shadow, normals, sigma, decorr_m, e
                              g_rx_db, dist, gain, gain_lin)
     else:
         _moved_rows(0, alive.size, 0, alive, move, shadow, normals, sigma, decorr_m, evolve,
-                    True, pos, h, wrap_m, pl_slope, pl_fc_db, d_min_m, g_tx_db, g_rx_db, dist,
-                    gain, gain_lin)
+                    True, False, pos, h, wrap_m, pl_slope, pl_fc_db, d_min_m, g_tx_db, g_rx_db,
+                    dist, gain, gain_lin)
 
 
 @njit(cache=True)
@@ -135,7 +137,7 @@ def _moved_rows_parallel(bounds, q0, alive, move, shadow, normals, sigma, decorr
     """:func:`_moved_rows` of each range of :func:`_row_ranges` on a thread of its own."""
     for p in prange(q0.size):
         _moved_rows(bounds[p], bounds[p + 1], q0[p], alive, move, shadow, normals, sigma,
-                    decorr_m, evolve, True, pos, h, wrap_m, pl_slope, pl_fc_db, d_min_m,
+                    decorr_m, evolve, True, False, pos, h, wrap_m, pl_slope, pl_fc_db, d_min_m,
                     g_tx_db, g_rx_db, dist, gain, gain_lin)
 
 
@@ -194,15 +196,18 @@ def _row_values(xi, yi, hi, xr, yr, hr, s_row, wrap_m, inside, pl_slope, pl_fc_d
 
 @njit(cache=True, error_model="numpy")
 def _moved_rows(i_lo, i_hi, q, alive, move, shadow, normals, sigma, decorr_m, evolve,
-                refresh, pos, h, wrap_m, pl_slope, pl_fc_db, d_min_m, g_tx_db, g_rx_db, dist,
-                gain, gain_lin):
+                refresh, mirror, pos, h, wrap_m, pl_slope, pl_fc_db, d_min_m, g_tx_db, g_rx_db,
+                dist, gain, gain_lin):
     """The pair loop of :func:`evolve_shadowing` and :func:`refresh_moved_pairs` over the
     rows ``i`` in ``[i_lo, i_hi)``, the first moved pair taking draw ``normals[q]``.
 
     Each row goes in three loops over ``j > i``: the stored shadowing gathered into a
     contiguous row, the arithmetic over it and the radios' inputs gathered by rank (no
     branch, no call, no draw counter: the loops vectorise; ``error_model="numpy"`` drops
-    the zero-divisor test), then the stores to ``[gi, gj]`` and ``[gj, gi]``. A row whose
+    the zero-divisor test), then the stores to ``[gi, gj]`` and ``[gj, gi]`` (the
+    shadowing's to ``[gj, gi]`` only if ``mirror``: only the numpy path's block refresh reads
+    the lower triangle, and the store, a cache line per pair, is about 15 % of the pass at
+    1000 radios). A row whose
     radio moved has every pair moved, its draws in order; in a row of a radio standing
     still, pair ``j`` takes the draw after the moved radios between, and a pair of two
     unmoved radios keeps its shadowing (selected, not branched) and gets its distance and
@@ -248,7 +253,9 @@ def _moved_rows(i_lo, i_hi, q, alive, move, shadow, normals, sigma, decorr_m, ev
             for k in range(m):
                 gj = rank[k]
                 shadow_i[gj] = s_row[k]
-                shadow[gj, gi] = s_row[k]
+            if mirror:
+                for k in range(m):
+                    shadow[rank[k], gi] = s_row[k]
         if refresh:
             dist_i, gain_i, lin_i = dist[gi], gain[gi], gain_lin[gi]
             for k in range(m):
