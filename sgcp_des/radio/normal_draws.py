@@ -12,7 +12,9 @@ and the ziggurat's fast path are inlined in one loop, the sign applied by a mult
 numpy. The ziggurat tables are numpy's (numba carries a copy for its own ``Generator``
 support, whose draws also equal numpy's).
 
-With ``NUMBA_DISABLE_JIT=1``, or a bit generator other than PCG64, numpy draws them."""
+With ``NUMBA_DISABLE_JIT=1``, a bit generator other than PCG64, an ``out`` other than a
+contiguous 1-D float64 array, or without numba's tables (a private module,
+``numba.np.random._constants``, that a numba release may move), numpy draws them."""
 
 from __future__ import annotations
 
@@ -21,18 +23,30 @@ import numpy as np
 from llvmlite import ir  # type: ignore[import-untyped]
 from numba import njit, types
 from numba.extending import intrinsic
-from numba.np.random import _constants as _zig
+
+try:  # numba's private copy of numpy's ziggurat tables: numpy's own draws if it is gone
+    from numba.np.random import _constants as _zig
+
+    _TABLES = all(len(getattr(_zig, t)) == 256 for t in ("ki_double", "wi_double", "fi_double"))
+except (ImportError, AttributeError):
+    _zig = None  # type: ignore[assignment]
+    _TABLES = False
 
 #: PCG64's 128-bit LCG multiplier (numpy's ``PCG_DEFAULT_MULTIPLIER_HIGH`` / ``_LOW``)
 _MUL_HI = np.uint64(2549297995355413924)
 _MUL_LO = np.uint64(4865540595714422341)
 #: numpy's ziggurat tables for doubles (256 layers); ``ki`` as int64 (all below 2^52), so
-#: the 52-bit sample converts to a double in one instruction
-_KI = np.asarray(_zig.ki_double, dtype=np.uint64).astype(np.int64)
-_WI = np.asarray(_zig.wi_double, dtype=np.float64)
-_FI = np.asarray(_zig.fi_double, dtype=np.float64)
-_NOR_R = float(_zig.ziggurat_nor_r)
-_NOR_INV_R = float(_zig.ziggurat_nor_inv_r)
+#: the 52-bit sample converts to a double in one instruction (without numba's tables,
+#: placeholders: the kernels are then never called)
+if _TABLES:
+    _KI = np.asarray(_zig.ki_double, dtype=np.uint64).astype(np.int64)
+    _WI = np.asarray(_zig.wi_double, dtype=np.float64)
+    _FI = np.asarray(_zig.fi_double, dtype=np.float64)
+    _NOR_R = float(_zig.ziggurat_nor_r)
+    _NOR_INV_R = float(_zig.ziggurat_nor_inv_r)
+else:
+    _KI, _WI, _FI = np.zeros(256, dtype=np.int64), np.zeros(256), np.zeros(256)
+    _NOR_R = _NOR_INV_R = 0.0
 #: 2^-53: numpy's ``next_double`` is ``(next_uint64 >> 11) * 2^-53``
 _TWO_M53 = 1.0 / 9007199254740992.0
 _MASK64 = (1 << 64) - 1
@@ -126,16 +140,18 @@ def _fill(state, out):
     state[1] = lo
 
 
-def _jit() -> bool:
-    """Whether numba compiles (not ``NUMBA_DISABLE_JIT=1``)."""
-    return not getattr(numba.config, "DISABLE_JIT", False)
+def _compiled() -> bool:
+    """Whether the compiled draws are available: numba compiles (not ``NUMBA_DISABLE_JIT=1``)
+    and its ziggurat tables were found."""
+    return _TABLES and not getattr(numba.config, "DISABLE_JIT", False)
 
 
 def standard_normal_into(gen: np.random.Generator, out: np.ndarray) -> None:
     """Fill ``out`` (1-D float64, contiguous) with ``gen.standard_normal(out.size)``'s values,
     advancing ``gen`` as that call would (compiled for PCG64, numpy's call otherwise)."""
     bitgen = gen.bit_generator
-    if not _jit() or type(bitgen) is not np.random.PCG64 or out.size == 0:
+    if (not _compiled() or type(bitgen) is not np.random.PCG64 or out.size == 0
+            or out.dtype != np.float64 or out.ndim != 1 or not out.flags.c_contiguous):
         gen.standard_normal(out=out)
         return
     st = bitgen.state
@@ -149,5 +165,5 @@ def standard_normal_into(gen: np.random.Generator, out: np.ndarray) -> None:
 
 def warm_up() -> None:
     """Load (or compile) the kernel."""
-    if _jit():
+    if _compiled():
         _fill(np.array([0, 0, 0, 1], dtype=np.uint64), np.zeros(1))
