@@ -96,13 +96,15 @@ def test_reference_hashes(case: str) -> None:
 def test_each_kernel_compiles_once_at_setup() -> None:
     """The kernels are loaded for the argument types of a run while the world is built, so
     no compilation (or cache load) lands inside ``sim.run()``."""
-    from sgcp_des.radio import gain_kernels, physics, sensing_kernels
+    from sgcp_des.radio import gain_kernels, normal_draws, physics, sensing_kernels
 
     kernels = (physics.resolve_rows, sensing_kernels.log_tbs, sensing_kernels.record_block,
                sensing_kernels.select_mask, sensing_kernels.busy_rows,
                sensing_kernels.reservation_block, sensing_kernels.candidate_mask,
                sensing_kernels.unmonitored_rows, sensing_kernels.pick_row,
                gain_kernels.evolve_shadowing)
+    if normal_draws._compiled():  # the shadowing's normals (numpy's own without the tables)
+        kernels += (normal_draws._fill,)
     path, sets = CASES["highway-eesm-inband"]
     sim = Simulation(load_scenario(path, dict(sets, **{"sim.progress": False})))
     if not hasattr(physics.resolve_rows, "signatures"):
