@@ -599,13 +599,14 @@ def _pps_front(ms, key, rho, sens, cand, gains_all):
     False when a score is NaN."""
     nm = ms.size
     c = rho.shape[1]
-    row = np.zeros(c)  # one member's gains at a time (the scores' pass)
+    gains = np.zeros((nm, c))  # the members' gain rows
     scores = np.empty(nm)
     for j in range(nm):
         m = ms[j]
         for g in range(c):
-            row[g] = gains_all[m, g] if sens[m, g] & cand[g] & (rho[m, g] > 0) else 0.0
-        scores[j] = pairwise_sum(row, 0, c)
+            if sens[m, g] & cand[g] & (rho[m, g] > 0):
+                gains[j, g] = gains_all[m, g]
+        scores[j] = pairwise_sum(gains[j], 0, c)
         if np.isnan(scores[j]):
             return (False, np.zeros(0, dtype=np.int64), np.zeros((0, c)),
                     np.zeros((0, c), dtype=np.bool_))
@@ -626,10 +627,9 @@ def _pps_front(ms, key, rho, sens, cand, gains_all):
     rows = np.empty((k, c))
     masks = np.empty((k, c), dtype=np.bool_)
     for q in range(k):
-        m = ms[sel[q]]
-        order[q] = m
+        order[q] = ms[sel[q]]
         for g in range(c):
-            v = gains_all[m, g] if sens[m, g] & cand[g] & (rho[m, g] > 0) else 0.0
+            v = gains[sel[q], g]
             rows[q, g] = v
             masks[q, g] = v > 0.0
     return True, order, rows, masks
