@@ -206,7 +206,6 @@ class MessageRows:
                             [q.cycle for q in pk], [q.deadline_us for q in pk],
                             [_DROP_INDEX[d] if d else -1 for d in drop],
                             [codes_of.get(q.msg_type, -1) for q in pk]], dtype=np.int64)
-        per_msg = np.ascontiguousarray(per_col.T)  # (message, column), as the kernel reads
         counts = np.array(n, dtype=np.int64)
         rows = t.size
         if int(counts.sum()) != rows or dst.size != rows or fail.size != rows:
@@ -218,7 +217,7 @@ class MessageRows:
         late = np.empty(rows, dtype=bool)
         # drop_cause_index of every message at once (its reason, else the radio cause), in
         # one compiled pass
-        message_columns(per_msg, counts, t, fail, _RADIO_DROP, _DROP_INDEX["delivered"], lut,
+        message_columns(per_col[5:], counts, t, fail, _RADIO_DROP, _DROP_INDEX["delivered"], lut,
                         type_codes, codes, late)
         counts.flags.writeable = False  # shared by the six columns the table keeps
         msg_id, src, size, created, cycle, deadline = (Repeated(v, counts)

@@ -90,11 +90,9 @@ def message_columns(per_msg, counts, t, fail, radio_drop, delivered, lut, type_c
                     late):
     """The per-row columns of buffered messages in one pass (instead of a
     ``np.repeat`` per group of columns and a chain of ``where`` and gathers): message ``m``
-    has the next ``counts[m]`` rows, in order. ``per_msg[m]``: (msg_id, src, bytes,
-    t_created_us, cycle, deadline_us, MAC drop reason as an index into DROP_CAUSES (-1:
-    none), msg_type code; the first six the caller keeps per message, they are not repeated
-    here); row ``j`` gets ``type_codes[j]`` the type code (when ``type_codes`` is not
-    empty), ``codes[j]`` the
+    has the next ``counts[m]`` rows, in order. ``per_msg[:, m]``: (deadline_us, MAC drop
+    reason as an index into DROP_CAUSES (-1: none), msg_type code) (3, M); row ``j`` gets
+    ``type_codes[j]`` the type code (when ``type_codes`` is not empty), ``codes[j]`` the
     drop cause code ``lut[...]`` of :func:`~sgcp_des.radio.message_rows.drop_cause_index`
     (``delivered`` when ``t[j]`` (us) is finite, else the reason, else ``radio_drop`` of the
     radio cause ``fail[j]``, -1: its last entry) and ``late[j]``: ``t[j]`` finite and after
@@ -103,11 +101,11 @@ def message_columns(per_msg, counts, t, fail, radio_drop, delivered, lut, type_c
     with_types = type_codes.size > 0
     n_rd = radio_drop.size
     for m in range(counts.size):
-        reason = per_msg[m, 6]
-        deadline = per_msg[m, 5]
+        deadline = per_msg[0, m]
+        reason = per_msg[1, m]
         for _ in range(counts[m]):
             if with_types:
-                type_codes[j] = per_msg[m, 7]
+                type_codes[j] = per_msg[2, m]
             tj = t[j]
             if np.isfinite(tj):
                 codes[j] = lut[delivered]
@@ -212,5 +210,5 @@ def warm_up() -> None:
     copy_dests(d_pool, dests, todo, 1)
     # one message of one row, delivered at t=0.0: the body runs, every index in range
     i16 = np.zeros(1, dtype=np.int16)
-    message_columns(np.zeros((1, 8), dtype=np.int64), np.ones(1, dtype=np.int64), np.zeros(1),
+    message_columns(np.zeros((3, 1), dtype=np.int64), np.ones(1, dtype=np.int64), np.zeros(1),
                     i16, one, 0, i16.copy(), i16.copy(), i16.copy(), np.zeros(1, dtype=np.bool_))

@@ -47,8 +47,8 @@ def test_message_columns_are_the_repeats_and_drop_causes(seed, with_types):
     types = np.full(rows if with_types else 0, -7, dtype=np.int16)
     codes = np.full(rows, -7, dtype=np.int16)
     late = np.zeros(rows, dtype=bool)
-    message_columns(per_msg, counts, t, fail, _RADIO_DROP, _DROP_INDEX["delivered"], lut,
-                    types, codes, late)
+    message_columns(per_msg[:, 5:].T.copy(), counts, t, fail, _RADIO_DROP,
+                    _DROP_INDEX["delivered"], lut, types, codes, late)
     w_types, w_codes, w_late = _numpy_columns(per_msg, counts, t, fail, lut)
     np.testing.assert_array_equal(codes, w_codes)
     np.testing.assert_array_equal(late, w_late)
@@ -72,8 +72,8 @@ def test_message_columns_by_hand():
     lut = (100 + np.arange(len(DROP_CAUSES))).astype(np.int16)
     types, codes = np.zeros(5, dtype=np.int16), np.zeros(5, dtype=np.int16)
     late = np.ones(5, dtype=bool)
-    message_columns(per_msg, counts, t, fail, _RADIO_DROP, _DROP_INDEX["delivered"], lut,
-                    types, codes, late)
+    message_columns(per_msg[:, 5:].T.copy(), counts, t, fail, _RADIO_DROP,
+                    _DROP_INDEX["delivered"], lut, types, codes, late)
     want = [100 + DROP_CAUSES.index(c)
             for c in ("not_received", "not_received", "collision", "delivered", "delivered")]
     assert codes.tolist() == want
