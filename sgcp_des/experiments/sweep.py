@@ -43,7 +43,10 @@ scenario names, sweep into a new folder to recompute.
 Execution: by default ``workers`` (default: all cores) runs at a time on this machine, each
 driven by a thread of the sweep process (the work is in the run's own process, so no Dask
 scheduler is needed locally: no port is opened, no scratch folder written); ``workers=0`` runs
-them one after the other. ``scheduler`` submits the runs to an existing Dask cluster instead:
+them one after the other. Local runs share the cores: with N workers each run's compiled
+kernels get ``cores // N`` threads (``NUMBA_NUM_THREADS``, unless the caller's environment sets
+it), so parallel runs do not oversubscribe the machine; results do not depend on it.
+``scheduler`` submits the runs to an existing Dask cluster instead:
 its workers need this package installed and ``DIR`` on a shared file system whose locks work
 across hosts. A worker that dies mid-run takes its run process with it and Dask reschedules
 the run on another worker. The cluster must be trusted: it executes what it is sent and the
@@ -66,7 +69,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -370,6 +373,9 @@ class RunTask:
     params: Mapping[str, Any]
     out_dir: str
     timeout_s: float | None = None
+    #: threads of the run's compiled kernels (``NUMBA_NUM_THREADS`` of its process); None:
+    #: numba's default (every core)
+    threads: int | None = None
 
     def command(self, python: str = sys.executable) -> list[str]:
         """The ``sgcp-des run`` command line of this run (progress bar off)."""
@@ -564,6 +570,15 @@ def _stderr_tail(text: str | bytes | None) -> str:
     return "\n".join((text or "").splitlines()[-STDERR_TAIL_LINES:])
 
 
+def child_env(threads: int | None) -> dict[str, str] | None:
+    """The environment of a run process that may use ``threads`` numba threads: this
+    process's own with ``NUMBA_NUM_THREADS`` set, or None (inherit it as it is) when
+    ``threads`` is None or the caller has set ``NUMBA_NUM_THREADS`` itself."""
+    if threads is None or "NUMBA_NUM_THREADS" in os.environ:
+        return None
+    return {**os.environ, "NUMBA_NUM_THREADS": str(max(1, int(threads)))}
+
+
 def run_subprocess(task: RunTask, claim: Claim | None = None) -> None:
     """Execute one run as ``python -m sgcp_des run ...`` in a fresh process that leads its own
     process group, dies with the calling thread (:mod:`sgcp_des.experiments.procs`) and holds
@@ -576,7 +591,7 @@ def run_subprocess(task: RunTask, claim: Claim | None = None) -> None:
     proc = subprocess.Popen(procs.launch_command(cmd), stdin=subprocess.DEVNULL,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             start_new_session=True, pass_fds=fds,
-                            cwd=Path(task.scenario_path).parent)
+                            cwd=Path(task.scenario_path).parent, env=child_env(task.threads))
     if children is not None:
         children.add(proc)
     try:
@@ -940,8 +955,12 @@ def run_sweep(sweep_path: str | Path, out_dir: str | Path | None = None,
             elif workers == 0:
                 _run_serial(todo, run_fn, on_done)
             else:
-                _run_local(todo, run_fn, max(1, min(workers or os.cpu_count() or 1,
-                                                    len(todo))), on_done)
+                cores = os.cpu_count() or 1
+                n = max(1, min(workers or cores, len(todo)))
+                # each run's kernels on its share of the cores (parallel runs, not threads,
+                # are what a sweep spreads over the machine)
+                todo = [replace(t, threads=max(1, cores // n)) for t in todo]
+                _run_local(todo, run_fn, n, on_done)
         finally:
             bar.close()
             results = write_results()

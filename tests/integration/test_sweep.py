@@ -516,6 +516,35 @@ def test_local_parallel_sweep(tmp_path: Path) -> None:
     assert sorted(os.listdir(out)) == [outdir.MARKER, "results.parquet", "runs", "sweep.json"]
 
 
+def test_local_workers_share_the_cores(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """With N local workers each run gets ``cores // N`` numba threads (at least 1), passed as
+    ``NUMBA_NUM_THREADS`` unless the caller set it; serial runs keep numba's default."""
+    monkeypatch.setattr(os, "cpu_count", lambda: 8)
+    seen: dict[int, list[int | None]] = {}
+    for workers in (0, 2, 3, 16):
+        got: list[int | None] = []
+
+        def record(task: sweep.RunTask, claim: sweep.Claim | None = None,
+                   got: list[int | None] = got) -> None:
+            got.append(task.threads)
+            fake_run(task)
+
+        sweep.run_sweep(write_sweep(tmp_path, GRID), tmp_path / f"out{workers}",
+                        workers=workers, run_fn=record, progress=False)
+        seen[workers] = got
+    assert all(len(v) == 12 for v in seen.values())
+    assert set(seen[0]) == {None}
+    assert set(seen[2]) == {4} and set(seen[3]) == {2}
+    assert set(seen[16]) == {1}  # 12 runs: 12 workers, 8 // 12 -> at least one thread
+    monkeypatch.delenv("NUMBA_NUM_THREADS", raising=False)
+    env = sweep.child_env(4)
+    assert env is not None and env["NUMBA_NUM_THREADS"] == "4"
+    assert {k: v for k, v in env.items() if k != "NUMBA_NUM_THREADS"} == dict(os.environ)
+    assert sweep.child_env(None) is None
+    monkeypatch.setenv("NUMBA_NUM_THREADS", "1")
+    assert sweep.child_env(4) is None  # the caller's own setting wins
+
+
 def test_existing_scheduler_finishes_a_partial_sweep(tmp_path: Path) -> None:
     """``--scheduler ADDRESS``: an existing cluster (here a loopback LocalCluster) runs what
     a serial, interrupted invocation left."""
