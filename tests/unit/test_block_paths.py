@@ -288,6 +288,30 @@ def test_run_with_block_listener_equals_slot_listener(monkeypatch):
     assert len(block["messages"]) > 0 and len(block["receptions"]) > 0
 
 
+def test_callback_run_with_block_listener_equals_slot_listener(monkeypatch):
+    """With receive callbacks (the SGCP stack: unicast HARQ, urgent slots, so blocks of one
+    slot taken by :meth:`Reassembly.on_block`'s general path on the block's arrays) a run
+    gives the tables and metrics of one where the MAC takes the slots one by one
+    (``on_slot`` per slot, its own bounds and arrays)."""
+    from tests.perf.test_reference_hashes import CASES, run_hashes
+
+    seen = []
+    orig = reassembly.Reassembly.on_block
+
+    def on_block(self, block):
+        seen.append((int(block.slots.size), bool(self.receivers)))
+        return orig(self, block)
+
+    monkeypatch.setattr(reassembly.Reassembly, "on_block", on_block)
+    block = run_hashes(*CASES["sgcp-intersection"])
+    assert (1, True) in seen  # one-slot blocks with callbacks ran
+    monkeypatch.delattr(mac_module.Sidelink, "on_block")
+    n_block = len(seen)
+    slot = run_hashes(*CASES["sgcp-intersection"])
+    assert len(seen) == n_block  # (on_block not called)
+    assert slot == block
+
+
 def test_untraced_pool_rows_hold_no_causes_or_destinations(monkeypatch):
     """What :func:`block_broadcasts` relies on to skip an untraced message's final TB: in a
     run with a warm-up (untraced messages, then traced ones), whenever the pass runs, the

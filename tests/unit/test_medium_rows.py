@@ -201,5 +201,74 @@ def test_gathered_slots_and_bounds_are_the_blocks(monkeypatch):
     assert 1 in seen and max(seen) > 1  # both branches ran
 
 
+def _reference_row(tb, radio_of_node: dict, tx_types: dict, rx_types: dict) -> list[int]:
+    """The gather's row of one TB, column by column by name (physics.ROW_*)."""
+    from sgcp_des.radio.types import BROADCAST
+
+    row = [0] * physics.N_ROW
+    p = tb.packet
+    row[physics.ROW_TX] = tb.tx
+    row[physics.ROW_FIRST] = tb.subch_first
+    row[physics.ROW_COUNT] = tb.subch_count
+    row[physics.ROW_PRIO] = p.priority
+    row[physics.ROW_SLOT] = tb.slot
+    row[physics.ROW_RRI] = tb.rri_slots
+    row[physics.ROW_RESERVED] = int(tb.reserved_next)
+    row[physics.ROW_MCS] = tb.mcs
+    row[physics.ROW_DST] = (physics.DST_BROADCAST if p.dst == BROADCAST
+                            else radio_of_node.get(p.dst, -1))
+    row[physics.ROW_MSG] = p.msg_id
+    row[physics.ROW_BYTES] = tb.tb_bytes
+    row[physics.ROW_RETX] = tb.retx
+    row[physics.ROW_TX_TYPE] = tx_types.get(p.msg_type, -1)
+    row[physics.ROW_RX_TYPE] = rx_types.get(p.msg_type, -1)
+    return row
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), sizes=st.lists(st.integers(1, 6), min_size=1,
+                                                         max_size=4))
+def test_gather_rows_are_the_tbs_fields_by_name(seed, sizes):
+    """The gather's rows of random TBs (broadcast, unicast to a node with a radio and to
+    one without, types coded in one table, both or neither; one slot and several) are each
+    TB's fields put column by column, ``tb0`` / ``slots`` the block's."""
+    from types import SimpleNamespace
+
+    from sgcp_des.radio.medium import Medium
+    from sgcp_des.radio.types import BROADCAST, TB, Packet
+
+    rng = np.random.default_rng(seed)
+    types = ["beacon", "point_cloud", "grant", "cpm"]
+    radio_of_node = {10: 3, 11: 0, 12: 7}
+    tx_types, rx_types = {"beacon": 0, "grant": 2, "cpm": 1}, {"beacon": 1, "point_cloud": 0}
+    fake = SimpleNamespace(registry=SimpleNamespace(radio_of_node=radio_of_node),
+                           _tx_types=tx_types, _rx_types=rx_types)
+    block, k = [], 0
+    for b, n in enumerate(sizes):
+        tbs = []
+        for _ in range(n):
+            dst = [BROADCAST, 10, 12, 99][int(rng.integers(4))]
+            p = Packet(msg_id=k, msg_type=types[int(rng.integers(4))], src=1, dst=dst,
+                       size_bytes=100, t_created_us=0, deadline_us=10,
+                       priority=int(rng.integers(1, 9)))
+            tbs.append(TB(tx=int(rng.integers(8)), slot=100 + 3 * b,
+                          subch_first=int(rng.integers(10)), subch_count=int(rng.integers(1, 4)),
+                          mcs=int(rng.integers(28)), tb_bytes=int(rng.integers(1, 9000)),
+                          packet=p, retx=int(rng.integers(3)),
+                          rri_slots=int(rng.choice([0, 100, 200])),
+                          reserved_next=bool(rng.random() < 0.5)))
+            k += 1
+        block.append((100 + 3 * b, tbs))
+    blk = Medium._gather(fake, block)
+    want = [_reference_row(t, radio_of_node, tx_types, rx_types) for _, tbs in block
+            for t in tbs]
+    assert blk.rows.dtype == np.int64 and blk.rows.flags.c_contiguous
+    np.testing.assert_array_equal(blk.rows, np.array(want, dtype=np.int64))
+    np.testing.assert_array_equal(blk.slots, [s for s, _ in block])
+    np.testing.assert_array_equal(blk.tb0, np.cumsum([0] + sizes))
+    assert blk.tbs == [t for _, tbs in block for t in tbs]
+    assert blk.tbx.shape == (3, k)
+
+
 if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(pytest.main([__file__, "-q"]))

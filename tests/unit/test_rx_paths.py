@@ -88,6 +88,44 @@ def test_batched_rows_are_the_rows_of_writing_each_message_at_once(monkeypatch, 
     assert vocabs[0] == vocabs[1]
 
 
+@pytest.mark.parametrize("buffer_rows", [3, 1 << 16])
+@pytest.mark.parametrize("seed", [4, 5])
+def test_unicast_row_is_a_broadcast_of_one_row(monkeypatch, seed, buffer_rows):
+    """A unicast message's row (:meth:`MessageRows.unicast`) is the row of a
+    one-destination :meth:`MessageRows.broadcast` of it: the same table, with broadcasts
+    between, the buffer grown from empty and (3 rows) written often."""
+    from sgcp_des.radio import message_rows
+
+    monkeypatch.setattr(message_rows, "ROW_BUFFER_ROWS", buffer_rows)
+    frames = []
+    for as_broadcast in (True, False):
+        rng = np.random.default_rng(seed)
+        table = TraceSinks("full")["messages"]
+        rows = MessageRows(table)
+        for k in range(200):
+            p = Packet(msg_id=k, msg_type=["beacon", "grant"][k % 2], src=1,
+                       dst=int(rng.integers(5, 9)) if rng.random() < 0.6 else BROADCAST,
+                       size_bytes=50 + k, t_created_us=1000 * k, deadline_us=1000 * k + 500)
+            drop = ["", "", "deadline", "end_of_run"][int(rng.integers(4))]
+            fail = int(rng.integers(-1, 5))
+            t_done = [math.nan, 1000.0 * k + 100, 1000.0 * k + 900][int(rng.integers(3))]
+            if p.dst == BROADCAST:
+                n = int(rng.integers(1, 4))
+                rows.broadcast(p, np.arange(n, dtype=np.int64) + 20, np.full(n, t_done), drop,
+                               np.full(n, fail, dtype=np.int16))
+            elif as_broadcast:
+                rows.broadcast(p, np.array([p.dst], dtype=np.int64), np.array([t_done]), drop,
+                               np.array([fail], dtype=np.int16))
+            else:
+                rows.unicast(p, t_done, drop, fail)
+            assert rows.dst.size >= rows._end
+        frames.append(table.frame())
+    ref, got = frames
+    assert len(ref) > 200
+    assert list(got.dtypes) == list(ref.dtypes)
+    assert got.astype(str).equals(ref.astype(str))
+
+
 def test_mixed_batch_by_hand():
     """Two broadcasts of two types and one with a drop reason, written in one extend: types,
     destinations and drop causes row by row."""
