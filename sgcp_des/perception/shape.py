@@ -81,21 +81,22 @@ def viewpoint_spread(obj: np.ndarray, bearing_xy: np.ndarray, n_obj: int) -> np.
 
 
 @njit(cache=True)
-def _group_extents(points, obj, row, tx, ty, tc, ts, tl, tw, k, tol_m):
-    """Per object ``g`` of the points ``obj == g`` (truth row ``row[g]``, centre ``tx, ty``,
-    heading cosine / sine ``tc, ts``, length ``tl``, width ``tw``): count, span of ``u`` and
-    of ``v`` (m, in the box frame) and the number of faces carrying a point (``u >= L/2 -
-    tol``, ``u <= -L/2 + tol``, the same across with ``W``), in one pass over the points."""
+def _group_extents(points, obj, on, row, tx, ty, tc, ts, tl, tw, k, tol_m):
+    """Per object ``g`` of the points ``on[t]`` with ``obj[t] == g`` (truth row ``row[g]``,
+    centre ``tx, ty``, heading cosine / sine ``tc, ts``, length ``tl``, width ``tw``): count,
+    span of ``u`` and of ``v`` (m, in the box frame) and the number of faces carrying a point
+    (``u >= L/2 - tol``, ``u <= -L/2 + tol``, the same across with ``W``), in one pass over
+    the points on an object (``on``: their indices, increasing; ``obj``: the object of
+    each)."""
     n = np.zeros(k, dtype=np.int64)
     hi_u = np.full(k, -np.inf)
     lo_u = np.full(k, np.inf)
     hi_v = np.full(k, -np.inf)
     lo_v = np.full(k, np.inf)
     face = np.zeros((k, 4), dtype=np.bool_)
-    for p in range(obj.size):
-        g = obj[p]
-        if g < 0:
-            continue
+    for t in range(on.size):
+        p = on[t]
+        g = obj[t]
         b = row[g]
         dx = points[p, 0] - tx[b]
         dy = points[p, 1] - ty[b]
@@ -124,32 +125,35 @@ def _group_extents(points, obj, row, tx, ty, tc, ts, tl, tw, k, tol_m):
 
 
 @njit(cache=True)
-def _sensor_runs(obj, src):
-    """The points on an object with a known sensor, in order, as runs of equal sensor x-y:
-    the point index of each run head and each point's run (-1 for the other points)."""
-    run = np.full(obj.size, -1, dtype=np.int64)
-    heads = np.empty(obj.size, dtype=np.int64)
+def _sensor_runs(on, src):
+    """The points on an object (``on``: their indices, increasing) with a known sensor, in
+    order, as runs of equal sensor x-y: the point index of each run head and the run of
+    each point of ``on`` (-1: its sensor is unknown)."""
+    run = np.full(on.size, -1, dtype=np.int64)
+    heads = np.empty(on.size, dtype=np.int64)
     n_run = 0
     last = -1
-    for p in range(obj.size):
-        if obj[p] < 0 or not (np.isfinite(src[p, 0]) and np.isfinite(src[p, 1])):
+    for t in range(on.size):
+        p = on[t]
+        if not (np.isfinite(src[p, 0]) and np.isfinite(src[p, 1])):
             continue
         if last < 0 or src[p, 0] != src[last, 0] or src[p, 1] != src[last, 1]:
             heads[n_run] = p
             n_run += 1
-        run[p] = n_run - 1
+        run[t] = n_run - 1
         last = p
     return heads[:n_run], run
 
 
 @njit(cache=True)
 def _object_sensor_pairs(obj, run, run_sensor, k, n_src):
-    """Distinct (object, sensor) pairs of the points, sorted by object then sensor rank:
-    ``(obj, sensor)`` arrays (``run_sensor`` the sensor rank of each run)."""
+    """Distinct (object, sensor) pairs of the points on an object (object ``obj``, run
+    ``run`` of each: :func:`_sensor_runs`), sorted by object then sensor rank: ``(obj,
+    sensor)`` arrays (``run_sensor`` the sensor rank of each run)."""
     seen = np.zeros((k, n_src), dtype=np.bool_)
-    for p in range(obj.size):
-        if run[p] >= 0:
-            seen[obj[p], run_sensor[run[p]]] = True
+    for t in range(obj.size):
+        if run[t] >= 0:
+            seen[obj[t], run_sensor[run[t]]] = True
     m = 0
     for g in range(k):
         for j in range(n_src):
@@ -167,22 +171,49 @@ def _object_sensor_pairs(obj, run, run_sensor, k, n_src):
 
 
 @njit(cache=True)
+def _id_table(sid):
+    """Rank of each id in the sorted ids ``sid`` by id offset from ``sid[0]``
+    (-1: absent), when they are non-negative and span at most ``4 n + 1024`` values (a
+    run's vehicle ids are numbered densely); else an empty table (binary search)."""
+    if sid.size == 0 or sid[0] < 0 or sid[sid.size - 1] - sid[0] >= 4 * sid.size + 1024:
+        return np.empty(0, dtype=np.int64)
+    table = np.full(sid[sid.size - 1] - sid[0] + 1, -1, dtype=np.int64)
+    for r in range(sid.size - 1, -1, -1):   # a repeated id: its first rank, as a search
+        table[sid[r] - sid[0]] = r
+    return table
+
+
+@njit(cache=True)
 def _object_index(hit, sid, order):
-    """Per point its object index (-1: ground, building or an id absent from the sorted
-    truth ids ``sid``), objects numbered in id order, with their ids and truth rows
-    (``order`` the truth row of each sorted id), and the number of ground returns: a binary
-    search per point and a mark per truth vehicle instead of a sort of every point."""
-    rank = np.full(hit.size, -1, dtype=np.int64)
+    """The points on an object (a vehicle of the sorted truth ids ``sid``; not ground,
+    building or an absent id): ``(obj, on, ids, row, n_ground)`` with ``on`` their indices
+    (increasing) and ``obj`` the object of each, objects numbered in id order, their ids
+    and truth rows (``order`` the truth row of each sorted id), and the number of ground
+    returns: a table lookup (dense ids, :func:`_id_table`) or a binary search per point and
+    a mark per truth vehicle instead of a sort of every point."""
+    rank = np.empty(hit.size, dtype=np.int64)
+    on = np.empty(hit.size, dtype=np.int64)
     slot = np.zeros(sid.size, dtype=np.int64)
+    table = _id_table(sid)
+    lo = sid[0] if sid.size else 0
+    n_on = 0
     n_ground = 0
     for p in range(hit.size):
         h = hit[p]
         if h < 0:
             n_ground += h == GROUND
             continue
-        r = np.searchsorted(sid, h)
-        if r < sid.size and sid[r] == h:
-            rank[p] = r
+        if table.size:
+            q = h - lo              # h >= 0 and lo >= 0: no overflow
+            r = table[q] if q >= 0 and q < table.size else -1
+        else:
+            r = np.searchsorted(sid, h)
+            if not (r < sid.size and sid[r] == h):
+                r = -1
+        if r >= 0:
+            rank[n_on] = r
+            on[n_on] = p
+            n_on += 1
             slot[r] = 1
     k = 0
     for r in range(sid.size):
@@ -197,11 +228,10 @@ def _object_index(hit, sid, order):
         if slot[r] >= 0:
             ids[slot[r]] = sid[r]
             row[slot[r]] = order[r]
-    obj = np.full(hit.size, -1, dtype=np.int64)
-    for p in range(hit.size):
-        if rank[p] >= 0:
-            obj[p] = slot[rank[p]]
-    return obj, ids, row, n_ground
+    obj = np.empty(n_on, dtype=np.int64)
+    for t in range(n_on):
+        obj[t] = slot[rank[t]]
+    return obj, on[:n_on], ids, row, n_ground
 
 
 @njit(cache=True)
@@ -237,13 +267,14 @@ def _unique_sensors(src, heads):
 
 
 @njit(cache=True)
-def _view_features(obj, src, cx, cy, k):
+def _view_features(obj, on, src, cx, cy, k):
     """Viewpoint spread, distinct sensors and range (m) per object (module docstring) from
-    the points' sensors ``src`` (n, 2) (NaN: unknown), objects centred ``cx, cy``: one pass
+    the sensors ``src`` (n, 2) (NaN: unknown) of the points ``on`` (objects ``obj``:
+    :func:`_object_index`), objects centred ``cx, cy``: one pass
     over the distinct (object, sensor) pairs in object, then sensor order, with the
     arithmetic of the array form (unit vectors ``b / |b|``, 0 where not finite; sums in pair
     order; ``1 - hypot(sum) / count`` clipped to [0, 1])."""
-    heads, run = _sensor_runs(obj, src)
+    heads, run = _sensor_runs(on, src)
     spread = np.zeros(k)
     rng_m = np.full(k, np.nan)
     n_views = np.zeros(k, dtype=np.int64)
@@ -279,9 +310,9 @@ def _view_features(obj, src, cx, cy, k):
 def _cloud_features(points, hit, src, has_src, sid, order, tx, ty, tc, ts, tl, tw, tol_m):
     """All per-object features of a point set in one compiled call (:func:`object_geometry`):
     ``(ids, row, n, cov_u, cov_v, faces, spread, range_m, n_views, n_ground)``."""
-    obj, ids, row, n_ground = _object_index(hit, sid, order)
+    obj, on, ids, row, n_ground = _object_index(hit, sid, order)
     k = ids.size
-    n, span_u, span_v, faces = _group_extents(points, obj, row, tx, ty, tc, ts, tl, tw, k,
+    n, span_u, span_v, faces = _group_extents(points, obj, on, row, tx, ty, tc, ts, tl, tw, k,
                                               tol_m)
     cov_u = np.empty(k)
     cov_v = np.empty(k)
@@ -294,7 +325,7 @@ def _cloud_features(points, hit, src, has_src, sid, order, tx, ty, tc, ts, tl, t
         cx[g] = tx[b]
         cy[g] = ty[b]
     if has_src:
-        spread, n_views, rng_m = _view_features(obj, src, cx, cy, k)
+        spread, n_views, rng_m = _view_features(obj, on, src, cx, cy, k)
     else:
         spread = np.zeros(k)
         rng_m = np.full(k, np.nan)
