@@ -9,7 +9,7 @@ import pytest
 
 from sgcp_des.perception.grid import Boxes
 from sgcp_des.perception.lidar import BUILDING, GROUND, PointCloud
-from sgcp_des.perception.shape import FACE_TOL_M, cloud_features
+from sgcp_des.perception.shape import FACE_TOL_M, _id_table, cloud_features
 
 
 def features_reference(cloud: PointCloud, truth: Boxes, tol_m: float = FACE_TOL_M):
@@ -126,3 +126,19 @@ def test_cloud_features_equal_a_loop_per_object(kind: str, with_src: bool) -> No
     for a, b in zip(got[:-1], ref[:-1], strict=True):
         assert a.dtype == b.dtype and a.tobytes() == b.tobytes()
     assert got[-1] == ref[-1]
+
+
+@pytest.mark.parametrize("ids", [[4, 4, 6, 9], [0, 1031], [7], list(range(0, 40, 3))])
+def test_id_table_holds_the_first_search_rank_of_dense_ids(ids: list[int]) -> None:
+    # the dense cases above go through this table only if it is built for them
+    sid = np.asarray(ids, dtype=np.int64)
+    table = _id_table(sid)
+    assert table.size == sid[-1] - sid[0] + 1
+    for q in range(table.size):
+        r = int(np.searchsorted(sid, sid[0] + q))
+        assert table[q] == (r if sid[r] == sid[0] + q else -1)
+
+
+@pytest.mark.parametrize("ids", [[], [0, 1032], [-5, 0, 1], [3, 10 ** 12]])
+def test_id_table_is_empty_for_sparse_or_negative_ids(ids: list[int]) -> None:
+    assert _id_table(np.asarray(ids, dtype=np.int64)).size == 0
