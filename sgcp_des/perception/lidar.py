@@ -125,6 +125,12 @@ class PointCloud:
 
     def take(self, idx: np.ndarray) -> PointCloud:
         """The points ``idx`` (index array or boolean mask) as a plain :class:`PointCloud`."""
+        if type(idx) is np.ndarray and idx.dtype.kind in "iu" and idx.ndim == 1:
+            # an index array: np.take copies the same rows as indexing, in about half the
+            # time of the fancy-indexing machinery (an upload gathers thousands of points)
+            src = None if self.src_xy is None else self.src_xy.take(idx, axis=0)
+            return PointCloud(self.points.take(idx, axis=0), self.hit.take(idx),
+                              self.cell.take(idx), self.grid_m, src)
         src = None if self.src_xy is None else self.src_xy[idx]
         return PointCloud(self.points[idx], self.hit[idx], self.cell[idx], self.grid_m, src)
 

@@ -583,7 +583,13 @@ class PointCloudSegment(Message):
 
     def payload_bytes(self, enc: Encoding = DEFAULT_ENCODING) -> int:
         pts = enc.bytes_per_point * self.n_points if self.point_bytes < 0 else self.point_bytes
-        return ID_BYTES + 2 * SEG_BYTES + cellset_bytes(self.cells.size, CELL_COUNT_BYTES) + pts
+        return self.payload_bytes_of(self.cells.size, pts)
+
+    @staticmethod
+    def payload_bytes_of(n_cells: int, point_bytes: int) -> int:
+        """Payload bytes of a segment of ``n_cells`` cells carrying ``point_bytes`` bytes of
+        points (:meth:`payload_bytes` without a message, for a sender sizing its packets)."""
+        return ID_BYTES + 2 * SEG_BYTES + cellset_bytes(n_cells, CELL_COUNT_BYTES) + point_bytes
 
 
 #: the slot setters of every PointCloudSegment field, in :meth:`PointCloudSegment.of_sealed`

@@ -26,6 +26,11 @@ from .wakeup import Rearmed, fail_as_process
 Resource = tuple[int, int, int]
 
 
+def _slot(r: Resource) -> int:
+    """Sort key of a resource: its slot."""
+    return r[0]
+
+
 class GrantScheduler:
     """Packets onto granted resources (module doc)."""
 
@@ -50,41 +55,57 @@ class GrantScheduler:
         for the grant's widest resource."""
         ctx = self.ctx
         src = node.node_id
-        res = sorted(((int(s), int(f), int(c)) for s, f, c in grant), key=lambda r: r[0])
+        res = sorted(((int(s), int(f), int(c)) for s, f, c in grant), key=_slot)
         width = max((c for _, _, c in res), default=ctx.phy.n_subch)
-        msgs = []
+        fixed = None if mcs is None else int(mcs)
         # per destination: link adaptation at the grant's width (the medium's state does not
         # change within this call); per MCS: the capacities of the resources
         la: dict[int, tuple[int, bool, int]] = {}
         caps: dict[int, tuple[list[int], list[int]]] = {}
-        for packet in packets:
+        plans: list[tuple[int, bool, int, list[int]]] = []
+        msgs: list[MacMessage] = []
+        mcs_for = self.intake.mcs_for
+        new_granted = self.intake.new_granted
+        segments = self._segments
+        stats = ctx.stats
+        for i, packet in enumerate(packets):
             if int(packet.src) != src:
                 raise ValueError("send_on_grant: packets of several nodes")
-            ctx.stats["packets"] += 1
+            stats["packets"] += 1
             dst = int(packet.dst)
             hit = la.get(dst)
             if hit is None:
-                hit = la[dst] = self.intake.mcs_for(node, packet, width)
+                # link adaptation reads the medium's estimates, which flushes it: the records
+                # of the packets before are made first, as when made one per packet
+                if len(msgs) < i:
+                    msgs += new_granted(node, packets[len(msgs):i], plans[len(msgs):])
+                hit = la[dst] = mcs_for(node, packet, width)
             m, unicast, dst_idx = hit
-            if mcs is not None:
-                m = int(mcs)
+            if fixed is not None:
+                m = fixed
             cap = caps.get(m)
             if cap is None:
                 cap = caps[m] = self._capacities(m, res)
-            msg = self.intake.new_msg(node, packet, m, unicast, dst_idx,
-                                      self._segments(int(packet.size_bytes), *cap))
-            if not unicast:
-                msg.harq_max = 0
-            msg.more = True
-            msg.granted = True
-            msgs.append(msg)
+            plans.append((m, unicast, dst_idx, segments(int(packet.size_bytes), *cap)))
+        # the records of the packets since the last link adaptation, in order (the same
+        # serials and registry order as made one per packet)
+        if len(msgs) < len(packets):
+            msgs += new_granted(node, packets[len(msgs):], plans[len(msgs):])
         self._start(msgs, res)
 
     def _capacities(self, mcs: int, res: list[Resource]) -> tuple[list[int], list[int]]:
         """Bytes per resource at ``mcs``, in order, resources carrying nothing left out, and
         their running sums."""
         tbb = self.ctx.phy.tb_bytes
-        caps = [b for b in (int(tbb(mcs, cnt)) for _, _, cnt in res) if b > 0]
+        # a grant's resources mostly share one width: its TB size looked up once
+        by_width: dict[int, int] = {}
+        caps = []
+        for _, _, cnt in res:
+            b = by_width.get(cnt)
+            if b is None:
+                b = by_width[cnt] = int(tbb(mcs, cnt))
+            if b > 0:
+                caps.append(b)
         return caps, list(accumulate(caps))
 
     @staticmethod

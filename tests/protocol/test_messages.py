@@ -215,3 +215,18 @@ def test_segment_of_sealed_equals_the_constructor():
     enc = msg.Encoding(header_bytes=40)
     # header + id + two segment fields + the cell set (6 + 4 x (2 + 2)) + the points
     assert got.size_bytes(enc) == ref.size_bytes(enc) == 40 + 4 + 2 * 2 + (6 + 4 * (2 + 2)) + 321
+
+
+def test_segment_payload_bytes_of_is_the_messages_payload_bytes():
+    """:meth:`PointCloudSegment.payload_bytes_of` (what the sender sizes its packets with)
+    against hand-computed sizes and the message's own :meth:`payload_bytes`."""
+    f = msg.PointCloudSegment.payload_bytes_of
+    # id 4 + seg 2 + n_seg 2 + cell set (6 + 4 per cell) + the points' bytes
+    assert f(0, 0) == 4 + 4 + 6
+    assert f(3, 560) == 4 + 4 + (6 + 3 * 4) + 560
+    assert f(7, 1) == 4 + 4 + 6 + 28 + 1
+    for n, pb in [(1, 16), (4, 321), (40, 9000), (0, 5)]:
+        m = msg.PointCloudSegment(src=1, dst=2, cluster=2, cells=np.arange(n),
+                                  points_per_cell=np.ones(n), point_bytes=pb)
+        assert m.payload_bytes() == f(n, pb)
+        assert m.size_bytes() == 40 + f(n, pb)

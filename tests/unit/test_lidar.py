@@ -12,7 +12,9 @@ from sgcp_des.perception.grid import Boxes
 from sgcp_des.perception.lidar import (
     BUILDING,
     GROUND,
+    LidarFrame,
     LidarGeometry,
+    PointCloud,
     bench_lidar,
     corner_buildings,
     random_urban_boxes,
@@ -289,3 +291,36 @@ def test_precomputed_building_edges_and_culling():
     for f in (f2, f3):
         np.testing.assert_array_equal(f1.points, f.points)
         np.testing.assert_array_equal(f1.hit, f.hit)
+
+
+@pytest.mark.parametrize("with_src", [True, False])
+def test_take_with_index_arrays_equals_indexing(with_src):
+    """:meth:`PointCloud.take` of an index array (np.take path) is the cloud indexed by it
+    (repeats, any order, empty, unsigned) and a boolean mask still selects by indexing;
+    LidarFrame inherits it and gives a plain PointCloud."""
+    rng = np.random.default_rng(4)
+    n = 500
+    src = rng.normal(size=(n, 2)) if with_src else None
+    cloud = PointCloud(rng.normal(size=(n, 3)) * 30, rng.integers(-2, 40, n),
+                       rng.integers(-10**12, 10**12, n), 5.0, src)
+    cases = [rng.integers(0, n, 900), np.arange(n)[::-1].copy(), np.empty(0, np.int64),
+             rng.integers(0, n, 50).astype(np.uint32), rng.integers(0, n, 50).astype(np.int32),
+             rng.random(n) < 0.3]
+    for idx in cases:
+        got = cloud.take(idx)
+        assert type(got) is PointCloud and got.grid_m == 5.0
+        for name in ("points", "hit", "cell", "src_xy"):
+            ref = getattr(cloud, name)
+            a = getattr(got, name)
+            if ref is None:
+                assert a is None
+                continue
+            want = ref[idx]
+            assert a.dtype == want.dtype and a.shape == want.shape
+            assert a.tobytes() == want.tobytes() and a.flags.c_contiguous
+    frame = LidarFrame(cloud.points, cloud.hit, cloud.cell, 5.0, src, sensor_id=3,
+                       origin=np.zeros(3))
+    sub = frame.take(np.array([4, 2, 2]))
+    assert type(sub) is PointCloud and sub.hit.tolist() == cloud.hit[[4, 2, 2]].tolist()
+    with pytest.raises(IndexError):
+        cloud.take(np.array([n]))

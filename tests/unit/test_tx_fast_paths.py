@@ -7,6 +7,7 @@ scan. (The SB-SPS one-pass case is checked against the general path, table by ta
 from __future__ import annotations
 
 import gc
+from itertools import accumulate
 
 import numpy as np
 import pandas as pd
@@ -317,3 +318,78 @@ def test_a_failing_grant_fails_as_the_grant_process_did(where) -> None:
     want = ["a", "b", "c"] if where == "last_slot" else ["a", "b", "c", "d"]
     assert [tag for _, tag in log] == want and {t for t, _ in log} == {now}
     assert typ is ValueError and cause is ValueError and is_injected and n_injected == 1
+
+
+def _reference_send(self, node, packets, grant, mcs):
+    """:meth:`GrantScheduler.send` as it was before round 12 (one message record made per
+    packet inside the loop), the reference of the batched records."""
+    ctx = self.ctx
+    src = node.node_id
+    res = sorted(((int(s), int(f), int(c)) for s, f, c in grant), key=lambda r: r[0])
+    width = max((c for _, _, c in res), default=ctx.phy.n_subch)
+    msgs = []
+    la = {}
+    caps = {}
+    for packet in packets:
+        if int(packet.src) != src:
+            raise ValueError("send_on_grant: packets of several nodes")
+        ctx.stats["packets"] += 1
+        dst = int(packet.dst)
+        hit = la.get(dst)
+        if hit is None:
+            hit = la[dst] = self.intake.mcs_for(node, packet, width)
+        m, unicast, dst_idx = hit
+        if mcs is not None:
+            m = int(mcs)
+        cap = caps.get(m)
+        if cap is None:
+            tbb = ctx.phy.tb_bytes
+            c = [b for b in (int(tbb(m, cnt)) for _, _, cnt in res) if b > 0]
+            cap = caps[m] = (c, list(accumulate(c)))
+        msg = self.intake.new_msg(node, packet, m, unicast, dst_idx,
+                                  self._segments(int(packet.size_bytes), *cap))
+        if not unicast:
+            msg.harq_max = 0
+        msg.more = True
+        msg.granted = True
+        msgs.append(msg)
+    self._start(msgs, res)
+
+
+def _records_at_start(mp: pytest.MonkeyPatch, out: list) -> None:
+    """Every grant's message records as :meth:`GrantScheduler._start` receives them."""
+    start = GrantScheduler._start
+
+    def logged(self, msgs, res):
+        out.append([(m.packet.msg_id, m.serial, m.mcs, m.unicast, m.dst_idx,
+                     list(m.seg_bytes), m.harq_max, m.traced, list(m.acked), list(m.retx),
+                     list(m.sent), list(m.nacks), m.outstanding, m.more, m.granted,
+                     m.node.node_id, self.ctx.msgs[m.packet] is m,
+                     m.packet in m.node.msgs) for m in msgs] + [tuple(res)])
+        start(self, msgs, res)
+
+    mp.setattr(GrantScheduler, "_start", logged)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_batched_grant_records_equal_one_per_packet(seed) -> None:
+    """:meth:`GrantScheduler.send` (records made in runs between link adaptations,
+    :meth:`PacketIntake.new_granted`) against the one-record-per-packet loop it replaced,
+    on grants of several destinations (unicast and broadcast, fixed and adapted MCS): the
+    same records (serials, HARQ budget, flags, segments, registered), TBs, MAC state,
+    counters and message rows."""
+    ref_rec: list = []
+    new_rec: list = []
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(GrantScheduler, "send", _reference_send)
+        _records_at_start(mp, ref_rec)
+        ref = _grant_traffic(seed)
+    with pytest.MonkeyPatch.context() as mp:
+        _records_at_start(mp, new_rec)
+        new = _grant_traffic(seed)
+    assert new_rec == ref_rec and any(len(r) > 2 for r in ref_rec)
+    assert new[0] == ref[0] and new[0]
+    assert new[1] == ref[1]
+    assert new[2] == ref[2]
+    pd.testing.assert_frame_equal(new[3], ref[3], check_exact=True)

@@ -528,7 +528,7 @@ class CooperativeMethod(Method):
             cloud.take(dataplane.gather_pieces(index, offsets, pos, start, k)), point_bounds,
             self.pcfg)
         now = int(self.env.now)
-        packets = []
+        packets: list[Packet] = []
         # the messages share read-only slices of two int64 arrays (no copy per message)
         piece_cells = seal(cells[pos])
         piece_points = seal(k.astype(np.int64))
@@ -536,12 +536,21 @@ class CooperativeMethod(Method):
         make = PointCloudSegment.of_sealed
         cycle = ctx.cycle
         sent_bytes = 0
+        # each segment's packet as :meth:`packet` makes it (the same id order, size, creation
+        # time and fields), its size from the segment's own fields without the message
+        header = int(self.enc.header_bytes)
+        seg_payload = PointCloudSegment.payload_bytes_of
+        kind = PointCloudSegment.MSG_TYPE
+        new_id = self.sidelink.new_msg_id
+        append = packets.append
         for seg, sub in enumerate(segments):
             p0, p1 = bounds[seg], bounds[seg + 1]
+            point_bytes = sub.size_bytes
             msg = make(src, dst, cycle, now, cluster, piece_cells[p0:p1],
-                       piece_points[p0:p1], seg, n_msgs, sub.size_bytes)
-            packets.append(self.packet(msg, deadline_us, payload=(msg, sub)))
-            sent_bytes += packets[-1].size_bytes
+                       piece_points[p0:p1], seg, n_msgs, point_bytes)
+            size = header + seg_payload(p1 - p0, point_bytes)
+            append(Packet(new_id(), kind, src, dst, size, now, deadline_us, (msg, sub), cycle))
+            sent_bytes += size
         self.stats["upload_bytes_sent"] += sent_bytes
         sent = int(ends[-1])
         self.sidelink.send_on_grant(packets, grant.resources(), mcs=grant.mcs)
@@ -554,11 +563,11 @@ class CooperativeMethod(Method):
         """The radio packet of protocol message ``msg``: its encoded size on the air, created
         now (``t_created_us`` of the message is the protocol's own timestamp), ``payload``
         defaulting to the message itself."""
-        return Packet(msg_id=self.sidelink.new_msg_id(), msg_type=msg.msg_type, src=msg.src,
-                      dst=msg.dst, size_bytes=msg.size_bytes(self.enc),
-                      t_created_us=int(self.env.now), deadline_us=deadline_us,
-                      payload=msg if payload is None else payload, cycle=msg.cycle,
-                      priority=priority)
+        # positional (msg_id, msg_type, src, dst, size_bytes, t_created_us, deadline_us,
+        # payload, cycle, priority): cheaper than by keyword, called for every message
+        return Packet(self.sidelink.new_msg_id(), msg.msg_type, msg.src, msg.dst,
+                      msg.size_bytes(self.enc), int(self.env.now), deadline_us,
+                      msg if payload is None else payload, msg.cycle, priority)
 
     def send_message(self, msg: Any, deadline_us: int, payload: Any = None,
                      priority: int = 2) -> None:
