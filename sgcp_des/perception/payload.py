@@ -62,17 +62,54 @@ def intensity(points: np.ndarray, src_xy: np.ndarray | None, height_m: float) ->
                       ATTENUATION_PER_M)
 
 
+@njit(cache=True, inline="always")
+def _carla_intensity(dx, dy, dz, a):
+    """CARLA's ``exp(-a d)`` of the offset ``(dx, dy, dz)`` m from the sensor (same
+    arithmetic as the array form ``exp(-a sqrt(dx^2 + dy^2 + dz^2))``, 1 where the distance
+    is not finite)."""
+    d = np.sqrt(dx * dx + dy * dy + dz * dz)
+    return np.exp(-a * d) if np.isfinite(d) else 1.0
+
+
 @njit(cache=True)
 def _intensity(p, src_xy, height_m, a):
-    """:func:`intensity` in one pass over the points (same arithmetic as the array form
-    ``exp(-a sqrt(dx^2 + dy^2 + dz^2))``, 1 where the distance is not finite)."""
+    """:func:`intensity` in one pass over the points."""
     out = np.empty(p.shape[0])
     for k in range(p.shape[0]):
-        dx = p[k, 0] - src_xy[k, 0]
-        dy = p[k, 1] - src_xy[k, 1]
-        dz = p[k, 2] - height_m
-        d = np.sqrt(dx * dx + dy * dy + dz * dz)
-        out[k] = np.exp(-a * d) if np.isfinite(d) else 1.0
+        out[k] = _carla_intensity(p[k, 0] - src_xy[k, 0], p[k, 1] - src_xy[k, 1],
+                                  p[k, 2] - height_m, a)
+    return out
+
+
+def raw_records(points: np.ndarray, src_xy: np.ndarray | None,
+                height_m: float) -> np.ndarray:
+    """The ``raw`` records (n, 4) float32 of ``points`` (n, 3) m: x, y, z and the
+    :func:`intensity` of each point clipped to [0, 1], in one pass (the values of
+    :func:`encode` ``raw`` of the points and their intensity, to the bit)."""
+    p = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 3))
+    if src_xy is None:
+        return _raw_records(p, np.zeros((0, 2)), False, float(height_m), ATTENUATION_PER_M)
+    return _raw_records(p, np.ascontiguousarray(src_xy, dtype=float), True, float(height_m),
+                        ATTENUATION_PER_M)
+
+
+@njit(cache=True)
+def _raw_records(p, src_xy, has_src, height_m, a):
+    """:func:`raw_records`: float64 to float32 as numpy casts (round to nearest), the
+    intensity 1 where the sensor is unknown, clipped as ``np.clip`` (NaN kept)."""
+    out = np.empty((p.shape[0], 4), dtype=np.float32)
+    for k in range(p.shape[0]):
+        x, y, z = p[k, 0], p[k, 1], p[k, 2]
+        i = (_carla_intensity(x - src_xy[k, 0], y - src_xy[k, 1], z - height_m, a)
+             if has_src else 1.0)
+        if i < 0.0:
+            i = 0.0
+        elif i > 1.0:
+            i = 1.0
+        out[k, 0] = x
+        out[k, 1] = y
+        out[k, 2] = z
+        out[k, 3] = i
     return out
 
 
@@ -285,12 +322,15 @@ def encode_segments(cloud: PointCloud, bounds: np.ndarray,
     point, cut at the segment boundaries) and their decode at the receiver. Other encodings
     code each segment on its own (their headers and quantisation depend on the segment's
     extent)."""
-    inten = intensity(cloud.points, cloud.src_xy, cfg.lidar_height_m)
     enc, prec = cfg.payload_encoding, cfg.payload_precision_m
     b = np.asarray(bounds).tolist()
     if enc == "raw":
-        up = _Upload(cloud, enc, prec, encode(cloud.points, inten, enc, prec))
+        # the bytes encode() gives for the points and their intensity, in one compiled pass
+        raw = raw_records(cloud.points, cloud.src_xy, cfg.lidar_height_m).astype(
+            "<f4", copy=False).tobytes()
+        up = _Upload(cloud, enc, prec, raw)
         return list(map(EncodedCloud, [up] * (len(b) - 1), b[:-1], b[1:]))
+    inten = intensity(cloud.points, cloud.src_xy, cfg.lidar_height_m)
     up = _Upload(cloud, enc, prec, b"")
     return [EncodedCloud(up, a, z, encode(cloud.points[a:z], inten[a:z], enc, prec))
             for a, z in zip(b[:-1], b[1:], strict=True)]

@@ -21,6 +21,7 @@ def warm_up(cfg: PerceptionConfig) -> None:
     detector.warm_up(cfg)
     grid.warm_up()
     payload.intensity(np.zeros((1, 3)), np.zeros((1, 2)), cfg.lidar_height_m)
+    payload.raw_records(np.zeros((1, 3)), np.zeros((1, 2)), cfg.lidar_height_m)
     rng = np.random.default_rng(0)
     boxes = random_urban_boxes(3, rng)
     frame = scan(0, boxes, None, cfg, rng)

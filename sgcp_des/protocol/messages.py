@@ -625,6 +625,34 @@ class Detections(Message):
         if any(getattr(self, k).size != n for k in ("y", "yaw", "length", "width", "score")):
             raise ValueError("Detections: box arrays differ in length")
 
+    @classmethod
+    def of_boxes(cls, src: int, dst: int, cycle: int, t_created_us: int, x: np.ndarray,
+                 y: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.ndarray,
+                 score: np.ndarray) -> Detections:
+        """The message the constructor builds from these boxes (1-D arrays of one length;
+        the same fields and array values), with the six arrays copied at once: they are
+        the rows of one sealed (6, n) float64 copy (a broadcast per CAV and cycle; six
+        copies and checks cost several times more)."""
+        rows = np.array([x, y, yaw, length, width, score], dtype=_F64)
+        if rows.ndim != 2:
+            raise ValueError("Detections: box arrays differ in length")
+        seal(rows)
+        out = object.__new__(cls)
+        s_src, s_dst, s_cycle, s_t, s_memo, s_x, s_y, s_yaw, s_len, s_w, s_score = (
+            _DETECTION_SETTERS)
+        s_src(out, src)
+        s_dst(out, dst)
+        s_cycle(out, cycle)
+        s_t(out, t_created_us)
+        s_memo(out, None)
+        s_x(out, rows[0])
+        s_y(out, rows[1])
+        s_yaw(out, rows[2])
+        s_len(out, rows[3])
+        s_w(out, rows[4])
+        s_score(out, rows[5])
+        return out
+
     @property
     def n_objects(self) -> int:
         """Objects carried."""
@@ -632,6 +660,15 @@ class Detections(Message):
 
     def payload_bytes(self, enc: Encoding = DEFAULT_ENCODING) -> int:
         return SEG_BYTES + enc.det_bytes_per_object * self.n_objects
+
+
+#: the slot setters of every Detections field, in :meth:`Detections.of_boxes` order
+_DETECTION_SETTERS = tuple(getattr(Detections, name).__set__ for name in (
+    "src", "dst", "cycle", "t_created_us", "_memo", "x", "y", "yaw", "length", "width",
+    "score"))
+assert {f.name for f in fields(Detections)} == {
+    "src", "dst", "cycle", "t_created_us", "_memo", "x", "y", "yaw", "length", "width",
+    "score"}, "Detections.of_boxes: fields changed"
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)

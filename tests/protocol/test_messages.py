@@ -230,3 +230,32 @@ def test_segment_payload_bytes_of_is_the_messages_payload_bytes():
                                   points_per_cell=np.ones(n), point_bytes=pb)
         assert m.payload_bytes() == f(n, pb)
         assert m.size_bytes() == 40 + f(n, pb)
+
+
+@pytest.mark.parametrize("n", [0, 1, 17])
+def test_detections_of_boxes_equals_the_constructor(n):
+    """:meth:`Detections.of_boxes` (one sealed copy of the six columns) builds the message
+    the constructor builds: every field (each column different, so two rows swapped fail),
+    float64 read-only arrays that alias nothing the caller can write, the memo unset, the
+    size; unequal lengths are refused."""
+    rng = np.random.default_rng(n)
+    cols = [rng.normal(size=n) for _ in range(6)]
+    cols[5] = cols[5].astype(np.float32)  # converted to float64 as the constructor does
+    names = ("x", "y", "yaw", "length", "width", "score")
+    got = msg.Detections.of_boxes(4, msg.BROADCAST, 9, 700_000, *cols)
+    ref = msg.Detections(src=4, dst=msg.BROADCAST, cycle=9, t_created_us=700_000,
+                         **dict(zip(names, cols, strict=True)))
+    for f in fields(msg.Detections):
+        a, b = getattr(got, f.name), getattr(ref, f.name)
+        if isinstance(b, np.ndarray):
+            assert a.dtype == b.dtype == np.float64 and a.shape == b.shape == (n,)
+            assert a.tobytes() == b.tobytes() and not a.flags.writeable
+            assert msg._sealed(a)
+        else:
+            assert a == b and type(a) is type(b), f.name
+    assert got._memo is None and type(got) is msg.Detections
+    assert got.size_bytes() == ref.size_bytes() == 40 + 2 + 35 * n
+    cols[0][...] = 99.0  # the caller's arrays are not aliased
+    assert n == 0 or got.x[0] != 99.0
+    with pytest.raises(ValueError):
+        msg.Detections.of_boxes(4, msg.BROADCAST, 9, 0, *cols[:5], np.zeros(n + 1))

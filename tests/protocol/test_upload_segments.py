@@ -77,3 +77,38 @@ def test_shared_raw_decode_is_read_only():
     pts = segs[1].decode().points
     with pytest.raises(ValueError):
         pts[0, 0] = 1.0
+
+
+@pytest.mark.parametrize("with_src", [True, False])
+def test_raw_segments_are_the_raw_encoding_of_the_points(with_src):
+    """The ``raw`` bytes of an upload (:func:`payload.raw_records`, one compiled pass) are
+    :func:`payload.encode` ``raw`` of its points and their :func:`payload.intensity` (numpy's
+    float32 casts and clip), byte for byte: a scanned frame and points far away, huge (float32
+    overflow), sub-normal, non-finite or at the sensor; :func:`payload.intensity` itself still
+    is the array form ``exp(-a d)``."""
+    cfg = PerceptionConfig(payload_encoding="raw")
+    rng = np.random.default_rng(11)
+    cloud = scan(0, random_urban_boxes(60, rng), corner_buildings(), cfg, rng)
+    pts = np.concatenate([cloud.points, rng.normal(size=(200, 3)) * 1e4,
+                          [[1e39, -1e39, 3.0], [1e-42, 0.1, cfg.lidar_height_m],
+                           [np.nan, 0.0, 0.0], [np.inf, 1.0, 2.0], [0.0, 0.0, 0.0]]])
+    src = np.concatenate([cloud.sources(), rng.normal(size=(200, 2)) * 50,
+                          [[0.0, 0.0], [1e-42, 0.1], [0.0, 0.0], [0.0, 0.0], [np.nan, 0.0]]])
+    if not with_src:
+        src = None
+    inten = payload.intensity(pts, src, cfg.lidar_height_m)
+    ref = payload.encode(pts, inten, "raw")
+    got = payload.raw_records(pts, src, cfg.lidar_height_m)
+    assert got.dtype == np.float32 and got.shape == (len(pts), 4)
+    assert got.tobytes() == ref
+    if with_src:
+        d = np.sqrt(((pts[:, :2] - src) ** 2).sum(axis=1) + (pts[:, 2] - cfg.lidar_height_m) ** 2)
+        want = np.where(np.isfinite(d), np.exp(-payload.ATTENUATION_PER_M * d), 1.0)
+        finite = np.isfinite(d)
+        np.testing.assert_allclose(inten[finite], want[finite], rtol=1e-15)
+        assert (inten[~finite] == 1.0).all()
+    # an upload's bytes: the same records cut at the segment boundaries
+    sub = type(cloud)(pts, np.zeros(len(pts), np.int64), np.zeros(len(pts), np.int64),
+                      cloud.grid_m, src)
+    segs = payload.encode_segments(sub, np.array([0, 7, len(pts)]), cfg)
+    assert b"".join(s.data for s in segs) == ref

@@ -578,9 +578,8 @@ class CooperativeMethod(Method):
 
     def broadcast_detections(self, ctx: CycleCtx, vid: int, dets: Detections) -> None:
         """CPM-like broadcast of ``dets`` before the cycle deadline (late fusion)."""
-        msg = DetectionsMsg(src=vid, dst=BROADCAST, cycle=ctx.cycle,
-                            t_created_us=int(self.env.now), x=dets.x, y=dets.y, yaw=dets.yaw,
-                            length=dets.length, width=dets.width, score=dets.score)
+        msg = DetectionsMsg.of_boxes(vid, BROADCAST, ctx.cycle, int(self.env.now), dets.x,
+                                     dets.y, dets.yaw, dets.length, dets.width, dets.score)
         # labelled "late" once here, not by each receiver: every receiver holds the same list
         self.send_message(msg, ctx.t0 + self.deadline_off_us,
                           payload=(msg, dets.with_source("late")))
