@@ -334,32 +334,3 @@ class PacketIntake:
         ctx.msgs[packet] = msg
         node.msgs.add(packet)
         return msg
-
-    def new_granted(self, node: UeMac, packets: Sequence[Packet],
-                    plans: Sequence[tuple[int, bool, int, Sequence[int]]]) -> list[MacMessage]:
-        """The message records of ``packets`` sent on granted resources (registered as
-        pending, in order): :meth:`new_msg` of each with its ``(mcs, unicast, destination
-        radio index, segment sizes)`` of ``plans``, then marked granted, with more TBs to
-        come, and without HARQ when broadcast (one loop for a grant's tens of packets)."""
-        ctx = self.ctx
-        pending = ctx.msgs
-        mine = node.msgs.add
-        warmup_us = ctx.warmup_us
-        traced = self.traced
-        harq_max = self._harq_max
-        serial = self._serial
-        out = []
-        for packet, (mcs, unicast, dst_idx, seg_bytes) in zip(packets, plans, strict=True):
-            n_seg = len(seg_bytes)
-            serial += 1
-            # positional up to ``granted``: outstanding 0, more and granted True
-            msg = MacMessage(packet, node, unicast, dst_idx, mcs, seg_bytes,
-                             harq_max if unicast else 0,
-                             int(packet.t_created_us) >= warmup_us and traced, serial,
-                             [False] * n_seg if unicast else [],
-                             [0] * n_seg if unicast else [], [False] * n_seg, [], 0, True, True)
-            pending[packet] = msg
-            mine(packet)
-            out.append(msg)
-        self._serial = serial
-        return out

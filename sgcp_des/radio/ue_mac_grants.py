@@ -26,11 +26,6 @@ from .wakeup import Rearmed, fail_as_process
 Resource = tuple[int, int, int]
 
 
-def _slot(r: Resource) -> int:
-    """Sort key of a resource: its slot."""
-    return r[0]
-
-
 class GrantScheduler:
     """Packets onto granted resources (module doc)."""
 
@@ -55,42 +50,34 @@ class GrantScheduler:
         for the grant's widest resource."""
         ctx = self.ctx
         src = node.node_id
-        res = sorted(((int(s), int(f), int(c)) for s, f, c in grant), key=_slot)
+        res = sorted(((int(s), int(f), int(c)) for s, f, c in grant), key=lambda r: r[0])
         width = max((c for _, _, c in res), default=ctx.phy.n_subch)
-        fixed = None if mcs is None else int(mcs)
+        msgs = []
         # per destination: link adaptation at the grant's width (the medium's state does not
         # change within this call); per MCS: the capacities of the resources
         la: dict[int, tuple[int, bool, int]] = {}
         caps: dict[int, tuple[list[int], list[int]]] = {}
-        plans: list[tuple[int, bool, int, list[int]]] = []
-        msgs: list[MacMessage] = []
-        mcs_for = self.intake.mcs_for
-        new_granted = self.intake.new_granted
-        segments = self._segments
-        stats = ctx.stats
-        for i, packet in enumerate(packets):
+        for packet in packets:
             if int(packet.src) != src:
                 raise ValueError("send_on_grant: packets of several nodes")
-            stats["packets"] += 1
+            ctx.stats["packets"] += 1
             dst = int(packet.dst)
             hit = la.get(dst)
             if hit is None:
-                # link adaptation reads the medium's estimates, which flushes it: the records
-                # of the packets before are made first, as when made one per packet
-                if len(msgs) < i:
-                    msgs += new_granted(node, packets[len(msgs):i], plans[len(msgs):])
-                hit = la[dst] = mcs_for(node, packet, width)
+                hit = la[dst] = self.intake.mcs_for(node, packet, width)
             m, unicast, dst_idx = hit
-            if fixed is not None:
-                m = fixed
+            if mcs is not None:
+                m = int(mcs)
             cap = caps.get(m)
             if cap is None:
                 cap = caps[m] = self._capacities(m, res)
-            plans.append((m, unicast, dst_idx, segments(int(packet.size_bytes), *cap)))
-        # the records of the packets since the last link adaptation, in order (the same
-        # serials and registry order as made one per packet)
-        if len(msgs) < len(packets):
-            msgs += new_granted(node, packets[len(msgs):], plans[len(msgs):])
+            msg = self.intake.new_msg(node, packet, m, unicast, dst_idx,
+                                      self._segments(int(packet.size_bytes), *cap))
+            if not unicast:
+                msg.harq_max = 0
+            msg.more = True
+            msg.granted = True
+            msgs.append(msg)
         self._start(msgs, res)
 
     def _capacities(self, mcs: int, res: list[Resource]) -> tuple[list[int], list[int]]:

@@ -321,8 +321,8 @@ def test_a_failing_grant_fails_as_the_grant_process_did(where) -> None:
 
 
 def _reference_send(self, node, packets, grant, mcs):
-    """:meth:`GrantScheduler.send` as it was before round 12 (one message record made per
-    packet inside the loop), the reference of the batched records."""
+    """:meth:`GrantScheduler.send` as it was before round 12 (every resource's TB size
+    looked up), the reference of the capacities looked up once per width."""
     ctx = self.ctx
     src = node.node_id
     res = sorted(((int(s), int(f), int(c)) for s, f, c in grant), key=lambda r: r[0])
@@ -373,12 +373,12 @@ def _records_at_start(mp: pytest.MonkeyPatch, out: list) -> None:
 
 @settings(max_examples=20, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1))
-def test_batched_grant_records_equal_one_per_packet(seed) -> None:
-    """:meth:`GrantScheduler.send` (records made in runs between link adaptations,
-    :meth:`PacketIntake.new_granted`) against the one-record-per-packet loop it replaced,
-    on grants of several destinations (unicast and broadcast, fixed and adapted MCS): the
-    same records (serials, HARQ budget, flags, segments, registered), TBs, MAC state,
-    counters and message rows."""
+def test_grant_records_equal_the_per_resource_lookups(seed) -> None:
+    """:meth:`GrantScheduler.send` (:meth:`GrantScheduler._capacities` looking a width's TB
+    size up once) against the send that looked every resource up, on grants of several
+    destinations (unicast and broadcast, fixed and adapted MCS, mixed widths): the same
+    records (serials, HARQ budget, flags, segments, registered), TBs, MAC state, counters
+    and message rows."""
     ref_rec: list = []
     new_rec: list = []
     with pytest.MonkeyPatch.context() as mp:
