@@ -592,15 +592,21 @@ class PointCloudSegment(Message):
         return ID_BYTES + 2 * SEG_BYTES + cellset_bytes(n_cells, CELL_COUNT_BYTES) + point_bytes
 
 
+def _slot_setters(cls: type, *names: str) -> tuple[Any, ...]:
+    """The slot setters of the fields ``names`` of message class ``cls``, in that order, for
+    a classmethod that builds a message without its constructor (a frozen class's fields
+    are set through their slot descriptors, as its __init__ does through
+    ``object.__setattr__``); ``names`` must be all of its fields, so that none is left unset."""
+    if sorted(names) != sorted(f.name for f in fields(cls)):
+        raise TypeError(f"{cls.__name__}: its fields are not {names}")
+    return tuple(getattr(cls, name).__set__ for name in names)
+
+
 #: the slot setters of every PointCloudSegment field, in :meth:`PointCloudSegment.of_sealed`
-#: order (a frozen class's fields are set through their slot descriptors, as its __init__
-#: does through ``object.__setattr__``)
-_SEGMENT_SETTERS = tuple(getattr(PointCloudSegment, name).__set__ for name in (
-    "src", "dst", "cycle", "t_created_us", "_memo", "cluster", "cells", "points_per_cell",
-    "seg", "n_seg", "point_bytes"))
-assert {f.name for f in fields(PointCloudSegment)} == {
-    "src", "dst", "cycle", "t_created_us", "_memo", "cluster", "cells", "points_per_cell",
-    "seg", "n_seg", "point_bytes"}, "PointCloudSegment.of_sealed: fields changed"
+#: order
+_SEGMENT_SETTERS = _slot_setters(
+    PointCloudSegment, "src", "dst", "cycle", "t_created_us", "_memo", "cluster", "cells",
+    "points_per_cell", "seg", "n_seg", "point_bytes")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -638,6 +644,7 @@ class Detections(Message):
             raise ValueError("Detections: box arrays differ in length")
         seal(rows)
         out = object.__new__(cls)
+        # one call per slot, unrolled, as in PointCloudSegment.of_sealed
         s_src, s_dst, s_cycle, s_t, s_memo, s_x, s_y, s_yaw, s_len, s_w, s_score = (
             _DETECTION_SETTERS)
         s_src(out, src)
@@ -663,12 +670,9 @@ class Detections(Message):
 
 
 #: the slot setters of every Detections field, in :meth:`Detections.of_boxes` order
-_DETECTION_SETTERS = tuple(getattr(Detections, name).__set__ for name in (
-    "src", "dst", "cycle", "t_created_us", "_memo", "x", "y", "yaw", "length", "width",
-    "score"))
-assert {f.name for f in fields(Detections)} == {
-    "src", "dst", "cycle", "t_created_us", "_memo", "x", "y", "yaw", "length", "width",
-    "score"}, "Detections.of_boxes: fields changed"
+_DETECTION_SETTERS = _slot_setters(
+    Detections, "src", "dst", "cycle", "t_created_us", "_memo", "x", "y", "yaw", "length",
+    "width", "score")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)

@@ -259,3 +259,13 @@ def test_detections_of_boxes_equals_the_constructor(n):
     assert n == 0 or got.x[0] != 99.0
     with pytest.raises(ValueError):
         msg.Detections.of_boxes(4, msg.BROADCAST, 9, 0, *cols[:5], np.zeros(n + 1))
+
+
+def test_slot_setters_need_every_field_once():
+    """The setters of a message built without its constructor cover each field once (a
+    field added later and not set would be left unset)."""
+    names = [f.name for f in fields(msg.Detections)]
+    assert len(msg._slot_setters(msg.Detections, *names)) == len(names)
+    for bad in (names[:-1], names + names[:1], names[:-1] + ["nope"]):
+        with pytest.raises(TypeError):
+            msg._slot_setters(msg.Detections, *bad)
