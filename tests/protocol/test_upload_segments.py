@@ -79,6 +79,7 @@ def test_shared_raw_decode_is_read_only():
         pts[0, 0] = 1.0
 
 
+@pytest.mark.filterwarnings("ignore:overflow encountered in cast:RuntimeWarning")
 @pytest.mark.parametrize("with_src", [True, False])
 def test_raw_segments_are_the_raw_encoding_of_the_points(with_src):
     """The ``raw`` bytes of an upload (:func:`payload.raw_records`, one compiled pass) are
@@ -112,3 +113,16 @@ def test_raw_segments_are_the_raw_encoding_of_the_points(with_src):
                       cloud.grid_m, src)
     segs = payload.encode_segments(sub, np.array([0, 7, len(pts)]), cfg)
     assert b"".join(s.data for s in segs) == ref
+
+
+def test_raw_records_clip_the_intensity_as_encode():
+    """:func:`payload._raw_records` clips what exceeds 1 as :func:`payload.encode` does
+    (CARLA's attenuation never gives more than 1: a negative rate here) and keeps 1 where
+    the distance is not finite."""
+    rng = np.random.default_rng(5)
+    pts = np.concatenate([rng.normal(size=(50, 3)) * 20, [[np.nan, 0.0, 0.0]]])
+    src = np.concatenate([rng.normal(size=(50, 2)) * 5, [[0.0, 0.0]]])
+    inten = payload._intensity(pts, src, 1.7, -0.01)
+    assert (inten[:-1] > 1.0).all() and inten[-1] == 1.0
+    got = payload._raw_records(pts, src, True, 1.7, -0.01)
+    assert got.tobytes() == payload.encode(pts, inten, "raw")

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import gc
 from itertools import accumulate
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
@@ -320,40 +321,34 @@ def test_a_failing_grant_fails_as_the_grant_process_did(where) -> None:
     assert typ is ValueError and cause is ValueError and is_injected and n_injected == 1
 
 
-def _reference_send(self, node, packets, grant, mcs):
-    """:meth:`GrantScheduler.send` as it was before round 12 (every resource's TB size
-    looked up), the reference of the capacities looked up once per width."""
-    ctx = self.ctx
-    src = node.node_id
-    res = sorted(((int(s), int(f), int(c)) for s, f, c in grant), key=lambda r: r[0])
-    width = max((c for _, _, c in res), default=ctx.phy.n_subch)
-    msgs = []
-    la = {}
-    caps = {}
-    for packet in packets:
-        if int(packet.src) != src:
-            raise ValueError("send_on_grant: packets of several nodes")
-        ctx.stats["packets"] += 1
-        dst = int(packet.dst)
-        hit = la.get(dst)
-        if hit is None:
-            hit = la[dst] = self.intake.mcs_for(node, packet, width)
-        m, unicast, dst_idx = hit
-        if mcs is not None:
-            m = int(mcs)
-        cap = caps.get(m)
-        if cap is None:
-            tbb = ctx.phy.tb_bytes
-            c = [b for b in (int(tbb(m, cnt)) for _, _, cnt in res) if b > 0]
-            cap = caps[m] = (c, list(accumulate(c)))
-        msg = self.intake.new_msg(node, packet, m, unicast, dst_idx,
-                                  self._segments(int(packet.size_bytes), *cap))
-        if not unicast:
-            msg.harq_max = 0
-        msg.more = True
-        msg.granted = True
-        msgs.append(msg)
-    self._start(msgs, res)
+def _reference_capacities(self, mcs, res):
+    """:meth:`GrantScheduler._capacities` as it was before round 12 (every resource's TB
+    size looked up), the reference of the sizes looked up once per width."""
+    tbb = self.ctx.phy.tb_bytes
+    caps = [b for b in (int(tbb(mcs, cnt)) for _, _, cnt in res) if b > 0]
+    return caps, list(accumulate(caps))
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_capacities_are_the_per_resource_lookups(seed) -> None:
+    """:meth:`GrantScheduler._capacities` against every resource looked up, for every MCS
+    on grants of mixed and repeated widths, empty grants included: with the PHY's TB sizes,
+    and with a table of numpy sizes some of which are 0 (those resources left out)."""
+    _, sl, _ = make()
+    phy = sl.phy
+    rng = np.random.default_rng(seed)
+    K = phy.n_subch
+    widths = rng.integers(1, K + 1, int(rng.integers(0, 30))).tolist()
+    res = [(s, 0, c) for s, c in enumerate(widths)]
+    table = rng.integers(0, 3, (phy.max_mcs + 1, K + 1)) * rng.integers(1, 900, K + 1)
+    stub = SimpleNamespace(ctx=SimpleNamespace(phy=SimpleNamespace(
+        tb_bytes=lambda m, c: table[m, c])))
+    for grants in (sl._grants, stub):
+        for m in range(phy.max_mcs + 1):
+            got = GrantScheduler._capacities(grants, m, res)
+            assert got == _reference_capacities(grants, m, res)
+            assert all(type(b) is int for b in got[0] + got[1])
 
 
 def _records_at_start(mp: pytest.MonkeyPatch, out: list) -> None:
@@ -374,15 +369,15 @@ def _records_at_start(mp: pytest.MonkeyPatch, out: list) -> None:
 @settings(max_examples=20, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1))
 def test_grant_records_equal_the_per_resource_lookups(seed) -> None:
-    """:meth:`GrantScheduler.send` (:meth:`GrantScheduler._capacities` looking a width's TB
-    size up once) against the send that looked every resource up, on grants of several
+    """:meth:`GrantScheduler.send` with :meth:`GrantScheduler._capacities` (a width's TB
+    size looked up once) against it with every resource looked up, on grants of several
     destinations (unicast and broadcast, fixed and adapted MCS, mixed widths): the same
     records (serials, HARQ budget, flags, segments, registered), TBs, MAC state, counters
     and message rows."""
     ref_rec: list = []
     new_rec: list = []
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(GrantScheduler, "send", _reference_send)
+        mp.setattr(GrantScheduler, "_capacities", _reference_capacities)
         _records_at_start(mp, ref_rec)
         ref = _grant_traffic(seed)
     with pytest.MonkeyPatch.context() as mp:
