@@ -583,18 +583,30 @@ class PointCloudSegment(Message):
 
     def payload_bytes(self, enc: Encoding = DEFAULT_ENCODING) -> int:
         pts = enc.bytes_per_point * self.n_points if self.point_bytes < 0 else self.point_bytes
-        return ID_BYTES + 2 * SEG_BYTES + cellset_bytes(self.cells.size, CELL_COUNT_BYTES) + pts
+        return self.payload_bytes_of(self.cells.size, pts)
+
+    @staticmethod
+    def payload_bytes_of(n_cells: int, point_bytes: int) -> int:
+        """Payload bytes of a segment of ``n_cells`` cells carrying ``point_bytes`` bytes of
+        points (:meth:`payload_bytes` without a message, for a sender sizing its packets)."""
+        return ID_BYTES + 2 * SEG_BYTES + cellset_bytes(n_cells, CELL_COUNT_BYTES) + point_bytes
+
+
+def _slot_setters(cls: type, *names: str) -> tuple[Any, ...]:
+    """The slot setters of the fields ``names`` of message class ``cls``, in that order, for
+    a classmethod that builds a message without its constructor (a frozen class's fields
+    are set through their slot descriptors, as its __init__ does through
+    ``object.__setattr__``); ``names`` must be all of its fields, so that none is left unset."""
+    if sorted(names) != sorted(f.name for f in fields(cls)):
+        raise TypeError(f"{cls.__name__}: its fields are not {names}")
+    return tuple(getattr(cls, name).__set__ for name in names)
 
 
 #: the slot setters of every PointCloudSegment field, in :meth:`PointCloudSegment.of_sealed`
-#: order (a frozen class's fields are set through their slot descriptors, as its __init__
-#: does through ``object.__setattr__``)
-_SEGMENT_SETTERS = tuple(getattr(PointCloudSegment, name).__set__ for name in (
-    "src", "dst", "cycle", "t_created_us", "_memo", "cluster", "cells", "points_per_cell",
-    "seg", "n_seg", "point_bytes"))
-assert {f.name for f in fields(PointCloudSegment)} == {
-    "src", "dst", "cycle", "t_created_us", "_memo", "cluster", "cells", "points_per_cell",
-    "seg", "n_seg", "point_bytes"}, "PointCloudSegment.of_sealed: fields changed"
+#: order
+_SEGMENT_SETTERS = _slot_setters(
+    PointCloudSegment, "src", "dst", "cycle", "t_created_us", "_memo", "cluster", "cells",
+    "points_per_cell", "seg", "n_seg", "point_bytes")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -619,6 +631,35 @@ class Detections(Message):
         if any(getattr(self, k).size != n for k in ("y", "yaw", "length", "width", "score")):
             raise ValueError("Detections: box arrays differ in length")
 
+    @classmethod
+    def of_boxes(cls, src: int, dst: int, cycle: int, t_created_us: int, x: np.ndarray,
+                 y: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.ndarray,
+                 score: np.ndarray) -> Detections:
+        """The message the constructor builds from these boxes (1-D arrays of one length;
+        the same fields and array values), with the six arrays copied at once: they are
+        the rows of one sealed (6, n) float64 copy (a broadcast per CAV and cycle; six
+        copies and checks cost several times more)."""
+        rows = np.array([x, y, yaw, length, width, score], dtype=_F64)
+        if rows.ndim != 2:
+            raise ValueError("Detections: box arrays differ in length")
+        seal(rows)
+        out = object.__new__(cls)
+        # one call per slot, unrolled, as in PointCloudSegment.of_sealed
+        s_src, s_dst, s_cycle, s_t, s_memo, s_x, s_y, s_yaw, s_len, s_w, s_score = (
+            _DETECTION_SETTERS)
+        s_src(out, src)
+        s_dst(out, dst)
+        s_cycle(out, cycle)
+        s_t(out, t_created_us)
+        s_memo(out, None)
+        s_x(out, rows[0])
+        s_y(out, rows[1])
+        s_yaw(out, rows[2])
+        s_len(out, rows[3])
+        s_w(out, rows[4])
+        s_score(out, rows[5])
+        return out
+
     @property
     def n_objects(self) -> int:
         """Objects carried."""
@@ -626,6 +667,12 @@ class Detections(Message):
 
     def payload_bytes(self, enc: Encoding = DEFAULT_ENCODING) -> int:
         return SEG_BYTES + enc.det_bytes_per_object * self.n_objects
+
+
+#: the slot setters of every Detections field, in :meth:`Detections.of_boxes` order
+_DETECTION_SETTERS = _slot_setters(
+    Detections, "src", "dst", "cycle", "t_created_us", "_memo", "x", "y", "yaw", "length",
+    "width", "score")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)

@@ -84,7 +84,15 @@ class GrantScheduler:
         """Bytes per resource at ``mcs``, in order, resources carrying nothing left out, and
         their running sums."""
         tbb = self.ctx.phy.tb_bytes
-        caps = [b for b in (int(tbb(mcs, cnt)) for _, _, cnt in res) if b > 0]
+        # a grant's resources mostly share one width: its TB size looked up once
+        by_width: dict[int, int] = {}
+        caps = []
+        for _, _, cnt in res:
+            b = by_width.get(cnt)
+            if b is None:
+                b = by_width[cnt] = int(tbb(mcs, cnt))
+            if b > 0:
+                caps.append(b)
         return caps, list(accumulate(caps))
 
     @staticmethod

@@ -7,6 +7,8 @@ scan. (The SB-SPS one-pass case is checked against the general path, table by ta
 from __future__ import annotations
 
 import gc
+from itertools import accumulate
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
@@ -317,3 +319,72 @@ def test_a_failing_grant_fails_as_the_grant_process_did(where) -> None:
     want = ["a", "b", "c"] if where == "last_slot" else ["a", "b", "c", "d"]
     assert [tag for _, tag in log] == want and {t for t, _ in log} == {now}
     assert typ is ValueError and cause is ValueError and is_injected and n_injected == 1
+
+
+def _reference_capacities(self, mcs, res):
+    """:meth:`GrantScheduler._capacities` as it was before round 12 (every resource's TB
+    size looked up), the reference of the sizes looked up once per width."""
+    tbb = self.ctx.phy.tb_bytes
+    caps = [b for b in (int(tbb(mcs, cnt)) for _, _, cnt in res) if b > 0]
+    return caps, list(accumulate(caps))
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_capacities_are_the_per_resource_lookups(seed) -> None:
+    """:meth:`GrantScheduler._capacities` against every resource looked up, for every MCS
+    on grants of mixed and repeated widths, empty grants included: with the PHY's TB sizes,
+    and with a table of numpy sizes some of which are 0 (those resources left out)."""
+    _, sl, _ = make()
+    phy = sl.phy
+    rng = np.random.default_rng(seed)
+    K = phy.n_subch
+    widths = rng.integers(1, K + 1, int(rng.integers(0, 30))).tolist()
+    res = [(s, 0, c) for s, c in enumerate(widths)]
+    table = rng.integers(0, 3, (phy.max_mcs + 1, K + 1)) * rng.integers(1, 900, K + 1)
+    stub = SimpleNamespace(ctx=SimpleNamespace(phy=SimpleNamespace(
+        tb_bytes=lambda m, c: table[m, c])))
+    for grants in (sl._grants, stub):
+        for m in range(phy.max_mcs + 1):
+            got = GrantScheduler._capacities(grants, m, res)
+            assert got == _reference_capacities(grants, m, res)
+            assert all(type(b) is int for b in got[0] + got[1])
+
+
+def _records_at_start(mp: pytest.MonkeyPatch, out: list) -> None:
+    """Every grant's message records as :meth:`GrantScheduler._start` receives them."""
+    start = GrantScheduler._start
+
+    def logged(self, msgs, res):
+        out.append([(m.packet.msg_id, m.serial, m.mcs, m.unicast, m.dst_idx,
+                     list(m.seg_bytes), m.harq_max, m.traced, list(m.acked), list(m.retx),
+                     list(m.sent), list(m.nacks), m.outstanding, m.more, m.granted,
+                     m.node.node_id, self.ctx.msgs[m.packet] is m,
+                     m.packet in m.node.msgs) for m in msgs] + [tuple(res)])
+        start(self, msgs, res)
+
+    mp.setattr(GrantScheduler, "_start", logged)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_grant_records_equal_the_per_resource_lookups(seed) -> None:
+    """:meth:`GrantScheduler.send` with :meth:`GrantScheduler._capacities` (a width's TB
+    size looked up once) against it with every resource looked up, on grants of several
+    destinations (unicast and broadcast, fixed and adapted MCS, mixed widths): the same
+    records (serials, HARQ budget, flags, segments, registered), TBs, MAC state, counters
+    and message rows."""
+    ref_rec: list = []
+    new_rec: list = []
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(GrantScheduler, "_capacities", _reference_capacities)
+        _records_at_start(mp, ref_rec)
+        ref = _grant_traffic(seed)
+    with pytest.MonkeyPatch.context() as mp:
+        _records_at_start(mp, new_rec)
+        new = _grant_traffic(seed)
+    assert new_rec == ref_rec and any(len(r) > 2 for r in ref_rec)
+    assert new[0] == ref[0] and new[0]
+    assert new[1] == ref[1]
+    assert new[2] == ref[2]
+    pd.testing.assert_frame_equal(new[3], ref[3], check_exact=True)
