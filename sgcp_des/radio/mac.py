@@ -464,18 +464,28 @@ class Sidelink:
         """:meth:`link_sinr_db` (dB) of every link ``srcs[k] -> dst`` at every TB width
         ``1..max_width`` (row k, column w; column 0 and the rows of absent nodes NaN): the
         same floats as one call per link and width, the link's estimate read once per link
-        (:meth:`Medium.link_mean_sinr_db_widths` with ``la_estimator = mean``)."""
+        (:meth:`Medium.link_mean_sinr_db_many` with ``la_estimator = mean``: all links in
+        one pass)."""
         W = int(max_width)
         out = np.full((len(srcs), W + 1), np.nan)
         nodes, med = self._ctx.nodes, self.medium
         b = nodes.get(int(dst))
         if b is None or W < 1:
             return out
-        mean = self._ctx.scenario.phy.la_estimator == "mean"
+        if self._ctx.scenario.phy.la_estimator == "mean":
+            # every link and width in one pass (the same floats as per link), written into
+            # out's columns 1..W; -1: a source not on the sidelink (its row stays NaN)
+            idx = [-1] * len(srcs)
+            for k, src in enumerate(srcs):
+                a = nodes.get(int(src))
+                if a is not None:
+                    idx[k] = a.idx
+            if max(idx, default=-1) >= 0:  # (as before: no medium query without a link)
+                med.link_mean_sinr_db_many(idx, b.idx, W, out[:, 1:])
+            return out
         for k, src in enumerate(srcs):
             a = nodes.get(int(src))
             if a is None:
                 continue
-            out[k, 1:] = (med.link_mean_sinr_db_widths(a.idx, b.idx, W) if mean
-                          else float(med.link_sinr_db(a.idx, b.idx)))
+            out[k, 1:] = float(med.link_sinr_db(a.idx, b.idx))
         return out

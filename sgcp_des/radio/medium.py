@@ -63,7 +63,8 @@ the receiver cannot know in advance, is estimated from measurements.
 from __future__ import annotations
 
 import heapq
-from collections.abc import Callable, Mapping
+import math
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import NoReturn
 
@@ -229,6 +230,7 @@ class Medium:
         self._p_beta = np.ones(16)  # EESM beta of the profile's MCS
         self._p_thr = np.zeros(16)  # decoding threshold (linear) of the profile
         self._power_of_l = [self._tb_power_uncached(L) for L in range(K + 1)]
+        self._factors: dict[int, tuple[float, ...]] = {}  # _width_factors by width count
         # profile id by (first, count, MCS); -1 until first seen
         self._pid_lut = np.full((K, K + 1, phy.max_mcs + 1), -1, dtype=np.int64)
         self._sync_capacity()
@@ -381,6 +383,73 @@ class Medium:
             s = 10.0 ** (self.tb_power_dbm(L) / 10.0) / L * gain
             out.append(float(10.0 * np.log10(s / inn)) if s > 0 else float("-inf"))
         return out
+
+    def link_mean_sinr_db_many(self, tx_idx: Sequence[int], rx_idx: int, max_width: int,
+                               out: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`link_mean_sinr_db_widths` (dB, widths ``1 .. max_width``) of every link
+        ``tx_idx[k] -> rx_idx`` as rows of one (len(tx_idx), max_width) array (written into
+        ``out`` when given, else a new one; rows left as they are hold no estimate: NaN in a
+        new one): the same floats. The links and widths are one Python pass of the same
+        float operations (``s = f_L * G`` with the per-width factor ``f_L = 10 ** (P_L / 10)
+        / L`` of the same expression, ``s > 0``, ``s / (I + N)``) and numpy's ``log10`` and
+        ``* 10`` run once on all of them (the same elementwise results as one call per
+        element). A row is NaN where the link was never measured or a radio is absent (also
+        for a negative index: the caller's mark of a node without a radio)."""
+        W = max(0, int(max_width))
+        if out is None:
+            out = np.full((len(tx_idx), W), np.nan)
+        self.flush()  # (what link_interference_mw does first)
+        rx = int(rx_idx)
+        # an index is valid below the capacity (link_interference_mw) and the issued count
+        # (is_alive); _alive has the capacity's size
+        lim = min(self._cap, int(self.registry.issued), int(self._alive.size))
+        if W == 0 or not (0 <= rx < lim and self._alive[rx]):
+            return out
+        fac = self._width_factors(W)
+        alive, lin, gain = self._alive, self._link_in_mw, self.gains.mean_gain_lin
+        rows: list[int] = []
+        flat: list[float] = []  # s / (I + N) of the rows' widths, row by row
+        neg: list[int] = []  # the entries of flat whose s is not > 0: -inf
+        for k, a in enumerate(tx_idx):
+            a = int(a)
+            if not (0 <= a < lim and alive[a]):
+                continue
+            inn = float(lin[a, rx])
+            if not math.isfinite(inn):
+                continue
+            if not inn > 0.0:  # (not met by a measured link: the per-link code as it is)
+                out[k] = self.link_mean_sinr_db_widths(a, rx, W)
+                continue
+            g = float(gain[a, rx])
+            rows.append(k)
+            for f in fac:
+                s = f * g
+                if s > 0:
+                    flat.append(s / inn)
+                else:
+                    neg.append(len(flat))
+                    flat.append(1.0)  # (a placeholder log10 takes without a warning)
+        if rows:
+            db = 10.0 * np.log10(flat)
+            if neg:
+                db[neg] = float("-inf")
+            db = db.reshape(len(rows), W)
+            r0 = rows[0]
+            if rows[-1] - r0 + 1 == len(rows):  # consecutive rows: a slice
+                out[r0:r0 + len(rows)] = db
+            else:
+                out[rows] = db
+        return out
+
+    def _width_factors(self, max_width: int) -> tuple[float, ...]:
+        """``10 ** (tb_power_dbm(L) / 10) / L`` (mW per subchannel) of widths ``1 ..
+        max_width``, the Python floats :meth:`link_mean_sinr_db_widths` computes (made once
+        per width count: the powers are fixed for the run)."""
+        hit = self._factors.get(max_width)
+        if hit is None:
+            hit = self._factors[max_width] = tuple(
+                10.0 ** (self.tb_power_dbm(L) / 10.0) / L for L in range(1, max_width + 1))
+        return hit
 
     # ------------------------------------------------------------------ transmission
     def _tb_power_uncached(self, n_subch: int) -> float:

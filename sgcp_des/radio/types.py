@@ -9,6 +9,7 @@ destination of a broadcast packet.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -182,6 +183,13 @@ class MediumPort(Protocol):
     def link_mean_sinr_db_widths(self, tx_idx: int, rx_idx: int, max_width: int,
                                  min_width: int = 1) -> list[float]:
         """:meth:`link_mean_sinr_db` of every width ``min_width .. max_width``."""
+        ...
+
+    def link_mean_sinr_db_many(self, tx_idx: Sequence[int], rx_idx: int, max_width: int,
+                               out: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`link_mean_sinr_db_widths` (widths ``1 .. max_width``) of every link
+        ``tx_idx[k] -> rx_idx``, one row each, into ``out`` if given (rows without an
+        estimate, NaN in a new array: unknown link, absent radio or a negative index)."""
         ...
 
     def link_interference_mw(self, tx_idx: int, rx_idx: int) -> float:

@@ -357,7 +357,7 @@ def test_batched_link_estimates_equal_one_query_each(sgcp_run, monkeypatch, esti
         got = sl.link_sinr_db_many(ids, rx, W)
         ref = np.array([[np.nan] + [sl.link_sinr_db(m, rx, w) for w in range(1, W + 1)]
                         for m in ids])
-        assert np.array_equal(got, ref, equal_nan=True)
+        assert np.array_equal(got, ref, equal_nan=True) and got.tobytes() == ref.tobytes()
         finite += int(np.isfinite(got).sum())
     assert finite > 0
 

@@ -480,6 +480,48 @@ def test_link_mean_sinr_uses_mean_gain_over_measured_interference_ewma():
     assert np.isnan(med.link_mean_sinr_db(0, 2, 1)) and np.isnan(med.link_interference_mw(2, 1))
 
 
+def test_link_mean_sinr_many_is_the_per_link_widths_to_the_bit():
+    """Medium.link_mean_sinr_db_many = link_mean_sinr_db_widths of each link, byte for byte
+    (measured links, never measured ones, a removed radio, negative and out-of-range
+    indices, a zero or NaN mean gain: -inf, an overflowing one: +inf), for several width
+    counts."""
+    pos = [(0, 0), (60, 0), (150, 0), (400, 30)]
+    env, med, rec, _ = build(positions=pos)
+    # (tx, slot, first, count, rx): unicast links (node id 100 + radio) in their own slots
+    for tx, slot, first, count, rx in [(0, 0, 0, 2, 1), (2, 0, 3, 2, 1), (3, 0, 5, 4, 1),
+                                       (1, 1, 2, 3, 0), (2, 2, 0, 1, 0), (0, 3, 1, 1, 2)]:
+        med.submit(tb(tx, slot, first, count, dst=100 + rx))
+    env.run()
+    med.remove_radio(3)
+    G = med.gains.mean_gain_lin
+    # a finite estimate and gain of a removed radio: its aliveness rules
+    med._link_in_mw[3, 1], G[3, 1] = 1e-9, 1e-10
+    assert np.isfinite(med._link_in_mw[[0, 2], 1]).all()  # measured links
+    G[0, 1] = 0.0  # no coupling: s = 0, -inf as in the per-link loop
+    G[2, 1] = np.nan  # s NaN is not > 0: -inf there too
+    G[0, 2] = 1e308  # s overflows: +inf
+    txs = np.array([0, 1, 2, 3, -1, 99, 1, 0], dtype=np.int64)
+    finite = 0
+    for rx in (0, 1, 2, 3, 7, -1):
+        for W in (1, 3, med.phy.n_subch):
+            got = med.link_mean_sinr_db_many(txs if W > 1 else txs.tolist(), rx, W)
+            ref = np.array([med.link_mean_sinr_db_widths(a, rx, W) for a in txs.tolist()],
+                           dtype=float)
+            assert got.shape == (len(txs), W) and got.tobytes() == ref.tobytes()
+            # into a given array: the rows with an estimate written, the others untouched
+            buf = np.full((len(txs), W + 1), 7.0)
+            assert med.link_mean_sinr_db_many(txs, rx, W, buf[:, 1:]).base is buf
+            known = ~np.isnan(ref).all(axis=1)
+            assert buf[known, 1:].tobytes() == ref[known].tobytes()
+            assert (buf[~known] == 7.0).all() and (buf[:, 0] == 7.0).all()
+            finite += int(np.isfinite(got).sum())
+            assert np.isneginf(got[[0, 2]]).all() == (rx == 1)
+            if rx == 0:
+                assert np.isfinite(got[[1, 2, 6]]).all()  # (row 2: its gain to 0 is kept)
+    assert finite > 0
+    assert med.link_mean_sinr_db_many(np.zeros(0, dtype=np.int64), 1, 4).shape == (0, 4)
+
+
 def test_lazy_slots_resolve_on_flush_and_by_the_batch_timer():
     env, med, rec, _ = build(positions=[(0, 0), (50, 0)])
     B = med.scenario.mac.resolve_batch_slots
