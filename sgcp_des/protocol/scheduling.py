@@ -129,8 +129,9 @@ class Schedule:
     @property
     def subchannels(self) -> np.ndarray:
         """Claimed subchannels (every member's block), sorted unique (int64)."""
-        out = {k for m in self.member_subch for k in range(self.block(m)[0],
-                                                           sum(self.block(m)))}
+        widths = self.member_width
+        out = {k for m, first in self.member_subch.items()
+               for k in range(int(first), int(first) + int(widths.get(int(m), 1)))}
         return np.array(sorted(out), dtype=np.int64)
 
     def upload_mask(self, n_cells: int) -> np.ndarray:
@@ -330,10 +331,22 @@ def _fit_member(m: int, mask: np.ndarray, ranked: tuple[np.ndarray, np.ndarray],
     ``width`` subchannels carries (:meth:`LinkBudget.fit`: the last cell may be sent
     in part) and to the payload room left by T^cp; returns (mask or None, payload bytes
     planned)."""
+    k, payload = _fit_size(m, ranked, width, links, delay, room_bytes)
+    if k == 0:
+        return None, 0.0
+    return _prefix_mask(mask, ranked, k), payload
+
+
+def _fit_size(m: int, ranked: tuple[np.ndarray, np.ndarray], width: int,
+              links: LinkBudget | None, delay: DelayModel, room_bytes: float
+              ) -> tuple[int, float]:
+    """:func:`_fit_member` without its mask: (cells k of ``ranked`` it keeps, payload
+    bytes planned); k = 0 where it returns None (the mask, :func:`_prefix_mask`, is made
+    only for the answers the caller keeps)."""
     idx, pts = ranked
     if links is not None:
         if width > links.max_width or links.tb_bytes[m, width] <= 0:
-            return None, 0.0
+            return 0, 0.0
         # LinkBudget.fit and the T^cp prefix in one compiled call
         fmt = links.fmt
         k, payload = _fit_room(pts, int(links.tb_bytes[m, width]) - fmt.header_bytes
@@ -344,10 +357,16 @@ def _fit_member(m: int, mask: np.ndarray, ranked: tuple[np.ndarray, np.ndarray],
         k, payload = _room_prefix(pts, len(idx), int(pts.sum()), delay.bytes_per_point,
                                   float(room_bytes))
     if k == 0:
-        return None, 0.0
+        return 0, 0.0
+    return int(k), float(payload)
+
+
+def _prefix_mask(mask: np.ndarray, ranked: tuple[np.ndarray, np.ndarray], k: int
+                 ) -> np.ndarray:
+    """The mask (shaped and typed as ``mask``) of the first ``k`` cells of ``ranked``."""
     out = np.zeros_like(mask)
-    out[idx[:k]] = True
-    return out, float(payload)
+    out[ranked[0][:k]] = True
+    return out
 
 
 @njit(cache=True)
@@ -649,37 +668,39 @@ def _schedule_members(leader: int, wanted: list[tuple[int, np.ndarray, np.ndarra
     payload: dict[int, float] = {}
     want: dict[int, np.ndarray] = {}
     ranks: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    kept: dict[int, int] = {}  # with a delay model: the cells of ranks[m] member m keeps
     widths: dict[int, int] = {}
     for m, mask, g in wanted:
         if len(chosen) >= cap:
             break
         if delay is not None:
             ranks[m] = _ranked(m, mask, g, rho, delay)
-            out, pay = _fit_member(m, mask, ranks[m], 1, links, delay, room)
-            if out is None:
+            k, pay = _fit_size(m, ranks[m], 1, links, delay, room)
+            if k == 0:
                 continue
-            mask_m = out
+            kept[m] = k
             room -= pay
             payload[m] = pay
-        else:
-            mask_m = mask
         chosen.append(m)
-        cells[m] = mask_m
         widths[m] = 1
         want[m] = mask
     left = cap - len(chosen)
     if delay is not None and links is not None:
         for m in list(chosen):
             while left > 0 and widths[m] < links.max_width:
-                out, pay = _fit_member(m, want[m], ranks[m], widths[m] + 1, links, delay,
-                                       room + payload[m])
-                if out is None or pay <= payload[m]:
+                k, pay = _fit_size(m, ranks[m], widths[m] + 1, links, delay,
+                                   room + payload[m])
+                if k == 0 or pay <= payload[m]:
                     break
                 room += payload[m] - pay
                 payload[m] = pay
-                cells[m] = out
+                kept[m] = k
                 widths[m] += 1
                 left -= 1
+    # the masks (in the members' order) of the widths kept only: the cut of every width
+    # tried is a count, the mask is made once
+    for m in chosen:
+        cells[m] = want[m] if delay is None else _prefix_mask(want[m], ranks[m], kept[m])
     first, width = assign_blocks(chosen, widths, np.asarray(subchannels, np.int64), previous)
     for m in chosen:
         if width[m] < widths[m] and delay is not None:  # no contiguous room: narrower grant
