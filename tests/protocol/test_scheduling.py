@@ -465,3 +465,93 @@ def test_subchannel_preference_is_the_sort_by_its_key():
                      key=lambda k: (k in hi, k not in own, k))
         got = sc.subchannel_preference(n, hi, np.array(own, dtype=np.int64), bad)
         assert got.dtype == np.int64 and got.tolist() == ref
+
+
+def _schedule_members_ref(leader, wanted, rho, budget, subchannels, links, delay,
+                          previous=None):
+    """`_schedule_members` as it was written before: a cell mask (`_fit_member`) for every
+    width tried."""
+    cap = min(int(budget), len(subchannels))
+    room = delay.payload_room_bytes() if delay is not None else float("inf")
+    chosen, cells, payload, want, ranks, widths = [], {}, {}, {}, {}, {}
+    for m, mask, g in wanted:
+        if len(chosen) >= cap:
+            break
+        if delay is not None:
+            ranks[m] = sc._ranked(m, mask, g, rho, delay)
+            out, pay = sc._fit_member(m, mask, ranks[m], 1, links, delay, room)
+            if out is None:
+                continue
+            mask_m = out
+            room -= pay
+            payload[m] = pay
+        else:
+            mask_m = mask
+        chosen.append(m)
+        cells[m] = mask_m
+        widths[m] = 1
+        want[m] = mask
+    left = cap - len(chosen)
+    if delay is not None and links is not None:
+        for m in list(chosen):
+            while left > 0 and widths[m] < links.max_width:
+                out, pay = sc._fit_member(m, want[m], ranks[m], widths[m] + 1, links, delay,
+                                          room + payload[m])
+                if out is None or pay <= payload[m]:
+                    break
+                room += payload[m] - pay
+                payload[m] = pay
+                cells[m] = out
+                widths[m] += 1
+                left -= 1
+    first, width = sc.assign_blocks(chosen, widths, np.asarray(subchannels, np.int64),
+                                    previous)
+    for m in chosen:
+        if width[m] < widths[m] and delay is not None:
+            out, _ = sc._fit_member(m, want[m], ranks[m], width[m], links, delay,
+                                    float("inf"))
+            if out is not None:
+                cells[m] = out & cells[m]
+    return sc.Schedule(int(leader), cells, first, {m: w for m, w in width.items() if w != 1})
+
+
+@settings(max_examples=120, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 6), c=st.integers(1, 40),
+       budget=st.integers(1, 6), with_links=st.booleans(), with_delay=st.booleans(),
+       t_budget=st.sampled_from([0.005, 0.02, 0.1]))
+def test_schedule_members_equals_the_mask_per_width_version(seed, n, c, budget, with_links,
+                                                            with_delay, t_budget):
+    """`_schedule_members` (cuts by counts, one mask per member for the width it keeps) =
+    the version that made a mask for every width tried: the same members, cells (also
+    the masks' order), blocks and widths."""
+    rng = np.random.default_rng(seed)
+    rho = rng.uniform(0, 30, (n + 1, c)) * (rng.random((n + 1, c)) < 0.7)
+    W = int(rng.integers(1, 5))
+    tb = rng.integers(0, 900, (n + 1, W + 1)) * (rng.random((n + 1, W + 1)) < 0.85)
+    tb = np.sort(tb, axis=1)  # wider grants carry no fewer bytes
+    links = (dp.LinkBudget(tb.astype(np.int64), np.zeros_like(tb, dtype=np.int64),
+                           int(rng.integers(0, 6)), dp.UploadFormat()) if with_links else None)
+    delay = sc.DelayModel(cell_area_m2=0.25, t_budget_s=t_budget) if with_delay else None
+    wanted = []
+    for m in rng.permutation(np.arange(1, n + 1)).tolist():
+        mask = (rng.random(c) < 0.6) & (rho[m] > 0)
+        if mask.any():
+            wanted.append((m, mask, np.where(mask, rng.integers(1, 5, c) * 0.5, 0.0)))
+    subch = rng.permutation(int(rng.integers(1, 8))).astype(np.int64)
+    previous = {m: int(rng.integers(0, 8)) for m, _, _ in wanted if rng.random() < 0.3}
+    got = sc._schedule_members(0, wanted, rho, budget, subch, links, delay, previous)
+    ref = _schedule_members_ref(0, wanted, rho, budget, subch, links, delay, previous)
+    assert got == ref
+    assert list(got.member_cells) == list(ref.member_cells)
+    assert all(got.member_cells[m].dtype == ref.member_cells[m].dtype for m in ref.member_cells)
+
+
+def test_schedule_subchannels_is_the_union_of_the_blocks():
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        ms = rng.choice(20, size=int(rng.integers(0, 5)), replace=False).tolist()
+        first = {m: int(rng.integers(0, 12)) for m in ms}
+        width = {m: int(rng.integers(1, 4)) for m in ms if rng.random() < 0.5}
+        s = sc.Schedule(0, {m: np.ones(3, bool) for m in ms}, first, width)
+        ref = sorted({k for m in ms for k in range(first[m], first[m] + width.get(m, 1))})
+        assert s.subchannels.dtype == np.int64 and s.subchannels.tolist() == ref
