@@ -522,6 +522,19 @@ def test_link_mean_sinr_many_is_the_per_link_widths_to_the_bit():
     assert med.link_mean_sinr_db_many(np.zeros(0, dtype=np.int64), 1, 4).shape == (0, 4)
 
 
+def test_link_mean_sinr_many_resolves_the_ended_slots_first():
+    """Like the per-link query, the one-pass query flushes first: a unicast in a lazy slot
+    that ended but was not resolved yet is measured before the links are read."""
+    env, med, rec, _ = build(positions=[(0, 0), (50, 0)])
+    med.submit(tb(0, 2, 0, 2, dst=101), urgent=False)
+    env.run(until=4 * 500)
+    assert rec.outcomes == [] and np.isnan(med._link_in_mw[0, 1])  # pending, unmeasured
+    got = med.link_mean_sinr_db_many([0, 1], 1, 3)
+    assert len(rec.outcomes) == 1 and np.isfinite(got[0]).all() and np.isnan(got[1]).all()
+    ref = np.array([med.link_mean_sinr_db_widths(a, 1, 3) for a in (0, 1)])
+    assert got.tobytes() == ref.tobytes()
+
+
 def test_lazy_slots_resolve_on_flush_and_by_the_batch_timer():
     env, med, rec, _ = build(positions=[(0, 0), (50, 0)])
     B = med.scenario.mac.resolve_batch_slots
