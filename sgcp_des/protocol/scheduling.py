@@ -659,8 +659,9 @@ def _schedule_members(leader: int, wanted: list[tuple[int, np.ndarray, np.ndarra
                       links: LinkBudget | None, delay: DelayModel | None,
                       previous: Mapping[int, int] | None = None) -> Schedule:
     """Shared tail of PPS and a^(0): members ``wanted`` [(m, cell mask, per-cell gains)] in
-    order, one subchannel each within the budget, cells cut to the grant and to T^cp, then
-    the left budget widens cut grants (see :func:`pps`)."""
+    order (distinct members: the callers' sorted unique ones; a repeated one would mix two
+    rankings in its mask), one subchannel each within the budget, cells cut to the grant
+    and to T^cp, then the left budget widens cut grants (see :func:`pps`)."""
     cap = min(int(budget), len(subchannels))
     room = delay.payload_room_bytes() if delay is not None else float("inf")
     chosen: list[int] = []
