@@ -17,9 +17,11 @@ published known-answer vectors of its Random123 library (``tests/unit/test_fadin
 
 Because a value depends on nothing but its coordinates, the fading of a slot does not depend on
 how slots are grouped into blocks, on when they are flushed, on which other radios are present,
-or on how many threads evaluate them; and it is only computed where it is used (inside the
-compiled slot kernel, per evaluated (TB, radio) column). The TBs of one radio in one slot share
-its channel (same coordinates, same values).
+or on how many threads evaluate them, nor on which other values are computed; and it is only
+computed where it is used (inside the compiled slot kernel, per evaluated (TB, radio) column, on
+the subchannels the transmitter's TBs of the slot occupy: their in-band emission leakage onto
+the other subchannels is received with the mean gain, :mod:`~sgcp_des.radio.physics`). The TBs
+of one radio in one slot share its channel (same coordinates, same values).
 
 The 32-bit word ``w`` becomes an Exp(1) variate by the ziggurat method of Marsaglia and Tsang,
 "The ziggurat method for generating random variables", J. Stat. Softw. 5(8), 2000 (their
@@ -169,13 +171,14 @@ def exp_gains(k0, k1, slot, tx_node, rx_node, out):
 
 
 @njit(cache=True)
-def _philox_lanes(c0, c1, C2, C3, k0, k1, O, L):
+def _philox_lanes(c0, c1, C2, C3, k0, k1, O, q0, q1):
     """:func:`philox4x32` of the counters ``(c0, c1, C2[q], C3[q])`` for the lanes
-    ``q < L`` into ``O[:, q]`` (uint32 arrays). One loop over independent lanes with no
-    branch, which the compiler turns into SIMD code (several times faster than one call per
-    counter). The rounds are :func:`philox4x32`'s written out: calling it here measured 10-40 %
-    slower (tests/unit/test_fading.py checks both against the reference)."""
-    for q in range(L):
+    ``q0 <= q < q1`` into ``O[:, q]`` (uint32 arrays; the other lanes untouched). One loop over
+    independent lanes with no branch, which the compiler turns into SIMD code (several times
+    faster than one call per counter). The rounds are :func:`philox4x32`'s written out: calling
+    it here measured 10-40 % slower (tests/unit/test_fading.py checks both against the
+    reference)."""
+    for q in range(q0, q1):
         x0 = c0
         x1 = c1
         x2 = np.uint64(C2[q])
@@ -217,11 +220,15 @@ def lane_counters(rx_nodes, slot, n_subch, C2, C3):
 
 
 @njit(cache=True)
-def exp_gains_to(k0, k1, slot, tx_node, rx_nodes, out, C2, C3, O, rej):
+def exp_gains_to(k0, k1, slot, tx_node, rx_nodes, out, C2, C3, O, rej, need):
     """:func:`exp_gains` of the links ``tx_node -> rx_nodes[c]`` for every c into
     ``out[:, c]`` (``out`` (subchannels, receivers): the layout of the slot kernel, whose
-    inner loops run over the receivers; same values), the Philox words of all receivers in
-    one SIMD pass (:func:`_philox_lanes`). ``C2``, ``C3``: from :func:`lane_counters` for
+    inner loops run over the receivers; same values), on the subchannels ``k`` with
+    ``need[k]`` only (the other rows of ``out`` are left as they are): the Philox words of the
+    groups of four subchannels that hold a needed one, for all receivers in one SIMD pass per
+    run of consecutive groups (:func:`_philox_lanes`), and the ziggurat of the needed
+    subchannels' words. A value is a function of its coordinates only, so the mask changes
+    which values are computed, not any value. ``C2``, ``C3``: from :func:`lane_counters` for
     these receivers and slot; ``O``, ``rej`` scratch (:func:`lane_scratch`)."""
     n = rx_nodes.size
     K = out.shape[0]
@@ -229,9 +236,20 @@ def exp_gains_to(k0, k1, slot, tx_node, rx_nodes, out, C2, C3, O, rej):
     s = np.uint64(slot)
     c0 = s & _MASK
     c1 = np.uint64(tx_node) & _MASK
-    _philox_lanes(c0, c1, C2, C3, k0, k1, O, G * n)
+    g = 0
+    while g < G:
+        if not _group_needed(need, g, K):
+            g += 1
+            continue
+        g1 = g + 1
+        while g1 < G and _group_needed(need, g1, K):
+            g1 += 1
+        _philox_lanes(c0, c1, C2, C3, k0, k1, O, g * n, g1 * n)
+        g = g1
     slow = 0
     for k in range(K):
+        if not need[k]:
+            continue
         row = O[k & 3, (k >> 2) * n:(k >> 2) * n + n]
         dst = out[k]
         for c in range(n):
@@ -246,6 +264,15 @@ def exp_gains_to(k0, k1, slot, tx_node, rx_nodes, out, C2, C3, O, rej):
     if slow:  # the rare path apart, so that the common loop stays free of calls
         _rare_paths(k0, k1, c0, c1, (s >> _S32) << np.uint64(16), rx_nodes, out, O, rej,
                     slow)
+
+
+@njit(cache=True, inline="always")
+def _group_needed(need, g, K):
+    """Whether one of the subchannels ``4 g .. 4 g + 3`` (those below ``K``) is needed."""
+    for k in range(4 * g, min(4 * g + 4, K)):
+        if need[k]:
+            return True
+    return False
 
 
 @njit(cache=True)
@@ -266,7 +293,7 @@ def _rare_paths(k0, k1, c0, c1, hi, rx_nodes, out, O, rej, slow):
         ks[e] = k
         C2[e] = np.uint32(np.uint64(rx_nodes[c]) & _MASK)
         C3[e] = np.uint32(_redraw_counter(hi, np.uint64(1), k))
-    _philox_lanes(c0, c1, C2, C3, k0, k1, R, slow)
+    _philox_lanes(c0, c1, C2, C3, k0, k1, R, 0, slow)
     for e in range(slow):
         c, k = cs[e], ks[e]
         w = np.uint64(O[k & 3, (k >> 2) * n + c])

@@ -12,7 +12,10 @@ nothing. Every TB of a slot is resolved at once with numpy arrays of shape
   counter-based function of the run's key, the slot and the two node ids
   (:mod:`~sgcp_des.radio.fading`), not a stream draw -- and
   ``E_ik`` the TB's emission profile (1 on its subchannels, the TS 38.101-1 in-band emission
-  leakage elsewhere when ``channel.inband_emission``);
+  leakage elsewhere when ``channel.inband_emission``); the leakage is received with the
+  fading's mean, ``F_irk = 1`` off the TB's subchannels (an approximation that saves most
+  draws: the leakage is 20-30 dB below the in-band power; it keeps the leakage's mean and
+  drops its variance);
 * SINR of TB i at r on each of its subchannels k:
   ``S_irk / (sum_{j != i} P_jrk + N)``, ``N`` the thermal noise of one subchannel; interferers
   whose mean in-band power at r is more than ``cull_below_noise_db`` under ``N`` are skipped;
@@ -35,7 +38,8 @@ computed only where the SCI was decoded, the only entries Mode 2 sensing reads, 
 per-slot sensing recorder, which gets every value), whether its SCI was decoded, and the
 S-RSSI per subchannel (TS 38.215: all power received on the subchannel -- every TB incl. in-band
 leakage, plus thermal noise). Because sensing needs them, fading gains are computed for every
-(transmitter, present radio, subchannel) of a busy slot, not only for the evaluated pairs. (Culling
+(transmitter, present radio) of a busy slot, not only for the evaluated pairs, on the subchannels
+of the transmitter's TBs in the slot. (Culling
 cannot shrink that set in the usual highway cases: at 23 dBm the TR 37.885 LOS loss reaches 20 dB
 under the noise only beyond ~30 km.)
 

@@ -38,7 +38,10 @@ The Rayleigh fading gains are computed inside the pass, per slot for each of its
 transmitters at the columns of the range (:func:`_slot_fading`), from the counter-based
 generator of :mod:`~sgcp_des.radio.fading`: a pure function of the run's key, the slot and the
 two node ids, so neither the blocks, nor the set of present radios, nor the threads change
-them, and no (rows, radios, subchannels) array of draws goes through memory.
+them, and no (rows, radios, subchannels) array of draws goes through memory. A TB's power is
+faded on its own subchannels only; its in-band emission leakage onto the others is received
+with the fading's mean (``F = 1``), so only the subchannels of a transmitter's TBs in the slot
+are drawn (most of a pool's subchannels carry only leakage, 20-30 dB below the in-band power).
 
 The floating-point operations are done in the order the earlier numpy formulation did them
 (products ``(F (p G)) E``; slot totals ``x_0 + (x_1 + ... + x_n)``; sums over a TB's
@@ -282,6 +285,7 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain
     for w in range(W):
         rx_nodes[w] = node[rx[w]]
     C2, C3, O, rej = fading.lane_scratch(W, K)
+    need = np.zeros((nt_max if fast_fading else 0, K), dtype=np.bool_)  # _slot_fading's
     noise32 = np.float32(noise_mw)
     hi = -1
     for b in range(tb0.size - 1):
@@ -291,11 +295,11 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain
             if slots[b] >> 32 != hi:
                 hi = slots[b] >> 32
                 fading.lane_counters(rx_nodes, slots[b], K, C2, C3)
-            _slot_fading(a, nt, tx, fad_row, node, fkey, slots[b], rx_nodes, fad, C2, C3, O,
-                         rej)
+            _slot_fading(a, nt, tx, pid, fad_row, first, count, node, fkey, slots[b], rx_nodes,
+                         fad, need, C2, C3, O, rej)
         for j in range(nt):
             _tb_powers(j, tx[a + j], pid[a + j], fad_row[a + j], fast_fading, culling, cull_mw,
-                       gain, rx, p_sub, emis, fad, g, pg, keep, prx)
+                       gain, rx, p_sub, emis, first, count, fad, g, pg, keep, prx)
         hd = is_tx_b[b, c0:c1]
         _slot_totals(nt, prx, keep, culling, keep_total, noise32, hd, b, c0, total, rssi, tot,
                      tot_c, acc)
@@ -311,28 +315,42 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain
 
 
 @njit(cache=True)
-def _slot_fading(a, nt, tx, fad_row, node, fkey, slot, rx_nodes, fad, C2, C3, O, rej):
+def _slot_fading(a, nt, tx, pid, fad_row, first, count, node, fkey, slot, rx_nodes, fad, need,
+                 C2, C3, O, rej):
     """Fading power gains of the slot's transmitters (TBs ``a .. a+nt-1``, one row per
     distinct transmitter, ``fad_row``) at the receivers ``rx_nodes`` into ``fad[row]``
     ((subchannels, receivers); :func:`~sgcp_des.radio.fading.exp_gains_to`: a function of
-    the run's key, the slot and the two node ids)."""
+    the run's key, the slot and the two node ids), on the union of the subchannels of the
+    row's TBs (profiles ``pid``: ``first .. first+count-1``; marked in ``need[row]``,
+    scratch) only: :func:`_tb_powers` reads no other (leakage takes the mean gain)."""
     have = np.zeros(nt, dtype=np.bool_)
     for j in range(nt):
         fr = fad_row[a + j]
+        nr = need[fr]
         if not have[fr]:
             have[fr] = True
+            nr[:] = False
+        p = pid[a + j]
+        nr[first[p]:first[p] + count[p]] = True
+    for j in range(nt):
+        fr = fad_row[a + j]
+        if have[fr]:
+            have[fr] = False
             fading.exp_gains_to(fkey[0], fkey[1], slot, node[tx[a + j]], rx_nodes, fad[fr],
-                                C2, C3, O, rej)
+                                C2, C3, O, rej, need[fr])
 
 
 @njit(cache=True, error_model="numpy")
-def _tb_powers(j, tx_i, p, fr, fast_fading, culling, cull_mw, gain, rx, p_sub, emis, fad, g,
-               pg, keep, prx):
+def _tb_powers(j, tx_i, p, fr, fast_fading, culling, cull_mw, gain, rx, p_sub, emis, first,
+               count, fad, g, pg, keep, prx):
     """TB ``j`` of the slot (transmitter radio ``tx_i``, profile ``p``, fading row ``fr``) at
     the receiver radios ``rx``: mean gains into ``g[j]`` (linear), whether it counts in the
     culled totals (``p_sub G >= cull``) into ``keep[j]``, and its received power per
-    subchannel and column into ``prx[j]`` (:func:`received_power_mw`, mW; ``F = 1`` without
-    fast fading: ``1 x = x`` exactly); ``pg`` scratch of ``rx.size`` (``p_sub G``)."""
+    subchannel and column into ``prx[j]`` (:func:`received_power_mw`, mW): with the fading
+    gain ``F`` on the TB's own subchannels ``first[p] .. first[p]+count[p]-1``, with its mean
+    ``F = 1`` on the others (the in-band emission leakage: an approximation, see the
+    medium's module doc) and everywhere without fast fading (``1 x = x`` exactly);
+    ``pg`` scratch of ``rx.size`` (``p_sub G``)."""
     W = rx.size
     K = emis.shape[1]
     ps = p_sub[p]
@@ -346,10 +364,12 @@ def _tb_powers(j, tx_i, p, fr, fast_fading, culling, cull_mw, gain, rx, p_sub, e
         kj = keep[j]
         for w in range(W):
             kj[w] = pg[w] >= cull_mw
+    f0 = first[p]
+    f1 = f0 + count[p]
     for k in range(K):
         e = emis[p, k]
         out = prx[j, k]
-        if fast_fading:
+        if fast_fading and f0 <= k < f1:
             f = fad[fr, k]
             for w in range(W):
                 out[w] = f[w] * pg[w] * e  # received_power_mw
@@ -590,8 +610,9 @@ def resolve_block(tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain, d
     destination radio ``dst`` (``DST_BROADCAST`` for broadcast, -1 for an
     absent one). Per radio: ``alive`` (m,) radio indices of the columns, ``col_of`` (cap,)
     their column (-1 absent), ``listening`` (m,), ``node`` (cap,) the node id of each radio
-    index. Per slot b its index ``slots[b]``. With ``fast_fading`` every received power has a
-    Rayleigh fading gain, a function of ``fkey`` (two 32-bit words as uint64: the run's key),
+    index. Per slot b its index ``slots[b]``. With ``fast_fading`` the received power on a
+    TB's own subchannels has a Rayleigh fading gain (its leakage onto the others the mean, 1),
+    a function of ``fkey`` (two 32-bit words as uint64: the run's key),
     the slot and the transmitter's and receiver's node ids
     (:func:`~sgcp_des.radio.fading.exp_gains`). ``gain`` and ``dist`` (cap, cap) the mean
     gains (linear) and distances (m). Thresholds in mW / linear; ``cull_mw`` 0 disables

@@ -62,7 +62,7 @@ def test_philox_lanes_match_the_reference() -> None:
     C3 = rng.integers(0, 2**32, L).astype(np.uint32)
     key = tuple(int(x) for x in rng.integers(0, 2**32, 2))
     O = np.zeros((4, L), dtype=np.uint32)
-    fading._philox_lanes(U(c0), U(c1), C2, C3, U(key[0]), U(key[1]), O, L)
+    fading._philox_lanes(U(c0), U(c1), C2, C3, U(key[0]), U(key[1]), O, 0, L)
     for q in range(L):
         assert tuple(int(x) for x in O[:, q]) == philox_ref((c0, c1, int(C2[q]), int(C3[q])),
                                                             key)
@@ -78,7 +78,7 @@ def test_column_pass_equals_the_link_function() -> None:
     C2, C3, O, rej = fading.lane_scratch(rx.size, K)
     slot = (1 << 33) + 77  # a slot index beyond 32 bits
     fading.lane_counters(rx, slot, K, C2, C3)
-    fading.exp_gains_to(k0, k1, slot, 42, rx, out, C2, C3, O, rej)
+    fading.exp_gains_to(k0, k1, slot, 42, rx, out, C2, C3, O, rej, np.ones(K, dtype=np.bool_))
     ref = np.empty(K)
     for c in range(rx.size):
         fading.exp_gains(k0, k1, slot, 42, rx[c], ref)
@@ -86,6 +86,49 @@ def test_column_pass_equals_the_link_function() -> None:
     # the counter's slot word is the slot modulo 2^32 with its high part elsewhere
     fading.exp_gains(k0, k1, 77, 42, rx[0], ref)
     assert not np.array_equal(out[:, 0], ref)
+
+
+def test_philox_lanes_of_a_range_leave_the_other_lanes() -> None:
+    """Lanes ``q0 .. q1-1`` only: the reference's words there, the other lanes untouched."""
+    rng = np.random.default_rng(4)
+    L = 29
+    C2 = rng.integers(0, 2**32, L).astype(np.uint32)
+    C3 = rng.integers(0, 2**32, L).astype(np.uint32)
+    O = np.full((4, L), 7, dtype=np.uint32)
+    fading._philox_lanes(U(5), U(6), C2, C3, U(8), U(9), O, 11, 23)
+    for q in range(L):
+        want = philox_ref((5, 6, int(C2[q]), int(C3[q])), (8, 9)) if 11 <= q < 23 \
+            else (7, 7, 7, 7)
+        assert tuple(int(x) for x in O[:, q]) == want
+
+
+@pytest.mark.parametrize("need", [
+    [2, 3], [3, 4], [0], [9], [1, 2, 3, 4, 5, 6], [0, 9], [2, 7, 8], list(range(10)), []])
+def test_masked_column_pass_gives_the_link_function_on_the_needed_subchannels(need) -> None:
+    """With a mask, :func:`exp_gains_to` computes only the needed subchannels (each one the
+    value :func:`exp_gains`, the reference, gives, rare paths included), leaves the other rows
+    of ``out`` as they were, and computes the Philox words only of the groups of four that
+    hold a needed subchannel (the other lanes of ``O`` untouched)."""
+    k0, k1 = U(0x2468ACE), U(0x13579BDF)
+    rx = np.arange(300, dtype=np.int64) * 11 + 3
+    K = 10
+    mask = np.zeros(K, dtype=np.bool_)
+    mask[need] = True
+    out = np.full((K, rx.size), np.nan)
+    C2, C3, O, rej = fading.lane_scratch(rx.size, K)
+    O[:] = 0xDEADBEEF
+    slot = 5_000_123
+    fading.lane_counters(rx, slot, K, C2, C3)
+    fading.exp_gains_to(k0, k1, slot, 42, rx, out, C2, C3, O, rej, mask)
+    ref = np.empty(K)
+    for c in range(rx.size):
+        fading.exp_gains(k0, k1, slot, 42, rx[c], ref)
+        assert np.array_equal(out[mask, c], ref[mask])
+        assert np.isnan(out[~mask, c]).all()
+    groups = {k // 4 for k in need}
+    for g in range((K + 3) // 4):
+        lanes = O[:, g * rx.size:(g + 1) * rx.size]
+        assert (lanes == 0xDEADBEEF).all() != (g in groups)
 
 
 def gains_sample(n_links: int, K: int = 10, seed: int = 11) -> np.ndarray:
@@ -204,7 +247,7 @@ def test_second_redraw_rare_path_against_the_reference() -> None:
     out = np.empty((K, rx.size))
     C2, C3, O, rej = fading.lane_scratch(rx.size, K)
     fading.lane_counters(rx, slot, K, C2, C3)
-    fading.exp_gains_to(k0, k1, slot, tx, rx, out, C2, C3, O, rej)
+    fading.exp_gains_to(k0, k1, slot, tx, rx, out, C2, C3, O, rej, np.ones(K, dtype=np.bool_))
     # the first words of every link, from the SIMD lanes (checked against the reference above)
     first = {(int(c), k): int(O[k % 4, (k // 4) * rx.size + c]) for c in range(rx.size)
              for k in range(K)}
@@ -236,10 +279,12 @@ def test_gains_across_the_32_bit_slot_boundary(slot) -> None:
     out = np.empty((K, rx.size))
     C2, C3, O, rej = fading.lane_scratch(rx.size, K)
     fading.lane_counters(rx, slot, K, C2, C3)
-    fading.exp_gains_to(U(key[0]), U(key[1]), slot, 42, rx, out, C2, C3, O, rej)
+    every = np.ones(K, dtype=np.bool_)
+    fading.exp_gains_to(U(key[0]), U(key[1]), slot, 42, rx, out, C2, C3, O, rej, every)
     other = np.empty((K, rx.size))  # the slot 2^32 away, through the kernel as well
     fading.lane_counters(rx, slot ^ 2**32, K, C2, C3)
-    fading.exp_gains_to(U(key[0]), U(key[1]), slot ^ 2**32, 42, rx, other, C2, C3, O, rej)
+    fading.exp_gains_to(U(key[0]), U(key[1]), slot ^ 2**32, 42, rx, other, C2, C3, O, rej,
+                        every)
     for c, r in enumerate(rx.tolist()):
         want = [exp1_ref(key, slot, 42, r, k)[0] for k in range(K)]
         assert out[:, c].tolist() == want

@@ -58,17 +58,25 @@ def test_loss_cause_chain(hd, rng_, sci, dec, sci0, dec0, want) -> None:
     assert CAUSES[physics.loss_cause(hd, rng_, sci, dec, sci0, dec0)] == want
 
 
-def fading_of(args):
-    """(TB, column, subchannel) fading gains of a block from :func:`fading.exp_gains` of its
-    key, slots and node ids (ones without fast fading)."""
+def fading_of(args, leakage_faded=False):
+    """(TB, column, subchannel) fading gains of a block (``args`` with the profile tables in
+    TB order) from :func:`fading.exp_gains` of its key, slots and node ids, drawn on every
+    subchannel: kept on the TB's own subchannels and set to the mean, 1, on the others (the
+    model: leakage with the mean gain), or kept everywhere (``leakage_faded``: the model
+    before, leakage with each subchannel's fading); ones without fast fading."""
     tb0, tx, ff, fkey, slots, node, alive, emis = (args[0], args[1], args[4], args[5], args[6],
                                                    args[7], args[10], args[15])
+    first, count = args[16], args[17]
     f = np.ones((tx.size, alive.size, emis.shape[1]))
     if ff:
         for b in range(tb0.size - 1):
             for i in range(tb0[b], tb0[b + 1]):
                 for c, r in enumerate(alive):
                     fading.exp_gains(fkey[0], fkey[1], slots[b], node[tx[i]], node[r], f[i, c])
+                    if not leakage_faded:
+                        for k in range(emis.shape[1]):
+                            if not first[i] <= k < first[i] + count[i]:
+                                f[i, c, k] = 1.0
     return f
 
 
@@ -125,8 +133,10 @@ def brute(args):
 LINK_WEIGHT = 0.3
 
 
-def random_block(seed: int, cull: float, eesm: bool, ff: bool, dup: bool = False):
-    """A random block of three slots of 1-3 TBs; ``dup``: the transmitters of a slot drawn
+def random_block(seed: int, cull: float, eesm: bool, ff: bool, dup: bool = False,
+                 ibe: bool = True):
+    """A random block of three slots of 1-3 TBs (``ibe``: with in-band emission leakage
+    outside each TB's subchannels, else 0 there); ``dup``: the transmitters of a slot drawn
     with replacement from two radios (one of them, sometimes, not among the columns), so
     several TBs of one radio share a slot and its row of fading gains (``fad_row``: the rank
     among the slot's sorted distinct transmitters, as :func:`physics._tb_rows` makes it)."""
@@ -141,7 +151,7 @@ def random_block(seed: int, cull: float, eesm: bool, ff: bool, dup: bool = False
     tx = np.concatenate([rng.choice(alive, size=k, replace=False) for k in per]).astype(np.int64)
     first = rng.integers(0, K - 1, size=n).astype(np.int64)
     count = np.minimum(rng.integers(1, 4, size=n), K - first).astype(np.int64)
-    emis = rng.uniform(0, 1e-3, size=(n, K))
+    emis = rng.uniform(0, 1e-3, size=(n, K)) * ibe
     for i in range(n):
         emis[i, first[i]:first[i] + count[i]] = 1.0
     gain = 10 ** rng.uniform(-12, -7, size=(cap, cap))
@@ -356,16 +366,16 @@ def _db(x):
     return float(fastmath.lin_to_db(float(x)))
 
 
-def brute_bits(args, weight, links0):
+def brute_bits(args, weight, links0, leakage_faded=False):
     """Every output of :func:`physics.resolve_block` from the named equations, one (slot,
     column, subchannel) and one (TB, column) at a time in plain Python floats, in the
     documented expression order (products ``(F (p G)) E``, totals ``x_0 + (x_1 + ...)``, sums
     over a TB's subchannels ascending); ``args`` with the profile tables in TB order, the
-    link estimates updated from (copies of) ``links0``."""
+    link estimates updated from (copies of) ``links0``; the fading of :func:`fading_of`."""
     (tb0, tx, _pid, _fr, _ff, _key, _slots, _node, gain, dist, alive, _col, listening, dst,
      p_sub, emis, first, count, beta, thr, eesm, sens, cull, noise, sci_on, sci_thr, re,
      keep_total) = args
-    fad = fading_of(args)
+    fad = fading_of(args, leakage_faded)
     n, m, K = tx.size, alive.size, emis.shape[1]
     B = tb0.size - 1
     total = np.zeros((B, m, K))
@@ -480,3 +490,35 @@ def test_kernel_is_the_named_equations_bit_for_bit(seed, cull, eesm, ff, keep_to
                       (links[1], ref[7][1])):
         assert same_bits(got, want)
     assert dmax == (ref[5][2].max() if q else -np.inf)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), cull=st.sampled_from([0.0, 1e-9]), eesm=st.booleans(),
+       keep_total=st.booleans(), parallel=st.booleans(), dup=st.booleans())
+@example(seed=7, cull=0.0, eesm=False, keep_total=True, parallel=False, dup=True)
+def test_without_inband_emission_the_kernel_is_the_every_subchannel_model(
+        seed, cull, eesm, keep_total, parallel, dup) -> None:
+    """Without in-band emission (no leakage: 0 outside a TB's subchannels) every output has
+    the bits of the plain-Python evaluation that draws the fading of every subchannel and
+    multiplies each subchannel's power by it (the model before leakage took the mean gain):
+    the draws the kernel skips only ever multiplied a zero. With leakage the two models
+    differ (the check that the comparison can fail)."""
+    a = list(random_block(seed, cull, eesm, True, dup, ibe=False))
+    a[27] = keep_total
+    args = tuple(a)
+    out, q, _dmax, links = resolve(args, parallel)
+    ref = brute_bits(per_tb(args), LINK_WEIGHT, initial_links(args), leakage_faded=True)
+    assert q == ref[4].shape[1]
+    if keep_total:
+        assert same_bits(out[0], ref[0])
+    for got, want in ((out[1], ref[1]), (out[2], ref[2]), (out[3], ref[3]),
+                      (out[4][:, :q], ref[4]), (out[5][:, :q], ref[5]),
+                      (out[6][:, :q], ref[6]), (links[0], ref[7][0]), (links[1], ref[7][1])):
+        assert same_bits(got, want)
+    a = list(random_block(seed, cull, eesm, True, dup, ibe=True))
+    a[27] = True
+    args = tuple(a)
+    out = resolve(args, parallel)[0]
+    old = brute_bits(per_tb(args), LINK_WEIGHT, initial_links(args), leakage_faded=True)
+    new = brute_bits(per_tb(args), LINK_WEIGHT, initial_links(args))
+    assert same_bits(out[0], new[0]) and not same_bits(out[0], old[0])
