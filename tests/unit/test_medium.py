@@ -39,13 +39,18 @@ class Recorder:
 
 def fading_of(med: Medium, slot: int, tbs: list[TB]) -> np.ndarray:
     """(TB, present radio, subchannel) fading gains of ``slot``: the counter-based values of
-    the run's key and the node ids (:func:`fading.exp_gains`), which the kernel must use."""
+    the run's key and the node ids (:func:`fading.exp_gains`) on the TB's own subchannels,
+    the mean 1 on the others (its in-band emission leakage takes the mean gain), which the
+    kernel must use."""
     alive = [r for r in range(med.gains.capacity) if med.is_alive(r)]
     f = np.empty((len(tbs), len(alive), med.phy.n_subch))
     k0, k1 = med.fading_key
     for i, t in enumerate(tbs):
         for ai, r in enumerate(alive):
             fading.exp_gains(k0, k1, slot, med.node_of(t.tx), med.node_of(r), f[i, ai])
+        own = np.zeros(med.phy.n_subch, dtype=bool)
+        own[t.subch_first:t.subch_first + t.subch_count] = True
+        f[i][:, ~own] = 1.0
     return f
 
 
@@ -207,7 +212,9 @@ def test_two_tbs_of_one_radio_share_fading():
         med.submit(t)
     env.run()
     f = fading_of(med, 0, tbs)
-    assert np.array_equal(f[0], f[2])
+    # both from the link's one set of gains (a TB on every subchannel draws all of them)
+    full = fading_of(med, 0, [tb(0, 0, 0, med.phy.n_subch)])[0]
+    assert np.array_equal(f[0][:, :2], full[:, :2]) and np.array_equal(f[2][:, 4:6], full[:, 4:6])
     _, _, rsrp = brute_force(med, tbs, f)
     rsrp_a = rec.sensed[0][2]
     for i in range(3):
