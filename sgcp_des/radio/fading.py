@@ -177,8 +177,10 @@ def _philox_lanes(c0, c1, C2, C3, k0, k1, O, q0, q1):
     independent lanes with no branch, which the compiler turns into SIMD code (several times
     faster than one call per counter). The rounds are :func:`philox4x32`'s written out: calling
     it here measured 10-40 % slower (tests/unit/test_fading.py checks both against the
-    reference)."""
-    for q in range(q0, q1):
+    reference). The lane index is unsigned: with a signed one starting at ``q0`` numba's
+    negative-index wrap-around test stays in the loop and keeps it scalar (5x slower)."""
+    for qq in range(q1 - q0):
+        q = np.uint64(q0 + qq)
         x0 = c0
         x1 = c1
         x2 = np.uint64(C2[q])
