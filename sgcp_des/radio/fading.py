@@ -20,7 +20,8 @@ how slots are grouped into blocks, on when they are flushed, on which other radi
 or on how many threads evaluate them, nor on which other values are computed; and it is only
 computed where it is used (inside the compiled slot kernel, per evaluated (TB, radio) column, on
 the subchannels the transmitter's TBs of the slot occupy: their in-band emission leakage onto
-the other subchannels is received with the mean gain, :mod:`~sgcp_des.radio.physics`). The TBs
+the other subchannels is received with the gains of the TB's own subchannels,
+:mod:`~sgcp_des.radio.physics`). The TBs
 of one radio in one slot share its channel (same coordinates, same values).
 
 The 32-bit word ``w`` becomes an Exp(1) variate by the ziggurat method of Marsaglia and Tsang,

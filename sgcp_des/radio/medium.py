@@ -12,10 +12,14 @@ nothing. Every TB of a slot is resolved at once with numpy arrays of shape
   counter-based function of the run's key, the slot and the two node ids
   (:mod:`~sgcp_des.radio.fading`), not a stream draw -- and
   ``E_ik`` the TB's emission profile (1 on its subchannels, the TS 38.101-1 in-band emission
-  leakage elsewhere when ``channel.inband_emission``); the leakage is received with the
-  fading's mean, ``F_irk = 1`` off the TB's subchannels (an approximation that saves most
-  draws: the leakage is 20-30 dB below the in-band power; it keeps the leakage's mean and
-  drops its variance);
+  leakage elsewhere when ``channel.inband_emission``); off the TB's subchannels
+  ``f_i .. f_i+L_i-1`` the leakage is received with the fading of its own subchannel
+  ``f_i + ((k - f_i) mod L_i)``, ``F_irk = F_ir(f_i + ((k - f_i) mod L_i))`` (an approximation
+  that saves most draws, the leakage being 20-30 dB below the in-band power: each leakage term
+  keeps its Exp(1) law and its independence of the other transmitters, so a victim TB no
+  wider than the leaker sees the interference's exact joint law; what changes is that the
+  leakage is correlated with the leaker's own in-band power at the same receiver, and a
+  narrower leaker's leakage repeats across a wider victim's subchannels);
 * SINR of TB i at r on each of its subchannels k:
   ``S_irk / (sum_{j != i} P_jrk + N)``, ``N`` the thermal noise of one subchannel; interferers
   whose mean in-band power at r is more than ``cull_below_noise_db`` under ``N`` are skipped;

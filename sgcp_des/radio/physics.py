@@ -38,10 +38,12 @@ The Rayleigh fading gains are computed inside the pass, per slot for each of its
 transmitters at the columns of the range (:func:`_slot_fading`), from the counter-based
 generator of :mod:`~sgcp_des.radio.fading`: a pure function of the run's key, the slot and the
 two node ids, so neither the blocks, nor the set of present radios, nor the threads change
-them, and no (rows, radios, subchannels) array of draws goes through memory. A TB's power is
-faded on its own subchannels only; its in-band emission leakage onto the others is received
-with the fading's mean (``F = 1``), so only the subchannels of a transmitter's TBs in the slot
-are drawn (most of a pool's subchannels carry only leakage, 20-30 dB below the in-band power).
+them, and no (rows, radios, subchannels) array of draws goes through memory. Only the
+subchannels of a transmitter's TBs in the slot are drawn (most of a pool's subchannels carry
+only leakage, 20-30 dB below the in-band power): a TB on ``f .. f+L-1`` is faded on each of
+them with its own gain and its in-band emission leakage onto another subchannel ``k`` with the
+gain of its own subchannel ``f + ((k - f) mod L)`` (:func:`own_subchannel`; an approximation
+that keeps each leakage term's Exp(1) law, see the medium's module doc).
 
 The floating-point operations are done in the order the earlier numpy formulation did them
 (products ``(F (p G)) E``; slot totals ``x_0 + (x_1 + ... + x_n)``; sums over a TB's
@@ -322,7 +324,8 @@ def _slot_fading(a, nt, tx, pid, fad_row, first, count, node, fkey, slot, rx_nod
     ((subchannels, receivers); :func:`~sgcp_des.radio.fading.exp_gains_to`: a function of
     the run's key, the slot and the two node ids), on the union of the subchannels of the
     row's TBs (profiles ``pid``: ``first .. first+count-1``; marked in ``need[row]``,
-    scratch) only: :func:`_tb_powers` reads no other (leakage takes the mean gain)."""
+    scratch) only: :func:`_tb_powers` reads no other (leakage takes the gain of one of the
+    TB's own subchannels, :func:`own_subchannel`)."""
     have = np.zeros(nt, dtype=np.bool_)
     for j in range(nt):
         fr = fad_row[a + j]
@@ -347,9 +350,10 @@ def _tb_powers(j, tx_i, p, fr, fast_fading, culling, cull_mw, gain, rx, p_sub, e
     the receiver radios ``rx``: mean gains into ``g[j]`` (linear), whether it counts in the
     culled totals (``p_sub G >= cull``) into ``keep[j]``, and its received power per
     subchannel and column into ``prx[j]`` (:func:`received_power_mw`, mW): with the fading
-    gain ``F`` on the TB's own subchannels ``first[p] .. first[p]+count[p]-1``, with its mean
-    ``F = 1`` on the others (the in-band emission leakage: an approximation, see the
-    medium's module doc) and everywhere without fast fading (``1 x = x`` exactly);
+    gain ``F`` of each of the TB's own subchannels ``first[p] .. first[p]+count[p]-1`` there,
+    and on another subchannel (the in-band emission leakage: an approximation, see the
+    medium's module doc) the gain of the own subchannel :func:`own_subchannel` gives; ``F = 1``
+    without fast fading (``1 x = x`` exactly);
     ``pg`` scratch of ``rx.size`` (``p_sub G``)."""
     W = rx.size
     K = emis.shape[1]
@@ -365,17 +369,28 @@ def _tb_powers(j, tx_i, p, fr, fast_fading, culling, cull_mw, gain, rx, p_sub, e
         for w in range(W):
             kj[w] = pg[w] >= cull_mw
     f0 = first[p]
-    f1 = f0 + count[p]
+    L = count[p]
     for k in range(K):
         e = emis[p, k]
         out = prx[j, k]
-        if fast_fading and f0 <= k < f1:
-            f = fad[fr, k]
+        if fast_fading:
+            f = fad[fr, own_subchannel(k, f0, L)]
             for w in range(W):
                 out[w] = f[w] * pg[w] * e  # received_power_mw
         else:
             for w in range(W):
                 out[w] = pg[w] * e
+
+
+@njit(cache=True, inline="always")
+def own_subchannel(k, f0, L):
+    """The subchannel of a TB on ``f0 .. f0+L-1`` whose fading its power on subchannel ``k``
+    is received with: ``k`` itself in-band, ``f0 + ((k - f0) mod L)`` for its in-band emission
+    leakage (the mod taken into ``[0, L)`` also for ``k < f0``, where ``k - f0`` is negative)."""
+    d = (k - f0) % L
+    if d < 0:  # numba follows Python's floored modulo; this keeps it so under any semantics
+        d += L
+    return f0 + d
 
 
 @njit(cache=True, error_model="numpy")
@@ -611,7 +626,8 @@ def resolve_block(tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain, d
     absent one). Per radio: ``alive`` (m,) radio indices of the columns, ``col_of`` (cap,)
     their column (-1 absent), ``listening`` (m,), ``node`` (cap,) the node id of each radio
     index. Per slot b its index ``slots[b]``. With ``fast_fading`` the received power on a
-    TB's own subchannels has a Rayleigh fading gain (its leakage onto the others the mean, 1),
+    TB's own subchannels has a Rayleigh fading gain (its leakage onto another subchannel
+    ``k`` that of its own subchannel ``first + ((k - first) mod count)``),
     a function of ``fkey`` (two 32-bit words as uint64: the run's key),
     the slot and the transmitter's and receiver's node ids
     (:func:`~sgcp_des.radio.fading.exp_gains`). ``gain`` and ``dist`` (cap, cap) the mean

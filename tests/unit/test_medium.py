@@ -39,18 +39,19 @@ class Recorder:
 
 def fading_of(med: Medium, slot: int, tbs: list[TB]) -> np.ndarray:
     """(TB, present radio, subchannel) fading gains of ``slot``: the counter-based values of
-    the run's key and the node ids (:func:`fading.exp_gains`) on the TB's own subchannels,
-    the mean 1 on the others (its in-band emission leakage takes the mean gain), which the
-    kernel must use."""
+    the run's key and the node ids (:func:`fading.exp_gains`) on the TB's own subchannels
+    ``f .. f+L-1``; on another subchannel ``k`` (its in-band emission leakage) the value of
+    the own subchannel ``f + ((k - f) mod L)``; which the kernel must use."""
     alive = [r for r in range(med.gains.capacity) if med.is_alive(r)]
     f = np.empty((len(tbs), len(alive), med.phy.n_subch))
     k0, k1 = med.fading_key
+    drawn = np.empty(med.phy.n_subch)
     for i, t in enumerate(tbs):
+        f0, n = t.subch_first, t.subch_count
         for ai, r in enumerate(alive):
-            fading.exp_gains(k0, k1, slot, med.node_of(t.tx), med.node_of(r), f[i, ai])
-        own = np.zeros(med.phy.n_subch, dtype=bool)
-        own[t.subch_first:t.subch_first + t.subch_count] = True
-        f[i][:, ~own] = 1.0
+            fading.exp_gains(k0, k1, slot, med.node_of(t.tx), med.node_of(r), drawn)
+            for k in range(med.phy.n_subch):
+                f[i, ai, k] = drawn[f0 + (k - f0) % n]  # Python's % is in [0, n)
     return f
 
 

@@ -61,9 +61,11 @@ def test_loss_cause_chain(hd, rng_, sci, dec, sci0, dec0, want) -> None:
 def fading_of(args, leakage_faded=False):
     """(TB, column, subchannel) fading gains of a block (``args`` with the profile tables in
     TB order) from :func:`fading.exp_gains` of its key, slots and node ids, drawn on every
-    subchannel: kept on the TB's own subchannels and set to the mean, 1, on the others (the
-    model: leakage with the mean gain), or kept everywhere (``leakage_faded``: the model
-    before, leakage with each subchannel's fading); ones without fast fading."""
+    subchannel: kept on the TB's own subchannels ``f .. f+L-1``, and on another subchannel
+    ``k`` the value of the own subchannel ``f + ((k - f) mod L)`` (the model: leakage with the
+    fading of the TB's own subchannels, repeated with period L), or kept everywhere
+    (``leakage_faded``: the model before, leakage with each subchannel's fading); ones
+    without fast fading."""
     tb0, tx, ff, fkey, slots, node, alive, emis = (args[0], args[1], args[4], args[5], args[6],
                                                    args[7], args[10], args[15])
     first, count = args[16], args[17]
@@ -74,9 +76,11 @@ def fading_of(args, leakage_faded=False):
                 for c, r in enumerate(alive):
                     fading.exp_gains(fkey[0], fkey[1], slots[b], node[tx[i]], node[r], f[i, c])
                     if not leakage_faded:
+                        drawn = f[i, c].copy()
+                        f0, n = int(first[i]), int(count[i])
                         for k in range(emis.shape[1]):
-                            if not first[i] <= k < first[i] + count[i]:
-                                f[i, c, k] = 1.0
+                            if not f0 <= k < f0 + n:
+                                f[i, c, k] = drawn[f0 + (k - f0) % n]  # Python's % is in [0, n)
     return f
 
 
@@ -522,3 +526,24 @@ def test_without_inband_emission_the_kernel_is_the_every_subchannel_model(
     old = brute_bits(per_tb(args), LINK_WEIGHT, initial_links(args), leakage_faded=True)
     new = brute_bits(per_tb(args), LINK_WEIGHT, initial_links(args))
     assert same_bits(out[0], new[0]) and not same_bits(out[0], old[0])
+
+
+@pytest.mark.parametrize("f0,L", [(0, 1), (3, 1), (2, 3), (4, 2), (7, 3), (0, 10), (9, 1)])
+def test_own_subchannel_wraps_into_the_tbs_subchannels(f0, L) -> None:
+    """The leakage of a TB on ``f0 .. f0+L-1`` onto subchannel ``k`` takes the fading of
+    ``f0 + ((k - f0) mod L)``: itself in-band, periodic with period L, always one of the TB's
+    subchannels, also below ``f0`` (a negative ``k - f0``)."""
+    got = [int(physics.own_subchannel(k, f0, L)) for k in range(10)]
+    for k in range(10):
+        assert f0 <= got[k] < f0 + L
+        if f0 <= k < f0 + L:
+            assert got[k] == k
+        if k + L < 10:
+            assert got[k + L] == got[k]
+
+
+def test_own_subchannel_hand_values() -> None:
+    # TB on 3..4: subchannel 0 is 3 below f0, odd, so 4; 1 -> 3; 2 -> 4; 5 -> 3; 6 -> 4
+    assert [int(physics.own_subchannel(k, 3, 2)) for k in (0, 1, 2, 5, 6)] == [4, 3, 4, 3, 4]
+    # TB on 7..9: 0 -> 7 + (-7 mod 3) = 7 + 2 = 9
+    assert int(physics.own_subchannel(0, 7, 3)) == 9

@@ -7,15 +7,12 @@ the MCS and the SCI threshold: with one subchannel both are judged on the same S
     P[deliver] = exp(-gamma N / (P G_A)).
 
 With a second transmitter B on subchannel ``k_B != 0`` (no co-channel overlap), B's TS 38.101-1
-in-band emission leaks ``l P G_B`` into subchannel 0 at the receiver (``l`` the leakage of B's
-allocation there, :meth:`~sgcp_des.radio.phy.Phy.inband_leak_lin`; received with the mean gain:
-the model fades a TB on its own subchannels only), so
+in-band emission leaks ``l P G_B F_B`` into subchannel 0 at the receiver (``l`` the leakage of
+B's allocation there, :meth:`~sgcp_des.radio.phy.Phy.inband_leak_lin`; ``F_B ~ Exp(1)`` B's
+fading: the model receives a TB's leakage with the fading of its own subchannels, here B's one
+subchannel ``k_B``, an Exp(1) independent of ``F_A``), so
 
-    P[deliver] = exp(-gamma (N + l P G_B) / (P G_A)).
-
-(Were the leakage faded, ``l P G_B F_B`` with ``F_B ~ Exp(1)``, it would be
-``exp(-gamma N / (P G_A)) / (1 + gamma l G_B / G_A)``: the same mean interference, a higher
-PRR; at these distances the two differ by 1-4 points, several binomial intervals.)
+    P[deliver] = exp(-gamma N / (P G_A)) / (1 + gamma l G_B / G_A).
 
 Every slot is an independent Bernoulli trial; the binomial 99.9 % interval applies. The lone
 case also pins that the in-band knob changes nothing for a TB alone in its slot.
@@ -84,7 +81,7 @@ def deliveries(inband: bool, x_rx: float, x_b: float | None, k_b: int, seed: int
     want = math.exp(-gamma * n_mw / (p_mw * g[a, r]))
     if b is not None and inband:
         leak = float(phy.inband_leak_lin(k_b, 1, int(phy.qm_table[MCS]), med.tb_power_dbm(1))[0])
-        want *= math.exp(-gamma * leak * g[b, r] / g[a, r])
+        want /= 1.0 + gamma * leak * g[b, r] / g[a, r]
     return np.asarray(col.ok), np.asarray(col.cause), want
 
 
@@ -103,7 +100,7 @@ def test_lone_link_matches_the_noise_only_closed_form(inband):
 
 @pytest.mark.parametrize("x_rx,x_b,k_b", [(400.0, 405.0, 1), (300.0, 310.0, 2),
                                           (400.0, 420.0, 5)])
-def test_adjacent_leakage_matches_the_closed_form_with_the_mean_leakage(x_rx, x_b, k_b):
+def test_adjacent_leakage_matches_the_closed_form_with_a_fading_interferer(x_rx, x_b, k_b):
     ok, cause, want = deliveries(True, x_rx, x_b, k_b, seed=22)
     assert ok.size == SLOTS and within(ok, want), (ok.mean(), want)
     # the leakage costs PRR against the lone link: a loss a noise-only closed form misses
