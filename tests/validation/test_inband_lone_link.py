@@ -9,7 +9,8 @@ the MCS and the SCI threshold: with one subchannel both are judged on the same S
 With a second transmitter B on subchannel ``k_B != 0`` (no co-channel overlap), B's TS 38.101-1
 in-band emission leaks ``l P G_B F_B`` into subchannel 0 at the receiver (``l`` the leakage of
 B's allocation there, :meth:`~sgcp_des.radio.phy.Phy.inband_leak_lin`; ``F_B ~ Exp(1)`` B's
-fading on subchannel 0, independent of ``F_A``), so
+fading: the model receives a TB's leakage with the fading of its own subchannels, here B's one
+subchannel ``k_B``, an Exp(1) independent of ``F_A``), so
 
     P[deliver] = exp(-gamma N / (P G_A)) / (1 + gamma l G_B / G_A).
 
