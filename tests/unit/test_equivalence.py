@@ -212,13 +212,18 @@ def _excludes_zero(table: pd.DataFrame) -> float:
 def test_tool_same_tree_not_refuted_and_model_change_found(tmp_path):
     out = tmp_path / "eq"
     base = ["--old", str(ROOT), "--new", str(ROOT), "--out", str(out), *TINY]
-    # the same code on disjoint seeds: about 5 % of the intervals exclude 0 by chance
-    # (these seeds: 1 of 90), far fewer than under a real change
+    # the same code on disjoint seeds: each 95 % interval excludes 0 with probability
+    # 0.05, so the count of such rows is about Binomial(n, 0.05) (mean ~5 of 95 rows; the
+    # bins are correlated, which widens it). Bounded by that law's 0.999 quantile, not by
+    # its mean: a bound at the mean fails about half of all seed sets and model versions
+    # (round 12's model change moved these seeds from 1 to 5 of 95 "different" rows)
     assert eq.main([*base, "--seeds", "1-3", "--new-seeds", "4-6"]) == 0
     same = pd.read_csv(out / "equivalence.csv")
     assert set(same["test"]) == {"welch"}
-    assert (same["verdict"] == "different").mean() <= 0.05
-    assert _excludes_zero(same) <= 0.05
+    n_rows = int(same["zero_in_ci"].notna().sum())
+    chance = stats.binom.ppf(0.999, n_rows, 0.05) / n_rows
+    assert (same["verdict"] == "different").mean() <= chance
+    assert _excludes_zero(same) <= chance
     assert {"prr", "share.collision", "share.half_duplex", "share.propagation",
             "share.sci", "cbr"} <= set(same["metric"])
     for name in ("equivalence.md", "prr_highway_tr37885.png", "equivalence.json"):
