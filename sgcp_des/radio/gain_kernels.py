@@ -11,10 +11,9 @@ from numba import njit, prange
 from . import fastmath as fm
 
 #: pairs from which :meth:`~sgcp_des.radio.channel.GainModel.update` spreads the refresh over
-#: numba's threads: the medium's threshold (``medium.PARALLEL_MIN_PAIRS``), i.e. from 363
-#: radios (65 536 pairs: about 6.5 ms on one thread before round 10's vectorised row loops,
-#: about 3 ms since; not re-tuned). Below it the threads' start and their
-#: wait for each other cost more than they save, even more when the other core is busy
+#: numba's threads: from 363 radios (65 536 pairs: about 6.5 ms on one thread before round
+#: 10's vectorised row loops, about 3 ms since; not re-tuned). Below it the threads' start and
+#: their wait for each other cost more than they save, even more when the other core is busy
 #: (OpenMP threads spin while they wait)
 PARALLEL_MIN_PAIRS = 65536
 

@@ -111,8 +111,11 @@ TRACE_BUFFER_ROWS = 1 << 16
 
 #: Blocks of at least this many (TB, radio) pairs run the slot kernel's columns on all of
 #: numba's threads (``NUMBA_NUM_THREADS``); smaller ones stay on one thread, where the
-#: threads' start-up would cost more than it saves. Results do not depend on it.
-PARALLEL_MIN_PAIRS = 65536
+#: threads' start-up would cost more than it saves. Results do not depend on it. Measured on
+#: 2 cores (round 12, README "One core against both"): from 2048 pairs highway 1000 / 400
+#: take 15 % / 9 % less wall time than from 65 536 (about 1.3 x the CPU: the waiting thread
+#: spins); a sweep running one run per core gives each run one thread, which never takes it.
+PARALLEL_MIN_PAIRS = 2048
 
 
 @dataclass(slots=True)
