@@ -24,7 +24,11 @@ Cases:
 Printed and written to ``results/bench/`` (``bench.md``, ``bench.json``): the target table
 (issue 15), a scaling table of the highway over N with the fitted exponent of the cost per
 simulated second, and the cost per TB and per (TB, radio) pair from the least-squares fit
-``CPU = a TBs + b pairs`` over the scaling runs. Timings are measured, never asserted.
+``CPU = a TBs + b pairs`` over the scaling runs (on one thread: the waiting threads' spin
+would count as cost), and the one-core / all-core table. The target cases run on numba's
+threads as the caller's environment gives them (all cores unless ``NUMBA_NUM_THREADS`` is
+set): their wall RTF is the one to hold against the targets, their CPU RTF counts every
+thread. Timings are measured, never asserted.
 
     python -m analysis.benchmark [--duration 20] [--scale 50,100,200,400,700,1000]
                                  [--scale-duration 5] [--scale-level messages]
@@ -388,7 +392,9 @@ def main(argv: list[str] | None = None) -> int:
     for n in (100, 200, 400):
         cases.append((f"highway-{n}", "highway", {"n": n, "duration": d, "level": "messages"}))
     # the 1000-vehicle summary case is the scaling run of 1000 when that one runs the same
-    share_1000 = 1000 in scale and a.scale_level == "summary" and a.scale_duration == d
+    # (on a machine of one core: the scaling runs take one thread)
+    share_1000 = (1000 in scale and a.scale_level == "summary" and a.scale_duration == d
+                  and (os.cpu_count() or 1) == 1)
     if not share_1000:
         cases.append(("highway-1000-summary", "highway",
                       {"n": 1000, "duration": d, "level": "summary"}))
@@ -401,9 +407,12 @@ def main(argv: list[str] | None = None) -> int:
     for name, kind, spec in list(cases):
         if name in THREAD_CASES:
             cases.append((f"{name}-1core", kind, dict(spec, threads=1)))
+    # one thread: the fit splits CPU time into per-TB and per-pair costs, and the threads'
+    # spinning while they wait would count as cost
     for n in scale:
         cases.append((f"scale-{n}", "highway",
-                      {"n": n, "duration": a.scale_duration, "level": a.scale_level}))
+                      {"n": n, "duration": a.scale_duration, "level": a.scale_level,
+                       "threads": 1}))
     if not a.no_extras:
         cases += [("mobility", "mobility", {"duration": 60.0}), ("lidar", "lidar", {}),
                   ("warmup", "warmup", {})]
