@@ -65,11 +65,18 @@ def take_rows(t_del, fail, dests, node_of, out_dst, out_t, out_fail, pos):
             out_t[k] = t_del[r]
             out_fail[k] = fail[r]
             k += 1
+    reset_row(t_del, fail, dests)
+    return k - pos
+
+
+@njit(cache=True, inline="always")
+def reset_row(t_del, fail, dests):
+    """A pool row's reception state as a fresh message needs it: every delivery time NaN,
+    every loss cause -1, no traced destination."""
     for r in range(t_del.size):
         t_del[r] = np.nan
         fail[r] = -1
         dests[r] = False
-    return k - pos
 
 
 @njit(cache=True)
@@ -178,10 +185,8 @@ def block_broadcasts(slots, slot_us, tb0, bounds, pair_tb, rx, ok, cause, per_tb
                               out_fail, k)
                 per_tb[2, i] = c
                 k += c
-            else:  # as take_rows of a row without destinations
-                t_pool[row, :] = np.nan
-                f_pool[row, :] = -1
-                d_pool[row, :] = False
+            else:  # no destinations, so no rows: only the reset take_rows ends with
+                reset_row(t_pool[row], f_pool[row], d_pool[row])
     return k - pos
 
 
