@@ -129,9 +129,10 @@ class Schedule:
     @property
     def subchannels(self) -> np.ndarray:
         """Claimed subchannels (every member's block), sorted unique (int64)."""
-        widths = self.member_width
-        out = {k for m, first in self.member_subch.items()
-               for k in range(int(first), int(first) + int(widths.get(int(m), 1)))}
+        out: set[int] = set()
+        for m in self.member_subch:
+            first, count = self.block(m)
+            out.update(range(first, first + count))
         return np.array(sorted(out), dtype=np.int64)
 
     def upload_mask(self, n_cells: int) -> np.ndarray:
