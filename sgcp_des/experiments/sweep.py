@@ -46,7 +46,9 @@ scheduler is needed locally: no port is opened, no scratch folder written); ``wo
 them one after the other. Local runs share the cores: with N workers each run's compiled
 kernels get ``cores // N`` threads (``NUMBA_NUM_THREADS``, unless the caller's environment sets
 it), so parallel runs do not oversubscribe the machine; results do not depend on it.
-``scheduler`` submits the runs to an existing Dask cluster instead:
+``scheduler`` submits the runs to an existing Dask cluster instead (there each run gets the
+cores of its worker's host over the threads of all the cluster's workers on that host, the
+same sharing):
 its workers need this package installed and ``DIR`` on a shared file system whose locks work
 across hosts. A worker that dies mid-run takes its run process with it and Dask reschedules
 the run on another worker. The cluster must be trusted: it executes what it is sent and the
@@ -748,7 +750,8 @@ def _run_dask(todo: list[RunTask], run_fn: RunFn | None, client: Any,
     rescheduled by Dask (its child dies with it and frees the lock)."""
     from distributed import as_completed as dask_completed
 
-    futures = {client.submit(execute_task, t, run_fn, key=f"sgcp-run-{t.run_id}",
+    slots = host_slots(client.scheduler_info().get("workers", {}))
+    futures = {client.submit(_execute_on_worker, t, run_fn, slots, key=f"sgcp-run-{t.run_id}",
                              pure=False): t for t in todo}
     try:
         for batch in dask_completed(list(futures), loop=client.loop).batches():
@@ -765,6 +768,38 @@ def _run_dask(todo: list[RunTask], run_fn: RunFn | None, client: Any,
         pending = [f for f in futures if not f.done()]
         if pending:
             client.cancel(pending)
+
+
+def host_slots(workers: Mapping[str, Mapping[str, Any]]) -> dict[str, int]:
+    """Runs a Dask cluster executes at once per host: the ``nthreads`` of the host's workers
+    summed (``workers``: ``Client.scheduler_info()["workers"]``, keyed by worker address)."""
+    from distributed.comm import get_address_host
+
+    slots: dict[str, int] = {}
+    for address, info in workers.items():
+        host = get_address_host(address)
+        slots[host] = slots.get(host, 0) + max(1, int(info.get("nthreads", 1)))
+    return slots
+
+
+def threads_per_run(cores: int, slots: int) -> int:
+    """Numba threads for each of ``slots`` runs sharing ``cores`` cores (at least one)."""
+    return max(1, cores // max(1, slots))
+
+
+def _execute_on_worker(task: RunTask, run_fn: RunFn | None,
+                       slots: Mapping[str, int]) -> dict[str, Any]:
+    """:func:`execute_task` on a Dask worker, the run's kernels on its share of the host's
+    cores: as local workers share them, the host's cores over the runs its workers execute at
+    once (:func:`host_slots`; a worker that joined later counts its own threads)."""
+    if task.threads is None:
+        from distributed import get_worker
+        from distributed.comm import get_address_host
+
+        worker = get_worker()
+        n = slots.get(get_address_host(worker.address), worker.state.nthreads)
+        task = replace(task, threads=threads_per_run(os.cpu_count() or 1, n))
+    return execute_task(task, run_fn)
 
 
 def _write_failure(out_dir: Path, task: RunTask, res: Mapping[str, Any]) -> None:
@@ -959,7 +994,7 @@ def run_sweep(sweep_path: str | Path, out_dir: str | Path | None = None,
                 n = max(1, min(workers or cores, len(todo)))
                 # each run's kernels on its share of the cores (parallel runs, not threads,
                 # are what a sweep spreads over the machine)
-                todo = [replace(t, threads=max(1, cores // n)) for t in todo]
+                todo = [replace(t, threads=threads_per_run(cores, n)) for t in todo]
                 _run_local(todo, run_fn, n, on_done)
         finally:
             bar.close()

@@ -545,6 +545,23 @@ def test_local_workers_share_the_cores(tmp_path: Path, monkeypatch: pytest.Monke
     assert sweep.child_env(4) is None  # the caller's own setting wins
 
 
+def test_dask_runs_share_each_hosts_cores() -> None:
+    """On a cluster each run gets its host's cores over the runs the host's workers execute
+    at once: the threads of every worker on the host, summed per host."""
+    pytest.importorskip("distributed")
+    workers = {"tcp://10.0.0.1:4001": {"nthreads": 2}, "tcp://10.0.0.1:4002": {"nthreads": 2},
+               "tcp://10.0.0.2:4001": {"nthreads": 1}, "tls://10.0.0.3:5000": {}}
+    assert sweep.host_slots(workers) == {"10.0.0.1": 4, "10.0.0.2": 1, "10.0.0.3": 1}
+    assert sweep.host_slots({}) == {}
+    assert [sweep.threads_per_run(8, n) for n in (1, 3, 4, 8, 16)] == [8, 2, 2, 1, 1]
+    assert sweep.threads_per_run(1, 0) == 1
+
+
+def _record_threads(task: sweep.RunTask, claim: sweep.Claim | None = None) -> None:
+    fake_run(task)
+    (Path(task.out_dir) / "threads.json").write_text(json.dumps(task.threads))
+
+
 def test_existing_scheduler_finishes_a_partial_sweep(tmp_path: Path) -> None:
     """``--scheduler ADDRESS``: an existing cluster (here a loopback LocalCluster) runs what
     a serial, interrupted invocation left."""
@@ -564,7 +581,7 @@ def test_existing_scheduler_finishes_a_partial_sweep(tmp_path: Path) -> None:
                 host="127.0.0.1", scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}
                 ) as cluster:
             res = sweep.run_sweep(p, out, scheduler=cluster.scheduler_address,
-                                  run_fn=fake_run, progress=False)
+                                  run_fn=_record_threads, progress=False)
     finally:
         cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
     assert (res["status"] == "ok").all() and len(res) == 12
@@ -572,6 +589,10 @@ def test_existing_scheduler_finishes_a_partial_sweep(tmp_path: Path) -> None:
     here = {rid for rid, pid in pids.items() if pid == os.getpid()}
     assert here == set(first.calls)  # the cluster's worker did the other 5, and only them
     assert len({pid for rid, pid in pids.items() if rid not in here}) == 1
+    # its one worker of one thread runs one run at a time: each gets every core of the host
+    threads = {json.loads((out / "runs" / rid / "threads.json").read_text())
+               for rid in pids if rid not in here}
+    assert threads == {os.cpu_count() or 1}
 
 
 # --------------------------------------------------------------------------- real CLI
