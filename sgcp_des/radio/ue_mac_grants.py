@@ -151,7 +151,7 @@ class _GrantRun:
     process's failure did (:func:`~sgcp_des.radio.wakeup.fail_as_process`)."""
 
     __slots__ = ("sched", "msgs", "res", "i", "waited", "last", "queue", "qi", "live",
-                 "harq", "mcs0")
+                 "harq", "mcs0", "caps")
 
     def __init__(self, sched: GrantScheduler, msgs: list[MacMessage],
                  res: list[Resource]) -> None:
@@ -177,6 +177,8 @@ class _GrantRun:
             self.mcs0 = int(msgs[0].mcs)
             # only a unicast TB gets a NACK (Harq.on_nack): a grant of broadcasts has no HARQ
             self.harq = any(m.unicast for m in msgs)
+            # bytes of a resource at mcs0 by width: a grant's resources mostly share a width
+            self.caps: dict[int, int] = {}
         except Exception as e:
             fail_as_process(event.env, e)
             return
@@ -197,7 +199,10 @@ class _GrantRun:
             msgs, res, last = self.msgs, self.res, self.last
             n_msgs = len(msgs)
             planned = msgs[0].node.planned
-            tbb = ctx.phy.tb_bytes
+            caps = self.caps
+            # (the time cannot move within a callback: read once)
+            now = env.now
+            now_slot = int(now) // slot_us
             i, waited = self.i, self.waited
             while i < len(res):
                 slot, first, count = res[i]
@@ -205,9 +210,9 @@ class _GrantRun:
                     break
                 if not waited:
                     t_dec = slot * slot_us - half
-                    if t_dec > env.now:
+                    if t_dec > now:
                         self.i, self.waited = i, True
-                        event.arm(t_dec - int(env.now))
+                        event.arm(t_dec - int(now))
                         return
                 waited = False
                 i += 1
@@ -217,9 +222,11 @@ class _GrantRun:
                 self.live = live
                 if live == n_msgs:
                     break
-                if slot < int(env.now) // slot_us or slot in planned:
+                if slot < now_slot or slot in planned:
                     continue
-                cap = int(tbb(self.mcs0, count))
+                cap = caps.get(count)
+                if cap is None:
+                    cap = caps[count] = int(ctx.phy.tb_bytes(self.mcs0, count))
                 # msgs[:live] are final or lost: grant_pick skips them, so they are not scanned
                 pick, seg, retx = (sched.harq.grant_pick(msgs[live:] if live else msgs, slot,
                                                          cap)

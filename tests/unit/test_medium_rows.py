@@ -242,7 +242,7 @@ def test_gather_rows_are_the_tbs_fields_by_name(seed, sizes):
     radio_of_node = {10: 3, 11: 0, 12: 7}
     tx_types, rx_types = {"beacon": 0, "grant": 2, "cpm": 1}, {"beacon": 1, "point_cloud": 0}
     fake = SimpleNamespace(registry=SimpleNamespace(radio_of_node=radio_of_node),
-                           _tx_types=tx_types, _rx_types=rx_types)
+                           _tx_types=tx_types, _rx_types=rx_types, _tb0_one=[])
     block, k = [], 0
     for b, n in enumerate(sizes):
         tbs = []
@@ -268,6 +268,16 @@ def test_gather_rows_are_the_tbs_fields_by_name(seed, sizes):
     np.testing.assert_array_equal(blk.tb0, np.cumsum([0] + sizes))
     assert blk.tbs == [t for _, tbs in block for t in tbs]
     assert blk.tbx.shape == (3, k)
+    # each slot alone (the one-slot path: tb0 from the per-count cache the fake keeps across
+    # the calls, filled out of order), the rows its own
+    for slot, tbs in reversed(block):
+        one = Medium._gather(fake, [(slot, tbs)])
+        np.testing.assert_array_equal(one.tb0, [0, len(tbs)])
+        assert one.tb0.dtype == np.int64 and one.tb0.flags.writeable
+        np.testing.assert_array_equal(one.slots, [slot])
+        np.testing.assert_array_equal(
+            one.rows, np.array([_reference_row(t, radio_of_node, tx_types, rx_types)
+                                for t in tbs], dtype=np.int64))
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -7,6 +7,7 @@ scan. (The SB-SPS one-pass case is checked against the general path, table by ta
 from __future__ import annotations
 
 import gc
+import inspect
 from itertools import accumulate
 from types import SimpleNamespace
 
@@ -74,14 +75,29 @@ def test_selection_view_is_own_view_and_log_view() -> None:
     assert db.periods_array(()).size == 0
 
 
-def _one_tb(use_put: bool, unicast: bool, seg: int, retx: int):
+def _one_tb(use_put: bool, unicast: bool, seg: int, retx: int, granted: bool = False,
+            lazy: bool = True, receiver: bool = False):
     """One TB of a two-segment message put on the air by ``TxPath.put`` or
-    ``TxPath.submit_tb``: the medium's TB fields and the message and node bookkeeping."""
+    ``TxPath.submit_tb``: the medium's TB fields, whether it was submitted urgent, and the
+    message and node bookkeeping."""
     env, sl, _ = make()
     node = sl._ctx.nodes[1]
     packet = pkt(sl, 1, 2 if unicast else BROADCAST, 900)
     msg = sl._intake.new_msg(node, packet, 5, unicast, sl.radio_of(2) if unicast else -1,
                              (600, 300))
+    msg.granted = granted
+    sl._ctx.lazy_ok = lazy
+    if receiver:
+        sl.set_receiver(2, lambda p, t: None)
+    urgent: list[bool] = []
+    submit = sl.medium.submit
+
+    def recording(tb, *args, **kw):
+        urgent.append(bool(inspect.signature(submit).bind(tb, *args, **kw).arguments.get(
+            "urgent", True)))
+        return submit(tb, *args, **kw)
+
+    sl.medium.submit = recording
     if use_put:
         sl._tx.put(msg, 7, 1, 3, seg, retx)
     else:
@@ -89,14 +105,21 @@ def _one_tb(use_put: bool, unicast: bool, seg: int, retx: int):
     env.run(until=9 * sl.slot_us)
     (tb,) = sl.medium.sent
     fields = {k: getattr(tb, k) for k in tb.__slots__ if k not in ("packet", "tb_id")}
-    return (fields, msg.outstanding, list(msg.sent), msg.first_tx_done, sl.stats["tbs"],
-            {k: type(v) for k, v in fields.items()})
+    return (fields, urgent, msg.outstanding, list(msg.sent), msg.first_tx_done,
+            sl.stats["tbs"], {k: type(v) for k, v in fields.items()})
 
 
-@settings(max_examples=20, deadline=None)
-@given(unicast=st.booleans(), seg=st.integers(0, 1), retx=st.integers(0, 2))
-def test_put_is_submit_tb(unicast, seg, retx) -> None:
-    assert _one_tb(True, unicast, seg, retx) == _one_tb(False, unicast, seg, retx)
+@settings(max_examples=40, deadline=None)
+@given(unicast=st.booleans(), seg=st.integers(0, 1), retx=st.integers(0, 2),
+       granted=st.booleans(), lazy=st.booleans(), receiver=st.booleans())
+def test_put_is_submit_tb(unicast, seg, retx, granted, lazy, receiver) -> None:
+    """``put`` (written out) gives the TB, the urgency and the bookkeeping of
+    ``submit_tb`` (``_account`` + ``_send``), in every case of the lazy test."""
+    args = (unicast, seg, retx, granted, lazy, receiver)
+    assert _one_tb(True, *args) == _one_tb(False, *args)
+    # the lazy case is reached: a broadcast nobody awaits goes non-urgent
+    if lazy and not (unicast or granted or receiver):
+        assert _one_tb(True, *args)[1] == [False]
 
 
 def test_only_unicast_messages_get_nacks(monkeypatch) -> None:
