@@ -157,15 +157,23 @@ class Reassembly:
         arrays (its pairs are TB-major, so each TB's pairs are one range of them)."""
         if not self.receivers and self._block_broadcast(block):
             return
+        tbs = block.tbs
+        pt = block.pair_tb
+        if block.slots.size == 1 and self.receivers:
+            # one slot (the usual block with callbacks: each slot is urgent): the loop below
+            # for b = 0, without the block's lists, slices and copies
+            self._slot_pairs(int(block.slots[0]), tbs, block.rx, block.delivered, block.cause,
+                             tb_bounds(pt.tolist(), len(tbs)) if pt.size <= FEW_PAIRS else
+                             np.searchsorted(pt, np.arange(len(tbs) + 1)).tolist())
+            return
         tb_pairs: list[int] | None = None
         pair_lists: list[list] = []  # the pair arrays as lists, made once per block
-        tb0, slots, tbs = block.tb0.tolist(), block.slots.tolist(), block.tbs
+        tb0, slots = block.tb0.tolist(), block.slots.tolist()
         for b, slot in enumerate(slots):
             if not self.receivers:  # (callbacks may have changed that)
                 self.on_slot(block.outcome(b))
                 continue
             if tb_pairs is None:
-                pt = block.pair_tb
                 tb_pairs = (tb_bounds(pt.tolist(), len(tbs)) if pt.size <= FEW_PAIRS else
                             np.searchsorted(pt, np.arange(len(tbs) + 1)).tolist())
             a, z = tb0[b], tb0[b + 1]
@@ -296,6 +304,21 @@ class Reassembly:
             a, b = bounds[i], bounds[i + 1]
             if not msg.unicast:
                 self.rx_broadcast(msg, tb, rx_all[a:b], ok_all[a:b], cause_all[a:b], t_end)
+            elif b == a + 1 and rx_all.size <= FEW_PAIRS:
+                # the usual unicast TB (its one pair, at the destination, of a short block):
+                # _pair_values and _at_dst's one-pair case written out
+                if not shared:
+                    shared += (rx_all.tolist(), ok_all.tolist(), cause_all.tolist())
+                if shared[0][a] != msg.dst_idx:
+                    at_dst = False
+                elif shared[1][a]:
+                    at_dst = True
+                else:
+                    if msg.traced:
+                        msg.fail_dst = int(shared[2][a])
+                    at_dst = False
+                if self.rx_unicast(msg, tb, at_dst, t_end):
+                    self.on_nack(msg, tb)
             elif self.rx_unicast(msg, tb, self._at_dst(
                     msg, *_pair_values(rx_all, ok_all, cause_all, a, b, shared)), t_end):
                 self.on_nack(msg, tb)
