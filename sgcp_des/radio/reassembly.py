@@ -304,21 +304,6 @@ class Reassembly:
             a, b = bounds[i], bounds[i + 1]
             if not msg.unicast:
                 self.rx_broadcast(msg, tb, rx_all[a:b], ok_all[a:b], cause_all[a:b], t_end)
-            elif b == a + 1 and rx_all.size <= FEW_PAIRS:
-                # the usual unicast TB (its one pair, at the destination, of a short block):
-                # _pair_values and _at_dst's one-pair case written out
-                if not shared:
-                    shared += (rx_all.tolist(), ok_all.tolist(), cause_all.tolist())
-                if shared[0][a] != msg.dst_idx:
-                    at_dst = False
-                elif shared[1][a]:
-                    at_dst = True
-                else:
-                    if msg.traced:
-                        msg.fail_dst = int(shared[2][a])
-                    at_dst = False
-                if self.rx_unicast(msg, tb, at_dst, t_end):
-                    self.on_nack(msg, tb)
             elif self.rx_unicast(msg, tb, self._at_dst(
                     msg, *_pair_values(rx_all, ok_all, cause_all, a, b, shared)), t_end):
                 self.on_nack(msg, tb)
