@@ -194,23 +194,9 @@ class TxPath:
     def put(self, msg: MacMessage, slot: int, first: int, count: int, seg: int,
             retx: int) -> None:
         """:meth:`submit_tb` of a TB without a reservation whose arguments are already ints
-        (the granted resources' path, one call per TB): no conversions, and
-        :meth:`_account` + :meth:`_send` written out (they stay the reference; the same
-        steps in the same order)."""
-        if not msg.first_tx_done:
-            self.rx.ensure_dests(msg)
-        packet = msg.packet
-        msg.node.planned[slot] = (count, int(packet.priority))
-        msg.outstanding += 1
-        if retx == 0:
-            msg.sent[seg] = True
-        ctx = self.ctx
-        ctx.stats["tbs"] += 1
-        seg_bytes = msg.seg_bytes
-        tb = TB(msg.node.idx, slot, first, count, msg.mcs, int(seg_bytes[seg]), packet, seg,
-                len(seg_bytes), retx, 0, False, (), ())
-        ctx.medium.submit(tb, not (ctx.lazy_ok and not (msg.unicast or msg.granted
-                                                         or self.rx.receivers)))
+        (the granted resources' path): no conversions."""
+        self._account(msg, slot, count, seg, retx)
+        self._send(msg, slot, first, count, seg, retx, 0, False, (), ())
 
     def book(self, p: PlannedTB) -> None:
         """Account a TB whose resource is selected: the node's planned slots, the message's
