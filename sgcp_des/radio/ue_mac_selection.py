@@ -35,6 +35,7 @@ from .selection import (
 )
 from .sensing_database import N_PRIORITIES
 from .ue_mac import MacContext, MacMessage, TxPath, UeMac
+from .wakeup import Call
 
 if TYPE_CHECKING:
     from .flows import SpsFlow
@@ -215,8 +216,8 @@ class Reevaluation:
     def _at_slot(self, slot: int, fn: Callable[[], None]) -> None:
         """Call ``fn()`` at the start of ``slot``."""
         env = self.ctx.env
-        ev = env.timeout(int(slot) * self.ctx.slot_us - int(env.now))
-        ev.callbacks.append(lambda _ev: fn())
+        # a Call is scheduled as that timeout with the callback appended would be
+        Call(env, int(slot) * self.ctx.slot_us - int(env.now), lambda _ev: fn())
 
     def _release(self, items: list[PlannedTB]) -> None:
         """Put the first TB of ``items`` on the air; the later copies its SCI announces follow
