@@ -256,6 +256,23 @@ def test_reselection_counter_range_per_rri(rri_ms, bounds):
     assert set(draws.tolist()) == set(range(bounds[0], bounds[1] + 1))
 
 
+@given(rri_ms=st.one_of(st.sampled_from([1.0, 20.0, 40.0, 99.0, 100.0, 1000.0]),
+                        st.floats(0.5, 1500.0)),
+       lo=st.integers(1, 20), width=st.integers(0, 30),
+       seed=st.integers(0, 2**32 - 1))
+@settings(max_examples=200, deadline=None)
+def test_reselection_counter_is_one_draw_in_the_bounds(rri_ms, lo, width, seed):
+    # the draw writes the bounds out: the same value and the same generator state as one
+    # rng.integers over reselection_counter_bounds (the stream the MAC shares goes on alike)
+    hi = lo + width
+    a, b = reselection_counter_bounds(rri_ms, lo, hi)
+    rng, ref = np.random.default_rng(seed), np.random.default_rng(seed)
+    for _ in range(3):
+        assert draw_reselection_counter(rng, rri_ms, lo, hi) == int(ref.integers(a, b + 1))
+        assert rng.random() == ref.random()
+    assert rng.bit_generator.state == ref.bit_generator.state
+
+
 @pytest.mark.parametrize("p_keep", [0.0, 0.4, 0.8])
 def test_keep_probability(p_keep):
     rng = np.random.default_rng(5)
