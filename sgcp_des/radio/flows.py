@@ -96,17 +96,6 @@ class SpsScheduler:
         self.tx = tx
         self._bmcs = int(ctx.scenario.phy.broadcast_mcs)  # mcs_for of a broadcast
         self._cc = bool(ctx.scenario.mode2.congestion_control)
-        # the context's fixed configuration and tables as the one-pass case reads them per
-        # TB (MacContext sets them once; one attribute load each instead of two)
-        self._slot_us = int(ctx.slot_us)
-        self._t3 = ctx.t3
-        self._pre = ctx.preempt
-        self._re = ctx.reeval
-        self._warm = ctx.warmup_us
-        self._lazy = ctx.lazy_ok
-        self._stats = ctx.stats
-        self._msgs = ctx.msgs
-        self._medium = ctx.medium
 
     def open(self, node: UeMac, size_bytes: int, period_ms: float, priority: int) -> SpsFlow:
         """A new flow of ``node`` (expected packet size, period = RRI)."""
@@ -183,15 +172,17 @@ class SpsScheduler:
         if not st.active or st.rtx or self._cc:
             return False
         size = packet.size_bytes
-        if size != flow._seg_size:
-            flow._seg = self.intake.segments(self._bmcs, size)
+        if size == flow._seg_size:
+            L_need, seg_bytes = flow._seg
+        else:
+            L_need, seg_bytes = flow._seg = self.intake.segments(self._bmcs, size)
             flow._seg_size = size
-        L_need, seg_bytes = flow._seg
         count = st.subch_count
         if L_need > count or len(seg_bytes) != 1:
             return False
-        slot_us = self._slot_us
-        n = int(self.ctx.env.now) // slot_us
+        ctx = self.ctx
+        slot_us = ctx.slot_us
+        n = int(ctx.env.now) // slot_us
         # SpsState.next_occasion(n)
         last_used = st.last_used
         s = n if n > last_used else last_used + 1
@@ -204,38 +195,37 @@ class SpsScheduler:
             return False
         # SpsState.signalled(occ)
         signalled = st.announced and last_used >= 0 and occ == last_used + rri
-        if (self._pre if signalled else self._re) and occ - self._t3 > n:
+        if (ctx.preempt if signalled else ctx.reeval) and occ - ctx.t3 > n:
             return False
         # PacketIntake.new_msg (harq_max 0: no HARQ on SB-SPS)
         intake = self.intake
-        serial = intake._serial + 1
-        intake._serial = serial
+        intake._serial += 1
         msg = MacMessage(packet, node, False, -1, self._bmcs, seg_bytes, 0,
-                         int(packet.t_created_us) >= self._warm and intake.traced,
-                         serial, [], [], [False], [])
-        self._msgs[packet] = msg
+                         int(packet.t_created_us) >= ctx.warmup_us and intake.traced,
+                         intake._serial, [], [], [False], [])
+        ctx.msgs[packet] = msg
         node.msgs.add(packet)
         # SpsState.on_transmission
-        c = st.counter
-        if c > 1:
+        if st.counter > 1:
             st.last_used = occ
-            st.counter = c - 1
+            st.counter -= 1
             st.announced = True
             reserved_next = True
         else:
-            m2 = self.ctx.scenario.mode2
+            m2 = ctx.scenario.mode2
             reserved_next = st.on_transmission(occ, node.rng, m2.p_keep, m2.reselection_min,
                                                m2.reselection_max)
         # TxPath._account, then TxPath._send
-        rx = self.tx.rx
+        tx = self.tx
+        rx = tx.rx
         rx.ensure_dests(msg)
         planned[occ] = (count, int(packet.priority))
         msg.outstanding = 1
         msg.sent[0] = True
-        self._stats["tbs"] += 1
-        self._medium.submit(TB(node.idx, occ, st.subch_first, count, self._bmcs, seg_bytes[0],
-                               packet, 0, 1, 0, rri, reserved_next, (), ()),
-                            not self._lazy or bool(rx.receivers))
+        ctx.stats["tbs"] += 1
+        tb = TB(node.idx, occ, st.subch_first, count, self._bmcs, seg_bytes[0], packet, 0, 1,
+                0, rri, reserved_next, (), ())
+        ctx.medium.submit(tb, not ctx.lazy_ok or bool(rx.receivers))
         return True
 
     def _occasion(self, flow: SpsFlow, msg: MacMessage, L_need: int, n: int,
@@ -282,11 +272,9 @@ class SpsScheduler:
         if slots.size == 0:
             self.tx.drop(msg, "dropped_no_resource")
             return -1
-        s0 = int(slots[0])
-        st.reserve(s0, int(starts[0]), L_need, counter,
-                   rtx=[(int(a) - s0, int(b)) for a, b in zip(slots[1:], starts[1:],
-                                                              strict=True)]
-                   if slots.size > 1 else [])
+        st.reserve(int(slots[0]), int(starts[0]), L_need, counter,
+                   rtx=[(int(a - slots[0]), int(b)) for a, b in zip(slots[1:], starts[1:],
+                                                                    strict=True)])
         flow.history.append((st.slot, st.subch_first, st.subch_count))
         ctx.stats["sps_reselections"] += 1
         return st.slot

@@ -121,12 +121,9 @@ def reselection_counter_bounds(rri_ms: float, lo: int, hi: int) -> tuple[int, in
 
 def draw_reselection_counter(rng: np.random.Generator, rri_ms: float, lo: int,
                              hi: int) -> int:
-    """A reselection counter uniform in :func:`reselection_counter_bounds` (inclusive).
-    The bounds are :func:`reselection_counter_scale`'s written out (one call per draw
-    instead of three: a draw per reselection and per kept reservation)."""
-    rri = float(rri_ms)
-    f = 1 if rri >= 100.0 else int(math.ceil(100.0 / max(20.0, rri)))
-    return int(rng.integers(lo * f, hi * f + 1))
+    """A reselection counter uniform in :func:`reselection_counter_bounds` (inclusive)."""
+    a, b = reselection_counter_bounds(rri_ms, lo, hi)
+    return int(rng.integers(a, b + 1))
 
 
 @dataclass(slots=True)
