@@ -71,7 +71,7 @@ from .agent_state import (
     CycleState,
     Neighbour,
 )
-from .arrays import positions, same_array, sorted_unique
+from .arrays import place_rows, positions, same_array, sorted_unique
 from .coalition import elect_leader, neighbouring_clusters
 from .dataplane import GrantSpec, LinkBudget
 from .messages import (
@@ -85,6 +85,7 @@ from .messages import (
     Leave,
     Message,
     StatusBeacon,
+    seal,
 )
 from .strategies import (
     ClusterGame,
@@ -316,20 +317,22 @@ class CavAgent:
         cells = fr.sens_cells
         rho = fr.rho_of(cells)
         keep = rho > 0
-        fused_cells: Any = ()
-        fused_code: Any = ()
+        fused_cells: Any = _NO_CELLS
+        fused_code: Any = _NO_CODES
         leader = st.role == "leader"
         if leader and st.fused_map is not None and st.fused_map[0] == cs.cycle - 1:
             _, fused_cells, fused_rho = st.fused_map  # last cycle's rho_hat
-            fused_code = q.encode(fused_rho)
+            fused_code = seal(q.encode(fused_rho))
+        # the arrays built here are the beacon's own (sealed: the message keeps them as they
+        # are instead of copying them)
         msg = StatusBeacon(src=self.vid, cycle=cs.cycle, t_created_us=cs.t0,
                            x_m=float(fr.xy[0]), y_m=float(fr.xy[1]), vx_mps=float(fr.v[0]),
                            vy_mps=float(fr.v[1]), role=st.role, cluster=st.cluster,
-                           cells=cells[keep], density_code=q.encode(rho[keep]),
+                           cells=seal(cells[keep]), density_code=seal(q.encode(rho[keep])),
                            cluster_size=1 + len(st.members) if leader else 1,
                            fused_cells=fused_cells, fused_code=fused_code,
-                           members=np.array(sorted(st.members) if leader else [],
-                                            dtype=np.int64))
+                           members=seal(np.array(sorted(st.members) if leader else [],
+                                                 dtype=np.int64)))
         self.io.send_beacon(msg, cs.t0 + self.p.t_beacon_us)
 
     def _on_beacon(self, msg: StatusBeacon) -> None:
@@ -783,8 +786,8 @@ class CavAgent:
         keep = fused > 0
         now = int(self.env.now)
         msg = DensityClaim(src=self.vid, dst=BROADCAST, cycle=cs.cycle, t_created_us=now,
-                           cluster=self.vid, round=round_, cells=sched.cells[keep],
-                           density_code=self.p.quant.encode(fused[keep]),
+                           cluster=self.vid, round=round_, cells=seal(sched.cells[keep]),
+                           density_code=seal(self.p.quant.encode(fused[keep])),
                            subchannels=sched.schedule.subchannels)
         self.rec.count("claims")
         self.io.send(msg, now + self.p.round_us, 2)
@@ -808,7 +811,7 @@ class CavAgent:
             order = scheduling.cell_priority(0, m_local, mask, sched.rho, self.f, gains)
             msg = Grant(src=self.vid, dst=m, cycle=cs.cycle, t_created_us=int(self.env.now),
                         cluster=self.vid, slot_start=int(s0), n_slots=int(s1 - s0),
-                        subchannels=np.arange(k, k + w), cells=sched.cells[order],
+                        subchannels=seal(np.arange(k, k + w)), cells=seal(sched.cells[order]),
                         mcs=int(m_mcs))
             self.rec.count("grants_sent")
             self.io.send(msg, cs.t0 + self.p.t_grant_us, 1)
@@ -910,6 +913,13 @@ class _PlanMemo:
         return others.tobytes() == self.others.tobytes()
 
 
+_NO_VALUES = np.zeros(0)
+
+#: the empty fused map of a beacon that is not a leader's (sealed: shared by the messages)
+_NO_CELLS = seal(np.zeros(0, dtype=np.int64))
+_NO_CODES = seal(np.zeros(0, dtype=np.uint8))
+
+
 def neighbour_of(msg: StatusBeacon, q: DensityQuantizer) -> Neighbour:
     """What a receiver records of beacon ``msg`` (densities decoded with ``q``): one frozen
     record per broadcast, shared by all its receivers (it depends on the message alone)."""
@@ -955,6 +965,23 @@ def _placed(universe: np.ndarray, lists: list[np.ndarray], values: list[np.ndarr
     if not lists or len(universe) == 0:
         empty = np.zeros(0, dtype=np.int64)
         return empty, empty, np.zeros(0)
+    flat = np.concatenate(lists)
+    u = np.asarray(universe)
+    if flat.dtype == np.int64 and u.dtype == np.int64 and flat.ndim == 1 and u.ndim == 1:
+        # the int64 cell lists of a run: one compiled pass (the same rows, positions and
+        # values as the numpy code below, which stays for other inputs)
+        lens = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
+        if values is None:
+            return place_rows(np.ascontiguousarray(u), flat, lens, _NO_VALUES, False)
+        v = np.concatenate(values).astype(float, copy=False)
+        if v.shape == flat.shape:
+            return place_rows(np.ascontiguousarray(u), flat, lens, v, True)
+    return _placed_numpy(universe, lists, values)
+
+
+def _placed_numpy(universe: np.ndarray, lists: list[np.ndarray],
+                  values: list[np.ndarray] | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_placed` in numpy operations (non-empty ``lists`` and ``universe``)."""
     flat = np.concatenate(lists)
     pos = np.minimum(positions(universe, flat), len(universe) - 1)
     ok = universe[pos] == flat

@@ -156,3 +156,36 @@ def _values_at(keys, vals, queries):
         if lo < n and keys[lo] == x:
             out[i] = vals[lo]
     return out
+
+
+@njit(cache=True)
+def place_rows(universe, flat, lens, vals, with_vals):
+    """The entries of ``flat`` (row r: the next ``lens[r]`` of them) that are in the sorted
+    distinct int64 ``universe``, in ``flat``'s order: their row, their position (a binary
+    search, ``searchsorted``'s side ``left``) and, with ``with_vals``, their value in
+    ``vals`` (aligned with ``flat``; otherwise an empty array). The agent's ``_placed``."""
+    n = universe.size
+    m = flat.size
+    rows = np.empty(m, dtype=np.int64)
+    pos = np.empty(m, dtype=np.int64)
+    out = np.empty(m if with_vals else 0)
+    k = 0
+    i = 0
+    for r in range(lens.size):
+        for _ in range(lens[r]):
+            x = flat[i]
+            lo, hi = 0, n
+            while lo < hi:
+                mid = (lo + hi) >> 1
+                if universe[mid] < x:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            if lo < n and universe[lo] == x:
+                rows[k] = r
+                pos[k] = lo
+                if with_vals:
+                    out[k] = vals[i]
+                k += 1
+            i += 1
+    return rows[:k], pos[:k], out[:k]

@@ -56,6 +56,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..radio.types import read_only
+from .quant_kernels import codes_of, log_args
 
 ID_BYTES = 4
 POS_BYTES = 8
@@ -119,6 +120,22 @@ class DensityQuantizer:
 
     def encode(self, rho) -> np.ndarray:
         """uint8 codes of densities ``rho`` (points/m^2; negative values are an error)."""
+        r = np.asarray(rho, dtype=float)
+        # floor(log(max(r, min) / min) / log(ratio)) + 1 clipped to 1..255, 0 where r is 0:
+        # the check and the log's argument in one compiled pass, numpy's log, then the rest
+        # in another (quant_kernels: the same operations in the same order, to the bit)
+        flat = np.ascontiguousarray(r).reshape(-1)
+        k = np.empty(flat.size)
+        # every value finite and non-negative (NaN fails), as min >= 0 and max < inf
+        if not log_args(flat, float(self.rho_min), k):
+            raise ValueError("DensityQuantizer.encode: densities must be finite and >= 0")
+        np.log(k, out=k)
+        codes = np.empty(flat.size, dtype=np.uint8)
+        codes_of(flat, k, _log_ratio(self.rho_min, self.rho_max), codes)
+        return codes.reshape(r.shape)
+
+    def _encode_numpy(self, rho) -> np.ndarray:
+        """:meth:`encode` in numpy operations (the reference the compiled passes equal)."""
         r = np.asarray(rho, dtype=float)
         # min >= 0 and max < inf: every value finite and non-negative (NaN fails both)
         if r.size and not (r.min() >= 0.0 and r.max() < np.inf):

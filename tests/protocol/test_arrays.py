@@ -252,3 +252,38 @@ def test_positions_is_searchsorted(seed):
             assert arrays._table_positions(u, around)[1] == table
     assert np.array_equal(positions(np.zeros(0, np.int64), local), np.zeros(local.size))
     assert positions(local, np.zeros(0, np.int64)).size == 0
+
+
+def test_placed_kernel_equals_the_numpy_version():
+    """_placed's compiled pass (int64 lists) = _placed_numpy: the same rows, positions and
+    values, dtypes included; packed cell ids, universes above the table size, read-only
+    inputs, no values; other dtypes take the numpy code."""
+    rng = np.random.default_rng(11)
+    for trial in range(60):
+        n_u = int(rng.integers(1, 200))
+        ix = rng.integers(-5, 5, 3 * n_u)
+        iy = rng.integers(0, 40, 3 * n_u)
+        pool = np.unique(ix * 2**31 + iy).astype(np.int64)
+        uni = np.sort(rng.choice(pool, size=min(n_u, pool.size), replace=False))
+        lists = [rng.choice(pool, size=min(int(rng.integers(0, 50)), pool.size), replace=False)
+                 for _ in range(int(rng.integers(1, 8)))]
+        if trial % 3 == 0:
+            lists = [np.sort(c) for c in lists]
+        vals = [rng.exponential(1.0, len(c)) for c in lists]
+        if trial % 4 == 1:
+            uni.flags.writeable = False
+            for c in lists:
+                c.flags.writeable = False
+        for v in (vals, None):
+            got = agent._placed(uni, lists, v)
+            ref = agent._placed_numpy(uni, lists, v)
+            for g, r in zip(got, ref, strict=True):
+                assert g.dtype == r.dtype and g.tobytes() == r.tobytes()
+    # int32 lists and float32 values: the numpy code, as before
+    uni = np.array([2, 5, 9], dtype=np.int64)
+    got = agent._placed(uni, [np.array([9, 2, 3], dtype=np.int32)],
+                        [np.array([1.5, 2.5, 3.5], dtype=np.float32)])
+    assert got[0].tolist() == [0, 0] and got[1].tolist() == [2, 0]
+    assert got[2].dtype == np.float64 and got[2].tolist() == [1.5, 2.5]
+    with pytest.raises(IndexError):  # values that do not match the cells, as before
+        agent._placed(uni, [np.array([9, 2], dtype=np.int64)], [np.array([1.0])])
