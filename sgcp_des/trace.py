@@ -35,6 +35,8 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from .trace_kernels import repeat_into
+
 # ----------------------------------------------------------------------------- records
 
 
@@ -226,7 +228,7 @@ class Repeated:
     """A column given per group of rows to :meth:`Table.extend`: ``values[g]`` on each of the
     next ``counts[g]`` rows, group after group (e.g. a message's fields on the rows of all its
     destinations). The table keeps it so, one value per group, and expands it
-    (``np.repeat``) only when the column is read or spilled: the rows' memory is not written
+    (:meth:`expand`) only when the column is read or spilled: the rows' memory is not written
     (and its pages not touched) for values that repeat."""
 
     __slots__ = ("values", "counts", "n")
@@ -244,9 +246,34 @@ class Repeated:
     def __len__(self) -> int:
         return self.n
 
-    def expand(self) -> np.ndarray:
-        """The column row by row (a new array; negative counts raise)."""
-        return np.repeat(self.values, self.counts)
+    def expand(self, dtype: Any = None) -> np.ndarray:
+        """The column row by row: ``np.repeat(values, counts).astype(dtype)`` (a new array;
+        ``dtype`` None: the values' type; negative counts raise ``ValueError``). Numeric
+        values with int64 counts are expanded by one compiled pass straight into the
+        result (:func:`~sgcp_des.trace_kernels.repeat_into`), without ``np.repeat``'s
+        element-by-element copy."""
+        v = self.values
+        dt = v.dtype if dtype is None else np.dtype(dtype)
+        if self._compiled(dt):
+            return self.expand_into(np.empty(self.n, dtype=dt))
+        return np.repeat(v, self.counts).astype(dt, copy=False)
+
+    def _compiled(self, dt: np.dtype) -> bool:
+        """Whether :func:`~sgcp_des.trace_kernels.repeat_into` expands the values into an
+        array of type ``dt`` (numeric values of that type, int64 counts)."""
+        return (dt == self.values.dtype and dt.kind in "biuf" and dt.isnative
+                and self.counts.dtype == np.int64)
+
+    def expand_into(self, out: np.ndarray) -> np.ndarray:
+        """:meth:`expand` written into ``out`` (1-D, :attr:`n` long, the type of the rows);
+        returns ``out``."""
+        if out.ndim != 1 or out.size != self.n:
+            raise ValueError(f"Repeated: {self.n} rows into an array of shape {out.shape}")
+        if not self._compiled(out.dtype) or not out.flags.c_contiguous:
+            out[:] = self.expand(out.dtype)
+        elif repeat_into(self.values, self.counts, out) < 0:
+            raise ValueError("Repeated: negative counts")
+        return out
 
 
 class Table:
@@ -275,6 +302,9 @@ class Table:
         self._mem_rows = 0
         self._segments: list[Path] = []
         self._writer: _SpillWriter | None = None
+        #: per column, the array its constant and repeated chunks are expanded into when
+        #: they spill (:meth:`_spill_buffer`)
+        self._spill_bufs: dict[str, np.ndarray] = {}
         #: writers holding rows back (e.g. the MAC's message rows): called before rows are read
         self._pending: list[Callable[[], None]] = []
 
@@ -449,26 +479,54 @@ class Table:
         if not self._chunks or self._spill_dir is None:
             return
         # one record batch per chunk, each column cast to its spill type on its own: the
-        # chunks are never concatenated in memory (a messages chunk of 2^20 rows is ~80 MB)
-        tab = pa.Table.from_batches([pa.record_batch(
-            [self._spill_array(c, ch[c]) for c in self.columns], names=self.columns)
-            for ch in self._chunks])
+        # chunks are never concatenated in memory (a messages chunk of 2^20 rows is ~80 MB).
+        # The constant and repeated chunks are expanded into the table's spill buffers
+        # (:meth:`_spill_buffer`), kept from spill to spill: the cost of writing fresh
+        # memory is its first touch (page faults, ~3 us a 4 KiB page on this VM, ~36 ms for
+        # the six repeated int64 columns of a 2^20-row messages spill), not the copy
+        cols = self.columns
+        sizes = [len(ch[cols[0]]) for ch in self._chunks]
+        bufs = {c: self._spill_buffer(c, sum(sizes)) for c in cols
+                if any(isinstance(ch[c], (_Const, Repeated)) for ch in self._chunks)}
+        batches = []
+        a = 0
+        for ch, n in zip(self._chunks, sizes, strict=True):
+            b = a + n
+            batches.append(pa.record_batch(
+                [self._spill_array(c, ch[c], bufs[c][a:b] if c in bufs else None)
+                 for c in cols], names=cols))
+            a = b
+        tab = pa.Table.from_batches(batches)
         if self._writer is None:  # a new segment (earlier ones were closed to be read)
             path = Path(self._spill_dir()) / f"{self.name}.{len(self._segments)}.arrow"
             self._segments.append(path)
             self._writer = _SpillWriter(path, tab.schema)
-        self._writer.write_table(tab)
+        self._writer.write_table(tab)  # (written out: the buffers are free again)
+        del tab, batches
         self._chunks = []
         self._mem_rows = 0
 
-    def _spill_array(self, col: str, part: np.ndarray | _Const | Repeated) -> np.ndarray:
+    def _spill_buffer(self, col: str, rows: int) -> np.ndarray:
+        """The spill buffer of column ``col`` (spill type), at least ``rows`` long: made on
+        the first spill that needs it, longer when a spill does."""
+        buf = self._spill_bufs.get(col)
+        if buf is None or buf.size < rows:
+            buf = self._spill_bufs[col] = np.empty(rows, dtype=self._spill_dtype(col))
+        return buf
+
+    def _spill_array(self, col: str, part: np.ndarray | _Const | Repeated,
+                     out: np.ndarray | None = None) -> np.ndarray:
         """One chunk's column ``col`` in its spill type (a constant or repeated chunk
-        expanded)."""
+        expanded, into ``out`` when given: an array of the spill type and the chunk's
+        length)."""
         dt = self._spill_dtype(col)
         if isinstance(part, _Const):
-            return np.full(part.n, part.value, dtype=dt)
+            if out is None:
+                return np.full(part.n, part.value, dtype=dt)
+            np.copyto(out, part.value, casting="unsafe")  # what np.full does
+            return out
         if isinstance(part, Repeated):
-            return part.expand().astype(dt, copy=False)
+            return part.expand(dt) if out is None else part.expand_into(out)
         return part.astype(dt, copy=False)
 
     def _spill_dtype(self, col: str) -> Any:

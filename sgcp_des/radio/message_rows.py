@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import trace_kernels
 from ..trace import Repeated
 from .reassembly_kernels import message_columns
 from .types import CAUSES, Packet
@@ -75,6 +76,8 @@ class MessageRows:
         self._drop: list[str] = []
         self._lut: np.ndarray | None = None  # the table's codes of DROP_CAUSES
         table.add_pending(self.write)
+        if self.enabled:  # the table expands the Repeated columns when it spills or is read
+            trace_kernels.warm_up()
 
     def unicast(self, p: Packet, t_done: float, drop: str, fail_dst: int) -> None:
         """The row of a unicast message (``t_done``: delivery time, us, NaN if never;
