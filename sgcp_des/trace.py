@@ -276,6 +276,32 @@ class Repeated:
         return out
 
 
+class _Slice(Mapping[str, np.ndarray]):
+    """A chunk of :meth:`Table.extend_chunks`: rows ``a .. b - 1`` of the arrays ``cols``
+    (one per column), sliced when a column is read: a ColumnBuffer's write of thousands of
+    commits makes one object per commit, not a dict of ten slices each."""
+
+    __slots__ = ("cols", "a", "b")
+
+    def __init__(self, cols: dict[str, np.ndarray], a: int, b: int) -> None:
+        self.cols = cols
+        self.a = a
+        self.b = b
+
+    def __getitem__(self, col: str) -> np.ndarray:
+        return self.cols[col][self.a:self.b]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.cols)
+
+    def __len__(self) -> int:
+        return len(self.cols)
+
+
+#: a chunk of a table: its column parts by name
+_Chunk = Mapping[str, np.ndarray | _Const | Repeated]
+
+
 class Table:
     """Columnar, chunked sink for one record type.
 
@@ -291,7 +317,7 @@ class Table:
         self.columns = [f.name for f in dataclasses.fields(record)]
         self._colset = frozenset(self.columns)
         self._rows: list[tuple] = []
-        self._chunks: list[dict[str, np.ndarray | _Const | Repeated]] = []
+        self._chunks: list[_Chunk] = []
         self._vocab: dict[str, dict[str, int]] = {
             c: {v: i for i, v in enumerate(CATEGORIES[c])} for c in self.columns
             if c in _CATEGORICAL}
@@ -404,8 +430,7 @@ class Table:
             missing = self._colset - set(columns)
             raise KeyError(f"{self.name}: missing columns {sorted(missing)}")
 
-    def _append_chunk(self, chunk: dict[str, np.ndarray | _Const | Repeated],
-                      n: int) -> None:
+    def _append_chunk(self, chunk: _Chunk, n: int) -> None:
         """Keep ``chunk`` (``n`` rows, stored) and spill when the rows in memory reach
         ``chunk_rows``."""
         self._chunks.append(chunk)
@@ -426,10 +451,18 @@ class Table:
         a = 0
         if all(self._stored_as_is(c, columns[c]) for c in cols):
             # the usual case (a ColumnBuffer's columns): :meth:`_store` would return each
-            # slice itself, so the slices are the chunk (no per-part, per-column calls)
-            for n in sizes:
+            # slice itself, so the slices are the chunk (no per-part, per-column calls),
+            # each taken when read (:class:`_Slice`)
+            whole = {c: columns[c] for c in cols}
+            append = self._chunks.append
+            limit = self.chunk_rows
+            for n in sizes:  # _append_chunk of each part, inline
                 b = a + n
-                self._append_chunk({c: columns[c][a:b] for c in cols}, n)
+                append(_Slice(whole, a, b))
+                self.count += n
+                self._mem_rows += n
+                if limit is not None and self._mem_rows >= limit:
+                    self.spill()
                 a = b
             return
         store = self._store
@@ -451,8 +484,24 @@ class Table:
     def _column(self, col: str) -> np.ndarray:
         """Column ``col`` of the chunks held in memory, as one array (the type numpy's
         concatenation gives; a constant chunk enters as a broadcast view, never expanded
-        on its own)."""
-        parts = [ch[col] for ch in self._chunks]
+        on its own; consecutive parts of one :meth:`extend_chunks` enter as one slice)."""
+        parts: list[np.ndarray | _Const | Repeated] = []
+        run: _Slice | None = None  # rows of consecutive parts of one array, not added yet
+        for ch in self._chunks:
+            if type(ch) is _Slice:
+                if run is not None and run.cols is ch.cols and run.b == ch.a:
+                    run = _Slice(run.cols, run.a, ch.b)
+                    continue
+                if run is not None:
+                    parts.append(run[col])
+                run = ch
+                continue
+            if run is not None:
+                parts.append(run[col])
+                run = None
+            parts.append(ch[col])
+        if run is not None:
+            parts.append(run[col])
         if len(parts) == 1 and not isinstance(parts[0], _Const):
             p = parts[0]
             return p.expand() if isinstance(p, Repeated) else p

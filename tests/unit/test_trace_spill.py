@@ -125,3 +125,59 @@ def test_spills_through_kept_buffers_equal_fresh_expansions(tmp_path, seed, chun
         t.write_parquet(tmp_path / f"{i}.parquet")
     a, b = (pd.read_parquet(tmp_path / f"{i}.parquet") for i in range(2))
     pd.testing.assert_frame_equal(a, b)
+
+
+def _tx_block(rng, n):
+    return {"t_us": rng.integers(0, 10**9, n), "slot": rng.integers(0, 10**6, n).astype(np.int32),
+            "tx": rng.integers(0, 300, n).astype(np.int32), "msg_id": rng.integers(0, 10**12, n),
+            "msg_type": rng.integers(0, 12, n).astype(np.int16),
+            "subch_first": rng.integers(0, 20, n).astype(np.int16),
+            "subch_count": rng.integers(1, 5, n).astype(np.int16),
+            "tb_bytes": rng.integers(1, 9000, n), "mcs": rng.integers(0, 28, n).astype(np.int16),
+            "retx": rng.integers(0, 2, n).astype(np.int16)}
+
+
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("chunk_rows", [None, 150])
+def test_column_buffer_chunks_read_as_one_extend_per_commit(tmp_path, seed, chunk_rows):
+    """A ColumnBuffer's commits, kept as slices of its written arrays (``_Slice``, columns
+    merged per run of one write when read), read back as one ``extend`` per commit: every
+    column chunk (values, types, row-group sizes), the frame and the count; with direct
+    extends between the writes (a run ends), reads in between and, with ``chunk_rows``,
+    spills."""
+    from sgcp_des.trace import ColumnBuffer, TransmissionRecord
+
+    rng = np.random.default_rng(seed)
+    dirs = [tmp_path / "direct", tmp_path / "held"]
+    for d in dirs:
+        d.mkdir()
+    direct, held = (Table("transmissions", TransmissionRecord, True, chunk_rows,
+                          lambda d=d: d) for d in dirs)
+    buf = ColumnBuffer(held, rows=64)
+    cols = list(direct.columns)
+    for i in range(120):
+        blk = _tx_block(rng, int(rng.integers(0, 9)))
+        n = blk["t_us"].size
+        direct.extend(**blk)
+        if n:
+            pos = buf.reserve(n)
+            for c, v in blk.items():
+                buf.cols[c][pos:pos + n] = v
+            buf.commit(n)
+        if i % 37 == 5:  # a direct extend on both (it writes the buffer first)
+            extra = _tx_block(rng, 3)
+            direct.extend(**extra)
+            held.extend(**extra)
+        if i in (50, 90):
+            a, b = direct.frame(), held.frame()
+            pd.testing.assert_frame_equal(a, b)
+    got = list(held.iter_columns(cols))
+    want = list(direct.iter_columns(cols))
+    assert [len(g["t_us"]) for g in got] == [len(w["t_us"]) for w in want]
+    for g, w in zip(got, want, strict=True):
+        for c in cols:
+            assert g[c].dtype == w[c].dtype, c
+            np.testing.assert_array_equal(g[c], w[c])
+    assert held.spilled == (chunk_rows is not None)
+    pd.testing.assert_frame_equal(direct.frame(), held.frame())
+    assert held.count == direct.count
