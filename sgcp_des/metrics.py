@@ -392,7 +392,7 @@ def transmission_metrics(table: Table, dur_s: float) -> dict[str, Any]:
     are exact in any order (float64 below 2**53)."""
     cnt = np.zeros(0, dtype=np.int64)
     byt = np.zeros(0, dtype=np.int64)
-    for ch in table.iter_columns(("msg_type", "tb_bytes")):
+    for ch in table.iter_columns(("msg_type", "tb_bytes"), reuse=True):
         codes = ch["msg_type"].astype(np.intp)
         if not codes.size:
             continue
@@ -422,7 +422,8 @@ def message_metrics(table: Table) -> dict[str, Any]:
     chunk (:meth:`~sgcp_des.trace.Table.iter_columns`: memory bounded by one row group, the
     table is never held whole)."""
     tally = MessageTally()
-    for ch in table.iter_columns(("msg_type", "t_delivered_us", "late", "t_created_us")):
+    for ch in table.iter_columns(("msg_type", "t_delivered_us", "late", "t_created_us"),
+                                 reuse=True):
         tally.add(ch["msg_type"], ch["t_delivered_us"], ch["late"], ch["t_created_us"])
     return tally.metrics([str(c) for c in table.categories("msg_type")])
 
@@ -480,7 +481,8 @@ def reception_metrics(table: Any) -> dict[str, Any]:
     streamed chunk by chunk (the biggest table is never held whole)."""
     tally = ReceptionTally()
     beacon: int | None = None
-    for ch in table.iter_columns(("msg_type", "distance_m", "delivered", "cause")):
+    for ch in table.iter_columns(("msg_type", "distance_m", "delivered", "cause"),
+                                 reuse=True):
         if beacon is None:
             types = table.categories("msg_type")
             beacon = types.index("beacon") if "beacon" in types else -1

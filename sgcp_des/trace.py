@@ -481,33 +481,55 @@ class Table:
         return (col not in self._vocab and col not in _NARROW
                 or value.dtype == self.storage_dtype(col))
 
-    def _column(self, col: str) -> np.ndarray:
+    def _column(self, col: str, bufs: dict[str, np.ndarray] | None = None) -> np.ndarray:
         """Column ``col`` of the chunks held in memory, as one array (the type numpy's
         concatenation gives; a constant chunk enters as a broadcast view, never expanded
-        on its own; consecutive parts of one :meth:`extend_chunks` enter as one slice)."""
+        on its own; consecutive parts of one :meth:`extend_chunks` enter as one slice).
+        ``bufs``: a concatenation or expansion is written into ``bufs[col]`` (see
+        :func:`_buffer`) instead of a new array."""
         parts: list[np.ndarray | _Const | Repeated] = []
-        run: _Slice | None = None  # rows of consecutive parts of one array, not added yet
+        run: dict[str, np.ndarray] | None = None  # a run of consecutive slices of one write:
+        a = b = 0  # its arrays and rows, not added yet
         for ch in self._chunks:
             if type(ch) is _Slice:
-                if run is not None and run.cols is ch.cols and run.b == ch.a:
-                    run = _Slice(run.cols, run.a, ch.b)
+                if ch.cols is run and ch.a == b:
+                    b = ch.b
                     continue
                 if run is not None:
-                    parts.append(run[col])
-                run = ch
+                    parts.append(run[col][a:b])
+                run, a, b = ch.cols, ch.a, ch.b
                 continue
             if run is not None:
-                parts.append(run[col])
+                parts.append(run[col][a:b])
                 run = None
             parts.append(ch[col])
         if run is not None:
-            parts.append(run[col])
+            parts.append(run[col][a:b])
         if len(parts) == 1 and not isinstance(parts[0], _Const):
             p = parts[0]
-            return p.expand() if isinstance(p, Repeated) else p
-        return np.concatenate([np.broadcast_to(p.value, (p.n,)) if isinstance(p, _Const)
-                               else p.expand() if isinstance(p, Repeated) else p
-                               for p in parts])
+            if not isinstance(p, Repeated):
+                return p
+            return p.expand() if bufs is None else p.expand_into(
+                _buffer(bufs, col, p.values.dtype, p.n))
+        if bufs is None:
+            return np.concatenate([np.broadcast_to(p.value, (p.n,)) if isinstance(p, _Const)
+                                   else p.expand() if isinstance(p, Repeated) else p
+                                   for p in parts])
+        # the concatenation written into a kept buffer, each part cast to the type numpy's
+        # concatenation gives (the parts' result type: every cast is safe)
+        out = _buffer(bufs, col, np.result_type(*(
+            p.value.dtype if isinstance(p, _Const) else
+            p.values.dtype if isinstance(p, Repeated) else p.dtype for p in parts)),
+            sum(len(p) for p in parts))
+        a = 0
+        for q in parts:
+            b = a + len(q)
+            if isinstance(q, Repeated):
+                q.expand_into(out[a:b])
+            else:
+                out[a:b] = q.value if isinstance(q, _Const) else q
+            a = b
+        return out
 
     def _flush_rows(self) -> None:
         for write in self._pending:
@@ -631,20 +653,31 @@ class Table:
         """Vocabulary of category column ``col``: the string of each code, in code order."""
         return self._categories(col)
 
-    def iter_columns(self, cols: Iterable[str]) -> Iterator[dict[str, np.ndarray]]:
+    def iter_columns(self, cols: Iterable[str], reuse: bool = False
+                     ) -> Iterator[dict[str, np.ndarray]]:
         """Every row in order, as column chunks ``{col: array}`` (category columns as their
         int16 codes, see :meth:`categories`): each spilled row group, then the rows held in
         memory. Memory is bounded by one chunk, so streaming aggregates over a table of any
-        length cost what one row group does."""
+        length cost what one row group does.
+
+        ``reuse``: a chunk's arrays are valid only until the next chunk is asked for (the
+        caller keeps none of them): the row groups read back, and the concatenated or
+        expanded columns in memory, are written into buffers kept for the whole iteration
+        instead of new arrays (the same values and types: the cost of new memory is its first
+        touch, page faults, not the copy)."""
         cols = list(cols)
         self._flush_rows()
         if self._writer is not None:  # close the open segment so it can be read
             self._writer.close()
             self._writer = None
+        bufs: dict[str, np.ndarray] | None = {} if reuse else None
         for tab in self._spilled(cols):
-            yield {c: tab.column(c).to_numpy() for c in cols}
+            if bufs is None:
+                yield {c: tab.column(c).to_numpy() for c in cols}
+            else:
+                yield {c: _read_into(bufs, c, tab.column(c)) for c in cols}
         if self._chunks:
-            yield {c: self._column(c) for c in cols}
+            yield {c: self._column(c, bufs) for c in cols}
 
     def _to_output(self, tab: pa.Table) -> pa.Table:
         """Category codes of a spilled row group back to dictionary-encoded strings."""
@@ -710,6 +743,28 @@ class Table:
             self._chunks = [{c: (np.asarray(data[c].codes) if c in self._vocab else data[c])
                              for c in self.columns}]
         return pd.DataFrame(data)
+
+
+def _buffer(bufs: dict[str, np.ndarray], col: str, dtype: Any, n: int) -> np.ndarray:
+    """The first ``n`` rows of the buffer ``bufs[col]`` of type ``dtype`` (a new, longer one
+    when it is shorter or of another type)."""
+    buf = bufs.get(col)
+    if buf is None or buf.dtype != dtype or buf.size < n:
+        buf = bufs[col] = np.empty(n, dtype=dtype)
+    return buf[:n]
+
+
+def _read_into(bufs: dict[str, np.ndarray], col: str, arr: pa.ChunkedArray) -> np.ndarray:
+    """``arr.to_numpy()`` written into the buffer ``bufs[col]`` (:func:`_buffer`): each
+    chunk's values (the spill's record batches, never with nulls) concatenated; ``arr``
+    with nulls or no chunks goes through ``to_numpy`` itself."""
+    if arr.null_count or not arr.num_chunks:
+        return arr.to_numpy()
+    parts = [ch.to_numpy(zero_copy_only=False) for ch in arr.chunks]
+    out = _buffer(bufs, col, parts[0].dtype, len(arr))
+    if any(p.dtype != out.dtype for p in parts):
+        return arr.to_numpy()
+    return np.concatenate(parts, out=out)
 
 
 class ColumnBuffer:

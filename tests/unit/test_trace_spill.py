@@ -181,3 +181,37 @@ def test_column_buffer_chunks_read_as_one_extend_per_commit(tmp_path, seed, chun
     assert held.spilled == (chunk_rows is not None)
     pd.testing.assert_frame_equal(direct.frame(), held.frame())
     assert held.count == direct.count
+
+
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("chunk_rows", [None, 45, 400])
+def test_iter_columns_reusing_buffers_gives_the_same_chunks(tmp_path, seed, chunk_rows):
+    """``iter_columns(reuse=True)``, each chunk copied before the next is asked for, gives
+    the chunks of ``iter_columns()``: values, types (writable, C-contiguous, as the tally
+    kernels' compiled signatures take them) and sizes; spilled row groups and the rows in
+    memory (Repeated, constant and array chunks; a ColumnBuffer's slices)."""
+    from sgcp_des.trace import ColumnBuffer, TransmissionRecord
+
+    rng = np.random.default_rng(seed)
+    msgs = _messages(rng, True, 25, tmp_path, chunk_rows or 10**9)
+    tx = Table("transmissions", TransmissionRecord, True, chunk_rows, lambda: tmp_path)
+    buf = ColumnBuffer(tx, rows=64)
+    for _ in range(150):
+        blk = _tx_block(rng, int(rng.integers(1, 9)))
+        n = blk["t_us"].size
+        pos = buf.reserve(n)
+        for c, v in blk.items():
+            buf.cols[c][pos:pos + n] = v
+        buf.commit(n)
+    for t in (msgs, tx):
+        cols = list(t.columns)
+        got = [{c: v.copy() for c, v in ch.items()} | {"_flags": {
+            c: (v.flags.writeable, v.flags.c_contiguous) for c, v in ch.items()}}
+               for ch in t.iter_columns(cols, reuse=True)]
+        want = list(t.iter_columns(cols))
+        assert len(got) == len(want) >= 1
+        for g, w in zip(got, want, strict=True):
+            for c in cols:
+                assert g[c].dtype == w[c].dtype, c
+                np.testing.assert_array_equal(g[c], w[c])
+                assert g["_flags"][c] == (True, True), c
