@@ -670,6 +670,9 @@ class Table:
         if self._writer is not None:  # close the open segment so it can be read
             self._writer.close()
             self._writer = None
+        # a read is usually the end of the run: the spill buffers go (memory), a later spill
+        # makes them again
+        self._spill_bufs = {}
         bufs: dict[str, np.ndarray] | None = {} if reuse else None
         for tab in self._spilled(cols):
             if bufs is None:
