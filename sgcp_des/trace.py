@@ -35,6 +35,8 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from .trace_kernels import repeat_into
+
 # ----------------------------------------------------------------------------- records
 
 
@@ -226,7 +228,7 @@ class Repeated:
     """A column given per group of rows to :meth:`Table.extend`: ``values[g]`` on each of the
     next ``counts[g]`` rows, group after group (e.g. a message's fields on the rows of all its
     destinations). The table keeps it so, one value per group, and expands it
-    (``np.repeat``) only when the column is read or spilled: the rows' memory is not written
+    (:meth:`expand`) only when the column is read or spilled: the rows' memory is not written
     (and its pages not touched) for values that repeat."""
 
     __slots__ = ("values", "counts", "n")
@@ -244,9 +246,60 @@ class Repeated:
     def __len__(self) -> int:
         return self.n
 
-    def expand(self) -> np.ndarray:
-        """The column row by row (a new array; negative counts raise)."""
-        return np.repeat(self.values, self.counts)
+    def expand(self, dtype: Any = None) -> np.ndarray:
+        """The column row by row: ``np.repeat(values, counts).astype(dtype)`` (a new array;
+        ``dtype`` None: the values' type; negative counts raise ``ValueError``). Numeric
+        values with int64 counts are expanded by one compiled pass straight into the
+        result (:func:`~sgcp_des.trace_kernels.repeat_into`), without ``np.repeat``'s
+        element-by-element copy."""
+        v = self.values
+        dt = v.dtype if dtype is None else np.dtype(dtype)
+        if self._compiled(dt):
+            return self.expand_into(np.empty(self.n, dtype=dt))
+        return np.repeat(v, self.counts).astype(dt, copy=False)
+
+    def _compiled(self, dt: np.dtype) -> bool:
+        """Whether :func:`~sgcp_des.trace_kernels.repeat_into` expands the values into an
+        array of type ``dt`` (numeric values of that type, int64 counts)."""
+        return (dt == self.values.dtype and dt.kind in "biuf" and dt.isnative
+                and self.counts.dtype == np.int64)
+
+    def expand_into(self, out: np.ndarray) -> np.ndarray:
+        """:meth:`expand` written into ``out`` (1-D, :attr:`n` long, the type of the rows);
+        returns ``out``."""
+        if out.ndim != 1 or out.size != self.n:
+            raise ValueError(f"Repeated: {self.n} rows into an array of shape {out.shape}")
+        if not self._compiled(out.dtype) or not out.flags.c_contiguous:
+            out[:] = self.expand(out.dtype)
+        elif repeat_into(self.values, self.counts, out) < 0:
+            raise ValueError("Repeated: negative counts")
+        return out
+
+
+class _Slice(Mapping[str, np.ndarray]):
+    """A chunk of :meth:`Table.extend_chunks`: rows ``a .. b - 1`` of the arrays ``cols``
+    (one per column), sliced when a column is read: a ColumnBuffer's write of thousands of
+    commits makes one object per commit, not a dict of ten slices each."""
+
+    __slots__ = ("cols", "a", "b")
+
+    def __init__(self, cols: dict[str, np.ndarray], a: int, b: int) -> None:
+        self.cols = cols
+        self.a = a
+        self.b = b
+
+    def __getitem__(self, col: str) -> np.ndarray:
+        return self.cols[col][self.a:self.b]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.cols)
+
+    def __len__(self) -> int:
+        return len(self.cols)
+
+
+#: a chunk of a table: its column parts by name
+_Chunk = Mapping[str, np.ndarray | _Const | Repeated]
 
 
 class Table:
@@ -264,7 +317,7 @@ class Table:
         self.columns = [f.name for f in dataclasses.fields(record)]
         self._colset = frozenset(self.columns)
         self._rows: list[tuple] = []
-        self._chunks: list[dict[str, np.ndarray | _Const | Repeated]] = []
+        self._chunks: list[_Chunk] = []
         self._vocab: dict[str, dict[str, int]] = {
             c: {v: i for i, v in enumerate(CATEGORIES[c])} for c in self.columns
             if c in _CATEGORICAL}
@@ -275,6 +328,9 @@ class Table:
         self._mem_rows = 0
         self._segments: list[Path] = []
         self._writer: _SpillWriter | None = None
+        #: per column, the array its constant and repeated chunks are expanded into when
+        #: they spill (:meth:`_spill_buffer`)
+        self._spill_bufs: dict[str, np.ndarray] = {}
         #: writers holding rows back (e.g. the MAC's message rows): called before rows are read
         self._pending: list[Callable[[], None]] = []
 
@@ -374,8 +430,7 @@ class Table:
             missing = self._colset - set(columns)
             raise KeyError(f"{self.name}: missing columns {sorted(missing)}")
 
-    def _append_chunk(self, chunk: dict[str, np.ndarray | _Const | Repeated],
-                      n: int) -> None:
+    def _append_chunk(self, chunk: _Chunk, n: int) -> None:
         """Keep ``chunk`` (``n`` rows, stored) and spill when the rows in memory reach
         ``chunk_rows``."""
         self._chunks.append(chunk)
@@ -396,10 +451,18 @@ class Table:
         a = 0
         if all(self._stored_as_is(c, columns[c]) for c in cols):
             # the usual case (a ColumnBuffer's columns): :meth:`_store` would return each
-            # slice itself, so the slices are the chunk (no per-part, per-column calls)
-            for n in sizes:
+            # slice itself, so the slices are the chunk (no per-part, per-column calls),
+            # each taken when read (:class:`_Slice`)
+            whole = {c: columns[c] for c in cols}
+            append = self._chunks.append
+            limit = self.chunk_rows
+            for n in sizes:  # _append_chunk of each part, inline
                 b = a + n
-                self._append_chunk({c: columns[c][a:b] for c in cols}, n)
+                append(_Slice(whole, a, b))
+                self.count += n
+                self._mem_rows += n
+                if limit is not None and self._mem_rows >= limit:
+                    self.spill()
                 a = b
             return
         store = self._store
@@ -418,17 +481,55 @@ class Table:
         return (col not in self._vocab and col not in _NARROW
                 or value.dtype == self.storage_dtype(col))
 
-    def _column(self, col: str) -> np.ndarray:
+    def _column(self, col: str, bufs: dict[str, np.ndarray] | None = None) -> np.ndarray:
         """Column ``col`` of the chunks held in memory, as one array (the type numpy's
         concatenation gives; a constant chunk enters as a broadcast view, never expanded
-        on its own)."""
-        parts = [ch[col] for ch in self._chunks]
+        on its own; consecutive parts of one :meth:`extend_chunks` enter as one slice).
+        ``bufs``: a concatenation or expansion is written into ``bufs[col]`` (see
+        :func:`_buffer`) instead of a new array."""
+        parts: list[np.ndarray | _Const | Repeated] = []
+        run: dict[str, np.ndarray] | None = None  # a run of consecutive slices of one write:
+        a = b = 0  # its arrays and rows, not added yet
+        for ch in self._chunks:
+            if type(ch) is _Slice:
+                if ch.cols is run and ch.a == b:
+                    b = ch.b
+                    continue
+                if run is not None:
+                    parts.append(run[col][a:b])
+                run, a, b = ch.cols, ch.a, ch.b
+                continue
+            if run is not None:
+                parts.append(run[col][a:b])
+                run = None
+            parts.append(ch[col])
+        if run is not None:
+            parts.append(run[col][a:b])
         if len(parts) == 1 and not isinstance(parts[0], _Const):
             p = parts[0]
-            return p.expand() if isinstance(p, Repeated) else p
-        return np.concatenate([np.broadcast_to(p.value, (p.n,)) if isinstance(p, _Const)
-                               else p.expand() if isinstance(p, Repeated) else p
-                               for p in parts])
+            if not isinstance(p, Repeated):
+                return p
+            return p.expand() if bufs is None else p.expand_into(
+                _buffer(bufs, col, p.values.dtype, p.n))
+        if bufs is None:
+            return np.concatenate([np.broadcast_to(p.value, (p.n,)) if isinstance(p, _Const)
+                                   else p.expand() if isinstance(p, Repeated) else p
+                                   for p in parts])
+        # the concatenation written into a kept buffer, each part cast to the type numpy's
+        # concatenation gives (the parts' result type: every cast is safe)
+        out = _buffer(bufs, col, np.result_type(*(
+            p.value.dtype if isinstance(p, _Const) else
+            p.values.dtype if isinstance(p, Repeated) else p.dtype for p in parts)),
+            sum(len(p) for p in parts))
+        a = 0
+        for q in parts:
+            b = a + len(q)
+            if isinstance(q, Repeated):
+                q.expand_into(out[a:b])
+            else:
+                out[a:b] = q.value if isinstance(q, _Const) else q
+            a = b
+        return out
 
     def _flush_rows(self) -> None:
         for write in self._pending:
@@ -449,26 +550,54 @@ class Table:
         if not self._chunks or self._spill_dir is None:
             return
         # one record batch per chunk, each column cast to its spill type on its own: the
-        # chunks are never concatenated in memory (a messages chunk of 2^20 rows is ~80 MB)
-        tab = pa.Table.from_batches([pa.record_batch(
-            [self._spill_array(c, ch[c]) for c in self.columns], names=self.columns)
-            for ch in self._chunks])
+        # chunks are never concatenated in memory (a messages chunk of 2^20 rows is ~80 MB).
+        # The constant and repeated chunks are expanded into the table's spill buffers
+        # (:meth:`_spill_buffer`), kept from spill to spill: the cost of writing fresh
+        # memory is its first touch (page faults, ~3 us a 4 KiB page on this VM, ~36 ms for
+        # the six repeated int64 columns of a 2^20-row messages spill), not the copy
+        cols = self.columns
+        sizes = [len(ch[cols[0]]) for ch in self._chunks]
+        bufs = {c: self._spill_buffer(c, sum(sizes)) for c in cols
+                if any(isinstance(ch[c], (_Const, Repeated)) for ch in self._chunks)}
+        batches = []
+        a = 0
+        for ch, n in zip(self._chunks, sizes, strict=True):
+            b = a + n
+            batches.append(pa.record_batch(
+                [self._spill_array(c, ch[c], bufs[c][a:b] if c in bufs else None)
+                 for c in cols], names=cols))
+            a = b
+        tab = pa.Table.from_batches(batches)
         if self._writer is None:  # a new segment (earlier ones were closed to be read)
             path = Path(self._spill_dir()) / f"{self.name}.{len(self._segments)}.arrow"
             self._segments.append(path)
             self._writer = _SpillWriter(path, tab.schema)
-        self._writer.write_table(tab)
+        self._writer.write_table(tab)  # (written out: the buffers are free again)
+        del tab, batches
         self._chunks = []
         self._mem_rows = 0
 
-    def _spill_array(self, col: str, part: np.ndarray | _Const | Repeated) -> np.ndarray:
+    def _spill_buffer(self, col: str, rows: int) -> np.ndarray:
+        """The spill buffer of column ``col`` (spill type), at least ``rows`` long: made on
+        the first spill that needs it, longer when a spill does."""
+        buf = self._spill_bufs.get(col)
+        if buf is None or buf.size < rows:
+            buf = self._spill_bufs[col] = np.empty(rows, dtype=self._spill_dtype(col))
+        return buf
+
+    def _spill_array(self, col: str, part: np.ndarray | _Const | Repeated,
+                     out: np.ndarray | None = None) -> np.ndarray:
         """One chunk's column ``col`` in its spill type (a constant or repeated chunk
-        expanded)."""
+        expanded, into ``out`` when given: an array of the spill type and the chunk's
+        length)."""
         dt = self._spill_dtype(col)
         if isinstance(part, _Const):
-            return np.full(part.n, part.value, dtype=dt)
+            if out is None:
+                return np.full(part.n, part.value, dtype=dt)
+            np.copyto(out, part.value, casting="unsafe")  # what np.full does
+            return out
         if isinstance(part, Repeated):
-            return part.expand().astype(dt, copy=False)
+            return part.expand(dt) if out is None else part.expand_into(out)
         return part.astype(dt, copy=False)
 
     def _spill_dtype(self, col: str) -> Any:
@@ -524,20 +653,34 @@ class Table:
         """Vocabulary of category column ``col``: the string of each code, in code order."""
         return self._categories(col)
 
-    def iter_columns(self, cols: Iterable[str]) -> Iterator[dict[str, np.ndarray]]:
+    def iter_columns(self, cols: Iterable[str], reuse: bool = False
+                     ) -> Iterator[dict[str, np.ndarray]]:
         """Every row in order, as column chunks ``{col: array}`` (category columns as their
         int16 codes, see :meth:`categories`): each spilled row group, then the rows held in
         memory. Memory is bounded by one chunk, so streaming aggregates over a table of any
-        length cost what one row group does."""
+        length cost what one row group does.
+
+        ``reuse``: a chunk's arrays are valid only until the next chunk is asked for (the
+        caller keeps none of them): the row groups read back, and the concatenated or
+        expanded columns in memory, are written into buffers kept for the whole iteration
+        instead of new arrays (the same values and types: the cost of new memory is its first
+        touch, page faults, not the copy)."""
         cols = list(cols)
         self._flush_rows()
         if self._writer is not None:  # close the open segment so it can be read
             self._writer.close()
             self._writer = None
+        # a read is usually the end of the run: the spill buffers go (memory), a later spill
+        # makes them again
+        self._spill_bufs = {}
+        bufs: dict[str, np.ndarray] | None = {} if reuse else None
         for tab in self._spilled(cols):
-            yield {c: tab.column(c).to_numpy() for c in cols}
+            if bufs is None:
+                yield {c: tab.column(c).to_numpy() for c in cols}
+            else:
+                yield {c: _read_into(bufs, c, tab.column(c)) for c in cols}
         if self._chunks:
-            yield {c: self._column(c) for c in cols}
+            yield {c: self._column(c, bufs) for c in cols}
 
     def _to_output(self, tab: pa.Table) -> pa.Table:
         """Category codes of a spilled row group back to dictionary-encoded strings."""
@@ -603,6 +746,28 @@ class Table:
             self._chunks = [{c: (np.asarray(data[c].codes) if c in self._vocab else data[c])
                              for c in self.columns}]
         return pd.DataFrame(data)
+
+
+def _buffer(bufs: dict[str, np.ndarray], col: str, dtype: Any, n: int) -> np.ndarray:
+    """The first ``n`` rows of the buffer ``bufs[col]`` of type ``dtype`` (a new, longer one
+    when it is shorter or of another type)."""
+    buf = bufs.get(col)
+    if buf is None or buf.dtype != dtype or buf.size < n:
+        buf = bufs[col] = np.empty(n, dtype=dtype)
+    return buf[:n]
+
+
+def _read_into(bufs: dict[str, np.ndarray], col: str, arr: pa.ChunkedArray) -> np.ndarray:
+    """``arr.to_numpy()`` written into the buffer ``bufs[col]`` (:func:`_buffer`): each
+    chunk's values (the spill's record batches, never with nulls) concatenated; ``arr``
+    with nulls or no chunks goes through ``to_numpy`` itself."""
+    if arr.null_count or not arr.num_chunks:
+        return arr.to_numpy()
+    parts = [ch.to_numpy(zero_copy_only=False) for ch in arr.chunks]
+    out = _buffer(bufs, col, parts[0].dtype, len(arr))
+    if any(p.dtype != out.dtype for p in parts):
+        return arr.to_numpy()
+    return np.concatenate(parts, out=out)
 
 
 class ColumnBuffer:
