@@ -282,6 +282,7 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain
     tot = np.empty((K, W))
     tot_c = np.empty((K, W)) if culling else tot
     acc = np.empty((8, W))  # rows 0-5: _tb_sums' sums; 6, 7: _tb_outcomes' dB scratch
+    cz = np.empty(W, dtype=np.int64)  # _bcast_outcomes' causes
     rx = alive[c0:c1].copy()
     rx_nodes = np.empty(W, dtype=np.int64)
     for w in range(W):
@@ -311,7 +312,7 @@ def _columns(c0, c1, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain
             _tb_sums(prx[j], keep[j], tot_c, first[p], count[p], noise_mw, beta[p], eesm,
                      sci_on, sci_thr, acc)
             _tb_outcomes(i, j, c0, tx[i], dst[i], p_sub[p], count[p], beta[p], thr[p], eesm,
-                         sens_mw, re_per_subch, keep_total, hd, rx, g[j], acc, dist,
+                         sens_mw, re_per_subch, keep_total, hd, rx, g[j], acc, cz, dist,
                          col_of, listening, lcum, off, rsrp[i], sci_loc[i], pint, pflt, pcode,
                          link_sinr, link_inn, link_cap, link_weight)
 
@@ -420,15 +421,17 @@ def _slot_totals(nt, prx, keep, culling, keep_total, noise32, hd, b, c0, total, 
         if keep_total:
             for w in range(W):
                 total[b, c0 + w, k] = t[w]
-    # S-RSSI column by column: its K values are contiguous in the output
+    # S-RSSI column by column: its K values are contiguous in the output (one view of the
+    # slot's rows, not one per column: a view costs reference counting)
+    out = rssi[b]
     for w in range(W):
-        out = rssi[b, c0 + w]
+        c = c0 + w
         if hd[w]:
             for k in range(K):
-                out[k] = np.nan
+                out[c, k] = np.nan
         else:
             for k in range(K):
-                out[k] = np.float32(tot[k, w]) + noise32
+                out[c, k] = np.float32(tot[k, w]) + noise32
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -520,7 +523,7 @@ def _interference(total_mw, s, kept, noise_mw):
 
 @njit(cache=True, error_model="numpy")
 def _tb_outcomes(i, j, c0, tx_i, dst_i, p_sub_p, L, beta_p, thr_p, eesm, sens_mw, re_per_subch,
-                 keep_total, hd, rx, g_j, acc, dist, col_of, listening, lcum, off,
+                 keep_total, hd, rx, g_j, acc, cz, dist, col_of, listening, lcum, off,
                  rsrp_i, sci_loc_i, pint, pflt, pcode, link_sinr, link_inn, link_cap,
                  link_weight):
     """TB ``i`` (``j`` within its slot) at each column ``c0 + w``: decoded-SCI flag and
@@ -547,6 +550,12 @@ def _tb_outcomes(i, j, c0, tx_i, dst_i, p_sub_p, L, beta_p, thr_p, eesm, sens_mw
     if sinr_pre:
         for w in range(rx.size):
             sinr_db_w[w] = lin_to_db(effective_sinr_lin(t_sum[w], L, beta_p, False))
+        W = rx.size
+        if lcum[c0 + W] - lcum[c0] == W:  # every column of the range listens
+            _bcast_outcomes(i, j, c0, tx_i, p_all, L, thr_p, sens_mw, keep_total, hd, rx, g_j,
+                            acc, cz, dist, col_of, listening, lcum, off, rsrp_i, sci_loc_i,
+                            pint, pflt, pcode, link_sinr, link_inn, link_cap, link_weight)
+            return
     # the pair's position among the evaluated pairs (its rank among the TB's evaluated columns
     # needs no counter, so column ranges can run on different threads); written out here with
     # its per-TB terms hoisted: a call passing arrays per pair costs reference counting
@@ -590,6 +599,83 @@ def _tb_outcomes(i, j, c0, tx_i, dst_i, p_sub_p, L, beta_p, thr_p, eesm, sens_mw
             link_sinr[li] = sinr_db
             link_inn[li] = ewma_mw(link_inn[li], inn, link_weight)
 
+
+@njit(cache=True, error_model="numpy")
+def _bcast_outcomes(i, j, c0, tx_i, p_all, L, thr_p, sens_mw, keep_total, hd, rx, g_j, acc, cz,
+                    dist, col_of, listening, lcum, off, rsrp_i, sci_loc_i, pint, pflt, pcode,
+                    link_sinr, link_inn, link_cap, link_weight):
+    """:func:`_tb_outcomes` of a broadcast TB without EESM when every column of the range
+    listens (``acc[7]`` holds the SINR in dB already): the same expressions per column, split
+    into short loops of one or two outputs each that the compiler turns into SIMD code (one
+    loop with every store would stay scalar). The pairs are then two contiguous runs, the
+    columns before and after the sender's (:func:`_pair_run`)."""
+    t_sum, t_alone, sci_ok, sci_alone = acc[1], acc[2], acc[4], acc[5]
+    rsrp_db = acc[6]
+    W = rx.size
+    for w in range(W):
+        in_range = p_all * g_j[w] >= sens_mw
+        cz[w] = loss_cause(hd[w], in_range, sci_ok[w] != 0.0,
+                           effective_sinr_lin(t_sum[w], L, 0.0, False) >= thr_p,
+                           sci_alone[w] != 0.0,
+                           effective_sinr_lin(t_alone[w], L, 0.0, False) >= thr_p)
+    sl = sci_loc_i[c0:c0 + W]
+    for w in range(W):
+        sl[w] = p_all * g_j[w] >= sens_mw and not hd[w] and sci_ok[w] != 0.0
+    rr = rsrp_i[c0:c0 + W]
+    for w in range(W):
+        rr[w] = rsrp_db[w] if sl[w] or (keep_total and not hd[w]) else np.nan
+    # pair q of column c: off[i] + lcum[c], less one after the sender's listening column
+    ct = col_of[tx_i]
+    wt = ct - c0 if c0 <= ct < c0 + W else W  # the sender's column in the range (W: none)
+    qb = off[i] + lcum[c0] - (1 if 0 <= ct < c0 and listening[ct] else 0)
+    drow = dist[tx_i]
+    li0 = tx_i * link_cap
+    _pair_run(0, wt, qb, i, j, c0, L, rx, acc, cz, drow, pint, pflt, pcode, link_sinr,
+              link_inn, li0, link_weight)
+    _pair_run(wt + 1, W, qb + wt, i, j, c0, L, rx, acc, cz, drow, pint, pflt, pcode,
+              link_sinr, link_inn, li0, link_weight)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _pair_run(wa, wb, q, i, j, c0, L, rx, acc, cz, drow, pint, pflt, pcode, link_sinr,
+              link_inn, li0, link_weight):
+    """The pairs of :func:`_bcast_outcomes`' columns ``c0 + wa .. c0 + wb - 1``, entries
+    ``q, q + 1, ...``: each entry a loop over a slice (``drow`` the sender's distances, causes
+    in ``cz``), then their link estimates (at ``li0 + radio``) in a scalar loop (the indices
+    are scattered), from the entries just written."""
+    if wb <= wa:
+        return
+    n = wb - wa
+    p0, p1, p2, p3 = pint[0, q:q + n], pint[1, q:q + n], pint[2, q:q + n], pint[3, q:q + n]
+    f0, f1, f2 = pflt[0, q:q + n], pflt[1, q:q + n], pflt[2, q:q + n]
+    k0, k1 = pcode[0, q:q + n], pcode[1, q:q + n]
+    rs = rx[wa:wb]
+    for k in range(n):
+        p0[k] = i
+    for k in range(n):
+        p1[k] = j
+    for k in range(n):
+        p2[k] = c0 + wa + k
+    for k in range(n):
+        p3[k] = rs[k]
+    sd = acc[7, wa:wb]
+    for k in range(n):
+        f0[k] = sd[k]
+    isum = acc[3, wa:wb]
+    for k in range(n):
+        f1[k] = isum[k] / L
+    for k in range(n):
+        f2[k] = drow[rs[k]]
+    cs = cz[wa:wb]
+    for k in range(n):
+        k0[k] = cs[k]
+    for k in range(n):
+        k1[k] = cs[k] == OK
+    for k in range(n):
+        if cs[k] != HALF_DUPLEX:
+            li = li0 + rs[k]
+            link_sinr[li] = f0[k]
+            link_inn[li] = ewma_mw(link_inn[li], f1[k], link_weight)
 
 @njit(cache=True, parallel=True)
 def _columns_parallel(parts, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain, dist,

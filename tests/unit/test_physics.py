@@ -465,21 +465,30 @@ def same_bits(a, b) -> bool:
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10_000), cull=st.sampled_from([0.0, 1e-9]), eesm=st.booleans(),
        ff=st.booleans(), keep_total=st.booleans(), wide=st.booleans(),
-       parallel=st.booleans(), dup=st.booleans())
+       parallel=st.booleans(), dup=st.booleans(), all_listen=st.booleans())
 @example(seed=7, cull=0.0, eesm=False, ff=True, keep_total=True, wide=False, parallel=False,
-         dup=True)
+         dup=True, all_listen=False)
 @example(seed=11, cull=1e-9, eesm=True, ff=True, keep_total=False, wide=True, parallel=True,
-         dup=True)
+         dup=True, all_listen=False)
+@example(seed=7, cull=1e-9, eesm=False, ff=True, keep_total=False, wide=False, parallel=True,
+         dup=True, all_listen=True)
+@example(seed=3, cull=0.0, eesm=False, ff=True, keep_total=True, wide=False, parallel=False,
+         dup=False, all_listen=True)
 def test_kernel_is_the_named_equations_bit_for_bit(seed, cull, eesm, ff, keep_total, wide,
-                                                   parallel, dup) -> None:
+                                                   parallel, dup, all_listen) -> None:
     """Every output element of the compiled kernel (serial or on threads) has the bits of a
     plain-Python evaluation of the equations in their documented order, with and without
     fast fading, culling, EESM and ``keep_total``, on blocks whose slots may straddle a
     2^32-slot boundary of the fading counter (``wide``), with distinct transmitters in a
     slot or (``dup``) several TBs of one radio (sharing its fading row; a link measured more
-    than once in a slot, in TB order), links measured in earlier blocks or not."""
+    than once in a slot, in TB order), links measured in earlier blocks or not; with every
+    column listening (``all_listen``: broadcasts without EESM take the kernel's run-wise
+    pair stores, the sender's column before, inside or after a thread's column range, or
+    absent)."""
     a = list(random_block(seed, cull, eesm, ff, dup))
     a[27] = keep_total
+    if all_listen:
+        a[12] = np.ones_like(a[12])
     if wide:
         a[6] = a[6] + (2**32 - 500_000)
     args = tuple(a)
