@@ -227,10 +227,6 @@ def _moved_rows(i_lo, i_hi, q, alive, move, shadow, normals, sigma, decorr_m, ev
         if not (xa[j] >= 0.0 and xa[j] < wrap_m):
             inside = False
     zs = normals if normals.size else np.zeros(1)
-    # alive (ascending, distinct) one run of radio indices, as when no radio has left: the
-    # row's gathers and stores by rank become contiguous slices (about 10 % of the pass at
-    # 200-400 radios); the same elements, the same values
-    run = na > 0 and alive[na - 1] - alive[0] == na - 1
     s_buf = np.empty(na)
     d_buf = np.empty(na)
     g_buf = np.empty(na)
@@ -245,70 +241,30 @@ def _moved_rows(i_lo, i_hi, q, alive, move, shadow, normals, sigma, decorr_m, ev
         rank, mv = alive[lo:], move[lo:]
         s_row, d_row, g_row, l_row = s_buf[:m], d_buf[:m], g_buf[:m], l_buf[:m]
         shadow_i = shadow[gi]
-        g0 = alive[0] + lo  # radio index of rank lo, when the ranks are one run
-        _gather_row(run, g0, shadow_i, rank, s_row)
+        for k in range(m):
+            s_row[k] = shadow_i[rank[k]]
         if evolve:
             q = _evolve_row(s_row, mi, mv, zs, q, moved, lo, sigma, decorr_m)
         if refresh:
             _row_values(xa[i], ya[i], ha[i], xa[lo:], ya[lo:], ha[lo:], s_row, wrap_m, inside,
                         pl_slope, pl_fc_db, d_min_m, g_tx_db, g_rx_db, d_row, g_row, l_row)
         if evolve:
-            if run:
-                dsh = shadow_i[g0:g0 + m]
-                for k in range(m):
-                    dsh[k] = s_row[k]
-            else:
-                for k in range(m):
-                    shadow_i[rank[k]] = s_row[k]
+            for k in range(m):
+                gj = rank[k]
+                shadow_i[gj] = s_row[k]
             if mirror:
                 for k in range(m):
                     shadow[rank[k], gi] = s_row[k]
         if refresh:
-            _store_row(run, g0, gi, rank, d_row, g_row, l_row, dist, gain, gain_lin)
-
-
-@njit(cache=True, inline="always")
-def _gather_row(run, g0, shadow_i, rank, s_row):
-    """``s_row[k] = shadow_i[rank[k]]`` (``run``: ``rank[k] = g0 + k``, a slice copy)."""
-    m = s_row.size
-    if run:
-        src = shadow_i[g0:g0 + m]
-        for k in range(m):
-            s_row[k] = src[k]
-        return
-    for k in range(m):
-        s_row[k] = shadow_i[rank[k]]
-
-
-@njit(cache=True, inline="always")
-def _store_row(run, g0, gi, rank, d_row, g_row, l_row, dist, gain, gain_lin):
-    """Row ``gi``'s values of the pairs with the radios ``rank[k]`` into ``[gi, rank[k]]``
-    and ``[rank[k], gi]`` of the three arrays; ``run``: ``rank[k] = g0 + k``, so the row's
-    stores are copies into slices (the column's as before)."""
-    m = d_row.size
-    dist_i, gain_i, lin_i = dist[gi], gain[gi], gain_lin[gi]
-    if run:
-        dd, dg, dl = dist_i[g0:g0 + m], gain_i[g0:g0 + m], lin_i[g0:g0 + m]
-        for k in range(m):
-            dd[k] = d_row[k]
-        for k in range(m):
-            dg[k] = g_row[k]
-        for k in range(m):
-            dl[k] = l_row[k]
-        for k in range(m):
-            gj = g0 + k
-            dist[gj, gi] = d_row[k]
-            gain[gj, gi] = g_row[k]
-            gain_lin[gj, gi] = l_row[k]
-        return
-    for k in range(m):
-        gj = rank[k]
-        dist_i[gj] = d_row[k]
-        dist[gj, gi] = d_row[k]
-        gain_i[gj] = g_row[k]
-        gain[gj, gi] = g_row[k]
-        lin_i[gj] = l_row[k]
-        gain_lin[gj, gi] = l_row[k]
+            dist_i, gain_i, lin_i = dist[gi], gain[gi], gain_lin[gi]
+            for k in range(m):
+                gj = rank[k]
+                dist_i[gj] = d_row[k]
+                dist[gj, gi] = d_row[k]
+                gain_i[gj] = g_row[k]
+                gain[gj, gi] = g_row[k]
+                lin_i[gj] = l_row[k]
+                gain_lin[gj, gi] = l_row[k]
 
 
 @njit(cache=True)
