@@ -76,6 +76,9 @@ OK, HALF_DUPLEX, OUT_OF_RANGE, PROPAGATION, COLLISION, SCI = (
 
 #: ``dst`` code of a broadcast TB in :func:`resolve_block`
 DST_BROADCAST = -2
+#: columns from which a column range takes :func:`_bcast_outcomes` (measured in highway runs:
+#: 1000 columns about 0.92x the kernel time, 100 slower, 200 even)
+RUN_MIN_COLUMNS = 256
 
 
 @njit(cache=True)
@@ -421,17 +424,15 @@ def _slot_totals(nt, prx, keep, culling, keep_total, noise32, hd, b, c0, total, 
         if keep_total:
             for w in range(W):
                 total[b, c0 + w, k] = t[w]
-    # S-RSSI column by column: its K values are contiguous in the output (one view of the
-    # slot's rows, not one per column: a view costs reference counting)
-    out = rssi[b]
+    # S-RSSI column by column: its K values are contiguous in the output
     for w in range(W):
-        c = c0 + w
+        out = rssi[b, c0 + w]
         if hd[w]:
             for k in range(K):
-                out[c, k] = np.nan
+                out[k] = np.nan
         else:
             for k in range(K):
-                out[c, k] = np.float32(tot[k, w]) + noise32
+                out[k] = np.float32(tot[k, w]) + noise32
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -551,7 +552,9 @@ def _tb_outcomes(i, j, c0, tx_i, dst_i, p_sub_p, L, beta_p, thr_p, eesm, sens_mw
         for w in range(rx.size):
             sinr_db_w[w] = lin_to_db(effective_sinr_lin(t_sum[w], L, beta_p, False))
         W = rx.size
-        if lcum[c0 + W] - lcum[c0] == W:  # every column of the range listens
+        # every column of the range listens; in narrower ranges the per-TB set-up of its
+        # ~30 short loops costs what they save (highway 100 in a run: slower)
+        if W >= RUN_MIN_COLUMNS and lcum[c0 + W] - lcum[c0] == W:
             _bcast_outcomes(i, j, c0, tx_i, p_all, L, thr_p, sens_mw, keep_total, hd, rx, g_j,
                             acc, cz, dist, col_of, listening, lcum, off, rsrp_i, sci_loc_i,
                             pint, pflt, pcode, link_sinr, link_inn, link_cap, link_weight)

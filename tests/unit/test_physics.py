@@ -138,15 +138,15 @@ LINK_WEIGHT = 0.3
 
 
 def random_block(seed: int, cull: float, eesm: bool, ff: bool, dup: bool = False,
-                 ibe: bool = True):
+                 ibe: bool = True, cols: int = 7):
     """A random block of three slots of 1-3 TBs (``ibe``: with in-band emission leakage
     outside each TB's subchannels, else 0 there); ``dup``: the transmitters of a slot drawn
     with replacement from two radios (one of them, sometimes, not among the columns), so
     several TBs of one radio share a slot and its row of fading gains (``fad_row``: the rank
     among the slot's sorted distinct transmitters, as :func:`physics._tb_rows` makes it)."""
     rng = np.random.default_rng(seed)
-    K, cap = 6, 9
-    alive = np.sort(rng.choice(cap, size=7, replace=False)).astype(np.int64)
+    K, cap = 6, cols + 2
+    alive = np.sort(rng.choice(cap, size=cols, replace=False)).astype(np.int64)
     col = np.full(cap, -1, dtype=np.int64)
     col[alive] = np.arange(alive.size)
     per = rng.integers(1, 4, size=3)
@@ -482,10 +482,12 @@ def test_kernel_is_the_named_equations_bit_for_bit(seed, cull, eesm, ff, keep_to
     2^32-slot boundary of the fading counter (``wide``), with distinct transmitters in a
     slot or (``dup``) several TBs of one radio (sharing its fading row; a link measured more
     than once in a slot, in TB order), links measured in earlier blocks or not; with every
-    column listening (``all_listen``: broadcasts without EESM take the kernel's run-wise
-    pair stores, the sender's column before, inside or after a thread's column range, or
-    absent)."""
-    a = list(random_block(seed, cull, eesm, ff, dup))
+    column listening (``all_listen``, 515 columns: broadcasts without EESM take the kernel's
+    run-wise pair stores, the sender's column before, inside or after a thread's column
+    range, or absent)."""
+    # all_listen: wide enough that both column ranges of the threaded kernel take that path
+    cols = 2 * physics.RUN_MIN_COLUMNS + 3 if all_listen else 7
+    a = list(random_block(seed, cull, eesm, ff, dup, cols=cols))
     a[27] = keep_total
     if all_listen:
         a[12] = np.ones_like(a[12])
