@@ -680,6 +680,7 @@ def _pair_run(wa, wb, q, i, j, c0, L, rx, acc, cz, drow, pint, pflt, pcode, link
             link_sinr[li] = f0[k]
             link_inn[li] = ewma_mw(link_inn[li], f1[k], link_weight)
 
+
 @njit(cache=True, parallel=True)
 def _columns_parallel(parts, tb0, tx, pid, fad_row, fast_fading, fkey, slots, node, gain, dist,
                       alive, col_of, is_tx_b, listening, lcum, off, dst, p_sub, emis, first, count,
