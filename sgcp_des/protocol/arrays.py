@@ -137,6 +137,20 @@ def values_at(keys: np.ndarray, vals: np.ndarray, queries: np.ndarray) -> np.nda
     return out
 
 
+@njit(cache=True, inline="always")
+def _lower_bound(keys, x):
+    """The first index of the sorted ``keys`` whose key is not below ``x`` (``searchsorted``'s
+    side ``left``; ``keys.size`` when every key is below it)."""
+    lo, hi = 0, keys.size
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if keys[mid] < x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
 @njit(cache=True)
 def _values_at(keys, vals, queries):
     """:func:`values_at` by a binary search per query (``searchsorted``'s side ``left``)."""
@@ -146,13 +160,7 @@ def _values_at(keys, vals, queries):
         return out
     for i in range(queries.size):
         x = queries[i]
-        lo, hi = 0, n
-        while lo < hi:
-            mid = (lo + hi) >> 1
-            if keys[mid] < x:
-                lo = mid + 1
-            else:
-                hi = mid
+        lo = _lower_bound(keys, x)
         if lo < n and keys[lo] == x:
             out[i] = vals[lo]
     return out
@@ -174,13 +182,7 @@ def place_rows(universe, flat, lens, vals, with_vals):
     for r in range(lens.size):
         for _ in range(lens[r]):
             x = flat[i]
-            lo, hi = 0, n
-            while lo < hi:
-                mid = (lo + hi) >> 1
-                if universe[mid] < x:
-                    lo = mid + 1
-                else:
-                    hi = mid
+            lo = _lower_bound(universe, x)
             if lo < n and universe[lo] == x:
                 rows[k] = r
                 pos[k] = lo
