@@ -190,8 +190,6 @@ class Medium:
         self._on_block: tuple[SlotListener | None, Callable[[BlockOutcome], None] | None] = (
             None, None)
         self._cause_codes: np.ndarray | None = None
-        #: [n]: the tb0 (0, n) of a one-slot block of n TBs (:meth:`_gather`)
-        self._tb0_one: list[np.ndarray] = []
         trace_kernels.warm_up()
         self.sensing = sensing
         self.listener = listener
@@ -666,13 +664,7 @@ class Medium:
         before, :meth:`_trace`)."""
         if len(block) == 1:  # the usual case (a slot's own event): its list as it is
             slot, tbs_all = block[0]
-            n = len(tbs_all)
-            # one (0, n) per TB count, shared by the blocks of one slot: nothing writes a
-            # block's tb0 (kept writable: the kernels' signatures take writable arrays)
-            one = self._tb0_one
-            if n >= len(one):
-                one.extend(np.array((0, k), dtype=np.int64) for k in range(len(one), n + 1))
-            tb0 = one[n]
+            tb0 = np.array((0, len(tbs_all)), dtype=np.int64)
             slots = np.array((slot,), dtype=np.int64)
         else:
             tbs_all = []

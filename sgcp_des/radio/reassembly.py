@@ -157,23 +157,15 @@ class Reassembly:
         arrays (its pairs are TB-major, so each TB's pairs are one range of them)."""
         if not self.receivers and self._block_broadcast(block):
             return
-        tbs = block.tbs
-        pt = block.pair_tb
-        if block.slots.size == 1 and self.receivers:
-            # one slot (the usual block with callbacks: each slot is urgent): the loop below
-            # for b = 0, without the block's lists, slices and copies
-            self._slot_pairs(int(block.slots[0]), tbs, block.rx, block.delivered, block.cause,
-                             tb_bounds(pt.tolist(), len(tbs)) if pt.size <= FEW_PAIRS else
-                             np.searchsorted(pt, np.arange(len(tbs) + 1)).tolist())
-            return
         tb_pairs: list[int] | None = None
         pair_lists: list[list] = []  # the pair arrays as lists, made once per block
-        tb0, slots = block.tb0.tolist(), block.slots.tolist()
+        tb0, slots, tbs = block.tb0.tolist(), block.slots.tolist(), block.tbs
         for b, slot in enumerate(slots):
             if not self.receivers:  # (callbacks may have changed that)
                 self.on_slot(block.outcome(b))
                 continue
             if tb_pairs is None:
+                pt = block.pair_tb
                 tb_pairs = (tb_bounds(pt.tolist(), len(tbs)) if pt.size <= FEW_PAIRS else
                             np.searchsorted(pt, np.arange(len(tbs) + 1)).tolist())
             a, z = tb0[b], tb0[b + 1]

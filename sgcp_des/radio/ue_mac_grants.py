@@ -84,15 +84,7 @@ class GrantScheduler:
         """Bytes per resource at ``mcs``, in order, resources carrying nothing left out, and
         their running sums."""
         tbb = self.ctx.phy.tb_bytes
-        # a grant's resources mostly share one width: its TB size looked up once
-        by_width: dict[int, int] = {}
-        caps = []
-        for _, _, cnt in res:
-            b = by_width.get(cnt)
-            if b is None:
-                b = by_width[cnt] = int(tbb(mcs, cnt))
-            if b > 0:
-                caps.append(b)
+        caps = [b for _, _, cnt in res if (b := int(tbb(mcs, cnt))) > 0]
         return caps, list(accumulate(caps))
 
     @staticmethod
@@ -151,7 +143,7 @@ class _GrantRun:
     process's failure did (:func:`~sgcp_des.radio.wakeup.fail_as_process`)."""
 
     __slots__ = ("sched", "msgs", "res", "i", "waited", "last", "queue", "qi", "live",
-                 "harq", "mcs0", "caps")
+                 "harq", "mcs0")
 
     def __init__(self, sched: GrantScheduler, msgs: list[MacMessage],
                  res: list[Resource]) -> None:
@@ -177,8 +169,6 @@ class _GrantRun:
             self.mcs0 = int(msgs[0].mcs)
             # only a unicast TB gets a NACK (Harq.on_nack): a grant of broadcasts has no HARQ
             self.harq = any(m.unicast for m in msgs)
-            # bytes of a resource at mcs0 by width: a grant's resources mostly share a width
-            self.caps: dict[int, int] = {}
         except Exception as e:
             fail_as_process(event.env, e)
             return
@@ -199,7 +189,6 @@ class _GrantRun:
             msgs, res, last = self.msgs, self.res, self.last
             n_msgs = len(msgs)
             planned = msgs[0].node.planned
-            caps = self.caps
             # (the time cannot move within a callback: read once)
             now = env.now
             now_slot = int(now) // slot_us
@@ -224,9 +213,7 @@ class _GrantRun:
                     break
                 if slot < now_slot or slot in planned:
                     continue
-                cap = caps.get(count)
-                if cap is None:
-                    cap = caps[count] = int(ctx.phy.tb_bytes(self.mcs0, count))
+                cap = int(ctx.phy.tb_bytes(self.mcs0, count))
                 # msgs[:live] are final or lost: grant_pick skips them, so they are not scanned
                 pick, seg, retx = (sched.harq.grant_pick(msgs[live:] if live else msgs, slot,
                                                          cap)

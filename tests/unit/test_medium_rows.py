@@ -242,7 +242,7 @@ def test_gather_rows_are_the_tbs_fields_by_name(seed, sizes):
     radio_of_node = {10: 3, 11: 0, 12: 7}
     tx_types, rx_types = {"beacon": 0, "grant": 2, "cpm": 1}, {"beacon": 1, "point_cloud": 0}
     fake = SimpleNamespace(registry=SimpleNamespace(radio_of_node=radio_of_node),
-                           _tx_types=tx_types, _rx_types=rx_types, _tb0_one=[])
+                           _tx_types=tx_types, _rx_types=rx_types)
     block, k = [], 0
     for b, n in enumerate(sizes):
         tbs = []
@@ -268,8 +268,7 @@ def test_gather_rows_are_the_tbs_fields_by_name(seed, sizes):
     np.testing.assert_array_equal(blk.tb0, np.cumsum([0] + sizes))
     assert blk.tbs == [t for _, tbs in block for t in tbs]
     assert blk.tbx.shape == (3, k)
-    # each slot alone (the one-slot path: tb0 from the per-count cache the fake keeps across
-    # the calls, filled out of order), the rows its own
+    # each slot alone (the one-slot path), out of order: its own tb0 and rows
     for slot, tbs in reversed(block):
         one = Medium._gather(fake, [(slot, tbs)])
         np.testing.assert_array_equal(one.tb0, [0, len(tbs)])
