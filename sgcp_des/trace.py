@@ -511,16 +511,14 @@ class Table:
                 return p
             return p.expand() if bufs is None else p.expand_into(
                 _buffer(bufs, col, p.values.dtype, p.n))
-        if bufs is None:
-            return np.concatenate([np.broadcast_to(p.value, (p.n,)) if isinstance(p, _Const)
-                                   else p.expand() if isinstance(p, Repeated) else p
-                                   for p in parts])
-        # the concatenation written into a kept buffer, each part cast to the type numpy's
-        # concatenation gives (the parts' result type: every cast is safe)
-        out = _buffer(bufs, col, np.result_type(*(
-            p.value.dtype if isinstance(p, _Const) else
-            p.values.dtype if isinstance(p, Repeated) else p.dtype for p in parts)),
-            sum(len(p) for p in parts))
+        # the concatenation, written part by part into a new array or a kept buffer, each
+        # part cast to the type numpy's concatenation gives (the parts' result type: every
+        # cast is safe)
+        dt = np.result_type(*(p.value.dtype if isinstance(p, _Const) else
+                              p.values.dtype if isinstance(p, Repeated) else p.dtype
+                              for p in parts))
+        n = sum(len(p) for p in parts)
+        out = np.empty(n, dtype=dt) if bufs is None else _buffer(bufs, col, dt, n)
         a = 0
         for q in parts:
             b = a + len(q)
