@@ -11,11 +11,13 @@ from numba import njit, prange
 from . import fastmath as fm
 
 #: pairs from which :meth:`~sgcp_des.radio.channel.GainModel.update` spreads the refresh over
-#: numba's threads: from 363 radios (65 536 pairs: about 6.5 ms on one thread before round
-#: 10's vectorised row loops, about 3 ms since; not re-tuned). Below it the threads' start and
-#: their wait for each other cost more than they save, even more when the other core is busy
-#: (OpenMP threads spin while they wait)
-PARALLEL_MIN_PAIRS = 65536
+#: numba's threads: from 65 radios (2048 pairs, the slot kernel's threshold; 65 536 until round
+#: 14). Measured alone on the idle 2-core machine (all pairs moved, median of 15): two threads
+#: take 0.62 x one thread's time at 100 radios (158 -> 98 us), 0.56 x at 200 and 0.54 x at
+#: 1000; they break even near 30 radios (435 pairs) and lose below, where their start costs
+#: more than they save. A run on one thread (``NUMBA_NUM_THREADS=1``, a sweep's runs) is
+#: unaffected; the results do not depend on it
+PARALLEL_MIN_PAIRS = 2048
 
 
 @njit(cache=True)
