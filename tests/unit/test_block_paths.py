@@ -6,6 +6,7 @@ per block, spills included), and a whole run with ``on_block`` vs ``on_slot`` pe
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 import pytest
@@ -362,3 +363,144 @@ def test_block_kernels_compile_at_setup():
     sim.close()
     assert min(before) >= 1
     assert [len(k.signatures) for k in kernels] == before
+
+
+def _mac_world(seed: int, width: int):
+    """A reassembly over stand-ins for the MAC's context and gains (``width`` radios, some
+    not listening, random distances with unknown ones) and random blocks of single-segment
+    broadcast TBs, with each TB's message booked (:meth:`Reassembly.ensure_dests`): traced
+    and untraced messages, blind copies (two TBs of one message, in one slot or two, or one
+    in a later block), messages that stay open (``more``) and TBs of messages already gone.
+    Built the same for the same arguments."""
+    from types import SimpleNamespace
+
+    from sgcp_des.radio.message_rows import MessageRows
+    from sgcp_des.radio.types import TB, BlockOutcome, Packet
+    from sgcp_des.radio.ue_mac import MacMessage, UeMac
+
+    rng = np.random.default_rng(seed)
+    nodes = {i: UeMac(node_id=100 + i, idx=i, rng=np.random.default_rng(0),
+                      listening=bool(rng.random() < 0.8)) for i in range(width)}
+    dist = rng.uniform(0.0, 400.0, (width, width))
+    dist[rng.random((width, width)) < 0.1] = np.nan
+    ctx = SimpleNamespace(msgs={}, node_of_idx={n.idx: n for n in nodes.values()},
+                          slot_us=500, nodes={n.node_id: n for n in nodes.values()},
+                          registry=SimpleNamespace(node_arr=np.arange(width) + 100),
+                          report_range=250.0, stats={})
+
+    class _Table:
+        enabled = False
+
+        def add_pending(self, write):
+            pass
+
+    gains: Any = SimpleNamespace(capacity=width, distance_m=dist)
+    rx = reassembly.Reassembly(cast(Any, ctx), gains, MessageRows(_Table()),
+                               lambda msg, tb: None)
+    blocks: list[BlockOutcome] = []
+    held: list[MacMessage] = []  # blind copies of a message for a later TB
+    slot, mid = 10, 0
+    for _ in range(int(rng.integers(2, 6))):
+        tbs, tb0, bounds, pair_tb, tb_index, rxs = [], [0], [0], [], [], []
+        slots = []
+        for _ in range(int(rng.integers(1, 5))):
+            slot += int(rng.integers(1, 4))
+            slots.append(slot)
+            for _ in range(int(rng.integers(1, 4))):
+                if held and rng.random() < 0.3:
+                    msg = held.pop()  # (its TB counted when it was held)
+                else:
+                    node = nodes[int(rng.integers(width))]
+                    p = Packet(msg_id=mid, msg_type="m", src=node.node_id, dst=-1,
+                               size_bytes=100, t_created_us=0, deadline_us=slot * 500 + 900)
+                    mid += 1
+                    msg = MacMessage(packet=p, node=node, unicast=False, dst_idx=-1, mcs=5,
+                                     seg_bytes=(100,), harq_max=0,
+                                     traced=bool(rng.random() < 0.7), serial=mid, acked=[],
+                                     retx=[], sent=[], nacks=[],
+                                     more=bool(rng.random() < 0.1),
+                                     drop="deadline" if rng.random() < 0.1 else "")
+                    if rng.random() > 0.05:  # else: a message already gone
+                        ctx.msgs[p] = msg
+                        node.msgs.add(p)
+                        rx.ensure_dests(msg)
+                        if rng.random() < 0.3:
+                            held.append(msg)  # a blind copy, later in this block or the next
+                            msg.outstanding += 1
+                    msg.outstanding += 1
+                msg.node.planned[slot] = (1, 2)
+                tbs.append(TB(tx=msg.node.idx, slot=slot, subch_first=0, subch_count=1,
+                              mcs=5, tb_bytes=100, packet=msg.packet))
+                r = np.flatnonzero(rng.random(width) < 0.7)
+                r = r[r != msg.node.idx]
+                pair_tb += [len(tbs) - 1] * r.size
+                tb_index += [len(tbs) - 1 - tb0[-1]] * r.size  # its index in its slot
+                rxs += r.tolist()
+            tb0.append(len(tbs))
+            bounds.append(len(rxs))
+        n = len(rxs)
+        ok = rng.random(n) < 0.7
+        pt = np.array(pair_tb, dtype=np.int64)
+        blocks.append(BlockOutcome(
+            slots=np.array(slots, dtype=np.int64), tbs=tbs, tb0=np.array(tb0),
+            bounds=np.array(bounds), pair_tb=pt,
+            tb_index=np.array(tb_index, dtype=np.int64),
+            rx=np.array(rxs, dtype=np.int64), sinr_db=np.zeros(n), delivered=ok,
+            cause=np.where(ok, 0, rng.integers(1, 6, n)).astype(np.int8),
+            distance_m=np.zeros(n)))
+    return rx, ctx, blocks
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), width=st.integers(2, 12))
+def test_block_broadcast_is_the_general_path_slot_by_slot(seed, width):
+    """:meth:`Reassembly.on_block`'s one pass over a block (the MAC objects' bookkeeping in
+    Python, then the compiled pass and the rows) leaves the state the general path leaves
+    taking the block's slots one by one (``on_slot``, per-TB kernels, ``finalize`` per final
+    message): the buffered rows and their messages, the reception pool, the free pool rows,
+    the pending messages and each node's planned TBs and messages."""
+    fast, ctx_f, blocks_f = _mac_world(seed, width)
+    slow, ctx_s, blocks_s = _mac_world(seed, width)
+    slow._block_broadcast = lambda block: False
+    ran = 0
+    for bf, bs in zip(blocks_f, blocks_s, strict=True):
+        ran += reassembly.Reassembly._block_broadcast(fast, bf)
+        slow.on_block(bs)
+    assert ran == len(blocks_f)  # (every block took the one pass)
+    for rx in (fast, slow):
+        rx._copy_dests()  # the general path copies destinations when a message is final
+    rf, rs = fast.rows, slow.rows
+    assert (rf._pos, rf._end, rf._n, rf._drop) == (rs._pos, rs._end, rs._n, rs._drop)
+    assert [p.msg_id for p in rf._pk] == [p.msg_id for p in rs._pk]
+    end = rf._end
+    np.testing.assert_array_equal(rf.dst[:end], rs.dst[:end])
+    np.testing.assert_array_equal(rf.t[:end], rs.t[:end])
+    np.testing.assert_array_equal(rf.fail[:end], rs.fail[:end])
+    np.testing.assert_array_equal(fast._pool_t, slow._pool_t)
+    np.testing.assert_array_equal(fast._pool_f, slow._pool_f)
+    np.testing.assert_array_equal(fast._pool_d, slow._pool_d)
+    assert fast._free == slow._free
+    assert sorted(p.msg_id for p in ctx_f.msgs) == sorted(p.msg_id for p in ctx_s.msgs)
+    for p, m in ctx_f.msgs.items():
+        assert m.outstanding == next(q for k, q in ctx_s.msgs.items()
+                                     if k.msg_id == p.msg_id).outstanding
+    for i, node in ctx_f.node_of_idx.items():
+        other = ctx_s.node_of_idx[i]
+        assert node.planned == other.planned
+        assert sorted(p.msg_id for p in node.msgs) == sorted(p.msg_id for p in other.msgs)
+
+
+def test_mac_world_has_what_the_comparison_needs():
+    """The worlds of the comparison above hold, over a few seeds, rows written, final
+    untraced messages, blind copies (two TBs of a message) and messages left open."""
+    seen = {"rows": 0, "untraced_finals": 0, "copies": 0, "open": 0}
+    for seed in range(5):
+        rx, ctx, blocks = _mac_world(seed, 8)
+        booked = list(ctx.msgs.values())
+        seen["copies"] += sum(m.outstanding > 1 for m in booked)
+        for block in blocks:
+            assert rx._block_broadcast(block)
+        seen["rows"] += rx.rows._end
+        seen["untraced_finals"] += sum(m.finalized and not m.traced for m in booked)
+        seen["open"] += sum(not m.finalized for m in booked)
+    assert min(seen.values()) > 0, seen
