@@ -454,15 +454,9 @@ class Table:
             # slice itself, so the slices are the chunk (no per-part, per-column calls),
             # each taken when read (:class:`_Slice`)
             whole = {c: columns[c] for c in cols}
-            append = self._chunks.append
-            limit = self.chunk_rows
-            for n in sizes:  # _append_chunk of each part, inline
+            for n in sizes:
                 b = a + n
-                append(_Slice(whole, a, b))
-                self.count += n
-                self._mem_rows += n
-                if limit is not None and self._mem_rows >= limit:
-                    self.spill()
+                self._append_chunk(_Slice(whole, a, b), n)
                 a = b
             return
         store = self._store
