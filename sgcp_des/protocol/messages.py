@@ -134,26 +134,6 @@ class DensityQuantizer:
         codes_of(flat, k, _log_ratio(self.rho_min, self.rho_max), codes)
         return codes.reshape(r.shape)
 
-    def _encode_numpy(self, rho) -> np.ndarray:
-        """:meth:`encode` in numpy operations (the reference the compiled passes equal)."""
-        r = np.asarray(rho, dtype=float)
-        # min >= 0 and max < inf: every value finite and non-negative (NaN fails both)
-        if r.size and not (r.min() >= 0.0 and r.max() < np.inf):
-            raise ValueError("DensityQuantizer.encode: densities must be finite and >= 0")
-        # the argument of the log is >= 1 (rho_min > 0), so k >= 1 before the clip; the
-        # arithmetic of floor(log(max(r, min) / min) / log(ratio)) + 1 in one buffer
-        k = np.empty_like(r)
-        np.maximum(r, self.rho_min, out=k)
-        k /= self.rho_min
-        np.log(k, out=k)
-        k /= _log_ratio(self.rho_min, self.rho_max)
-        np.floor(k, out=k)
-        k += 1.0
-        np.maximum(k, 1.0, out=k)
-        np.minimum(k, 255.0, out=k)
-        k[r <= 0] = 0.0  # (r has no NaN here)
-        return k.astype(np.uint8)
-
     def decode(self, code) -> np.ndarray:
         """Densities (points/m^2) of uint8 ``code``: 0 -> 0, k -> rho_min r^(k - 1/2)."""
         code = np.asarray(code)

@@ -1,5 +1,5 @@
 """DensityQuantizer.encode's compiled passes (protocol/quant_kernels.py) against the numpy
-version they replace (``_encode_numpy``), to the bit, and against hand codes."""
+version they replace (``encode_numpy`` here), to the bit, and against hand codes."""
 
 from __future__ import annotations
 
@@ -9,6 +9,28 @@ import numpy as np
 import pytest
 
 from sgcp_des.protocol import messages as msg
+
+
+def encode_numpy(q: msg.DensityQuantizer, rho) -> np.ndarray:
+    """``q.encode`` in numpy operations, as it was before its compiled passes (the reference
+    they equal)."""
+    r = np.asarray(rho, dtype=float)
+    # min >= 0 and max < inf: every value finite and non-negative (NaN fails both)
+    if r.size and not (r.min() >= 0.0 and r.max() < np.inf):
+        raise ValueError("DensityQuantizer.encode: densities must be finite and >= 0")
+    # the argument of the log is >= 1 (rho_min > 0), so k >= 1 before the clip
+    k = np.empty_like(r)
+    np.maximum(r, q.rho_min, out=k)
+    k /= q.rho_min
+    np.log(k, out=k)
+    k /= msg._log_ratio(q.rho_min, q.rho_max)
+    np.floor(k, out=k)
+    k += 1.0
+    np.maximum(k, 1.0, out=k)
+    np.minimum(k, 255.0, out=k)
+    k[r <= 0] = 0.0  # (r has no NaN here)
+    return k.astype(np.uint8)
+
 
 QUANTIZERS = [msg.DensityQuantizer(), msg.DensityQuantizer(0.05, 40.0),
               msg.DensityQuantizer(1, 1000)]
@@ -31,7 +53,7 @@ def test_encode_equals_the_numpy_version_to_the_bit(q):
              10.0 ** rng.uniform(-6, 5, 500), rng.exponential(3.0, 64) * (rng.random(64) < 0.6)]
     for r in cases:
         with np.errstate(over="ignore"):  # (the numpy version warns on 1e308 / rho_min)
-            got, ref = q.encode(r), q._encode_numpy(r)
+            got, ref = q.encode(r), encode_numpy(q, r)
         assert got.dtype == ref.dtype == np.uint8 and got.shape == ref.shape
         assert got.tobytes() == ref.tobytes()
         ro = r.copy()
@@ -40,10 +62,10 @@ def test_encode_equals_the_numpy_version_to_the_bit(q):
     # other shapes and layouts, and Python inputs
     r = 10.0 ** rng.uniform(-3, 4, (6, 5))
     for x in (r, r.T, r[:, ::2], r[::3, 1]):
-        got, ref = q.encode(x), q._encode_numpy(x)
+        got, ref = q.encode(x), encode_numpy(q, x)
         assert got.shape == ref.shape and np.array_equal(got, ref)
     for x in (0.0, 3.7, [0.5, 0.0, 20.0], 12):
-        got, ref = q.encode(x), q._encode_numpy(x)
+        got, ref = q.encode(x), encode_numpy(q, x)
         assert got.shape == ref.shape and got.dtype == np.uint8 and np.array_equal(got, ref)
 
 
@@ -61,6 +83,6 @@ def test_encode_hand_codes():
                                  [0.0, 1.0, np.nan, 3.0]])
 def test_encode_refuses_what_the_numpy_version_refuses(bad):
     q = msg.DensityQuantizer()
-    for f in (q.encode, q._encode_numpy):
+    for f in (q.encode, lambda r: encode_numpy(q, r)):
         with pytest.raises(ValueError, match="finite and >= 0"):
             f(np.array(bad))
